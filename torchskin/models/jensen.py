@@ -1,0 +1,62 @@
+"""Jensen et al.'s dipole BSSRDF approximation as a multiple-scattering BRDF (SPEC §4)."""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from .._checks import as_tensor, tiny
+from ..optics.fresnel import unpolarized_from_cos
+from .base import ScatteringModel
+from .directions import Directions
+from .parameters import ParameterSpec
+
+
+def diffuse_reflectance(sigma_s: Tensor, sigma_a: Tensor, eta: Tensor) -> Tensor:
+    """Total diffuse reflectance R_d (thesis eq 3.15, without its 1/π)."""
+    albedo = sigma_s / (sigma_s + sigma_a)
+    f_dr = -1.440 / eta ** 2 + 0.710 / eta + 0.668 + 0.0636 * eta
+    a = (1.0 + f_dr) / (1.0 - f_dr)
+    root = torch.sqrt((3.0 * (1.0 - albedo)).clamp_min(tiny(albedo)))
+    return 0.5 * albedo * (1.0 + torch.exp(-4.0 / 3.0 * a * root)) * torch.exp(-root)
+
+
+def _jensen(d: Directions, sigma_s, sigma_a, eta) -> Tensor:
+    rd = diffuse_reflectance(sigma_s, sigma_a, eta)
+    t_in = 1.0 - unpolarized_from_cos(d.cos_i, eta)
+    t_out = 1.0 - unpolarized_from_cos(d.cos_s, eta)
+    return t_in * rd * t_out / math.pi * d.cos_i
+
+
+def jensen_radiance(theta_i, theta_s, phi_s, sigma_s, sigma_a, eta) -> Tensor:
+    """L = F_t(θ_i) R_d F_t(θ_s) cos θ_i / π. All arguments broadcast.
+
+    Only the apparent albedo α' = σ_s/(σ_s + σ_a) enters, and only as a scale.
+
+    Example:
+        >>> float(jensen_radiance(0.2, 0.3, 0.0, 1.0, 0.1, 1.3)) > 0
+        True
+    """
+    d = Directions.from_angles(theta_i, theta_s, phi_s)
+    like = d.cos_i
+    return _jensen(d, as_tensor(sigma_s, "sigma_s", like=like), as_tensor(sigma_a, "sigma_a", like=like),
+                   as_tensor(eta, "eta", like=like))
+
+
+class JensenDiffuse(ScatteringModel):
+    """Jensen's diffuse BSSRDF term with Fresnel transmission at both ends.
+
+    σ_s and σ_a are identified only through α' and only from calibrated data.
+    """
+
+    registry_name = "jensen"
+    specs = (
+        ParameterSpec("sigma_s", 0.01, 1.0, 0.5, "1/mm", "reduced scattering coefficient σ_s'"),
+        ParameterSpec("sigma_a", 0.01, 1.0, 0.1, "1/mm", "absorption coefficient σ_a"),
+        ParameterSpec("eta", 1.0, 2.5, 1.3, "1", "relative refractive index η"),
+    )
+    scale_only = frozenset({"sigma_s", "sigma_a"})
+
+    def evaluate(self, params, d: Directions) -> Tensor:
+        return _jensen(d, params["sigma_s"], params["sigma_a"], params["eta"])

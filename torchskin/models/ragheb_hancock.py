@@ -1,0 +1,165 @@
+"""Ragheb–Hancock layered rough-surface model and the thesis's absorptive extension (SPEC §3).
+
+L_o = β L^sb + (1 − β) L^sf, with Beckmann–Kirchhoff surface scattering (Vernold–
+Harvey geometry) from both the surface and the refracted subsurface boundary.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from .._checks import as_tensor, tiny
+from ..optics.fresnel import unpolarized_from_cos
+from .base import ScatteringModel
+from .directions import Directions
+from .parameters import ParameterSpec
+
+CORRELATIONS = ("gaussian", "exponential")
+
+
+def _check_correlation(correlation: str) -> str:
+    if correlation not in CORRELATIONS:
+        raise ValueError(f"correlation: expected one of {CORRELATIONS}, got {correlation!r}")
+    return correlation
+
+
+def surface_lobe(cos_i, sin_i, cos_s, sin_s, cos_phi, slope, correlation: str) -> Tensor:
+    """K(s)/v_z² · F(q/s²), the surface term of eq 3.2/3.3 without its cos θ_i factor.
+
+    q = (v_x² + v_y²)/v_z² with v_z = −(cos θ_i + cos θ_s) (SPEC §3's sign), so the
+    lobe is finite at the specular direction; a tiny floor on v_z² keeps the
+    doubly grazing corner finite.
+    """
+    vxy2 = sin_i * sin_i + sin_s * sin_s - 2.0 * sin_i * sin_s * cos_phi
+    vz2 = (cos_i + cos_s) ** 2 + tiny(cos_i)
+    q = vxy2.clamp_min(0.0) / vz2
+    inv_s2 = 1.0 / (slope * slope)
+    if correlation == "gaussian":
+        shape = torch.exp(-0.25 * q * inv_s2)
+    else:
+        shape = torch.rsqrt(1.0 + q * inv_s2) ** 3
+    return inv_s2 * shape / vz2
+
+
+class LayeredTerms(NamedTuple):
+    """The pieces of the layered model, for fits that reuse them across β, n and a.
+
+    radiance = β · subsurface · (1 − a cos2_i)(1 − a cos2_s) + (1 − β) · surface
+    """
+
+    surface: Tensor
+    subsurface: Tensor
+    cos2_i: Tensor
+    cos2_s: Tensor
+
+
+def layered_terms(d: Directions, slope, sub_slope, n, correlation: str) -> LayeredTerms:
+    """Surface radiance and absorption-free subsurface radiance (no input checks)."""
+    surface = d.cos_i * surface_lobe(d.cos_i, d.sin_i, d.cos_s, d.sin_s, d.cos_phi, slope, correlation)
+    sin_ti = d.sin_i / n
+    sin_ts = d.sin_s / n
+    eps = tiny(d.cos_i)
+    cos_ti = torch.sqrt((1.0 - sin_ti * sin_ti).clamp_min(eps))
+    cos_ts = torch.sqrt((1.0 - sin_ts * sin_ts).clamp_min(eps))
+    t_in = 1.0 - unpolarized_from_cos(d.cos_i, n)
+    t_out = 1.0 - unpolarized_from_cos(cos_ts, 1.0 / n)
+    # L^sf(θ'_i, θ'_s) · dω' = K cos θ'_i / v_z'² F · cos θ_i / (n² cos θ'_i): cos θ'_i cancels.
+    lobe = surface_lobe(cos_ti, sin_ti, cos_ts, sin_ts, d.cos_phi, sub_slope, correlation)
+    subsurface = d.cos_i * lobe * t_in * t_out / (n * n)
+    return LayeredTerms(surface, subsurface, d.cos_i * d.cos_i, d.cos_s * d.cos_s)
+
+
+def _layered(d: Directions, slope, sub_slope, beta, n, absorption, correlation: str) -> Tensor:
+    t = layered_terms(d, slope, sub_slope, n, correlation)
+    sub = t.subsurface
+    if absorption is not None:
+        # T_in, T_out each lose the absorbed fraction a cos²θ (eq 3.10–3.13, SPEC §3)
+        sub = sub * (1.0 - absorption * t.cos2_i) * (1.0 - absorption * t.cos2_s)
+    return beta * sub + (1.0 - beta) * t.surface
+
+
+def ragheb_hancock_radiance(theta_i, theta_s, phi_s, slope, sub_slope, beta, n,
+                            correlation: str = "gaussian") -> Tensor:
+    """R–H radiance (eq 3.1–3.8). All arguments broadcast; angles in radians.
+
+    Example:
+        >>> L = ragheb_hancock_radiance(0.3, torch.linspace(0, 1.5, 4), 0.0, 0.15, 0.95, 0.66, 1.37, "exponential")
+        >>> L.shape, bool((L > 0).all())
+        (torch.Size([4]), True)
+    """
+    return absorptive_radiance(theta_i, theta_s, phi_s, slope, sub_slope, beta, n, None, correlation)
+
+
+def absorptive_radiance(theta_i, theta_s, phi_s, slope, sub_slope, beta, n, absorption,
+                        correlation: str = "gaussian") -> Tensor:
+    """The thesis's absorptive layered model (eq 3.9–3.14); ``absorption=0`` is R–H exactly.
+
+    Example:
+        >>> a0 = absorptive_radiance(0.3, 0.2, 0.0, 0.15, 0.95, 0.66, 1.37, 0.0, "exponential")
+        >>> rh = ragheb_hancock_radiance(0.3, 0.2, 0.0, 0.15, 0.95, 0.66, 1.37, "exponential")
+        >>> bool(a0 == rh)
+        True
+    """
+    _check_correlation(correlation)
+    d = Directions.from_angles(theta_i, theta_s, phi_s)
+    like = d.cos_i
+    p = [as_tensor(v, k, like=like) for k, v in
+         (("slope", slope), ("sub_slope", sub_slope), ("beta", beta), ("n", n))]
+    a = None if absorption is None else as_tensor(absorption, "absorption", like=like)
+    return _layered(d, *p, a, correlation)
+
+
+_SLOPE = ParameterSpec("slope", 0.01, 4.1, 0.5, "1", "surface RMS slope σ/T")
+_SUB_SLOPE = ParameterSpec("sub_slope", 0.01, 4.1, 0.5, "1", "subsurface RMS slope σ'/T'")
+_BETA = ParameterSpec("beta", 0.0, 1.0, 0.5, "1", "subsurface/surface balance β")
+_N = ParameterSpec("n", 1.0, 2.5, 1.37, "1", "refractive index of the upper layer")
+_ABSORPTION = ParameterSpec("absorption", 0.0, 1.0, 0.0, "1", "fractional absorption a")
+
+
+class RaghebHancock(ScatteringModel):
+    """Ragheb–Hancock layered model.
+
+    Args:
+        correlation: ``"gaussian"`` or ``"exponential"`` surface correlation.
+        batch_shape: shape of the parameter batch, e.g. ``(regions, channels)``.
+        tie_slopes: sub_slope follows slope (the thesis's choice in every fit).
+
+    Example:
+        >>> m = RaghebHancock("exponential", batch_shape=(2,), slope=0.15, beta=0.66, n=1.37)
+        >>> m(torch.zeros(2, 5), torch.linspace(0, 1.4, 5).expand(2, 5), torch.zeros(2, 5)).shape
+        torch.Size([2, 5])
+    """
+
+    specs = (_SLOPE, _SUB_SLOPE, _BETA, _N)
+
+    def __init__(self, correlation: str = "gaussian", batch_shape=(), *, tie_slopes: bool = True,
+                 dtype=None, device=None, **values):
+        self.correlation = _check_correlation(correlation)
+        self.tie_slopes = bool(tie_slopes)
+        super().__init__(batch_shape, dtype=dtype, device=device, **values)
+
+    @property
+    def registry_name(self) -> str:  # type: ignore[override]
+        return f"rh-{self.correlation}"
+
+    def derived(self) -> dict[str, str]:
+        return {"sub_slope": "slope"} if self.tie_slopes else {}
+
+    def evaluate(self, params, d: Directions) -> Tensor:
+        return _layered(d, params["slope"], params["sub_slope"], params["beta"], params["n"],
+                        params.get("absorption"), self.correlation)
+
+    def extra_repr(self) -> str:
+        return f"correlation={self.correlation!r}, tie_slopes={self.tie_slopes}, " + super().extra_repr()
+
+
+class AbsorptiveRaghebHancock(RaghebHancock):
+    """The thesis's new model: R–H with the absorption fraction a ∈ [0, 1] (eq 3.12–3.13)."""
+
+    specs = (_SLOPE, _SUB_SLOPE, _BETA, _N, _ABSORPTION)
+
+    @property
+    def registry_name(self) -> str:  # type: ignore[override]
+        return f"absorptive-{self.correlation}"

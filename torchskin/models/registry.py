@@ -1,0 +1,50 @@
+"""Models by name (Mitsuba-style plugins): ``build_model("rh-gaussian", batch_shape=...)``."""
+from __future__ import annotations
+
+from functools import partial
+from typing import Callable
+
+from .base import ScatteringModel
+from .jensen import JensenDiffuse
+from .lambertian import Lambertian
+from .oren_nayar import OrenNayar
+from .ragheb_hancock import AbsorptiveRaghebHancock, RaghebHancock
+
+_REGISTRY: dict[str, Callable[..., ScatteringModel]] = {}
+
+
+def register_model(name: str, factory: Callable[..., ScatteringModel]) -> None:
+    """Add a model factory under ``name`` (refuses to overwrite an existing name)."""
+    if name in _REGISTRY:
+        raise ValueError(f"model {name!r} is already registered")
+    _REGISTRY[name] = factory
+
+
+def available_models() -> tuple[str, ...]:
+    return tuple(_REGISTRY)
+
+
+def build_model(name: str, batch_shape=(), **kwargs) -> ScatteringModel:
+    """Instantiate a registered model.
+
+    Example:
+        >>> build_model("rh-gaussian", batch_shape=(61, 1)).batch_shape
+        torch.Size([61, 1])
+    """
+    try:
+        factory = _REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"unknown model {name!r}; available: {', '.join(_REGISTRY)}") from None
+    return factory(batch_shape=batch_shape, **kwargs)
+
+
+for _name, _factory in {
+    "lambertian": Lambertian,
+    "oren-nayar": OrenNayar,
+    "jensen": JensenDiffuse,
+    "rh-gaussian": partial(RaghebHancock, "gaussian"),
+    "rh-exponential": partial(RaghebHancock, "exponential"),
+    "absorptive-gaussian": partial(AbsorptiveRaghebHancock, "gaussian"),
+    "absorptive-exponential": partial(AbsorptiveRaghebHancock, "exponential"),
+}.items():
+    register_model(_name, _factory)
