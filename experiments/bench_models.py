@@ -1,0 +1,103 @@
+"""Forward+backward throughput of every model against plain NumPy, in one run.
+
+    python experiments/bench_models.py [--repeats 5] [--no-fused]
+
+For each model and batch size (1, 64, 4096 curves × 198 angles) it times
+torch eager forward+backward (gradients of all parameters), and the NumPy
+implementation of the same equations (torchskin.models.reference): its forward
+alone, and forward plus a central-difference gradient (2 evaluations per
+parameter), which is what NumPy code needs to get the same gradients. For the
+absorptive model at the large batch it also times the fused
+(``model.fuse()``, torch.compile) path. Rates are evaluations (curve × angle)
+per second; ratios are torch / NumPy in this process.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+import torch
+
+from torchskin.models import build_model
+from torchskin.models import reference as ref
+
+K = 198
+BATCHES = (1, 64, 4096)
+NUMPY = {
+    "lambertian": lambda a, p: ref.lambertian(*a, p["albedo"]),
+    "oren-nayar": lambda a, p: ref.oren_nayar(*a, p["roughness"], p["albedo"]),
+    "jensen": lambda a, p: ref.jensen(*a, p["sigma_s"], p["sigma_a"], p["eta"]),
+    "rh-gaussian": lambda a, p: ref.layered(*a, p["slope"], p["sub_slope"], p["beta"], p["n"], 0.0, "gaussian"),
+    "rh-exponential": lambda a, p: ref.layered(*a, p["slope"], p["sub_slope"], p["beta"], p["n"], 0.0, "exponential"),
+    "absorptive-gaussian": lambda a, p: ref.layered(*a, p["slope"], p["sub_slope"], p["beta"], p["n"],
+                                                    p["absorption"], "gaussian"),
+    "absorptive-exponential": lambda a, p: ref.layered(*a, p["slope"], p["sub_slope"], p["beta"], p["n"],
+                                                       p["absorption"], "exponential"),
+}
+
+
+def _best(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def _angles(seed=0):
+    g = np.random.default_rng(seed)
+    return (g.uniform(0, 1.45, K), g.uniform(0, 1.45, K), g.uniform(0, 2 * math.pi, K))
+
+
+def bench(name: str, batch: int, repeats: int, fused: bool = False) -> dict:
+    angles = _angles()
+    model = build_model(name, batch_shape=(batch,))
+    if fused:
+        model.fuse()
+    ti, ts, ps = (torch.tensor(a, dtype=torch.float32) for a in angles)
+
+    def torch_step():
+        model.zero_grad(set_to_none=True)
+        model(ti, ts, ps).sum().backward()
+
+    t_torch = _best(torch_step, repeats)
+    phys = {k: v.detach().numpy().astype(np.float32)[:, None] for k, v in model.physical().items()}
+    a32 = tuple(a.astype(np.float32) for a in angles)
+    f = NUMPY[name]
+
+    def numpy_grad():
+        f(a32, phys)
+        for k in model.free_names():
+            for h in (1e-3, -1e-3):
+                f(a32, {**phys, k: phys[k] + h})
+
+    with np.errstate(all="ignore"):
+        t_np_fwd = _best(lambda: f(a32, phys), repeats)
+        t_np_grad = _best(numpy_grad, repeats)
+    n = batch * K
+    return dict(model=name + (" (fused)" if fused else ""), batch=batch, torch=n / t_torch,
+                numpy_fwd=n / t_np_fwd, numpy_grad=n / t_np_grad)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--no-fused", action="store_true", help="skip the torch.compile path (saves ~40 s)")
+    args = parser.parse_args(argv)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float32, K = {K} angles")
+    print(f"{'model':32s} {'batch':>5s} {'torch f+b M/s':>14s} {'numpy fwd M/s':>14s} "
+          f"{'numpy f+FD M/s':>15s} {'vs fwd':>7s} {'vs f+FD':>8s}")
+    rows = [bench(name, b, args.repeats) for name in NUMPY for b in BATCHES]
+    if not args.no_fused:
+        rows.append(bench("absorptive-exponential", 4096, args.repeats, fused=True))
+    for r in rows:
+        print(f"{r['model']:32s} {r['batch']:5d} {r['torch'] / 1e6:14.2f} {r['numpy_fwd'] / 1e6:14.2f} "
+              f"{r['numpy_grad'] / 1e6:15.2f} {r['torch'] / r['numpy_fwd']:7.2f} {r['torch'] / r['numpy_grad']:8.1f}")
+
+
+if __name__ == "__main__":
+    main()
