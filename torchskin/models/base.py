@@ -87,6 +87,14 @@ class ScatteringModel(nn.Module, ABC):
     def free_names(self) -> tuple[str, ...]:
         return tuple(s.name for s in self.free_specs())
 
+    def identifiability_notes(self, normalization: str) -> list[str]:
+        """What a fit with this normalization cannot determine (beyond pure scale factors)."""
+        return []
+
+    def summaries(self, params: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """Combinations of parameters that the data determine better than the parameters themselves."""
+        return {}
+
     # ---- values -----------------------------------------------------------------
     def _raw(self, name: str) -> Tensor:
         return getattr(self, f"raw_{name}")

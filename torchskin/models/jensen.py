@@ -58,5 +58,14 @@ class JensenDiffuse(ScatteringModel):
     )
     scale_only = frozenset({"sigma_s", "sigma_a"})
 
+    def identifiability_notes(self, normalization: str) -> list[str]:
+        note = "sigma_s and sigma_a enter only through alpha' = sigma_s/(sigma_s + sigma_a)"
+        if normalization == "none":
+            return [note + ": their individual values are not identified (see alpha_prime)"]
+        return [note + f", which only scales the radiance: with {normalization!r} normalization only eta is fitted"]
+
+    def summaries(self, params):
+        return {"alpha_prime": params["sigma_s"] / (params["sigma_s"] + params["sigma_a"])}
+
     def evaluate(self, params, d: Directions) -> Tensor:
         return _jensen(d, params["sigma_s"], params["sigma_a"], params["eta"])

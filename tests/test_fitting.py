@@ -1,0 +1,219 @@
+import itertools
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from torchskin.fitting import Measurements, chi2_per_dof, delta_rms, fit, rmse
+from torchskin.models import build_model, reference
+
+TRUTH = {
+    "lambertian": dict(albedo=0.6),
+    "oren-nayar": dict(roughness=0.5, albedo=0.7),
+    "jensen": dict(sigma_s=0.8, sigma_a=0.2, eta=1.4),
+    "rh-gaussian": dict(slope=0.6, beta=0.7, n=1.42),
+    "rh-exponential": dict(slope=0.4, beta=0.55, n=1.35),
+    "absorptive-gaussian": dict(slope=0.7, beta=0.8, n=1.45, absorption=0.35),
+    "absorptive-exponential": dict(slope=0.5, beta=0.75, n=1.38, absorption=0.3),
+}
+
+
+def _directions(k=150, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    ti = torch.rand(k, generator=g, dtype=torch.float64) * 1.3
+    ts = torch.rand(k, generator=g, dtype=torch.float64) * 1.3
+    ps = torch.rand(k, generator=g, dtype=torch.float64) * 2 * math.pi
+    return ti, ts, ps
+
+
+def _synthetic(name, truth, batch=(), **kw):
+    ti, ts, ps = _directions()
+    m = build_model(name, batch_shape=batch, dtype=torch.float64, **kw)
+    m.set(**truth)
+    with torch.no_grad():
+        L = m(ti, ts, ps)
+    return Measurements(ti, ts, ps, L)
+
+
+@pytest.mark.parametrize("name", list(TRUTH))
+def test_recovers_true_parameters(name):
+    normalization = "none" if name in ("lambertian", "oren-nayar", "jensen") else "max"
+    data = _synthetic(name, TRUTH[name], batch=(2,))
+    res = fit(name, data, normalization=normalization)
+    assert (res.status == "ok").all()
+    assert torch.all(res.delta_rms < 1e-4)
+    if name == "jensen":
+        # only α' and η are identified; the fit says so
+        want = TRUTH[name]["sigma_s"] / (TRUTH[name]["sigma_s"] + TRUTH[name]["sigma_a"])
+        torch.testing.assert_close(res.derived["alpha_prime"], torch.full((2,), want, dtype=torch.float64),
+                                   atol=1e-3, rtol=0)
+        torch.testing.assert_close(res.params["eta"], torch.full((2,), 1.4, dtype=torch.float64), atol=1e-3, rtol=0)
+        assert any("alpha" in n for n in res.notes)
+        assert not bool(res.identifiable()["sigma_s"].any())
+        return
+    for k, v in TRUTH[name].items():
+        torch.testing.assert_close(res.params[k], torch.full((2,), v, dtype=torch.float64), atol=1e-3, rtol=0,
+                                   msg=f"{name}.{k}")
+        assert torch.all(torch.isfinite(res.stderr[k]))
+
+
+def test_recovers_with_scale_normalization_and_untied_slopes():
+    truth = dict(slope=0.3, sub_slope=0.9, beta=0.6, n=1.4, absorption=0.2)
+    data = _synthetic("absorptive-exponential", truth, tie_slopes=False)
+    scaled = Measurements(data.theta_i, data.theta_s, data.phi_s, 7.5 * data.radiance)
+    res = fit("absorptive-exponential", scaled, normalization="scale", tie_slopes=False,
+              bounds={"sub_slope": (0.12, 2.0)}, starts=6)
+    for k, v in truth.items():
+        assert float(res.params[k]) == pytest.approx(v, abs=1e-3), k
+    assert float(res.scale) == pytest.approx(7.5, rel=1e-3)
+
+
+def test_gradient_method_alone():
+    data = _synthetic("rh-gaussian", TRUTH["rh-gaussian"])
+    res = fit("rh-gaussian", data, method="gradient", starts=8, seed=3)
+    for k, v in TRUTH["rh-gaussian"].items():
+        assert float(res.params[k]) == pytest.approx(v, abs=1e-3)
+
+
+def test_deterministic_given_seed():
+    data = _synthetic("rh-exponential", TRUTH["rh-exponential"], batch=(3,))
+    a = fit("rh-exponential", data, method="gradient", seed=5)
+    b = fit("rh-exponential", data, method="gradient", seed=5)
+    for k in a.params:
+        assert torch.equal(a.params[k], b.params[k])
+
+
+def _numpy_grid_argmin(ti, ts, ps, data, axes):
+    best, arg = np.inf, None
+    for s, beta, n, a in itertools.product(*axes):
+        p = reference.layered(ti, ts, ps, s, s, beta, n, a, "exponential")
+        loss = ((data / data.max() - p / p.max()) ** 2).sum()
+        if loss < best:
+            best, arg = loss, (s, beta, n, a)
+    return arg
+
+
+def test_grid_is_the_brute_force_argmin():
+    ti, ts, ps = _directions(60, seed=2)
+    rng = np.random.default_rng(0)
+    clean = reference.layered(ti.numpy(), ts.numpy(), ps.numpy(), 0.45, 0.45, 0.62, 1.37, 0.27, "exponential")
+    noisy = clean * (1 + 0.05 * rng.standard_normal(clean.shape))
+    sizes = {"slope": 7, "beta": 6, "n": 3, "absorption": 5}
+    res = fit("absorptive-exponential", Measurements(ti, ts, ps, torch.tensor(noisy)), method="grid", grid=sizes)
+    bounds = {"slope": (0.12, 4.1), "beta": (0.01, 1.0), "n": (1.3, 1.5), "absorption": (0.0, 1.0)}
+    axes = [np.linspace(*bounds[k], sizes[k]) for k in ("slope", "beta", "n", "absorption")]
+    want = _numpy_grid_argmin(ti.numpy(), ts.numpy(), ps.numpy(), noisy, axes)
+    got = tuple(float(res.params[k]) for k in ("slope", "beta", "n", "absorption"))
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_generic_grid_matches_layered_fast_path():
+    data = _synthetic("absorptive-gaussian", TRUTH["absorptive-gaussian"], batch=(2,))
+    fast = fit("absorptive-gaussian", data, method="grid", grid={"slope": 6, "beta": 5, "n": 3, "absorption": 4})
+    # different directions per curve force the generic elementwise path
+    ti, ts, ps = (a.expand(2, -1).clone() for a in (data.theta_i, data.theta_s, data.phi_s))
+    slow = fit("absorptive-gaussian", Measurements(ti, ts, ps, data.radiance), method="grid",
+               grid={"slope": 6, "beta": 5, "n": 3, "absorption": 4})
+    for k in fast.params:
+        torch.testing.assert_close(fast.params[k], slow.params[k])
+    torch.testing.assert_close(fast.delta_rms, slow.delta_rms)
+
+
+def test_metrics_by_hand():
+    d = torch.tensor([1.0, 0.5, 0.25, 0.8])
+    p = torch.tensor([0.9, 0.6, 0.25, 0.8])
+    sse = 0.01 + 0.01
+    assert float(delta_rms(d, p)) == pytest.approx(100 / 4 * math.sqrt(sse))
+    assert float(rmse(d, p)) == pytest.approx(math.sqrt(sse / 4))
+    assert float(chi2_per_dof(d, p, 1)) == pytest.approx((0.01 / 1.0 + 0.01 / 0.5) / 3)
+    valid = torch.tensor([True, True, False, False])
+    assert float(delta_rms(d, p, valid)) == pytest.approx(100 / 2 * math.sqrt(sse))
+
+
+def test_metrics_reported_match_definitions():
+    data = _synthetic("rh-exponential", TRUTH["rh-exponential"])
+    noisy = Measurements(data.theta_i, data.theta_s, data.phi_s,
+                         data.radiance * (1 + 0.03 * torch.randn(data.radiance.shape, generator=torch.Generator()
+                                                                 .manual_seed(1), dtype=torch.float64)))
+    res = fit("rh-exponential", noisy)
+    d, p = res.data, res.prediction
+    K = d.shape[-1]
+    assert float(res.delta_rms) == pytest.approx(100 / K * float(((d - p) ** 2).sum().sqrt()))
+    assert float(res.chi2_dof) == pytest.approx(float((((p - d) ** 2) / d).sum() / (K - 3)))
+    assert float(d.max()) == 1.0 and float(p.max()) == pytest.approx(1.0)
+    assert 0 < float(res.stderr["slope"]) < 1
+
+
+def test_masking_excludes_invalid_points():
+    data = _synthetic("rh-gaussian", TRUTH["rh-gaussian"], batch=(2,))
+    bad = data.radiance.clone()
+    bad[0, :10] = float("nan")
+    bad[0, 10:15] = -1.0
+    bad[1, 5:20] = 0.0
+    res = fit("rh-gaussian", Measurements(data.theta_i, data.theta_s, data.phi_s, bad))
+    assert res.num_points.tolist() == [135, 135]
+    for k, v in TRUTH["rh-gaussian"].items():
+        torch.testing.assert_close(res.params[k], torch.full((2,), v, dtype=torch.float64), atol=1e-3, rtol=0)
+    w = torch.ones_like(data.radiance)
+    w[:, :50] = 0
+    res_w = fit("rh-gaussian", Measurements(data.theta_i, data.theta_s, data.phi_s, data.radiance, weight=w))
+    assert res_w.num_points.tolist() == [100, 100]
+
+
+def test_too_few_points_is_a_status_not_a_crash_and_never_nan():
+    data = _synthetic("absorptive-exponential", TRUTH["absorptive-exponential"], batch=(3,))
+    rad = data.radiance.clone()
+    rad[1] = 0.0
+    rad[2, 3:] = float("nan")
+    res = fit("absorptive-exponential", Measurements(data.theta_i, data.theta_s, data.phi_s, rad))
+    assert res.status.tolist() == ["ok", "too_few_points", "too_few_points"]
+    for v in res.params.values():
+        assert torch.isfinite(v).all()
+    assert not torch.isnan(res.delta_rms).any()
+    assert res.to_records()[1]["status"] == "too_few_points"
+
+
+def test_at_bound_and_fixed_and_errors():
+    data = _synthetic("absorptive-exponential", dict(slope=0.5, beta=0.75, n=1.38, absorption=0.0))
+    res = fit("absorptive-exponential", data, fixed={"n": 1.38})
+    assert bool(res.at_bound["absorption"]) and not bool(res.at_bound["slope"])
+    assert float(res.params["n"]) == 1.38 and float(res.stderr["n"]) == 0.0
+    assert float(res.params["absorption"]) == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(ValueError, match="normalization"):
+        fit("rh-gaussian", data, normalization="mean")
+    with pytest.raises(ValueError, match="method"):
+        fit("rh-gaussian", data, method="anneal")
+    with pytest.raises(KeyError, match="albedo"):
+        fit("rh-gaussian", data, bounds={"albedo": (0, 1)})
+    with pytest.raises(ValueError, match="bounds"):
+        fit("rh-gaussian", data, bounds={"beta": (0.5, 2.0)})
+    with pytest.raises(ValueError, match="sub_slope"):
+        fit("rh-gaussian", data, fixed={"sub_slope": 0.3})
+
+
+def test_scale_only_parameters_are_reported_not_fitted():
+    data = _synthetic("lambertian", dict(albedo=0.3))
+    res = fit("lambertian", data, normalization="max")
+    assert res.free == () and "albedo" in res.notes[0]
+    assert math.isinf(float(res.stderr["albedo"]))
+    assert float(res.delta_rms) < 1e-10
+
+
+def test_result_model_and_records():
+    data = _synthetic("rh-exponential", TRUTH["rh-exponential"], batch=(2, 3))
+    res = fit("rh-exponential", data)
+    assert res.model.batch_shape == (2, 3)
+    torch.testing.assert_close(res.model.physical()["beta"].detach(), res.params["beta"])
+    rows = res.to_records()
+    assert len(rows) == 6 and rows[4]["index"] == (1, 1)
+    assert {"delta_rms", "rmse", "chi2_dof", "slope", "slope_stderr", "slope_at_bound"} <= set(rows[0])
+
+
+def test_measurements_errors():
+    with pytest.raises(ValueError, match="theta_s"):
+        Measurements(torch.zeros(3), torch.full((3,), 2.0), torch.zeros(3), torch.ones(3))
+    with pytest.raises(ValueError, match="phi_s"):
+        Measurements(torch.zeros(3), torch.zeros(3), torch.zeros(4), torch.ones(3))
+    with pytest.raises(ValueError, match="weight"):
+        Measurements(torch.zeros(3), torch.zeros(3), torch.zeros(3), torch.ones(3), weight=-torch.ones(3))

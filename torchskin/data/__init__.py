@@ -1,0 +1,4 @@
+"""Loaders for measured reflectance data."""
+from . import curet
+
+__all__ = ["curet"]

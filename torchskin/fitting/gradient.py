@@ -1,0 +1,116 @@
+"""Batched, bound-constrained Levenberg–Marquardt for all curves and starts at once.
+
+Parameters are optimized in the unit box z = (x − lo)/(hi − lo) ∈ [0, 1]^P,
+with steps projected back into it and parameters that rest on a bound with the
+gradient pushing outwards held for that step (an active set, as in MINPACK's
+bounded variants). A smooth unconstrained map such as the models' own
+x = lo + (hi − lo)(1 + sin u)/2 would be free of bounds, but it is flat at the
+bounds, where many real optima lie (absorption a = 0, n at its limit): there
+the optimizer would only crawl towards them.
+"""
+from __future__ import annotations
+
+import warnings
+
+import torch
+from torch import Tensor
+
+from .objective import Objective
+
+MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
+
+
+def to_x(obj: Objective, z: Tensor) -> dict[str, Tensor]:
+    """Unit-box coordinates ``(..., P)`` → physical parameter dict."""
+    out = {}
+    for j, n in enumerate(obj.space.names):
+        lo, hi = obj.space.bounds[n]
+        out[n] = lo + (hi - lo) * z[..., j]
+    return out
+
+
+def to_z(obj: Objective, values: Tensor) -> Tensor:
+    """Physical parameter vectors ``(..., P)`` → unit-box coordinates."""
+    cols = []
+    for j, n in enumerate(obj.space.names):
+        lo, hi = obj.space.bounds[n]
+        cols.append(((values[..., j] - lo) / (hi - lo)).clamp(0.0, 1.0))
+    return torch.stack(cols, -1)
+
+
+def residuals_and_jacobian(fn, z: Tensor, h: float = 1e-6) -> tuple[Tensor, Tensor]:
+    """``fn(z)`` ``(C, S, K)`` and its Jacobian ``(C, S, K, P)`` by central differences.
+
+    All 2P + 1 points go through ``fn`` in one batched call. This is several
+    times faster here than forward-mode AD (``torch.func.jvp``), whose tangents
+    of the broadcast (C, S, K) intermediates cost ~6 forward passes each; in
+    float64 the truncation error (~h²) is far below any measurement noise.
+    Points a step h outside the box are fine: the model formulas extend smoothly.
+    """
+    C, S, P = z.shape
+    eye = torch.eye(P, dtype=z.dtype, device=z.device)
+    offsets = torch.cat([torch.zeros(1, P, dtype=z.dtype, device=z.device), h * eye, -h * eye])
+    zz = (z.unsqueeze(2) + offsets).reshape(C, S * (2 * P + 1), P)
+    r = fn(zz).reshape(C, S, 2 * P + 1, -1)
+    J = (r[:, :, 1:P + 1] - r[:, :, P + 1:]) / (2 * h)
+    return r[:, :, 0], J.transpose(-1, -2)
+
+
+def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: float = 1e-10,
+                        progress: bool = False) -> tuple[Tensor, Tensor, bool]:
+    """Minimize Σ r² from starts ``z0`` ``(C, S, P)`` in the unit box; returns ``(z, sse, interrupted)``.
+
+    Each (curve, start) keeps its own damping λ and stops when an accepted step
+    lowers its loss by less than ``tol`` relative, or when λ has grown past 1e8
+    (no step helps: a minimum to machine precision). Only curves with a start
+    still moving are evaluated.
+    """
+    z = z0.clone().clamp(0.0, 1.0)
+    C, S, P = z.shape
+    lam = torch.full((C, S), 1e-3, dtype=z.dtype, device=z.device)
+    active = torch.ones((C, S), dtype=torch.bool, device=z.device)
+    sse = obj.loss(to_x(obj, z))
+    eye = torch.eye(P, dtype=z.dtype, device=z.device)
+    interrupted = False
+    from tqdm.auto import tqdm
+
+    try:
+        for _ in tqdm(range(max_iter), disable=not progress, desc="gradient", leave=False):
+            rows = active.any(1).nonzero().squeeze(1)
+            if rows.numel() == 0:
+                break
+            sub = obj.subset(rows)
+
+            def fn(q):
+                return sub.residuals(to_x(sub, q))
+
+            za, la, aa, sa = z[rows], lam[rows], active[rows], sse[rows]
+            r, J = residuals_and_jacobian(fn, za)
+            g = torch.einsum("csk,cskp->csp", r, J)
+            H = torch.einsum("cskp,cskq->cspq", J, J)
+            # hold parameters on a bound that the descent direction −g pushes outwards
+            held = ((za <= 0) & (g > 0)) | ((za >= 1) & (g < 0))
+            free = (~held).to(z.dtype)
+            H = H * free.unsqueeze(-1) * free.unsqueeze(-2) + (1 - free).diag_embed()
+            g = g * free
+            d = H.diagonal(dim1=-2, dim2=-1)
+            d = torch.maximum(d, 1e-6 * d.amax(-1, keepdim=True)).clamp_min(1e-30)
+            A = H + (la.unsqueeze(-1) * d).diag_embed() + 1e-12 * eye
+            step = -torch.linalg.solve(A, g.unsqueeze(-1)).squeeze(-1)
+            step = torch.nan_to_num(step, nan=0.0).clamp(-MAX_STEP, MAX_STEP) * free
+            z_try = (za + step).clamp(0.0, 1.0)
+            r_try = fn(z_try)
+            sse_try = (r_try * r_try).sum(-1)
+            better = (sse_try < sa) & aa & torch.isfinite(sse_try)
+            gain = (sa - sse_try) / sa.clamp_min(1e-300)
+            z[rows] = torch.where(better.unsqueeze(-1), z_try, za)
+            sse[rows] = torch.where(better, sse_try, sa)
+            la = torch.where(better, la / 3, la * 10).clamp(1e-12, 1e9)
+            lam[rows] = la
+            moved = (z_try - za).abs().amax(-1)
+            done = (better & ((gain < tol) | (moved < 1e-12))) | (la >= 1e8) | (sse[rows] <= 1e-30)
+            active[rows] = aa & ~done
+    except KeyboardInterrupt:
+        warnings.warn("gradient refinement interrupted: returning the current iterates", stacklevel=2)
+        interrupted = True
+    return z, sse, interrupted

@@ -1,0 +1,95 @@
+"""What a fit returns."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ..models.base import ScatteringModel
+
+
+@dataclass
+class FitResult:
+    """Fitted parameters and diagnostics, every tensor shaped like the data's batch.
+
+    ``delta_rms`` is the thesis's eq 3.16 exactly as printed (100/K outside the
+    root); ``rmse`` is the ordinary root-mean-square error of the same
+    normalized residuals. ``stderr`` is infinite for a parameter the data do not
+    determine; fixed parameters have error 0.
+    """
+
+    model_name: str
+    method: str
+    normalization: str
+    params: dict[str, Tensor]
+    stderr: dict[str, Tensor]
+    at_bound: dict[str, Tensor]
+    delta_rms: Tensor
+    rmse: Tensor
+    chi2_dof: Tensor
+    sse: Tensor
+    num_points: Tensor
+    status: np.ndarray
+    model: ScatteringModel
+    prediction: Tensor
+    data: Tensor
+    valid: Tensor
+    free: tuple[str, ...]
+    condition: Tensor
+    scale: Tensor | None = None
+    derived: dict[str, Tensor] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    interrupted: bool = False
+
+    @property
+    def batch_shape(self) -> torch.Size:
+        return self.delta_rms.shape
+
+    def identifiable(self) -> dict[str, Tensor]:
+        """Per free parameter: True where its standard error is finite."""
+        return {k: torch.isfinite(self.stderr[k]) for k in self.free}
+
+    def to_records(self) -> list[dict]:
+        """One dict per curve: index, status, metrics, each parameter with its error and bound flag."""
+        rows = []
+        flat = lambda t: t.reshape(-1).tolist()
+        cols = {"delta_rms": flat(self.delta_rms), "rmse": flat(self.rmse), "chi2_dof": flat(self.chi2_dof),
+                "num_points": flat(self.num_points)}
+        for k, v in self.params.items():
+            cols[k] = flat(v)
+            cols[f"{k}_stderr"] = flat(self.stderr[k])
+            cols[f"{k}_at_bound"] = flat(self.at_bound[k])
+        for k, v in self.derived.items():
+            cols[k] = flat(v)
+        index = list(np.ndindex(*self.batch_shape)) if len(self.batch_shape) else [()]
+        status = self.status.reshape(-1).tolist()
+        for i, idx in enumerate(index):
+            row = {"index": idx, "model": self.model_name, "status": status[i]}
+            row.update({k: v[i] for k, v in cols.items()})
+            rows.append(row)
+        return rows
+
+    def to_frame(self):
+        """The records as a pandas DataFrame (needs pandas; see :meth:`to_records` otherwise)."""
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ImportError("to_frame() needs pandas; use to_records() for a list of dicts") from exc
+        return pd.DataFrame(self.to_records())
+
+    def summary(self, index=()) -> str:
+        """A readable block for one curve."""
+        lines = [f"{self.model_name} ({self.normalization} normalization, {self.method}): "
+                 f"status {self.status[index]}, Δ_RMS (eq 3.16) = {float(self.delta_rms[index]):.4f}, "
+                 f"RMSE = {float(self.rmse[index]):.5f}, χ²/ν = {float(self.chi2_dof[index]):.5f}"]
+        for k, v in self.params.items():
+            se = float(self.stderr[k][index])
+            tag = " (fixed)" if k not in self.free and se == 0 else ""
+            tag += " [at bound]" if bool(self.at_bound[k][index]) else ""
+            lines.append(f"  {k:12s} = {float(v[index]):.5f} ± {se:.5f}{tag}")
+        for k, v in self.derived.items():
+            lines.append(f"  {k:12s} = {float(v[index]):.5f} (derived)")
+        lines += [f"  note: {n}" for n in self.notes]
+        return "\n".join(lines)
