@@ -35,7 +35,7 @@ def _build(model, batch_shape, tie_slopes: bool, dtype, device) -> ScatteringMod
 
 
 def fit(model, data: Measurements, normalization: str = "max", method: str = "grid+gradient", *,
-        bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 4,
+        bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 4, random_starts: int = 2,
         max_iter: int = 50, max_memory: float = 256e6, seed: int = 0, tie_slopes: bool = True,
         progress: bool = False, dtype: torch.dtype = torch.float64) -> FitResult:
     """Fit ``model`` to every curve of ``data`` at once.
@@ -53,7 +53,8 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
         bounds: fit ranges per parameter (default: the thesis's ch. 3 ranges).
         fixed: values held fixed (floats or tensors broadcastable to the batch).
         grid: points per parameter axis.
-        starts: starts per curve for the gradient stage.
+        starts: starts per curve for the gradient stage (the best grid points, or random for "gradient").
+        random_starts: extra seeded random starts per curve for "grid+gradient".
         max_memory: bytes per grid chunk.
 
     Returns:
@@ -97,8 +98,14 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
         if method == "grid":
             values = top.values[:, 0]
         else:
-            z, sse, stopped = levenberg_marquardt(obj, to_z(obj, top.values), max_iter=max_iter,
-                                                  progress=progress)
+            z0 = to_z(obj, top.values)
+            if random_starts:
+                # seeded random starts beside the grid's best: the max-normalized loss has
+                # kinks (where the prediction's argmax moves) that can fence off a basin
+                g = torch.Generator(device="cpu").manual_seed(seed)
+                extra = torch.rand((obj.C, random_starts, P), generator=g, dtype=dtype).to(device)
+                z0 = torch.cat([z0, extra], 1)
+            z, sse, stopped = levenberg_marquardt(obj, z0, max_iter=max_iter, progress=progress)
             interrupted |= stopped
             values = _best(obj, z, sse)
     return _result(fitted_model, obj, values, method, interrupted)

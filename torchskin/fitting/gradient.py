@@ -62,7 +62,7 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
 
     Each (curve, start) keeps its own damping λ and stops when an accepted step
     lowers its loss by less than ``tol`` relative, or when λ has grown past 1e8
-    (no step helps: a minimum to machine precision). Only curves with a start
+    (no step helps: a minimum to machine precision). Only (curve, start) pairs
     still moving are evaluated.
     """
     z = z0.clone().clamp(0.0, 1.0)
@@ -76,18 +76,21 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
 
     try:
         for _ in tqdm(range(max_iter), disable=not progress, desc="gradient", leave=False):
-            rows = active.any(1).nonzero().squeeze(1)
-            if rows.numel() == 0:
+            # only (curve, start) pairs still moving are evaluated, each as its own row
+            ci, si = active.nonzero(as_tuple=True)
+            if ci.numel() == 0:
                 break
-            sub = obj.subset(rows)
+            sub = obj.subset(ci)
 
             def fn(q):
                 return sub.residuals(to_x(sub, q))
 
-            za, la, aa, sa = z[rows], lam[rows], active[rows], sse[rows]
+            za, la, sa = z[ci, si].unsqueeze(1), lam[ci, si], sse[ci, si]
             r, J = residuals_and_jacobian(fn, za)
-            g = torch.einsum("csk,cskp->csp", r, J)
-            H = torch.einsum("cskp,cskq->cspq", J, J)
+            r, J = r[:, 0], J[:, 0]
+            g = torch.einsum("nk,nkp->np", r, J)
+            H = torch.einsum("nkp,nkq->npq", J, J)
+            za = za[:, 0]
             # hold parameters on a bound that the descent direction −g pushes outwards
             held = ((za <= 0) & (g > 0)) | ((za >= 1) & (g < 0))
             free = (~held).to(z.dtype)
@@ -99,17 +102,18 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
             step = -torch.linalg.solve(A, g.unsqueeze(-1)).squeeze(-1)
             step = torch.nan_to_num(step, nan=0.0).clamp(-MAX_STEP, MAX_STEP) * free
             z_try = (za + step).clamp(0.0, 1.0)
-            r_try = fn(z_try)
+            r_try = fn(z_try.unsqueeze(1))[:, 0]
             sse_try = (r_try * r_try).sum(-1)
-            better = (sse_try < sa) & aa & torch.isfinite(sse_try)
+            better = (sse_try < sa) & torch.isfinite(sse_try)
             gain = (sa - sse_try) / sa.clamp_min(1e-300)
-            z[rows] = torch.where(better.unsqueeze(-1), z_try, za)
-            sse[rows] = torch.where(better, sse_try, sa)
+            new_sse = torch.where(better, sse_try, sa)
+            z[ci, si] = torch.where(better.unsqueeze(-1), z_try, za)
+            sse[ci, si] = new_sse
             la = torch.where(better, la / 3, la * 10).clamp(1e-12, 1e9)
-            lam[rows] = la
+            lam[ci, si] = la
             moved = (z_try - za).abs().amax(-1)
-            done = (better & ((gain < tol) | (moved < 1e-12))) | (la >= 1e8) | (sse[rows] <= 1e-30)
-            active[rows] = aa & ~done
+            done = (better & ((gain < tol) | (moved < 1e-12))) | (la >= 1e8) | (new_sse <= 1e-30)
+            active[ci, si] = ~done
     except KeyboardInterrupt:
         warnings.warn("gradient refinement interrupted: returning the current iterates", stacklevel=2)
         interrupted = True
