@@ -1,4 +1,4 @@
-"""Loaders for measured reflectance data."""
-from . import curet
+"""Loaders for measured reflectance data: CUReT, UTIA and MERL."""
+from . import curet, merl, utia
 
-__all__ = ["curet"]
+__all__ = ["curet", "merl", "utia"]

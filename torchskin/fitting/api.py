@@ -35,7 +35,7 @@ def _build(model, batch_shape, tie_slopes: bool, dtype, device) -> ScatteringMod
 
 
 def fit(model, data: Measurements, normalization: str = "max", method: str = "grid+gradient", *,
-        bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 4, random_starts: int = 2,
+        bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 4, random_starts: int = 2, init: dict | None = None,
         max_iter: int = 50, max_memory: float = 256e6, seed: int = 0, tie_slopes: bool = True,
         progress: bool = False, dtype: torch.dtype = torch.float64) -> FitResult:
     """Fit ``model`` to every curve of ``data`` at once.
@@ -55,6 +55,9 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
         grid: points per parameter axis.
         starts: starts per curve for the gradient stage (the best grid points, or random for "gradient").
         random_starts: extra seeded random starts per curve for "grid+gradient".
+        init: one more start per curve for the gradient stages, as physical values
+            (floats or tensors broadcastable to the batch; missing free parameters take
+            their defaults) — e.g. an R–H fit with absorption 0 to seed the absorptive model.
         max_memory: bytes per grid chunk.
 
     Returns:
@@ -89,6 +92,8 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
         z0 = torch.rand((obj.C, starts, P), generator=g, dtype=dtype)
         defaults = torch.tensor([fitted_model.spec(n).default for n in names], dtype=dtype)
         z0[:, 0] = to_z(obj, defaults)
+        if init is not None:
+            z0 = torch.cat([z0, _init_start(obj, fitted_model, init).cpu()], 1)
         z, sse, interrupted = levenberg_marquardt(obj, z0.to(device), max_iter=max_iter, progress=progress)
         values = _best(obj, z, sse)
     else:
@@ -105,10 +110,27 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
                 g = torch.Generator(device="cpu").manual_seed(seed)
                 extra = torch.rand((obj.C, random_starts, P), generator=g, dtype=dtype).to(device)
                 z0 = torch.cat([z0, extra], 1)
+            if init is not None:
+                z0 = torch.cat([z0, _init_start(obj, fitted_model, init)], 1)
             z, sse, stopped = levenberg_marquardt(obj, z0, max_iter=max_iter, progress=progress)
             interrupted |= stopped
             values = _best(obj, z, sse)
     return _result(fitted_model, obj, values, method, interrupted)
+
+
+def _init_start(obj: Objective, model: ScatteringModel, init: dict) -> torch.Tensor:
+    unknown = set(init) - set(obj.space.names) - set(obj.space.fixed) - set(model.derived())
+    if unknown:
+        raise KeyError(f"init: {sorted(unknown)} are not parameters of {model.registry_name}")
+    batch = model.batch_shape
+    cols = []
+    for n in obj.space.names:
+        v = torch.as_tensor(init.get(n, model.spec(n).default), dtype=obj.dtype, device=obj.device)
+        try:
+            cols.append(torch.broadcast_to(v, batch).reshape(obj.C))
+        except RuntimeError as exc:
+            raise ValueError(f"init[{n!r}]: shape {tuple(v.shape)} does not broadcast to {tuple(batch)}") from exc
+    return to_z(obj, torch.stack(cols, -1)).unsqueeze(1)
 
 
 def _best(obj: Objective, z: torch.Tensor, sse: torch.Tensor) -> torch.Tensor:

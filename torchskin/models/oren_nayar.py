@@ -28,13 +28,17 @@ def _oren_nayar(d: Directions, roughness: Tensor, albedo: Tensor) -> Tensor:
     c3 = 0.125 * s2 / (s2 + 0.09) * (4.0 * alpha * beta / math.pi ** 2) ** 2
     l1 = c1 + c * c2 * _tan(beta) + (1.0 - c.abs()) * c3 * _tan(0.5 * (alpha + beta))
     l2 = 0.17 * albedo * s2 / (s2 + 0.13) * (1.0 - c * (2.0 * beta / math.pi) ** 2)
-    return albedo * d.cos_i / math.pi * (l1 + l2)
+    # The qualitative model's forward-scattering term (c < 0) can push L1 below zero
+    # at grazing angles for large σ; radiance is floored at zero there.
+    return (albedo * d.cos_i / math.pi * (l1 + l2)).clamp_min(0.0)
 
 
 def oren_nayar_radiance(theta_i, theta_s, phi_s, roughness, albedo) -> Tensor:
     """Oren–Nayar radiance for unit irradiance; σ (``roughness``) in radians.
 
-    σ = 0 gives Lambert exactly. All arguments broadcast.
+    σ = 0 gives Lambert exactly. All arguments broadcast. Where the model's
+    forward-scattering correction would make the radiance negative (grazing
+    angles, large σ) it is floored at 0.
 
     Example:
         >>> round(float(oren_nayar_radiance(0.3, 0.5, 0.0, 0.0, 1.0)), 6)  # = cos(0.3)/π

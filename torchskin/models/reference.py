@@ -50,7 +50,7 @@ def oren_nayar(ti, ts, ps, sigma, rho):
     c3 = 0.125 * s2 / (s2 + 0.09) * (4 * alpha * beta / np.pi ** 2) ** 2
     l1 = rho / np.pi * np.cos(ti) * (c1 + c * c2 * np.tan(beta) + (1 - abs(c)) * c3 * np.tan((alpha + beta) / 2))
     l2 = 0.17 * rho ** 2 / np.pi * np.cos(ti) * s2 / (s2 + 0.13) * (1 - c * (2 * beta / np.pi) ** 2)
-    return l1 + l2
+    return np.maximum(l1 + l2, 0.0)
 
 
 def jensen(ti, ts, ps, sigma_s, sigma_a, eta):

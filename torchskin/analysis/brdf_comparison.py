@@ -1,0 +1,280 @@
+"""The thesis's chapter 3 comparison on CUReT: every model fitted to every sample (SPEC §1, §4, §5)."""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..data import curet
+from ..fitting import FitResult, fit
+from ..io import save_figure, write_text
+from . import thesis_tables
+from .render import render_sphere_retro
+
+MODELS = ("absorptive-exponential", "absorptive-gaussian", "rh-exponential", "rh-gaussian", "jensen",
+          "oren-nayar", "lambertian")
+SHORT = {"absorptive-exponential": "New Exp", "absorptive-gaussian": "New Gauss", "rh-exponential": "R–H Exp",
+         "rh-gaussian": "R–H Gauss", "jensen": "Jensen", "oren-nayar": "Oren–Nayar", "lambertian": "Lambert"}
+
+
+@dataclass
+class ComparisonConfig:
+    data: str
+    out: str = "out/curet_comparison"
+    normalization: str = "max"
+    tie_slopes: bool = True
+    models: tuple[str, ...] = MODELS
+    table_samples: tuple[int, ...] = tuple(thesis_tables.SAMPLES)
+    extra_samples: tuple[int, ...] = (39, 5)
+    figure_samples: tuple[int, ...] = (53, 61)
+    sphere_samples: tuple[int, ...] = (48, 25)
+    fit_options: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_yaml(cls, path, **overrides) -> "ComparisonConfig":
+        import yaml
+
+        with open(path) as fh:
+            raw = yaml.safe_load(fh) or {}
+        unknown = set(raw) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"{path}: unknown keys {sorted(unknown)}")
+        raw.update({k: v for k, v in overrides.items() if v is not None})
+        for key in ("models", "table_samples", "extra_samples", "figure_samples", "sphere_samples"):
+            if key in raw:
+                raw[key] = tuple(raw[key])
+        return cls(**raw)
+
+
+@dataclass
+class Comparison:
+    dataset: curet.CuretDataset
+    results: dict[str, FitResult]
+    seconds: dict[str, float]
+    config: ComparisonConfig
+
+    def delta(self, model: str, sample: int) -> float:
+        """Channel-mean Δ_RMS of ``model`` for CUReT ``sample``."""
+        return float(self.results[model].delta_rms[self.dataset.index(sample)].mean())
+
+    def winner(self, sample: int) -> str:
+        """The model with the lowest Δ_RMS; a tie within 1e-6 goes to the model listed first."""
+        best = min(self.delta(m, sample) for m in self.results)
+        return next(m for m in self.results if self.delta(m, sample) <= best + 1e-6)
+
+
+def run(config: ComparisonConfig, progress: bool = False) -> Comparison:
+    ds = curet.load(config.data)
+    data = ds.measurements(exclude_specular=True)
+    results, seconds = {}, {}
+    # R–H first: its optimum (with a = 0) seeds the absorptive model that contains it
+    order = sorted(config.models, key=lambda m: m.startswith("absorptive-"))
+    for name in order:
+        t = time.perf_counter()
+        options = dict(config.fit_options)
+        nested = "rh-" + name.split("-", 1)[1] if name.startswith("absorptive-") else None
+        if nested in results:
+            options["init"] = {k: v for k, v in results[nested].params.items() if k in ("slope", "beta", "n")}
+            options["init"]["absorption"] = 0.0
+        results[name] = fit(name, data, normalization=config.normalization, tie_slopes=config.tie_slopes,
+                            progress=progress, **options)
+        seconds[name] = time.perf_counter() - t
+    results = {m: results[m] for m in config.models}
+    return Comparison(ds, results, seconds, config)
+
+
+def rows(cmp: Comparison) -> list[dict]:
+    """One row per (sample, channel, model), every parameter with its error and bound flag."""
+    out = []
+    ds = cmp.dataset
+    for name, res in cmp.results.items():
+        for rec in res.to_records():
+            s, c = rec.pop("index")
+            rec.pop("model")
+            out.append({"sample": ds.sample_ids[s], "name": ds.names.get(ds.sample_ids[s], ""),
+                        "channel": ds.channels[c], "model": name, **rec})
+    return out
+
+
+def write_csv(path, records: list[dict]) -> Path:
+    keys: list[str] = []
+    for r in records:
+        keys += [k for k in r if k not in keys]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    for r in records:
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    return write_text(path, buf.getvalue())
+
+
+def _md_table(header: list[str], body: list[list]) -> str:
+    fmt = lambda v: f"{v:.4f}" if isinstance(v, float) else str(v)
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in body]
+    return "\n".join(lines)
+
+
+def _param(cmp: Comparison, model: str, key: str, sample: int) -> float:
+    return float(cmp.results[model].params[key][cmp.dataset.index(sample)].mean())
+
+
+def _chi(cmp: Comparison, model: str, sample: int) -> float:
+    return float(cmp.results[model].chi2_dof[cmp.dataset.index(sample)].mean())
+
+
+def report(cmp: Comparison) -> str:
+    ds, cfg = cmp.dataset, cmp.config
+    have = [m for m in MODELS if m in cmp.results]
+    mean = lambda xs: float(np.mean(xs))
+    grey = ds.channels == ("grey",)
+    parts = [
+        "# CUReT comparison (thesis chapter 3)",
+        "",
+        f"Data: `{cfg.data}` — {len(ds.sample_ids)} samples, channels {', '.join(ds.channels)}, "
+        f"{int((~ds.specular).sum())} non-specular measurements; `{cfg.normalization}` normalization, "
+        f"slopes {'tied (s = s′)' if cfg.tie_slopes else 'free'}, the thesis's ranges "
+        "(s ∈ [0.12, 4.1], β ∈ [0.01, 1], n ∈ [1.3, 1.5], a ∈ [0, 1]). Fitted by torchskin "
+        "`grid+gradient` (a coarse grid, then bounded Levenberg–Marquardt), not the thesis's exhaustive grid.",
+        "",
+        "Δ_RMS is eq 3.16 **as printed** (100/K outside the root). "
+        + ("Our data is the grey average of R, G and B, while the thesis fits each channel: every thesis value "
+           "below is the **mean of its three channels**, which is not the same as a fit to the grey average."
+           if grey else "Values are means over the channels, beside the thesis's channel means."),
+        "",
+        "Fit times: " + ", ".join(f"{SHORT[m]} {cmp.seconds[m]:.1f} s" for m in have) + ".",
+        "",
+    ]
+    # Table 3.2
+    t32_models = [m for m in ("absorptive-exponential", "absorptive-gaussian", "jensen", "oren-nayar") if m in have]
+    header = ["Sample"] + [f"{SHORT[m]} (ours)" for m in t32_models] + \
+             [f"{SHORT[m]} (thesis)" for m in t32_models] + ["best (ours)", "best (thesis)"]
+    body, matched = [], 0
+    for s in cfg.table_samples:
+        ours = [cmp.delta(m, s) for m in t32_models]
+        th = [mean(thesis_tables.TABLE_3_2[s][m]) for m in t32_models]
+        if "absorptive-exponential" in t32_models and ours[0] <= th[0] + 1e-9:
+            matched += 1
+        best_th = SHORT[t32_models[int(np.argmin(th))]]
+        body.append([f"{thesis_tables.SAMPLES[s]} ({s})", *ours, *th, SHORT[cmp.winner(s)], best_th])
+    parts += ["## Table 3.2 — Δ_RMS per model", "", _md_table(header, body), "",
+              f"The new Exponential model matches or beats the thesis's channel-mean Δ_RMS on **{matched} of "
+              f"{len(cfg.table_samples)}** samples. 'best (ours)' ranks all fitted models, Lambert and R–H included.",
+              ""]
+    # Table 3.3
+    body = []
+    for s in cfg.table_samples:
+        row = [f"{thesis_tables.SAMPLES[s]} ({s})"]
+        for corr in ("exponential", "gaussian"):
+            new, rh = f"absorptive-{corr}", f"rh-{corr}"
+            th = thesis_tables.TABLE_3_3[s][corr]
+            row += [cmp.delta(new, s), cmp.delta(rh, s), _param(cmp, new, "absorption", s),
+                    mean(th["new"]), mean(th["rh"]), mean(th["a"])]
+        body.append(row)
+    header = ["Sample"] + [f"{c} {k}" for c in ("Exp", "Gauss")
+                           for k in ("new", "R–H", "a", "new (thesis)", "R–H (thesis)", "a (thesis)")]
+    if all(m in have for m in ("absorptive-exponential", "rh-exponential", "absorptive-gaussian", "rh-gaussian")):
+        parts += ["## Table 3.3 — new model against R–H, and the fitted absorption a", "", _md_table(header, body), ""]
+        worse = [(s, c) for s in ds.sample_ids for c in ("exponential", "gaussian")
+                 if cmp.delta(f"absorptive-{c}", s) > cmp.delta(f"rh-{c}", s) + 1e-6]
+        parts += [f"Over all {len(ds.sample_ids)} samples the new model is never worse than R–H it contains "
+                  f"(violations: {len(worse)}).", ""]
+        # Table 3.4
+        t34 = ("absorptive-exponential", "absorptive-gaussian", "rh-exponential", "rh-gaussian")
+        body = [[f"{thesis_tables.SAMPLES[s]} ({s})", *[_chi(cmp, m, s) for m in t34],
+                 *[mean(thesis_tables.TABLE_3_4[s][m]) for m in t34]] for s in cfg.table_samples]
+        header = ["Sample"] + [f"{SHORT[m]} (ours)" for m in t34] + [f"{SHORT[m]} (thesis)" for m in t34]
+        parts += ["## Table 3.4 — χ²/ν (eq 3.17, on normalized data)", "", _md_table(header, body), ""]
+    # extra samples
+    body = [[f"{ds.names.get(s, '')} ({s})", *[cmp.delta(m, s) for m in have], SHORT[cmp.winner(s)]]
+            for s in cfg.extra_samples if s in ds.sample_ids]
+    parts += ["## Samples the thesis did not fit", "", _md_table(["Sample"] + [SHORT[m] for m in have] + ["best"], body),
+              ""]
+    for s in cfg.extra_samples:
+        if s in ds.sample_ids and "absorptive-exponential" in have:
+            res = cmp.results["absorptive-exponential"]
+            parts += [f"```\n{ds.names.get(s, s)} ({s}): "
+                      + res.summary((ds.index(s), 0)) + "\n```", ""]
+    # all samples
+    wins = {m: 0 for m in have}
+    body = []
+    for s in ds.sample_ids:
+        w = cmp.winner(s)
+        wins[w] += 1
+        body.append([f"{ds.names.get(s, '')} ({s})", *[cmp.delta(m, s) for m in have], SHORT[w]])
+    parts += ["## All samples — Δ_RMS", "", "Wins: " + ", ".join(f"{SHORT[m]} {n}" for m, n in wins.items()), "",
+              _md_table(["Sample"] + [SHORT[m] for m in have] + ["best"], body), ""]
+    notes = sorted({n for r in cmp.results.values() for n in r.notes})
+    if notes:
+        parts += ["## Notes from the fits", ""] + [f"- {n}" for n in notes] + [""]
+    return "\n".join(parts)
+
+
+def figure_prediction(cmp: Comparison, sample: int, path) -> Path:
+    """Measured and predicted normalized radiance of every model for one sample (like Figs 3.12/3.13)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    i = cmp.dataset.index(sample)
+    models = list(cmp.results)
+    fig, axes = plt.subplots(len(models), 1, figsize=(9, 1.9 * len(models)), sharex=True, squeeze=False)
+    for ax, m in zip(axes[:, 0], models):
+        res = cmp.results[m]
+        d, p, ok = res.data[i, 0], res.prediction[i, 0], res.valid[i, 0]
+        k = torch.arange(d.shape[-1])
+        ax.plot(k[ok], d[ok], "k.", ms=3, label="measured")
+        ax.plot(k[ok], p[ok], "-", lw=1, label="model")
+        ax.set_ylabel("norm. L")
+        ax.set_title(f"{SHORT[m]}: Δ_RMS = {float(res.delta_rms[i, 0]):.4f}", fontsize=9)
+    axes[0, 0].legend(fontsize=8)
+    axes[-1, 0].set_xlabel("measurement (non-specular, table.txt order)")
+    fig.suptitle(f"CUReT {cmp.dataset.names.get(sample, '')} ({sample}) — {cmp.dataset.channels[0]} channel")
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=100)
+
+
+def figure_spheres(cmp: Comparison, samples, path, models=("absorptive-exponential", "absorptive-gaussian")) -> Path:
+    """Spheres rendered with each sample's fitted parameters, light and camera on the axis (like Fig 3.14)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    models = [m for m in models if m in cmp.results]
+    fig, axes = plt.subplots(1, len(samples) * len(models), figsize=(3 * len(samples) * len(models), 3.8),
+                             squeeze=False)
+    images = {m: render_sphere_retro(cmp.results[m].model) for m in models}      # (samples, channels, H, W)
+    col = 0
+    for s in samples:
+        i = cmp.dataset.index(s)
+        for m in models:
+            res = cmp.results[m]
+            img = images[m][i, 0]
+            ax = axes[0, col]
+            ax.imshow(img / img.max(), cmap="gray", vmin=0, vmax=1)
+            a = float(res.params["absorption"][i, 0]) if "absorption" in res.params else float("nan")
+            ax.set_title(f"{cmp.dataset.names.get(s, '')} ({s})\n{SHORT[m]}, a = {a:.2f}", fontsize=9)
+            ax.axis("off")
+            col += 1
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=100)
+
+
+def write_outputs(cmp: Comparison) -> dict[str, Path]:
+    out = Path(cmp.config.out)
+    files = {"csv": write_csv(out / "curet_fits.csv", rows(cmp)), "report": write_text(out / "report.md", report(cmp))}
+    for s in cmp.config.figure_samples:
+        if s in cmp.dataset.sample_ids:
+            files[f"fig_{s}"] = figure_prediction(cmp, s, out / f"prediction_sample_{s}.png")
+    samples = [s for s in cmp.config.sphere_samples if s in cmp.dataset.sample_ids]
+    if samples:
+        files["spheres"] = figure_spheres(cmp, samples, out / "spheres.png")
+    return files
