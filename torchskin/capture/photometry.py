@@ -146,3 +146,9 @@ def render_diffuse(normals, albedo, light_dir, model=None, view_dir=(0.0, 0.0, 1
     shade = torch.zeros(nv.shape[:-1], dtype=n.dtype, device=n.device)
     shade[ok] = model(ti.clamp(max=torch.pi / 2), ts.clamp(max=torch.pi / 2), ps).to(n.dtype)
     return rho * shade.unsqueeze(1)
+
+
+def angular_error(normals: Tensor, reference: Tensor, valid: Tensor) -> Tensor:
+    """Angles in degrees between ``(B, 3, H, W)`` normal maps at the ``valid (B, 1, H, W)`` pixels (a flat tensor)."""
+    cos = (normals * reference).sum(1).clamp(-1, 1)
+    return torch.rad2deg(torch.acos(cos))[valid[:, 0].bool()]
