@@ -89,6 +89,7 @@ def test_merl_round_trip_at_bin_centres(tmp_path):
     torch.testing.assert_close(brdf.table[:, 1:], table[:, 1:])
     g = torch.Generator().manual_seed(0)
     idx = [torch.randint(0, n, (200,), generator=g) for n in merl.DIMS]
+    idx = tuple(idx)
     light, view = _directions_from_half_diff(th[idx], td[idx], pd[idx])
     ok = (light[..., 2] > 0) & (view[..., 2] > 0)
     got = brdf.lookup(light[ok], view[ok])

@@ -34,7 +34,7 @@ def figure_3_6(path: str | Path, absorptions=(0.0, 0.25, 0.40), theta_i_deg=(0, 
                 L = model(theta_i, theta_s, torch.zeros_like(theta_s))
             ax = axes[row][col]
             for k, deg in enumerate(theta_i_deg):
-                ax.plot(theta_s.rad2deg(), L[k], label=f"θi = {deg}°")
+                ax.plot(theta_s.rad2deg().numpy(), L[k].numpy(), label=f"θi = {deg}°")
             p = FIG_3_6[corr]
             ax.set_title(f"{corr.capitalize()}, a = {a:g}  (β={p['beta']}, σ/T={p['slope']}, "
                          f"σ'/T'={p['sub_slope']}, n={p['n']})", fontsize=9)

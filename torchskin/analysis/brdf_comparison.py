@@ -230,8 +230,8 @@ def figure_prediction(cmp: Comparison, sample: int, path) -> Path:
         res = cmp.results[m]
         d, p, ok = res.data[i, 0], res.prediction[i, 0], res.valid[i, 0]
         k = torch.arange(d.shape[-1])
-        ax.plot(k[ok], d[ok], "k.", ms=3, label="measured")
-        ax.plot(k[ok], p[ok], "-", lw=1, label="model")
+        ax.plot(k[ok].numpy(), d[ok].numpy(), "k.", ms=3, label="measured")
+        ax.plot(k[ok].numpy(), p[ok].numpy(), "-", lw=1, label="model")
         ax.set_ylabel("norm. L")
         ax.set_title(f"{SHORT[m]}: Δ_RMS = {float(res.delta_rms[i, 0]):.4f}", fontsize=9)
     axes[0, 0].legend(fontsize=8)
@@ -259,7 +259,7 @@ def figure_spheres(cmp: Comparison, samples, path, models=("absorptive-exponenti
             res = cmp.results[m]
             img = images[m][i, 0]
             ax = axes[0, col]
-            ax.imshow(img / img.max(), cmap="gray", vmin=0, vmax=1)
+            ax.imshow((img / img.max()).numpy(), cmap="gray", vmin=0, vmax=1)
             a = float(res.params["absorption"][i, 0]) if "absorption" in res.params else float("nan")
             ax.set_title(f"{cmp.dataset.names.get(s, '')} ({s})\n{SHORT[m]}, a = {a:.2f}", fontsize=9)
             ax.axis("off")

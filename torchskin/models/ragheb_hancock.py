@@ -11,7 +11,7 @@ import torch
 from torch import Tensor
 
 from .._checks import as_tensor, tiny
-from ..optics.fresnel import unpolarized_from_cos
+from ..optics.fresnel import unpolarized_from_cosines
 from .base import ScatteringModel
 from .directions import Directions
 from .parameters import ParameterSpec
@@ -63,8 +63,9 @@ def layered_terms(d: Directions, slope, sub_slope, n, correlation: str) -> Layer
     eps = tiny(d.cos_i)
     cos_ti = torch.sqrt((1.0 - sin_ti * sin_ti).clamp_min(eps))
     cos_ts = torch.sqrt((1.0 - sin_ts * sin_ts).clamp_min(eps))
-    t_in = 1.0 - unpolarized_from_cos(d.cos_i, n)
-    t_out = 1.0 - unpolarized_from_cos(cos_ts, 1.0 / n)
+    # f(θ_i, n) and f(θ'_s, 1/n) = f(θ_s, n) (reciprocity) from the cosines already at hand
+    t_in = 1.0 - unpolarized_from_cosines(d.cos_i, cos_ti, n)
+    t_out = 1.0 - unpolarized_from_cosines(d.cos_s, cos_ts, n)
     # L^sf(θ'_i, θ'_s) · dω' = K cos θ'_i / v_z'² F · cos θ_i / (n² cos θ'_i): cos θ'_i cancels.
     lobe = surface_lobe(cos_ti, sin_ti, cos_ts, sin_ts, d.cos_phi, sub_slope, correlation)
     subsurface = d.cos_i * lobe * t_in * t_out / (n * n)

@@ -42,6 +42,21 @@ def unpolarized_from_cos(cos_i: Tensor, n_rel: Tensor) -> Tensor:
     return 0.5 * (rs + rp)
 
 
+def unpolarized_from_cosines(cos_out: Tensor, cos_in: Tensor, n: Tensor) -> Tensor:
+    """½(R_s + R_p) across a boundary of index ``n`` ≥ 1 given the cosines on both sides.
+
+    The same value holds in both directions (Fresnel reciprocity), so a layered
+    model that already has cos θ and cos θ' reuses them: no square root, no TIR
+    branch (none is possible when both angles exist). No input checks (hot path).
+    """
+    a = n * cos_in
+    b = n * cos_out
+    eps = tiny(cos_out)
+    r_s = (cos_out - a) / (cos_out + a).clamp_min(eps)
+    r_p = (b - cos_in) / (b + cos_in).clamp_min(eps)
+    return 0.5 * (r_s * r_s + r_p * r_p)
+
+
 def _prepare(theta, n_rel) -> tuple[Tensor, Tensor]:
     theta = check_angles(as_tensor(theta, "theta"), "theta")
     n_rel = check_range(as_tensor(n_rel, "n_rel", like=theta), "n_rel", 1e-6, None)
