@@ -217,3 +217,23 @@ def test_measurements_errors():
         Measurements(torch.zeros(3), torch.zeros(3), torch.zeros(4), torch.ones(3))
     with pytest.raises(ValueError, match="weight"):
         Measurements(torch.zeros(3), torch.zeros(3), torch.zeros(3), torch.ones(3), weight=-torch.ones(3))
+
+
+def test_interrupted_grid_returns_best_so_far(monkeypatch):
+    import torchskin.fitting.grid as grid_mod
+
+    data = _synthetic("rh-exponential", TRUTH["rh-exponential"])
+    calls = {"n": 0}
+    real = grid_mod._SharedLoss.__call__
+
+    def flaky(self, P):
+        calls["n"] += 1
+        if calls["n"] > 1:
+            raise KeyboardInterrupt
+        return real(self, P)
+
+    monkeypatch.setattr(grid_mod._SharedLoss, "__call__", flaky)
+    with pytest.warns(UserWarning, match="interrupted"):
+        res = fit("rh-exponential", data, method="grid", max_memory=2e6)
+    assert res.interrupted and res.status.tolist() == "interrupted"
+    assert torch.isfinite(res.delta_rms).all()

@@ -38,21 +38,28 @@ def to_z(obj: Objective, values: Tensor) -> Tensor:
     return torch.stack(cols, -1)
 
 
-def residuals_and_jacobian(fn, z: Tensor, h: float = 1e-6) -> tuple[Tensor, Tensor]:
-    """``fn(z)`` ``(C, S, K)`` and its Jacobian ``(C, S, K, P)`` by central differences.
+def residuals_and_jacobian(fn, z: Tensor, h: float = 1e-6, central: bool = True) -> tuple[Tensor, Tensor]:
+    """``fn(z)`` ``(C, S, K)`` and its Jacobian ``(C, S, K, P)`` by finite differences.
 
-    All 2P + 1 points go through ``fn`` in one batched call. This is several
-    times faster here than forward-mode AD (``torch.func.jvp``), whose tangents
-    of the broadcast (C, S, K) intermediates cost ~6 forward passes each; in
-    float64 the truncation error (~h²) is far below any measurement noise.
-    Points a step h outside the box are fine: the model formulas extend smoothly.
+    All perturbed points go through ``fn`` in one batched call (2P + 1 central,
+    P + 1 forward). This is several times faster here than forward-mode AD
+    (``torch.func.jvp``), whose tangents of the broadcast (C, S, K) intermediates
+    cost ~6 forward passes each. In float64 the central error (~h²) is far
+    below any measurement noise; the forward one (~h) is ample for LM steps,
+    whose acceptance is judged on the exact loss. Points a step h outside the
+    box are fine: the model formulas extend smoothly.
     """
     C, S, P = z.shape
     eye = torch.eye(P, dtype=z.dtype, device=z.device)
-    offsets = torch.cat([torch.zeros(1, P, dtype=z.dtype, device=z.device), h * eye, -h * eye])
-    zz = (z.unsqueeze(2) + offsets).reshape(C, S * (2 * P + 1), P)
-    r = fn(zz).reshape(C, S, 2 * P + 1, -1)
-    J = (r[:, :, 1:P + 1] - r[:, :, P + 1:]) / (2 * h)
+    zero = torch.zeros(1, P, dtype=z.dtype, device=z.device)
+    offsets = torch.cat([zero, h * eye, -h * eye] if central else [zero, h * eye])
+    m = offsets.shape[0]
+    zz = (z.unsqueeze(2) + offsets).reshape(C, S * m, P)
+    r = fn(zz).reshape(C, S, m, -1)
+    if central:
+        J = (r[:, :, 1:P + 1] - r[:, :, P + 1:]) / (2 * h)
+    else:
+        J = (r[:, :, 1:] - r[:, :, :1]) / h
     return r[:, :, 0], J.transpose(-1, -2)
 
 
@@ -86,7 +93,7 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
                 return sub.residuals(to_x(sub, q))
 
             za, la, sa = z[ci, si].unsqueeze(1), lam[ci, si], sse[ci, si]
-            r, J = residuals_and_jacobian(fn, za)
+            r, J = residuals_and_jacobian(fn, za, central=False)
             r, J = r[:, 0], J[:, 0]
             g = torch.einsum("nk,nkp->np", r, J)
             H = torch.einsum("nkp,nkq->npq", J, J)
