@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from torch.autograd import gradcheck
 
 from conftest import DEVICES
-from torchskin.models import (AbsorptiveRaghebHancock, JensenDiffuse, Lambertian, OrenNayar, RaghebHancock,
+from torchskin.models import (AbsorptiveRaghebHancock, JensenDiffuse, OrenNayar, RaghebHancock,
                               absorptive_radiance, available_models, build_model, jensen_radiance,
                               lambertian_radiance, oren_nayar_radiance, ragheb_hancock_radiance, reference)
 from torchskin.models.parameters import to_free, to_physical

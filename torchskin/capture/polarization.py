@@ -156,7 +156,7 @@ def fit_dop(theta, rho, ld_bounds=(0.0, 1.0), n_bounds=(1.0, 2.5), grid=(101, 15
     lo = torch.tensor([ld_bounds[0], n_bounds[0]], dtype=rho.dtype, device=rho.device).expand(r.shape[0], 2)
     hi = torch.tensor([ld_bounds[1], n_bounds[1]], dtype=rho.dtype, device=rho.device).expand(r.shape[0], 2)
     best = None
-    for level in range(refinements + 1):
+    for _ in range(refinements + 1):
         a = lo[:, :1] + (hi[:, :1] - lo[:, :1]) * torch.linspace(0, 1, grid[0], dtype=rho.dtype, device=rho.device)
         b = lo[:, 1:] + (hi[:, 1:] - lo[:, 1:]) * torch.linspace(0, 1, grid[1], dtype=rho.dtype, device=rho.device)
         ld = a[:, :, None].expand(-1, -1, grid[1]).reshape(r.shape[0], -1, 1)

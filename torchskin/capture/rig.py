@@ -16,7 +16,9 @@ from torch import Tensor
 
 from .._checks import check_finite, check_shape
 from ..geometry import beckmann_angles
+from ..models import Lambertian
 from ..models.base import ScatteringModel
+from ..models.directions import Directions
 from ..optics.fresnel import unpolarized_from_cos
 
 GRADIENTS = ("X", "Y", "Z", "Xc", "Yc", "Zc", "C")
@@ -117,7 +119,7 @@ class LightStage:
         return table[name]
 
 
-@dataclass
+@dataclass(frozen=True)
 class Specular:
     """The surface reflection the co-polarized flash image adds: a Beckmann microfacet lobe."""
 
@@ -165,8 +167,6 @@ def _shading(model, params, normals: Tensor, lights: Tensor, view: Tensor, chunk
         ti, ts, ps = beckmann_angles(n, lights[None], view.expand_as(n))
         half = math.pi / 2
         p = {k: v[s:s + step, None].to(normals.dtype) for k, v in params.items()}
-        from ..models.directions import Directions
-
         d = Directions.from_angles(ti.clamp(0, half), ts.clamp(0, half), ps, check=False)
         L = model.evaluate(p, d)
         out[s:s + step] = torch.where(lit, L, torch.zeros_like(L))
@@ -257,20 +257,20 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     view = torch.tensor([0.0, 0.0, 1.0], dtype=dtype)
     leds = stage.led_directions.to(dtype)
     images: dict[str, Tensor] = {}
-    if model is None and stage.ideal_lambertian:
-        nvec = normals
-        closed = {"X": (1 + 2 * nvec[:, 0:1] / 3) / 2, "Y": (1 + 2 * nvec[:, 1:2] / 3) / 2,
-                  "Z": (1 + 2 * nvec[:, 2:3] / 3) / 2, "Xc": (1 - 2 * nvec[:, 0:1] / 3) / 2,
-                  "Yc": (1 - 2 * nvec[:, 1:2] / 3) / 2, "Zc": (1 - 2 * nvec[:, 2:3] / 3) / 2,
-                  "C": torch.ones_like(nvec[:, :1])}
+    closed_form = model is None and stage.ideal_lambertian
+    if model is None:
+        model, regions = Lambertian(albedo=1.0, dtype=dtype), None
+    params = _pixel_params(model, regions, mask)
+    if closed_form:
+        # the full-sphere integrals of SPEC §7: X = ρ/2 (1 + 2 n_x / 3), X̂ = ρ/2 (1 − 2 n_x / 3), C = ρ
         for name in GRADIENTS:
-            images[name] = albedo * closed[name] * mask
+            if name == "C":
+                images[name] = albedo * mask
+                continue
+            axis = "XYZ".index(name[0])
+            sign = -1.0 if name.endswith("c") else 1.0
+            images[name] = albedo * (1 + sign * 2 * normals[:, axis:axis + 1] / 3) / 2 * mask
     else:
-        if model is None:
-            from ..models import Lambertian
-
-            model, regions = Lambertian(albedo=1.0, dtype=dtype), None
-        params = _pixel_params(model, regions, mask)
         shade = _shading(model, params, n_pix, leds, view)                    # (P, N)
         for name in GRADIENTS:
             per_pixel = shade @ (stage.pattern(name).to(dtype) * stage.solid_angle)
@@ -279,11 +279,6 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
             images[name] = albedo * img.unsqueeze(1)
     # flash frames
     flash = stage.flash_direction.to(dtype)
-    if model is None:
-        from ..models import Lambertian
-
-        model, regions = Lambertian(albedo=1.0, dtype=dtype), None
-    params = _pixel_params(model, regions, mask)
     diffuse = torch.zeros(B, H, W, dtype=dtype)
     diffuse[mask[:, 0]] = _shading(model, params, n_pix, flash[None], view)[:, 0]
     spec = torch.zeros(B, H, W, dtype=dtype)

@@ -1,7 +1,6 @@
 """``fit``: inverse rendering of a batch of radiance curves (SPEC §5)."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import torch

@@ -11,8 +11,6 @@ absorption a cost one small matrix product per (slope, n) — the thesis's
 """
 from __future__ import annotations
 
-import itertools
-import math
 import warnings
 
 import torch
