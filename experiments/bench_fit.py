@@ -87,13 +87,17 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", default=str(Path(__file__).resolve().parents[1].parent / "shared/data/curet"))
     parser.add_argument("--skip-full-grid", action="store_true")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch intra-op threads for both sides (default: torch's own choice)")
     args = parser.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
     ds = curet.load(args.data)
     data = ds.measurements(exclude_specular=True)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; {data.num_curves} curves × "
           f"{data.num_angles} points, model {MODEL}, max normalization, slope tied")
 
-    fit(MODEL, ds.measurements(samples=[1]))                          # warm-up (imports, allocator)
+    fit(MODEL, data)                                                  # warm-up (imports, allocator)
     t = time.perf_counter()
     res = fit(MODEL, data, normalization="max", method="grid+gradient", starts=STARTS,
               random_starts=RANDOM_STARTS)

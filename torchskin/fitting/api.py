@@ -35,7 +35,7 @@ def _build(model, batch_shape, tie_slopes: bool, dtype, device) -> ScatteringMod
 
 def fit(model, data: Measurements, normalization: str = "max", method: str = "grid+gradient", *,
         bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 4, random_starts: int = 2, init: dict | None = None,
-        max_iter: int = 50, max_memory: float = 256e6, seed: int = 0, tie_slopes: bool = True,
+        max_iter: int = 30, max_memory: float = 256e6, seed: int = 0, tie_slopes: bool = True,
         progress: bool = False, dtype: torch.dtype = torch.float64) -> FitResult:
     """Fit ``model`` to every curve of ``data`` at once.
 

@@ -47,13 +47,14 @@ def unpolarized_from_cosines(cos_out: Tensor, cos_in: Tensor, n: Tensor) -> Tens
 
     The same value holds in both directions (Fresnel reciprocity), so a layered
     model that already has cos θ and cos θ' reuses them: no square root, no TIR
-    branch (none is possible when both angles exist). No input checks (hot path).
+    branch (none is possible when both angles exist). ``cos_in`` must be > 0
+    (the layered model floors it at sqrt(tiny)). No input checks (hot path).
     """
+    # the denominators vanish only if both cosines do; callers floor cos_in above 0
     a = n * cos_in
     b = n * cos_out
-    eps = tiny(cos_out)
-    r_s = (cos_out - a) / (cos_out + a).clamp_min(eps)
-    r_p = (b - cos_in) / (b + cos_in).clamp_min(eps)
+    r_s = (cos_out - a) / (cos_out + a)
+    r_p = (b - cos_in) / (b + cos_in)
     return 0.5 * (r_s * r_s + r_p * r_p)
 
 
