@@ -98,16 +98,26 @@ def main(argv=None):
           f"{data.num_angles} points, model {MODEL}, max normalization, slope tied")
 
     fit(MODEL, data)                                                  # warm-up (imports, allocator)
-    t = time.perf_counter()
-    res = fit(MODEL, data, normalization="max", method="grid+gradient", starts=STARTS,
-              random_starts=RANDOM_STARTS)
-    t_ours = time.perf_counter() - t
 
+    def time_ours():
+        times = []
+        for _ in range(3):
+            t = time.perf_counter()
+            out = fit(MODEL, data, normalization="max", method="grid+gradient", starts=STARTS,
+                      random_starts=RANDOM_STARTS)
+            times.append(time.perf_counter() - t)
+        return out, float(np.median(times))
+
+    # this class of machine drifts in speed over minutes: time torchskin (median of 3)
+    # both before and after the long baseline, and report the ratio against each
+    res, t_before = time_ours()
     obj, starts = coarse_starts(data)
     t = time.perf_counter()
     base = scipy_fit(data, obj.space, starts)
     t_base = time.perf_counter() - t
     base_dr = delta_rms_of(obj, base)
+    _, t_after = time_ours()
+    t_ours = max(t_before, t_after)
     ours_dr = res.delta_rms.reshape(-1).numpy()
 
     print(f"\n{'sample':>6s} {'name':22s} {'Δ_RMS torchskin':>16s} {'Δ_RMS scipy':>12s} {'diff':>8s}")
@@ -115,10 +125,12 @@ def main(argv=None):
         print(f"{sid:6d} {ds.names.get(sid, ''):22.22s} {ours_dr[c]:16.4f} {base_dr[c]:12.4f} "
               f"{ours_dr[c] - base_dr[c]:+8.4f}")
     worst = float((ours_dr - base_dr).max())
-    print(f"\ntorchskin grid+gradient: {t_ours:.2f} s for {data.num_curves} samples")
+    print(f"\ntorchskin grid+gradient: {t_before:.2f} s before, {t_after:.2f} s after the baseline "
+          f"(median of 3 each) for {data.num_curves} samples")
     print(f"scipy L-BFGS-B baseline: {t_base:.2f} s ({STARTS + RANDOM_STARTS} starts per sample, "
           f"autograd gradients)")
-    print(f"speed-up: {t_base / t_ours:.1f}x (target ≥ 20x)")
+    print(f"speed-up: {t_base / t_before:.1f}x / {t_base / t_after:.1f}x; against the slower of the two "
+          f"{t_base / t_ours:.1f}x (target ≥ 20x)")
     print(f"Δ_RMS torchskin − scipy: worst {worst:+.4f} (target ≤ +0.002), mean {np.mean(ours_dr - base_dr):+.4f}, "
           f"torchskin better on {(ours_dr < base_dr - 1e-6).sum()} samples")
 

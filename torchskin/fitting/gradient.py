@@ -18,6 +18,7 @@ from torch import Tensor
 from .objective import Objective
 
 MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
+PRUNE_AFTER, PRUNE_RATIO = 5, 1.5
 
 
 def to_x(obj: Objective, z: Tensor) -> dict[str, Tensor]:
@@ -70,7 +71,8 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
     Each (curve, start) keeps its own damping λ and stops when an accepted step
     lowers its loss by less than ``tol`` relative, or when λ has grown past 1e8
     (no step helps: a minimum to machine precision). Only (curve, start) pairs
-    still moving are evaluated.
+    still moving are evaluated, and after ``PRUNE_AFTER`` iterations a start
+    whose loss exceeds ``PRUNE_RATIO`` × its curve's best is dropped.
     """
     z = z0.clone().clamp(0.0, 1.0)
     C, S, P = z.shape
@@ -82,7 +84,7 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
     from tqdm.auto import tqdm
 
     try:
-        for _ in tqdm(range(max_iter), disable=not progress, desc="gradient", leave=False):
+        for it in tqdm(range(max_iter), disable=not progress, desc="gradient", leave=False):
             # only (curve, start) pairs still moving are evaluated, each as its own row
             ci, si = active.nonzero(as_tuple=True)
             if ci.numel() == 0:
@@ -121,6 +123,10 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
             moved = (z_try - za).abs().amax(-1)
             done = (better & ((gain < tol) | (moved < 1e-12))) | (la >= 1e8) | (new_sse <= 1e-30)
             active[ci, si] = ~done
+            if it >= PRUNE_AFTER:
+                # a start whose loss is still far above its curve's best is not going to win
+                best = sse.amin(1, keepdim=True)
+                active &= sse <= PRUNE_RATIO * best + 1e-300
     except KeyboardInterrupt:
         warnings.warn("gradient refinement interrupted: returning the current iterates", stacklevel=2)
         interrupted = True
