@@ -19,6 +19,7 @@ from .objective import Objective
 
 MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
 PRUNE_AFTER, PRUNE_RATIO = 5, 1.5
+FD_STEP = 1e-6  # forward-difference step in the unit box
 
 
 def to_x(obj: Objective, z: Tensor) -> dict[str, Tensor]:
@@ -39,28 +40,21 @@ def to_z(obj: Objective, values: Tensor) -> Tensor:
     return torch.stack(cols, -1)
 
 
-def residuals_and_jacobian(fn, z: Tensor, h: float = 1e-6, central: bool = True) -> tuple[Tensor, Tensor]:
-    """``fn(z)`` ``(C, S, K)`` and its Jacobian ``(C, S, K, P)`` by finite differences.
+def residuals_and_jacobian(fn, z: Tensor, h: float = 1e-6) -> tuple[Tensor, Tensor]:
+    """``fn(z)`` ``(C, S, K)`` and its Jacobian ``(C, S, K, P)`` by central differences.
 
-    All perturbed points go through ``fn`` in one batched call (2P + 1 central,
-    P + 1 forward). This is several times faster here than forward-mode AD
-    (``torch.func.jvp``), whose tangents of the broadcast (C, S, K) intermediates
-    cost ~6 forward passes each. In float64 the central error (~h²) is far
-    below any measurement noise; the forward one (~h) is ample for LM steps,
-    whose acceptance is judged on the exact loss. Points a step h outside the
-    box are fine: the model formulas extend smoothly.
+    All 2P + 1 points go through ``fn`` in one batched call. This is several
+    times faster here than forward-mode AD (``torch.func.jvp``), whose tangents
+    of the broadcast (C, S, K) intermediates cost ~6 forward passes each; in
+    float64 the error (~h²) is far below any measurement noise. Points a step h
+    outside the box are fine: the model formulas extend smoothly.
     """
     C, S, P = z.shape
     eye = torch.eye(P, dtype=z.dtype, device=z.device)
-    zero = torch.zeros(1, P, dtype=z.dtype, device=z.device)
-    offsets = torch.cat([zero, h * eye, -h * eye] if central else [zero, h * eye])
-    m = offsets.shape[0]
-    zz = (z.unsqueeze(2) + offsets).reshape(C, S * m, P)
-    r = fn(zz).reshape(C, S, m, -1)
-    if central:
-        J = (r[:, :, 1:P + 1] - r[:, :, P + 1:]) / (2 * h)
-    else:
-        J = (r[:, :, 1:] - r[:, :, :1]) / h
+    offsets = torch.cat([torch.zeros(1, P, dtype=z.dtype, device=z.device), h * eye, -h * eye])
+    zz = (z.unsqueeze(2) + offsets).reshape(C, S * (2 * P + 1), P)
+    r = fn(zz).reshape(C, S, 2 * P + 1, -1)
+    J = (r[:, :, 1:P + 1] - r[:, :, P + 1:]) / (2 * h)
     return r[:, :, 0], J.transpose(-1, -2)
 
 
@@ -80,6 +74,9 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
     active = torch.ones((C, S), dtype=torch.bool, device=z.device)
     sse = obj.loss(to_x(obj, z))
     eye = torch.eye(P, dtype=z.dtype, device=z.device)
+    widths = torch.tensor([hi - lo for lo, hi in (obj.space.bounds[n] for n in obj.space.names)],
+                          dtype=z.dtype, device=z.device)
+    steps = {n: FD_STEP * float(w) for n, w in zip(obj.space.names, widths)}   # physical forward steps
     interrupted = False
     from tqdm.auto import tqdm
 
@@ -94,9 +91,11 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
             def fn(q):
                 return sub.residuals(to_x(sub, q))
 
+            # forward differences (the model evaluates the whole stencil at once, reusing
+            # what a step does not change); acceptance is judged on the exact loss
             za, la, sa = z[ci, si].unsqueeze(1), lam[ci, si], sse[ci, si]
-            r, J = residuals_and_jacobian(fn, za, central=False)
-            r, J = r[:, 0], J[:, 0]
+            r, J = sub.residuals_and_jacobian(to_x(sub, za), steps)
+            r, J = r[:, 0], J[:, 0] * widths
             g = torch.einsum("nk,nkp->np", r, J)
             H = torch.einsum("nkp,nkq->npq", J, J)
             za = za[:, 0]

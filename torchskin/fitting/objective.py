@@ -90,6 +90,20 @@ class Objective:
         """Weighted residuals ``(C, S, K)``, zero at invalid points."""
         return torch.sqrt(self.W).unsqueeze(-2) * (self.D.unsqueeze(-2) - self.fitted(x))
 
+    def residuals_and_jacobian(self, x: dict[str, Tensor], steps: dict[str, float]) -> tuple[Tensor, Tensor]:
+        """Residuals ``(C, S, K)`` at ``x`` and their forward-difference Jacobian ``(C, S, K, P)``
+        in physical units (one ``steps`` entry per free parameter, in ``space.names`` order)."""
+        first = next(iter(x.values()))
+        full = {**{k: v.expand_as(first) for k, v in self.fixed.items()}, **x}
+        params = {k: v.unsqueeze(-1) for k, v in full.items()}                        # (C, S, 1)
+        pred = self.model.evaluate_perturbed(params, self.dirs, steps)                # (C, S, 1 + P, K)
+        C, S, m, K = pred.shape
+        fitted = self.normalize(pred.reshape(C, S * m, K), self.valid.unsqueeze(-2)).reshape(C, S, m, K)
+        r = torch.sqrt(self.W)[:, None, None] * (self.D[:, None, None] - fitted)
+        h = torch.tensor([steps[n] for n in self.space.names], dtype=r.dtype, device=r.device)
+        J = (r[:, :, 1:] - r[:, :, :1]) / h[:, None]
+        return r[:, :, 0], J.transpose(-1, -2)
+
     def loss(self, x: dict[str, Tensor]) -> Tensor:
         r = self.residuals(x)
         return (r * r).sum(-1)

@@ -141,6 +141,17 @@ class ScatteringModel(nn.Module, ABC):
     def evaluate(self, params: Mapping[str, Tensor], d: Directions) -> Tensor:
         """Radiance for physical ``params`` (broadcastable against ``d``); no checks."""
 
+    def evaluate_perturbed(self, params: Mapping[str, Tensor], d: Directions, steps: Mapping[str, float]) -> Tensor:
+        """Radiance at ``params`` and at ``params`` + each step, stacked on a new dim −2.
+
+        ``params`` holds free and fixed values (derived ones are re-derived at each
+        point), each broadcastable against ``d``; the result is ``(..., 1 + len(steps), K)``
+        — the stencil of a forward-difference Jacobian. Subclasses override it
+        when some parameters are cheap to vary (see the layered models).
+        """
+        points = [self.complete(params)] + [self.complete({**params, k: params[k] + h}) for k, h in steps.items()]
+        return torch.stack([self.evaluate(p, d) for p in points], -2)
+
     def forward(self, theta_i, theta_s, phi_s) -> Tensor:
         ref = next(self.parameters(), None)
         d = Directions.from_angles(theta_i, theta_s, phi_s, like=ref)

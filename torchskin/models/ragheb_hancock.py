@@ -152,6 +152,26 @@ class RaghebHancock(ScatteringModel):
         return _layered(d, params["slope"], params["sub_slope"], params["beta"], params["n"],
                         params.get("absorption"), self.correlation)
 
+    def evaluate_perturbed(self, params, d: Directions, steps) -> Tensor:
+        # β and a enter after the expensive terms (radiance = β S (1 − a c_i²)(1 − a c_s²) + (1 − β) F),
+        # so only steps in slope, sub_slope or n need the terms evaluated again
+        def combine(t, p):
+            sub = t.subsurface
+            if p.get("absorption") is not None:
+                sub = sub * (1.0 - p["absorption"] * t.cos2_i) * (1.0 - p["absorption"] * t.cos2_s)
+            return p["beta"] * sub + (1.0 - p["beta"]) * t.surface
+
+        def terms(p):
+            return layered_terms(d, p["slope"], p["sub_slope"], p["n"], self.correlation)
+
+        base = self.complete(params)
+        base_terms = terms(base)
+        out = [combine(base_terms, base)]
+        for k, h in steps.items():
+            p = self.complete({**params, k: params[k] + h})
+            out.append(combine(base_terms if k in ("beta", "absorption") else terms(p), p))
+        return torch.stack(torch.broadcast_tensors(*out), -2)
+
     def extra_repr(self) -> str:
         return f"correlation={self.correlation!r}, tie_slopes={self.tie_slopes}, " + super().extra_repr()
 
