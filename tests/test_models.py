@@ -274,3 +274,21 @@ def test_device_and_dtype(device, dtype):
     # column 1 is the doubly grazing corner, where float32 and float64 round cos(π/2) differently
     torch.testing.assert_close(L.double().cpu()[:, 2:], ref[:, 2:], rtol=1e-4, atol=1e-5)
     assert torch.isfinite(L).all()
+
+
+@pytest.mark.parametrize("name", ["absorptive-exponential", "rh-gaussian"])
+def test_layered_stencil_equals_pointwise_evaluation(name):
+    from torchskin.models import Directions
+    from torchskin.models.base import ScatteringModel
+
+    m = build_model(name, dtype=torch.float64, tie_slopes=False)
+    d = Directions.from_angles(*_angles(20))
+    params = {k: torch.tensor([[0.4], [0.9]], dtype=torch.float64) if k in ("slope", "sub_slope") else
+              torch.tensor([[s.default], [s.default]], dtype=torch.float64) for k, s in
+              ((s.name, s) for s in m.specs)}
+    params["beta"] = params["beta"] + 0.2
+    steps = {k: 1e-3 for k in m.free_names()}
+    fast = m.evaluate_perturbed(params, d, steps)
+    generic = ScatteringModel.evaluate_perturbed(m, params, d, steps)
+    assert fast.shape == (2, 1 + len(steps), 20)
+    torch.testing.assert_close(fast, generic, rtol=1e-12, atol=0)
