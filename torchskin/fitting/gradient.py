@@ -18,7 +18,7 @@ from torch import Tensor
 from .objective import Objective
 
 MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
-PRUNE_AFTER, PRUNE_RATIO = 5, 1.5
+PRUNE_AFTER, PRUNE_RATIO = 10, 3.0
 FD_STEP = 1e-6  # forward-difference step in the unit box
 
 
