@@ -292,3 +292,22 @@ def test_layered_stencil_equals_pointwise_evaluation(name):
     generic = ScatteringModel.evaluate_perturbed(m, params, d, steps)
     assert fast.shape == (2, 1 + len(steps), 20)
     torch.testing.assert_close(fast, generic, rtol=1e-12, atol=0)
+
+
+@pytest.mark.skipif(not any(__import__("shutil").which(c) for c in ("gcc", "cc", "clang")),
+                    reason="torch.compile's CPU backend needs a C compiler")
+def test_fused_matches_eager_values_and_gradients():
+    eager = build_model("absorptive-exponential", batch_shape=(8,), dtype=torch.float32)
+    with torch.no_grad():
+        for p in eager.parameters():
+            p.uniform_(-1.2, 1.2)
+    fused = build_model("absorptive-exponential", batch_shape=(8,), dtype=torch.float32)
+    fused.load_state_dict(eager.state_dict())
+    fused.fuse()
+    ti, ts, ps = (x.float() for x in _angles(64))
+    a, b = eager(ti, ts, ps), fused(ti, ts, ps)
+    torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
+    a.sum().backward()
+    b.sum().backward()
+    for pa, pb in zip(eager.parameters(), fused.parameters()):
+        torch.testing.assert_close(pb.grad, pa.grad, rtol=1e-4, atol=1e-5)
