@@ -67,9 +67,8 @@ def spherical_gradient_normals(X, Y, Z, Xc=None, Yc=None, Zc=None, C=None, mask=
     else:
         if C is None:
             raise ValueError("C: the ratio form (no complements) needs the constant-illumination image")
-        safe = C.clamp_min(1e-12)
-        vec = torch.stack([(2 * X / safe - 1).mul(C).sum(1), (2 * Y / safe - 1).mul(C).sum(1),
-                           (2 * Z / safe - 1).mul(C).sum(1)], 1)
+        # (2X/C − 1) weighted by each channel's C, i.e. 2X − C: no division by dark pixels
+        vec = torch.stack([(2 * X - C).sum(1), (2 * Y - C).sum(1), (2 * Z - C).sum(1)], 1)
         albedo = C
     normals, length = _unit(vec, 1)
     valid = (albedo.sum(1, keepdim=True) > min_intensity) & (length > 1e-9)

@@ -1,9 +1,9 @@
 """Fitting scattering models to measured radiance: grid search, gradient refinement, uncertainty."""
 from .api import fit
 from .measurements import Measurements
-from .metrics import chi2_dof, chi2_per_dof, delta_rms, rmse
+from .metrics import chi2_per_dof, delta_rms, rmse
 from .result import FitResult
 from .space import COARSE_GRID, THESIS_BOUNDS, THESIS_GRID, SearchSpace
 
-__all__ = ["fit", "Measurements", "FitResult", "delta_rms", "rmse", "chi2_per_dof", "chi2_dof",
+__all__ = ["fit", "Measurements", "FitResult", "delta_rms", "rmse", "chi2_per_dof",
            "THESIS_BOUNDS", "THESIS_GRID", "COARSE_GRID", "SearchSpace"]

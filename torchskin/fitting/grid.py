@@ -118,6 +118,15 @@ def grid_search(obj: Objective, axes: dict[str, Tensor], keep: int = 1, max_memo
     return top, interrupted
 
 
+def _shared_fixed(obj: Objective) -> dict[str, Tensor]:
+    """The fixed values as scalars; a shared-direction grid needs them equal across curves."""
+    for v in obj.fixed.values():
+        if bool((v != v[:1]).any()):
+            raise ValueError("fixed values that differ between curves need per-curve grids; "
+                             "fit the curves separately or use method='gradient'")
+    return {k: v[0, 0] for k, v in obj.fixed.items()}
+
+
 def _cartesian(axes: list[Tensor]) -> Tensor:
     if not axes:
         return torch.zeros((1, 0))
@@ -130,7 +139,9 @@ def _generic_grid(obj: Objective, axes: dict[str, Tensor], top: TopK, max_memory
     per_point = obj.K * 8 * (4 if obj.shared else 4 * obj.C)
     chunk = max(1, int(max_memory // per_point))
     shared_loss = _SharedLoss(obj) if obj.shared else None
-    if not obj.shared:
+    if obj.shared:
+        scalars = _shared_fixed(obj)
+    else:
         dirs = Directions(*[t.reshape(1, obj.C, obj.K) for t in obj.dirs])
     with _progress(combos.shape[0], progress, "grid") as bar:
         for start in range(0, combos.shape[0], chunk):
@@ -138,10 +149,7 @@ def _generic_grid(obj: Objective, axes: dict[str, Tensor], top: TopK, max_memory
             G = vals.shape[0]
             x = {n: vals[:, i] for i, n in enumerate(names)}
             if obj.shared:
-                fixed = {k: v[:1, 0].expand(G) for k, v in obj.fixed.items()}
-                if any(bool((v != v[:1]).any()) for v in obj.fixed.values()):
-                    raise ValueError("fixed values that differ between curves need per-curve grids; "
-                                     "fit the curves separately or use method='gradient'")
+                fixed = {k: v.expand(G) for k, v in scalars.items()}
                 params = {k: v.unsqueeze(-1) for k, v in obj.model.complete({**fixed, **x}).items()}
                 P = obj.model.evaluate(params, obj.dirs).expand(G, obj.K)
                 loss = shared_loss(P)
@@ -158,12 +166,7 @@ def _generic_grid(obj: Objective, axes: dict[str, Tensor], top: TopK, max_memory
 def _layered_grid(obj: Objective, axes: dict[str, Tensor], top: TopK, max_memory: float, progress: bool):
     names = list(axes)
     model = obj.model
-    fixed = {}
-    for k, v in obj.fixed.items():
-        if bool((v != v[:1]).any()):
-            raise ValueError("fixed values that differ between curves need per-curve grids; "
-                             "fit the curves separately or use method='gradient'")
-        fixed[k] = v[0, 0]
+    fixed = _shared_fixed(obj)
     outer_names = [n for n in ("slope", "sub_slope", "n") if n in axes]
     inner_names = [n for n in ("beta", "absorption") if n in axes]
     outer = _cartesian([axes[n] for n in outer_names]).to(obj.dtype).to(obj.device)

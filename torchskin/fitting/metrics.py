@@ -45,5 +45,3 @@ def chi2_per_dof(data: Tensor, pred: Tensor, num_params: int, valid: Tensor | No
     dof = (valid.sum(-1) - num_params).clamp_min(1)
     return terms.sum(-1) / dof
 
-
-chi2_dof = chi2_per_dof

@@ -64,10 +64,16 @@ class Objective:
         sub.C = sub.D.shape[0]
         return sub
 
+    def _with_fixed(self, x: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Free values ``(C, S)`` joined by the fixed ones, expanded to the same shape."""
+        if not x:
+            return dict(self.fixed)
+        first = next(iter(x.values()))
+        return {**{k: v.expand_as(first) for k, v in self.fixed.items()}, **x}
+
     def params(self, x: dict[str, Tensor]) -> dict[str, Tensor]:
         """Free values ``(C, S)`` + fixed + derived, each ready to broadcast against ``(C, S, K)``."""
-        full = {**{k: v.expand_as(next(iter(x.values()))) if x else v for k, v in self.fixed.items()}, **x}
-        return {k: v.unsqueeze(-1) for k, v in self.model.complete(full).items()}
+        return {k: v.unsqueeze(-1) for k, v in self.model.complete(self._with_fixed(x)).items()}
 
     def predict(self, x: dict[str, Tensor]) -> Tensor:
         return self.model.evaluate(self.params(x), self.dirs)
@@ -93,9 +99,7 @@ class Objective:
     def residuals_and_jacobian(self, x: dict[str, Tensor], steps: dict[str, float]) -> tuple[Tensor, Tensor]:
         """Residuals ``(C, S, K)`` at ``x`` and their forward-difference Jacobian ``(C, S, K, P)``
         in physical units (one ``steps`` entry per free parameter, in ``space.names`` order)."""
-        first = next(iter(x.values()))
-        full = {**{k: v.expand_as(first) for k, v in self.fixed.items()}, **x}
-        params = {k: v.unsqueeze(-1) for k, v in full.items()}                        # (C, S, 1)
+        params = {k: v.unsqueeze(-1) for k, v in self._with_fixed(x).items()}        # (C, S, 1)
         pred = self.model.evaluate_perturbed(params, self.dirs, steps)                # (C, S, 1 + P, K)
         C, S, m, K = pred.shape
         fitted = self.normalize(pred.reshape(C, S * m, K), self.valid.unsqueeze(-2)).reshape(C, S, m, K)
