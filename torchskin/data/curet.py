@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..fitting.measurements import Measurements
+from ..measurements import Measurements
 from ..geometry import from_sample_frame, is_specular
 from ._text import read_table, require_file
 

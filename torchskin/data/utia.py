@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..fitting.measurements import Measurements
+from ..measurements import Measurements
 from ..geometry import from_relative_azimuth
 from ..io import atomic_path
 from ._text import require_file

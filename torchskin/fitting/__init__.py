@@ -1,6 +1,6 @@
 """Fitting scattering models to measured radiance: grid search, gradient refinement, uncertainty."""
 from .api import fit
-from .measurements import Measurements
+from ..measurements import Measurements
 from .metrics import chi2_per_dof, delta_rms, rmse
 from .result import FitResult
 from .space import COARSE_GRID, THESIS_BOUNDS, THESIS_GRID, SearchSpace

@@ -10,7 +10,7 @@ from ..models.registry import build_model
 from ..models.ragheb_hancock import RaghebHancock
 from .gradient import levenberg_marquardt, to_x, to_z
 from .grid import grid_search
-from .measurements import Measurements
+from ..measurements import Measurements
 from .metrics import chi2_per_dof, delta_rms, rmse
 from .objective import Objective
 from .result import FitResult

@@ -9,7 +9,7 @@ from torch import Tensor
 from .._checks import tiny
 from ..models.base import ScatteringModel
 from ..models.directions import Directions
-from .measurements import Measurements
+from ..measurements import Measurements
 from .space import SearchSpace
 
 NORMALIZATIONS = ("max", "scale", "none")

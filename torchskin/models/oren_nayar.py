@@ -42,7 +42,7 @@ def oren_nayar_radiance(theta_i, theta_s, phi_s, roughness, albedo) -> Tensor:
 
     Example:
         >>> round(float(oren_nayar_radiance(0.3, 0.5, 0.0, 0.0, 1.0)), 6)  # = cos(0.3)/π
-        0.304103
+        0.304093
     """
     d = Directions.from_angles(theta_i, theta_s, phi_s)
     return _oren_nayar(d, as_tensor(roughness, "roughness", like=d.cos_i), as_tensor(albedo, "albedo", like=d.cos_i))

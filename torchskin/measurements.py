@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from .._checks import as_tensor, check_angles, check_finite
+from ._checks import as_tensor, check_angles, check_finite
 
 
 @dataclass(frozen=True)
