@@ -50,11 +50,19 @@ def test_parameter_metadata():
     assert AbsorptiveRaghebHancock("gaussian", tie_slopes=False).free_names()[1] == "sub_slope"
 
 
-def test_reparameterization_round_trip_and_bounds_exact():
+@pytest.mark.parametrize("bound_map", ["sigmoid", "sin"])
+def test_reparameterization_round_trip_and_bounds_exact(bound_map):
     x = torch.tensor([0.0, 0.25, 0.5, 1.0], dtype=torch.float64)
-    torch.testing.assert_close(to_physical(to_free(x, 0.0, 1.0), 0.0, 1.0), x)
-    assert float(to_physical(torch.tensor(-1e6), 0.12, 4.1)) >= 0.12
-    assert float(to_physical(to_free(torch.tensor(0.0), 0.0, 1.0), 0.0, 1.0)) == 0.0
+    torch.testing.assert_close(to_physical(to_free(x, 0.0, 1.0, bound_map), 0.0, 1.0, bound_map), x)
+    for u in (-1e6, 1e6):
+        v = to_physical(torch.tensor(u), 0.12, 4.1, bound_map)
+        assert torch.tensor(0.12) <= v <= torch.tensor(4.1)
+    assert float(to_physical(to_free(torch.tensor(0.0), 0.0, 1.0, bound_map), 0.0, 1.0, bound_map)) == 0.0
+    assert float(to_physical(to_free(torch.tensor(1.0), 0.0, 1.0, bound_map), 0.0, 1.0, bound_map)) == 1.0
+    with pytest.raises(ValueError, match="bound_map"):
+        to_physical(torch.tensor(0.0), 0.0, 1.0, "tanh")
+    with pytest.raises(ValueError, match="bound_map"):
+        build_model("lambertian", bound_map="tanh")
 
 
 def test_interface_from_the_issue():
@@ -192,22 +200,28 @@ def _bound_settings(cls, which):
 
 @pytest.mark.parametrize("name", ALL)
 @pytest.mark.parametrize("where", ["interior", "lower", "upper"])
-def test_gradcheck_models(name, where):
-    m = build_model(name, batch_shape=(2,), dtype=torch.float64)
+@pytest.mark.parametrize("bound_map", ["sigmoid", "sin"])
+def test_gradcheck_models(name, where, bound_map):
+    m = build_model(name, batch_shape=(2,), dtype=torch.float64, bound_map=bound_map)
     if where == "interior":
         with torch.no_grad():
             for p in m.parameters():
                 p.copy_(torch.tensor([-0.4, 0.7]))
-    else:
+    elif bound_map == "sin":  # the bounds themselves, at finite raw values
         m.set(**{k: v for k, v in _bound_settings(type(m), where).items() if k in m.free_names()})
+    else:  # the sigmoid reaches a bound only at ±inf: 1e-4 of the range inside it
+        with torch.no_grad():
+            for p in m.parameters():
+                p.fill_(-9.2 if where == "lower" else 9.2)
     ti, ts, ps = _angles(12)
     raws = tuple(m.parameters())
+    bounds = m.fit_bounds()
 
     def f(*r):
         for p, v in zip(m.parameters(), r):
             p.data = v
         params = {k: v.unsqueeze(-1) for k, v in m.complete(
-            {s.name: to_physical(v, s.lower, s.upper) for s, v in zip(m.free_specs(), r)}).items()}
+            {s.name: to_physical(v, *bounds[s.name], bound_map) for s, v in zip(m.free_specs(), r)}).items()}
         from torchskin.models import Directions
         return m.evaluate(params, Directions.from_angles(ti, ts, ps))
 

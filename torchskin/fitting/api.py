@@ -118,7 +118,7 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
 
 
 def _init_start(obj: Objective, model: ScatteringModel, init: dict) -> torch.Tensor:
-    unknown = set(init) - set(obj.space.names) - set(obj.space.fixed) - set(model.derived())
+    unknown = set(init) - set(obj.space.names) - set(obj.space.fixed) - set(model.tied())
     if unknown:
         raise KeyError(f"init: {sorted(unknown)} are not parameters of {model.registry_name}")
     batch = model.batch_shape
@@ -170,7 +170,7 @@ def _result(model: ScatteringModel, obj: Objective, values: torch.Tensor, method
     params = model.complete({**fixed_vals, **free_vals})
     stderr, at_bound = {}, {}
     for k in params:
-        source = model.derived().get(k, k)
+        source = model.tied().get(k, k)
         if source in names:
             j = names.index(source)
             lo, hi = space.bounds[source]

@@ -43,7 +43,7 @@ class SearchSpace:
             if key not in model.parameter_names():
                 raise KeyError(f"{type(model).__name__} has no parameter {key!r}; it has {model.parameter_names()}")
             if key not in names:
-                raise ValueError(f"{key}: is derived from {model.derived()[key]} and cannot be bounded or fixed")
+                raise ValueError(f"{key}: is derived from {model.tied()[key]} and cannot be bounded or fixed")
         # pure scale factors cannot be seen through a normalization: hold them, and say so
         unidentified = tuple(n for n in names if normalization != "none" and n in model.scale_only
                              and n not in fixed)

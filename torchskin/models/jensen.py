@@ -10,7 +10,11 @@ from .._checks import as_tensor, tiny
 from ..optics.fresnel import unpolarized_from_cos
 from .base import ScatteringModel
 from .directions import Directions
-from .parameters import ParameterSpec
+from .parameters import ParameterSpec, check_parameter
+
+_SIGMA_S = ParameterSpec("sigma_s", 0.01, 1.0, 0.5, "1/mm", "reduced scattering coefficient σ_s'")
+_SIGMA_A = ParameterSpec("sigma_a", 0.01, 1.0, 0.1, "1/mm", "absorption coefficient σ_a")
+_ETA = ParameterSpec("eta", 1.0, 2.5, 1.3, "1", "relative refractive index η")
 
 
 def diffuse_reflectance(sigma_s: Tensor, sigma_a: Tensor, eta: Tensor) -> Tensor:
@@ -29,19 +33,25 @@ def _jensen(d: Directions, sigma_s, sigma_a, eta) -> Tensor:
     return t_in * rd * t_out / math.pi * d.cos_i
 
 
-def jensen_radiance(theta_i, theta_s, phi_s, sigma_s, sigma_a, eta) -> Tensor:
+def jensen_radiance(theta_i, theta_s, phi_s, sigma_s, sigma_a, eta, *, check: bool = True) -> Tensor:
     """L = F_t(θ_i) R_d F_t(θ_s) cos θ_i / π. All arguments broadcast.
 
     Only the apparent albedo α' = σ_s/(σ_s + σ_a) enters, and only as a scale.
+    Parameters outside :class:`JensenDiffuse`'s bounds, NaN or angles outside
+    [0, π/2] raise a ``ValueError`` naming the argument; ``check=False`` skips
+    the checks (hot paths).
 
     Example:
         >>> float(jensen_radiance(0.2, 0.3, 0.0, 1.0, 0.1, 1.3)) > 0
         True
     """
-    d = Directions.from_angles(theta_i, theta_s, phi_s)
-    like = d.cos_i
-    return _jensen(d, as_tensor(sigma_s, "sigma_s", like=like), as_tensor(sigma_a, "sigma_a", like=like),
-                   as_tensor(eta, "eta", like=like))
+    d = Directions.from_angles(theta_i, theta_s, phi_s, check=check)
+    named = ((_SIGMA_S, sigma_s), (_SIGMA_A, sigma_a), (_ETA, eta))
+    p = [as_tensor(v, spec.name, like=d.cos_i) for spec, v in named]
+    if check:
+        for (spec, _), t in zip(named, p):
+            check_parameter(t, spec)
+    return _jensen(d, *p)
 
 
 class JensenDiffuse(ScatteringModel):
@@ -51,11 +61,7 @@ class JensenDiffuse(ScatteringModel):
     """
 
     registry_name = "jensen"
-    specs = (
-        ParameterSpec("sigma_s", 0.01, 1.0, 0.5, "1/mm", "reduced scattering coefficient σ_s'"),
-        ParameterSpec("sigma_a", 0.01, 1.0, 0.1, "1/mm", "absorption coefficient σ_a"),
-        ParameterSpec("eta", 1.0, 2.5, 1.3, "1", "relative refractive index η"),
-    )
+    specs = (_SIGMA_S, _SIGMA_A, _ETA)
     scale_only = frozenset({"sigma_s", "sigma_a"})
 
     def identifiability_notes(self, normalization: str) -> list[str]:

@@ -8,18 +8,26 @@ from torch import Tensor
 from .._checks import as_tensor
 from .base import ScatteringModel
 from .directions import Directions
-from .parameters import ParameterSpec
+from .parameters import ParameterSpec, check_parameter
+
+_ALBEDO = ParameterSpec("albedo", 0.0, 1.0, 0.5, "1", "diffuse albedo ρ")
 
 
-def lambertian_radiance(theta_i, theta_s, phi_s, albedo) -> Tensor:
+def lambertian_radiance(theta_i, theta_s, phi_s, albedo, *, check: bool = True) -> Tensor:
     """L = ρ cos θ_i / π (unit irradiance). All arguments broadcast.
+
+    ``albedo`` outside [0, 1], NaN or angles outside [0, π/2] raise a ``ValueError``
+    naming the argument; ``check=False`` skips the checks (hot paths).
 
     Example:
         >>> round(float(lambertian_radiance(0.0, 0.3, 0.0, 1.0)), 6)
         0.31831
     """
-    d = Directions.from_angles(theta_i, theta_s, phi_s)
-    return _lambertian(d, as_tensor(albedo, "albedo", like=d.cos_i))
+    d = Directions.from_angles(theta_i, theta_s, phi_s, check=check)
+    albedo = as_tensor(albedo, "albedo", like=d.cos_i)
+    if check:
+        check_parameter(albedo, _ALBEDO)
+    return _lambertian(d, albedo)
 
 
 def _lambertian(d: Directions, albedo: Tensor) -> Tensor:
@@ -36,7 +44,7 @@ class Lambertian(ScatteringModel):
     """
 
     registry_name = "lambertian"
-    specs = (ParameterSpec("albedo", 0.0, 1.0, 0.5, "1", "diffuse albedo ρ"),)
+    specs = (_ALBEDO,)
     scale_only = frozenset({"albedo"})
 
     def evaluate(self, params, d: Directions) -> Tensor:

@@ -9,7 +9,11 @@ from torch import Tensor
 from .._checks import as_tensor, tiny
 from .base import ScatteringModel
 from .directions import Directions
-from .parameters import ParameterSpec
+from .parameters import ParameterSpec, check_parameter
+
+_KINK = "kinks where the radiance is floored at 0 (grazing, large σ)"
+_ROUGHNESS = ParameterSpec("roughness", 0.0, math.pi, 0.3, "rad", "std. dev. of facet slope angle σ", _KINK)
+_ALBEDO = ParameterSpec("albedo", 0.0, 1.0, 0.5, "1", "facet albedo ρ", _KINK)
 
 
 def _tan(x: Tensor) -> Tensor:
@@ -33,29 +37,33 @@ def _oren_nayar(d: Directions, roughness: Tensor, albedo: Tensor) -> Tensor:
     return (albedo * d.cos_i / math.pi * (l1 + l2)).clamp_min(0.0)
 
 
-def oren_nayar_radiance(theta_i, theta_s, phi_s, roughness, albedo) -> Tensor:
+def oren_nayar_radiance(theta_i, theta_s, phi_s, roughness, albedo, *, check: bool = True) -> Tensor:
     """Oren–Nayar radiance for unit irradiance; σ (``roughness``) in radians.
 
     σ = 0 gives Lambert exactly. All arguments broadcast. Where the model's
     forward-scattering correction would make the radiance negative (grazing
-    angles, large σ) it is floored at 0.
+    angles, large σ) it is floored at 0. ``roughness`` outside [0, π], ``albedo``
+    outside [0, 1], NaN or angles outside [0, π/2] raise a ``ValueError`` naming
+    the argument; ``check=False`` skips the checks (hot paths).
 
     Example:
         >>> round(float(oren_nayar_radiance(0.3, 0.5, 0.0, 0.0, 1.0)), 6)  # = cos(0.3)/π
         0.304093
     """
-    d = Directions.from_angles(theta_i, theta_s, phi_s)
-    return _oren_nayar(d, as_tensor(roughness, "roughness", like=d.cos_i), as_tensor(albedo, "albedo", like=d.cos_i))
+    d = Directions.from_angles(theta_i, theta_s, phi_s, check=check)
+    roughness = as_tensor(roughness, "roughness", like=d.cos_i)
+    albedo = as_tensor(albedo, "albedo", like=d.cos_i)
+    if check:
+        check_parameter(roughness, _ROUGHNESS)
+        check_parameter(albedo, _ALBEDO)
+    return _oren_nayar(d, roughness, albedo)
 
 
 class OrenNayar(ScatteringModel):
     """Oren–Nayar model: roughness σ (radians, the thesis quotes 0–180°) and albedo."""
 
     registry_name = "oren-nayar"
-    specs = (
-        ParameterSpec("roughness", 0.0, math.pi, 0.3, "rad", "std. dev. of facet slope angle σ"),
-        ParameterSpec("albedo", 0.0, 1.0, 0.5, "1", "facet albedo ρ"),
-    )
+    specs = (_ROUGHNESS, _ALBEDO)
 
     def evaluate(self, params, d: Directions) -> Tensor:
         return _oren_nayar(d, params["roughness"], params["albedo"])

@@ -14,9 +14,17 @@ from .._checks import as_tensor, tiny
 from ..optics.fresnel import unpolarized_from_cosines
 from .base import ScatteringModel
 from .directions import Directions
-from .parameters import ParameterSpec
+from .parameters import ParameterSpec, check_parameter
 
 CORRELATIONS = ("gaussian", "exponential")
+
+_SLOPE = ParameterSpec("slope", 0.01, 4.1, 0.5, "1", "surface RMS slope σ/T")
+_SUB_SLOPE = ParameterSpec("sub_slope", 0.01, 4.1, 0.5, "1",
+                           "subsurface RMS slope σ'/T' (tied to slope when tie_slopes=True)")
+_BETA = ParameterSpec("beta", 0.0, 1.0, 0.5, "1", "subsurface/surface balance β")
+_N = ParameterSpec("n", 1.0, 2.5, 1.37, "1", "refractive index of the upper layer")
+# the default sits inside the bounds (a = 0, R–H, is a bound), at Figure 3.6's first value
+_ABSORPTION = ParameterSpec("absorption", 0.0, 1.0, 0.25, "1", "fractional absorption a (0 = R–H)")
 
 
 def _check_correlation(correlation: str) -> str:
@@ -82,20 +90,26 @@ def _layered(d: Directions, slope, sub_slope, beta, n, absorption, correlation: 
 
 
 def ragheb_hancock_radiance(theta_i, theta_s, phi_s, slope, sub_slope, beta, n,
-                            correlation: str = "gaussian") -> Tensor:
+                            correlation: str = "gaussian", *, check: bool = True) -> Tensor:
     """R–H radiance (eq 3.1–3.8). All arguments broadcast; angles in radians.
+
+    Parameters outside :class:`RaghebHancock`'s bounds, NaN and angles outside
+    [0, π/2] raise a ``ValueError`` naming the argument; ``check=False`` skips
+    the checks (hot paths).
 
     Example:
         >>> L = ragheb_hancock_radiance(0.3, torch.linspace(0, 1.5, 4), 0.0, 0.15, 0.95, 0.66, 1.37, "exponential")
         >>> L.shape, bool((L > 0).all())
         (torch.Size([4]), True)
     """
-    return absorptive_radiance(theta_i, theta_s, phi_s, slope, sub_slope, beta, n, None, correlation)
+    return absorptive_radiance(theta_i, theta_s, phi_s, slope, sub_slope, beta, n, None, correlation, check=check)
 
 
 def absorptive_radiance(theta_i, theta_s, phi_s, slope, sub_slope, beta, n, absorption,
-                        correlation: str = "gaussian") -> Tensor:
+                        correlation: str = "gaussian", *, check: bool = True) -> Tensor:
     """The thesis's absorptive layered model (eq 3.9–3.14); ``absorption=0`` is R–H exactly.
+
+    Checked like :func:`ragheb_hancock_radiance` (``absorption`` in [0, 1]).
 
     Example:
         >>> a0 = absorptive_radiance(0.3, 0.2, 0.0, 0.15, 0.95, 0.66, 1.37, 0.0, "exponential")
@@ -104,19 +118,15 @@ def absorptive_radiance(theta_i, theta_s, phi_s, slope, sub_slope, beta, n, abso
         True
     """
     _check_correlation(correlation)
-    d = Directions.from_angles(theta_i, theta_s, phi_s)
-    like = d.cos_i
-    p = [as_tensor(v, k, like=like) for k, v in
-         (("slope", slope), ("sub_slope", sub_slope), ("beta", beta), ("n", n))]
-    a = None if absorption is None else as_tensor(absorption, "absorption", like=like)
-    return _layered(d, *p, a, correlation)
-
-
-_SLOPE = ParameterSpec("slope", 0.01, 4.1, 0.5, "1", "surface RMS slope σ/T")
-_SUB_SLOPE = ParameterSpec("sub_slope", 0.01, 4.1, 0.5, "1", "subsurface RMS slope σ'/T'")
-_BETA = ParameterSpec("beta", 0.0, 1.0, 0.5, "1", "subsurface/surface balance β")
-_N = ParameterSpec("n", 1.0, 2.5, 1.37, "1", "refractive index of the upper layer")
-_ABSORPTION = ParameterSpec("absorption", 0.0, 1.0, 0.0, "1", "fractional absorption a")
+    d = Directions.from_angles(theta_i, theta_s, phi_s, check=check)
+    named = [(_SLOPE, slope), (_SUB_SLOPE, sub_slope), (_BETA, beta), (_N, n)]
+    if absorption is not None:
+        named.append((_ABSORPTION, absorption))
+    p = [as_tensor(v, spec.name, like=d.cos_i) for spec, v in named]
+    if check:
+        for (spec, _), t in zip(named, p):
+            check_parameter(t, spec)
+    return _layered(d, *p[:4], p[4] if absorption is not None else None, correlation)
 
 
 class RaghebHancock(ScatteringModel):
@@ -136,17 +146,20 @@ class RaghebHancock(ScatteringModel):
     specs = (_SLOPE, _SUB_SLOPE, _BETA, _N)
 
     def __init__(self, correlation: str = "gaussian", batch_shape=(), *, tie_slopes: bool = True,
-                 dtype=None, device=None, **values):
+                 dtype=None, device=None, **options):
         self.correlation = _check_correlation(correlation)
         self.tie_slopes = bool(tie_slopes)
-        super().__init__(batch_shape, dtype=dtype, device=device, **values)
+        super().__init__(batch_shape, dtype=dtype, device=device, **options)
 
     @property
     def registry_name(self) -> str:  # type: ignore[override]
         return f"rh-{self.correlation}"
 
-    def derived(self) -> dict[str, str]:
+    def tied(self) -> dict[str, str]:
         return {"sub_slope": "slope"} if self.tie_slopes else {}
+
+    def _config_options(self) -> dict:
+        return {"correlation": self.correlation, "tie_slopes": self.tie_slopes}
 
     def evaluate(self, params, d: Directions) -> Tensor:
         return _layered(d, params["slope"], params["sub_slope"], params["beta"], params["n"],

@@ -1,7 +1,6 @@
 """Models by name (Mitsuba-style plugins): ``build_model("rh-gaussian", batch_shape=...)``."""
 from __future__ import annotations
 
-from functools import partial
 from typing import Callable
 
 from .base import ScatteringModel
@@ -25,7 +24,7 @@ def available_models() -> tuple[str, ...]:
 
 
 def build_model(name: str, batch_shape=(), **kwargs) -> ScatteringModel:
-    """Instantiate a registered model.
+    """Instantiate a registered model; ``build_model(**model.config())`` rebuilds ``model``.
 
     Example:
         >>> build_model("rh-gaussian", batch_shape=(61, 1)).batch_shape
@@ -38,13 +37,25 @@ def build_model(name: str, batch_shape=(), **kwargs) -> ScatteringModel:
     return factory(batch_shape=batch_shape, **kwargs)
 
 
+def _layered(cls: type[RaghebHancock], variant: str) -> Callable[..., ScatteringModel]:
+    # the name fixes the correlation; a config may repeat it (model.config() does) but not contradict it
+    name = f"{'rh' if cls is RaghebHancock else 'absorptive'}-{variant}"
+
+    def factory(batch_shape=(), *, correlation: str = variant, **kwargs) -> ScatteringModel:
+        if correlation != variant:
+            raise ValueError(f"correlation: {name!r} is the {variant!r} variant, got {correlation!r}")
+        return cls(variant, batch_shape, **kwargs)
+
+    return factory
+
+
 for _name, _factory in {
     "lambertian": Lambertian,
     "oren-nayar": OrenNayar,
     "jensen": JensenDiffuse,
-    "rh-gaussian": partial(RaghebHancock, "gaussian"),
-    "rh-exponential": partial(RaghebHancock, "exponential"),
-    "absorptive-gaussian": partial(AbsorptiveRaghebHancock, "gaussian"),
-    "absorptive-exponential": partial(AbsorptiveRaghebHancock, "exponential"),
+    "rh-gaussian": _layered(RaghebHancock, "gaussian"),
+    "rh-exponential": _layered(RaghebHancock, "exponential"),
+    "absorptive-gaussian": _layered(AbsorptiveRaghebHancock, "gaussian"),
+    "absorptive-exponential": _layered(AbsorptiveRaghebHancock, "exponential"),
 }.items():
     register_model(_name, _factory)
