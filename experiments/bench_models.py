@@ -1,6 +1,6 @@
 """Forward+backward throughput of every model against plain NumPy, in one run.
 
-    python experiments/bench_models.py [--repeats 5] [--no-fused]
+    python experiments/bench_models.py [--repeats 5] [--no-fused] [--threads 1 2]
 
 For each model and batch size (1, 64, 4096 curves × 198 angles) it times
 torch eager forward+backward (gradients of all parameters), and the NumPy
@@ -9,7 +9,11 @@ alone, and forward plus a central-difference gradient (2 evaluations per
 parameter), which is what NumPy code needs to get the same gradients. For the
 absorptive model at the large batch it also times the fused
 (``model.fuse()``, torch.compile) path. Rates are evaluations (curve × angle)
-per second; ratios are torch / NumPy in this process.
+per second; ratios are torch / NumPy in this process. With several ``--threads``
+counts the torch column is measured at each (``torch.set_num_threads``) and the
+ratio to the first count is printed; the NumPy baseline and the torch/NumPy
+ratios use the first count. The fused row is timed at the first count only
+(its kernels are compiled for one thread count).
 """
 from __future__ import annotations
 
@@ -53,7 +57,7 @@ def _angles(seed=0):
     return (g.uniform(0, 1.45, K), g.uniform(0, 1.45, K), g.uniform(0, 2 * math.pi, K))
 
 
-def bench(name: str, batch: int, repeats: int, fused: bool = False) -> dict:
+def bench(name: str, batch: int, repeats: int, threads: tuple[int, ...], fused: bool = False) -> dict:
     angles = _angles()
     model = build_model(name, batch_shape=(batch,))
     if fused:
@@ -64,7 +68,11 @@ def bench(name: str, batch: int, repeats: int, fused: bool = False) -> dict:
         model.zero_grad(set_to_none=True)
         model(ti, ts, ps).sum().backward()
 
-    t_torch = _best(torch_step, repeats)
+    t_torch = {}
+    for t in threads:
+        torch.set_num_threads(t)
+        t_torch[t] = _best(torch_step, repeats)
+    torch.set_num_threads(threads[0])
     phys = {k: v.detach().numpy().astype(np.float32)[:, None] for k, v in model.physical().items()}
     a32 = tuple(a.astype(np.float32) for a in angles)
     f = NUMPY[name]
@@ -79,24 +87,39 @@ def bench(name: str, batch: int, repeats: int, fused: bool = False) -> dict:
         t_np_fwd = _best(lambda: f(a32, phys), repeats)
         t_np_grad = _best(numpy_grad, repeats)
     n = batch * K
-    return dict(model=name + (" (fused)" if fused else ""), batch=batch, torch=n / t_torch,
+    return dict(model=name + (" (fused)" if fused else ""), batch=batch, torch={t: n / v for t, v in t_torch.items()},
                 numpy_fwd=n / t_np_fwd, numpy_grad=n / t_np_grad)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=5, help="timed repeats per case, best kept (default 5)")
     parser.add_argument("--no-fused", action="store_true", help="skip the torch.compile path (saves ~40 s)")
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2],
+                        help="torch intra-op thread counts to measure, the first is the baseline (default: 1 2)")
     args = parser.parse_args(argv)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float32, K = {K} angles")
-    print(f"{'model':32s} {'batch':>5s} {'torch f+b M/s':>14s} {'numpy fwd M/s':>14s} "
+    threads = tuple(args.threads)
+    if any(t < 1 for t in threads):
+        parser.error(f"--threads: expected positive counts, got {list(threads)}")
+    default_threads = torch.get_num_threads()
+    torch.set_num_threads(threads[0])
+    print(f"torch {torch.__version__}, float32, K = {K} angles; torch.get_num_threads() = {default_threads} "
+          f"by default, measured at {', '.join(map(str, threads))} thread(s) (baseline {threads[0]})")
+    t_cols = "".join(f" {f'torch {t}t M/s':>13s}" for t in threads)
+    r_cols = "".join(f" {f'{t}t/{threads[0]}t':>7s}" for t in threads[1:])
+    print(f"{'model':32s} {'batch':>5s}{t_cols}{r_cols} {'numpy fwd M/s':>14s} "
           f"{'numpy f+FD M/s':>15s} {'vs fwd':>7s} {'vs f+FD':>8s}")
-    rows = [bench(name, b, args.repeats) for name in NUMPY for b in BATCHES]
+    rows = [bench(name, b, args.repeats, threads) for name in NUMPY for b in BATCHES]
     if not args.no_fused:
-        rows.append(bench("absorptive-exponential", 4096, args.repeats, fused=True))
+        rows.append(bench("absorptive-exponential", 4096, args.repeats, threads[:1], fused=True))
     for r in rows:
-        print(f"{r['model']:32s} {r['batch']:5d} {r['torch'] / 1e6:14.2f} {r['numpy_fwd'] / 1e6:14.2f} "
-              f"{r['numpy_grad'] / 1e6:15.2f} {r['torch'] / r['numpy_fwd']:7.2f} {r['torch'] / r['numpy_grad']:8.1f}")
+        rates = r["torch"]
+        base = rates[threads[0]]
+        t_vals = "".join(f" {rates[t] / 1e6:13.2f}" if t in rates else f" {'-':>13s}" for t in threads)
+        r_vals = "".join(f" {rates[t] / base:7.2f}" if t in rates else f" {'-':>7s}" for t in threads[1:])
+        print(f"{r['model']:32s} {r['batch']:5d}{t_vals}{r_vals} {r['numpy_fwd'] / 1e6:14.2f} "
+              f"{r['numpy_grad'] / 1e6:15.2f} {base / r['numpy_fwd']:7.2f} {base / r['numpy_grad']:8.1f}")
+    print(f"torch.get_num_threads() = {torch.get_num_threads()} at exit")
 
 
 if __name__ == "__main__":

@@ -164,6 +164,19 @@ def test_indexed_forward_values_and_gradients(which):
         assert torch.equal(p.grad != 0, selected)
 
 
+def test_indexed_gradients_skip_frozen_elements():
+    m = _randomize(build_model("absorptive-exponential", batch_shape=(2, 3, 4), dtype=torch.float64))
+    frozen = torch.zeros(2, 3, 4, dtype=torch.bool)
+    frozen[0, 2, 3] = frozen[1, 1, 2] = True
+    m.freeze("absorption", frozen)
+    index = INDEXES["per-pixel gather"]
+    m(*_angles(7), index=index).sum().backward()
+    selected = torch.zeros(2, 3, 4, dtype=torch.bool)
+    selected[index] = True
+    assert torch.equal(m.raw_absorption.grad != 0, selected & ~frozen)
+    assert torch.equal(m.raw_slope.grad != 0, selected)
+
+
 def test_per_pixel_gather_with_per_pixel_angles():
     m = _randomize(build_model("rh-exponential", batch_shape=(2, 3, 4), dtype=torch.float64))
     idx = INDEXES["per-pixel gather"]
@@ -306,6 +319,17 @@ def test_config_round_trip(name):
     assert torch.equal(rebuilt(ti, ts, ps), m(ti, ts, ps))
     for k, v in m.frozen().items():
         assert torch.equal(rebuilt.frozen()[k], v)
+
+
+def test_state_dict_decides_what_is_frozen():
+    src = build_model("jensen", batch_shape=(3,)).freeze("eta", torch.tensor([False, True, False]))
+    plain = build_model("jensen", batch_shape=(3,))
+    plain.load_state_dict(src.state_dict())
+    assert torch.equal(plain.frozen()["eta"], src.frozen()["eta"])
+    frozen_all = build_model("jensen", batch_shape=(3,), frozen=["sigma_a", "eta"])
+    frozen_all.load_state_dict(src.state_dict())
+    assert frozen_all.config()["frozen"] == ["eta"]
+    assert torch.equal(frozen_all.frozen()["eta"], src.frozen()["eta"])
 
 
 def test_config_defaults_and_correlation_mismatch():

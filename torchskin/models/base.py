@@ -243,6 +243,17 @@ class ScatteringModel(nn.Module, ABC):
             raise ValueError(f"mask: shape {tuple(m.shape)} does not broadcast to batch_shape "
                              f"{tuple(self.batch_shape)}") from None
 
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, *args, **kwargs):
+        # a (strict) state_dict decides what is frozen: masks appear or go with it
+        for s in self.free_specs():
+            key = f"{prefix}frozen_{s.name}"
+            if key in state_dict and self._frozen_mask(s.name) is None:
+                self.register_buffer(f"frozen_{s.name}", torch.zeros(self.batch_shape, dtype=torch.bool,
+                                                                     device=self._raw(s.name).device))
+            elif strict and key not in state_dict and self._frozen_mask(s.name) is not None:
+                delattr(self, f"frozen_{s.name}")
+        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, *args, **kwargs)
+
     def frozen(self) -> dict[str, Tensor]:
         """``{name: bool tensor of batch_shape}`` for every free parameter (True = frozen)."""
         out = {}
@@ -260,9 +271,9 @@ class ScatteringModel(nn.Module, ABC):
     def config(self) -> dict:
         """Plain (JSON/YAML-able) constructor options: ``build_model(**m.config())`` rebuilds ``m``.
 
-        Values and per-element frozen masks are in the ``state_dict``; ``frozen``
-        lists the names with any element frozen (rebuilt fully frozen, then the
-        ``state_dict`` restores the exact masks). Dtype and device are not part of it.
+        Values and per-element frozen masks are in the ``state_dict`` (loading one
+        sets what is frozen); ``frozen`` lists the names with any element frozen
+        (rebuilt fully frozen). Dtype and device are not part of it.
 
         Example:
             >>> from torchskin.models import build_model
