@@ -114,12 +114,16 @@ def test_adam_from_defaults_recovers_planted_parameters():
         torch.testing.assert_close(got[k].detach(), truth[k], rtol=0, atol=0.01, msg=k)
 
 
-def test_value_on_a_bound_is_exact_and_pinned():
-    # a = 0 exactly (R–H) under the sigmoid is raw = −inf: exact, finite gradients elsewhere, a zero there
-    m = build_model("absorptive-exponential", batch_shape=(2,), dtype=torch.float64, absorption=0.0)
-    assert torch.equal(m.physical()["absorption"], torch.zeros(2, dtype=torch.float64))
-    m(*_angles(10)).sum().backward()
-    assert torch.equal(m.raw_absorption.grad, torch.zeros(2, dtype=torch.float64))
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_value_on_a_bound_is_exact_finite_and_pinned(dtype):
+    # a = 0 exactly (R–H) and β = 1 under the sigmoid: exact values from finite raws, zero gradient there
+    m = build_model("absorptive-exponential", batch_shape=(2,), dtype=dtype, absorption=0.0, beta=1.0)
+    assert torch.equal(m.physical()["absorption"], torch.zeros(2, dtype=dtype))
+    assert torch.equal(m.physical()["beta"], torch.ones(2, dtype=dtype))
+    assert all(torch.isfinite(p).all() for p in m.parameters())
+    m(*_angles(10, dtype=dtype)).sum().backward()
+    assert torch.equal(m.raw_absorption.grad, torch.zeros(2, dtype=dtype))
+    assert torch.equal(m.raw_beta.grad, torch.zeros(2, dtype=dtype))
     assert all(torch.isfinite(p.grad).all() for p in m.parameters())
 
 

@@ -44,14 +44,17 @@ def check_parameter(value: Tensor, spec: ParameterSpec) -> Tensor:
 #
 # "sigmoid" (the default)  x = lo + (hi − lo) σ(u). dx/du = (x − lo)(hi − x)/(hi − lo) vanishes
 #   only as x reaches a bound, so every interior value (the defaults included) has a live
-#   gradient and no value is reached twice. A value exactly on a bound is u = ±∞, where σ is
-#   exactly 0 or 1 (so absorption = 0 still gives R–H bit for bit) and the gradient is 0.
+#   gradient and no value is reached twice. A value exactly on a bound is stored as u = ±1000,
+#   where σ is exactly 0 or 1 in every float dtype (so absorption = 0 still gives R–H bit for
+#   bit) and the gradient is 0; finite, unlike logit's ±∞, so that weight decay or a line
+#   search never meets inf − inf.
 # "sin" (MINUIT/lmfit)    x = lo + (hi − lo)(1 + sin u)/2 reaches both bounds at finite u
 #   (±π/2), but its derivative cos u is zero there, and it is periodic.
 #
 # Any smooth map onto the *closed* interval has a zero derivative where it reaches a bound,
 # so a value set exactly on a bound stays there under gradient descent with either map.
 BOUND_MAPS = ("sigmoid", "sin")
+_SATURATED = 1000.0
 
 
 def check_bound_map(bound_map: str) -> str:
@@ -75,11 +78,11 @@ def to_physical(u: Tensor, lower, upper, bound_map: str = "sigmoid") -> Tensor:
 
 
 def to_free(x: Tensor, lower, upper, bound_map: str = "sigmoid") -> Tensor:
-    """Value in ``[lower, upper]`` → unconstrained ``u`` (±∞ on the bounds for "sigmoid",
+    """Value in ``[lower, upper]`` → unconstrained ``u`` (±1000 on the bounds for "sigmoid",
     ``[−π/2, π/2]`` for "sin")."""
     t = ((x - lower) / (upper - lower)).clamp(0.0, 1.0)
     if bound_map == "sigmoid":
-        return torch.logit(t)
+        return torch.logit(t).clamp(-_SATURATED, _SATURATED)
     if bound_map == "sin":
         return torch.asin(2.0 * t - 1.0)
     raise ValueError(f"bound_map: expected one of {BOUND_MAPS}, got {bound_map!r}")

@@ -136,6 +136,8 @@ class RaghebHancock(ScatteringModel):
         correlation: ``"gaussian"`` or ``"exponential"`` surface correlation.
         batch_shape: shape of the parameter batch, e.g. ``(regions, channels)``.
         tie_slopes: sub_slope follows slope (the thesis's choice in every fit).
+        **options: ``bound_map``, ``bounds``, ``frozen``, ``dtype``, ``device`` and
+            initial values, as for every :class:`ScatteringModel`.
 
     Example:
         >>> m = RaghebHancock("exponential", batch_shape=(2,), slope=0.15, beta=0.66, n=1.37)
