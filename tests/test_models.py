@@ -209,7 +209,7 @@ def test_gradcheck_models(name, where, bound_map):
                 p.copy_(torch.tensor([-0.4, 0.7]))
     elif bound_map == "sin":  # the bounds themselves, at finite raw values
         m.set(**{k: v for k, v in _bound_settings(type(m), where).items() if k in m.free_names()})
-    else:  # the sigmoid reaches a bound only at ±inf: 1e-4 of the range inside it
+    else:  # the sigmoid saturates on its bounds (zero gradient there): 1e-4 of the range inside them
         with torch.no_grad():
             for p in m.parameters():
                 p.fill_(-9.2 if where == "lower" else 9.2)
