@@ -1,6 +1,8 @@
-# The thesis's chapter 3 comparison on CUReT (experiments/curet_comparison.py).
-data: ../shared/data/curet        # a CUReT folder (table.txt + abrdf.dat or r/g/bbrdf.dat)
-out: out/curet_comparison
+# The thesis's chapter 3 comparison on CUReT: `torchskin compare-curet --config configs/curet.yaml`
+# (or experiments/curet_comparison.py). Relative paths are taken against this file's folder.
+# data: ../../shared/data/curet   # a CUReT folder (table.txt + abrdf.dat or r/g/bbrdf.dat);
+#                                 # without it (and without --data): $TORCHSKIN_DATA/curet
+out: ../out/curet_comparison
 normalization: max                # thesis ch. 3: data and prediction over their own maxima
 tie_slopes: true                  # s = s' in every fit, as the thesis did
 models: [absorptive-exponential, absorptive-gaussian, rh-exponential, rh-gaussian, jensen, oren-nayar, lambertian]

@@ -5,22 +5,20 @@ import pytest
 import torch
 from torch.autograd import gradcheck
 
-from torchskin.analysis.render import sphere_normals
-from torchskin.capture import (LightStage, load_normal_map, normals_to_rgb, photometric_stereo, render_capture,
-                               render_diffuse, rgb_to_normals, save_normal_map, spherical_gradient_normals)
+from torchskin.capture import (LightStage, angular_error, photometric_stereo, render_capture, render_diffuse,
+                               spherical_gradient_normals)
 from torchskin.capture import polarization as pol
+from torchskin.capture.dop_fit import fit_dop
+from torchskin.capture.dop_statistics import average_in_ranges, correlate
+from torchskin.data.normal_maps import load_normal_map, normals_to_rgb, rgb_to_normals, save_normal_map
+from torchskin.data.photometric import sphere_normals
 from torchskin.models import build_model
-from torchskin.optics import diffuse_dop, diffuse_dop_closed_form, specular_dop
+from torchskin.optics import diffuse_dop, diffuse_dop_closed_form, mixed_dop, specular_dop
 
 
 def _sphere(size=48):
     n, mask = sphere_normals(size, dtype=torch.float64)
     return n[None], mask[None, None]
-
-
-def _angular_error_deg(a, b, valid):
-    cos = (a * b).sum(1).clamp(-1, 1)
-    return torch.rad2deg(torch.acos(cos))[valid[:, 0]]
 
 
 def _recover(cap, complement=True):
@@ -37,7 +35,7 @@ def test_ideal_gradients_give_exact_normals_and_albedo(complement):
     cap = render_capture(LightStage.ideal(), n, albedo * mask, mask)
     normals, rho, valid = _recover(cap, complement)
     assert bool(valid[mask].all())
-    assert float(_angular_error_deg(normals, n, valid).max()) < 1e-5   # acos resolution near 1
+    assert float(angular_error(normals, n, valid).max()) < 1e-5   # acos resolution near 1
     torch.testing.assert_close(rho[valid.expand_as(rho)], (albedo * mask)[valid.expand_as(rho)])
     assert torch.allclose(cap.images["X"] + cap.images["Xc"], cap.images["C"])
 
@@ -48,7 +46,7 @@ def test_forty_led_dome_normal_error_bound():
     assert stage.led_directions.shape == (40, 3) and bool((stage.led_directions[:, 2] >= 0).all())
     cap = render_capture(stage, n, torch.full((1, 1, 64, 64), 0.5, dtype=torch.float64) * mask, mask)
     normals, _, valid = _recover(cap)
-    err = _angular_error_deg(normals, n, valid)
+    err = angular_error(normals, n, valid)
     front = (n[:, 2] > 0.7)[valid[:, 0]]
     # measured: mean 9.6°, 95th percentile 20.1°, 6.0° where the surface faces the camera (n_z > 0.7)
     assert float(err.mean()) < 11 and float(err.quantile(0.95)) < 22 and float(err[front].mean()) < 7
@@ -78,7 +76,7 @@ def test_photometric_stereo_exact_on_lambertian_shape():
     imgs = torch.stack([render_diffuse(n, albedo, l) for l in lights], 1)      # (1, 5, 3, H, W)
     normals, rho, valid = photometric_stereo(imgs, lights, mask=mask, shadow=0.0)
     lit_all = ((torch.einsum("ni,bihw->bnhw", lights, n) > 0.05).all(1, keepdim=True)) & mask
-    err = _angular_error_deg(normals, n, lit_all)
+    err = angular_error(normals, n, lit_all)
     assert float(err.max()) < 1e-5
     torch.testing.assert_close(rho[lit_all.expand_as(rho)], albedo[lit_all.expand_as(rho)])
     with pytest.raises(ValueError, match="lights"):
@@ -102,7 +100,7 @@ def test_normal_map_png_round_trip(tmp_path):
     path = save_normal_map(tmp_path / "n.png", n[0], mask[0], bits=16)
     back, m = load_normal_map(path)
     assert bool((m == mask[0]).all())
-    err = _angular_error_deg(back[None].double(), n, mask)
+    err = angular_error(back[None].double(), n, mask)
     assert float(err.max()) < 0.05                                  # 16-bit quantization
     torch.testing.assert_close(rgb_to_normals(normals_to_rgb(n)) * mask, n * mask)
 
@@ -179,19 +177,19 @@ def test_mosaic_demosaic_round_trip(mode):
 def test_dop_models():
     theta = torch.linspace(0, math.radians(75), 16, dtype=torch.float64)
     n = 1.4
-    torch.testing.assert_close(pol.mixed_dop(theta, n, 0.0), specular_dop(theta, n))
-    torch.testing.assert_close(pol.mixed_dop(theta, n, 1.0), diffuse_dop(theta, n))
+    torch.testing.assert_close(mixed_dop(theta, n, 0.0), specular_dop(theta, n))
+    torch.testing.assert_close(mixed_dop(theta, n, 1.0), diffuse_dop(theta, n))
     torch.testing.assert_close(diffuse_dop(theta, n), diffuse_dop_closed_form(theta, n))
     t = theta[1:].clone().requires_grad_()
-    assert gradcheck(lambda x: pol.mixed_dop(x, 1.4, 0.7), (t,))
+    assert gradcheck(lambda x: mixed_dop(x, 1.4, 0.7), (t,))
 
 
 def test_fit_dop_recovers_parameters_batched():
     theta = torch.linspace(0, math.radians(75), 16, dtype=torch.float64)
     ld = torch.tensor([[0.6, 0.85], [0.95, 0.3]], dtype=torch.float64)
     n = torch.tensor([[1.35, 1.5], [1.8, 1.45]], dtype=torch.float64)
-    rho = pol.mixed_dop(theta, n.unsqueeze(-1), ld.unsqueeze(-1))
-    res = pol.fit_dop(theta, rho)
+    rho = mixed_dop(theta, n.unsqueeze(-1), ld.unsqueeze(-1))
+    res = fit_dop(theta, rho)
     torch.testing.assert_close(res.diffuse_fraction, ld, atol=1e-3, rtol=0)
     torch.testing.assert_close(res.n, n, atol=1e-3, rtol=0)
     assert float(res.delta_rms.max()) < 1e-3
@@ -200,11 +198,11 @@ def test_fit_dop_recovers_parameters_batched():
 def test_angle_ranges_and_correlation():
     theta = torch.tensor([0, 10, 15, 16, 30, 40, 50, 60, 61, 75], dtype=torch.float64)
     rho = theta / 100
-    means, counts = pol.average_in_ranges(theta, rho)
+    means, counts = average_in_ranges(theta, rho)
     assert counts.tolist() == [3, 2, 1, 2, 2]
     assert means[0].item() == pytest.approx((0 + 0.1 + 0.15) / 3)
     g = np.random.default_rng(0)
     x = g.normal(size=30)
     y = np.stack([2 * x + g.normal(scale=0.1, size=30), g.normal(size=30)], 1)
-    r, p = pol.correlate(torch.tensor(x), torch.tensor(y))
+    r, p = correlate(torch.tensor(x), torch.tensor(y))
     assert r[0] > 0.99 and p[0] < 1e-10 and abs(r[1]) < 0.5 and p[1] > 0.01

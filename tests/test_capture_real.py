@@ -2,10 +2,10 @@ import pytest
 import torch
 
 from conftest import require_data
-from torchskin.capture import (LightStage, angular_error, photometric_stereo, render_capture, save_normal_map,
-                               spherical_gradient_normals)
+from torchskin.capture import LightStage, angular_error, photometric_stereo, render_capture, spherical_gradient_normals
 from torchskin.capture import polarization as pol
 from torchskin.data.images import read_image
+from torchskin.data.normal_maps import save_normal_map
 from torchskin.data.photometric import load_diligent_normals, load_psm, load_yale, sphere_from_mask
 
 

@@ -1,79 +1,136 @@
-"""The ``torchskin`` command line."""
+"""torchskin: measure skin and other layered materials through physics.
+
+Fits analytic light-scattering models (the Ragheb–Hancock layered model and its
+absorptive extension, Oren–Nayar, Jensen, Lambert) to measured reflectance, runs
+the thesis's CUReT comparison and draws its figures. Data sets are found with
+--data or in $TORCHSKIN_DATA/<set> (e.g. $TORCHSKIN_DATA/curet).
+"""
 from __future__ import annotations
 
 import argparse
+import importlib
+import os
+import signal
 import sys
+import threading
+
+from . import __version__
+
+# one line per command module (``register(subparsers) -> parser``, ``run(args) -> int``)
+COMMANDS = [
+    "torchskin.commands.plot_model",
+    "torchskin.commands.fit_brdf",
+    "torchskin.commands.compare_curet",
+]
+
+# measured (README, "Threads"): on a shared 2-core machine one intra-op thread ran the
+# CUReT comparison 2–6× faster than two
+DEFAULT_THREADS = 1
+EXIT_BAD_INPUT = 2
 
 
-def _plot_model(args) -> int:
-    from .figures import figure_3_6
+class HelpFormatter(argparse.HelpFormatter):
+    """Wraps descriptions paragraph by paragraph and appends ``(default: …)`` unless the help already says it."""
 
-    path = figure_3_6(args.out)
-    print(f"wrote {path}")
-    return 0
+    def _fill_text(self, text, width, indent):
+        paragraphs = [p for p in text.strip().split("\n\n") if p.strip()]
+        return "\n\n".join(super(HelpFormatter, self)._fill_text(p, width, indent) for p in paragraphs)
 
-
-def _fit_brdf(args) -> int:
-    from .data import curet
-    from .fitting import fit
-
-    ds = curet.load(args.data)
-    data = ds.measurements(exclude_specular=not args.keep_specular, samples=[args.sample])
-    res = fit(args.model, data, normalization=args.normalization, method=args.method,
-              tie_slopes=not args.free_slopes, progress=args.progress)
-    name = ds.names.get(args.sample, "")
-    for c, channel in enumerate(ds.channels):
-        print(f"CUReT sample {args.sample} {name} [{channel}], {int(res.num_points[0, c])} points")
-        print(res.summary((0, c)))
-    return 0
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS) or not action.option_strings:
+            return text
+        return f"{text} (default: %(default)s)"
 
 
-def _compare_curet(args) -> int:
-    from .analysis import brdf_comparison
+class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
 
-    cfg = brdf_comparison.ComparisonConfig.from_yaml(args.config, data=args.data, out=args.out)
-    cmp = brdf_comparison.run(cfg, progress=args.progress)
-    for key, path in brdf_comparison.write_outputs(cmp).items():
-        print(f"{key:10s} {path}")
-    return 0
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
+    return value
+
+
+def _add_common(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("common options")
+    group.add_argument("--quiet", action="store_true",
+                       help="no progress bars (they are shown by default only when stderr is a terminal)")
+    group.add_argument("--threads", type=_positive_int, default=DEFAULT_THREADS,
+                       help="torch intra-op threads; more than 1 is slower on a loaded 2-core machine")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="torchskin", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("plot-model", help="draw the thesis's Figure 3.6 to a PNG")
-    p.add_argument("--out", default="figure_3_6.png", help="output PNG path")
-    p.set_defaults(func=_plot_model)
-
-    from .models import available_models
-
-    p = sub.add_parser("fit-brdf", help="fit a model to one CUReT sample and print its parameters")
-    p.add_argument("--data", required=True, help="CUReT folder (table.txt + abrdf.dat or r/g/bbrdf.dat)")
-    p.add_argument("--sample", type=int, required=True, help="CUReT sample number, e.g. 39 (human skin)")
-    p.add_argument("--model", default="absorptive-exponential", choices=available_models())
-    p.add_argument("--normalization", default="max", choices=("max", "scale", "none"))
-    p.add_argument("--method", default="grid+gradient", choices=("grid", "gradient", "grid+gradient"))
-    p.add_argument("--free-slopes", action="store_true", help="fit sub_slope separately from slope")
-    p.add_argument("--keep-specular", action="store_true", help="keep the 7 mirror-direction measurements")
-    p.add_argument("--progress", action="store_true")
-    p.set_defaults(func=_fit_brdf)
-
-    p = sub.add_parser("compare-curet", help="the thesis's chapter 3 comparison (CSV, report, figures)")
-    p.add_argument("--config", required=True, help="YAML config, e.g. configs/curet.yaml")
-    p.add_argument("--data", help="CUReT folder (overrides the config)")
-    p.add_argument("--out", help="output folder (overrides the config)")
-    p.add_argument("--progress", action="store_true")
-    p.set_defaults(func=_compare_curet)
+    parser = _Parser(prog="torchskin", description=__doc__,
+                     epilog="Run 'torchskin COMMAND --help' for the options of a command.")
+    parser.add_argument("--version", action="version", version=f"torchskin {__version__}")
+    sub = parser.add_subparsers(title="commands", dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
+    for name in COMMANDS:
+        module = importlib.import_module(name)
+        command = module.register(sub)
+        _add_common(command)
+        command.set_defaults(_run=module.run)
     return parser
 
 
+def _message(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        target = f"{exc.filename} -> {exc.filename2}" if exc.filename2 else exc.filename
+        return f"{target}: {exc.strerror}"
+    if isinstance(exc, KeyError) and exc.args:
+        return str(exc.args[0])
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+class _Signals:
+    """SIGTERM raises like Ctrl-C, so every atomic write in progress cleans up after itself."""
+
+    def __init__(self):
+        self.received = signal.SIGINT
+        self._previous = None
+
+    def _terminate(self, signum, frame):
+        self.received = signum
+        raise KeyboardInterrupt
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGTERM, self._terminate)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGTERM, self._previous)
+
+
 def main(argv=None) -> int:
+    """Run one command; exit status 0 on success, 2 for bad input, 128 + signal when interrupted."""
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except (FileNotFoundError, ValueError, KeyError) as exc:
-        print(f"torchskin {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    prefix = f"torchskin {args.command}"
+    # the figures are written to files: no display needed (a user's MPLBACKEND still wins)
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    with _Signals() as signals:
+        try:
+            import torch
+
+            torch.set_num_threads(args.threads)
+            args.progress = not args.quiet and sys.stderr.isatty()
+            return args._run(args)
+        except KeyboardInterrupt:
+            name = signal.Signals(signals.received).name
+            print(f"{prefix}: interrupted ({name}); nothing more was written", file=sys.stderr)
+            return 128 + signals.received
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"{prefix}: error: {_message(exc)}", file=sys.stderr)
+            return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":

@@ -1,11 +1,18 @@
-"""Figures of the thesis drawn from the torch models."""
+"""Figures of the thesis drawn from the torch models, and normal maps drawn for people.
+
+Library code: the matplotlib backend is chosen by the script or command that calls these.
+"""
 from __future__ import annotations
 
 import math
 from pathlib import Path
 
 import torch
+from torch import Tensor
 
+from ._checks import check_shape
+from .data.normal_maps import normals_to_rgb
+from .data.photometric import sphere_normals
 from .io import save_figure
 from .models import AbsorptiveRaghebHancock
 
@@ -17,31 +24,77 @@ FIG_3_6 = {
 
 
 def figure_3_6(path: str | Path, absorptions=(0.0, 0.25, 0.40), theta_i_deg=(0, 15, 30, 45, 60, 75)) -> Path:
-    """Radiance against θ_s for several θ_i: rows a = 0 (R–H), 0.25, 0.40; columns Exponential, Gaussian."""
-    import matplotlib
+    """Radiance against θ_s for several θ_i: rows a = 0 (R–H), 0.25, 0.40; columns Exponential, Gaussian.
 
-    matplotlib.use("Agg")
+    The thesis's layout, plus a bottom row with what the absorption changes,
+    L(a) − L(0): the surface lobe (up to 25–80 on these axes) hides a change of at
+    most a few hundredths, which the thesis describes as a drop "especially near
+    the normal angle".
+    """
     import matplotlib.pyplot as plt
 
     theta_s = torch.linspace(0, math.pi / 2, 361, dtype=torch.float64)
     theta_i = torch.tensor(theta_i_deg, dtype=torch.float64).deg2rad().unsqueeze(-1)
-    fig, axes = plt.subplots(len(absorptions), 2, figsize=(10, 3.2 * len(absorptions)), squeeze=False)
+    rows = len(absorptions) + 1
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 3.0 * rows), squeeze=False, layout="constrained")
+    colours = plt.get_cmap("viridis")(torch.linspace(0, 0.9, len(theta_i_deg)).numpy())
+    deg = theta_s.rad2deg().numpy()
     for col, corr in enumerate(("exponential", "gaussian")):
         model = AbsorptiveRaghebHancock(corr, batch_shape=(len(theta_i_deg),), tie_slopes=False, dtype=torch.float64)
+        p = FIG_3_6[corr]
+        curves = {}
         for row, a in enumerate(absorptions):
-            model.set(absorption=a, **FIG_3_6[corr])
+            model.set(absorption=a, **p)
             with torch.no_grad():
-                L = model(theta_i, theta_s, torch.zeros_like(theta_s))
+                curves[a] = model(theta_i, theta_s, torch.zeros_like(theta_s))
             ax = axes[row][col]
-            for k, deg in enumerate(theta_i_deg):
-                ax.plot(theta_s.rad2deg().numpy(), L[k].numpy(), label=f"θi = {deg}°")
-            p = FIG_3_6[corr]
-            ax.set_title(f"{corr.capitalize()}, a = {a:g}  (β={p['beta']}, σ/T={p['slope']}, "
-                         f"σ'/T'={p['sub_slope']}, n={p['n']})", fontsize=9)
-            ax.set_xlabel("θs (degrees), φs = 0")
+            for k, t in enumerate(theta_i_deg):
+                ax.plot(deg, curves[a][k].numpy(), color=colours[k], label=f"θi = {t}°")
+            kind = "R–H" if a == 0 else "absorptive"
+            ax.set_title(f"{corr.capitalize()} {kind}, a = {a:g}  (β = {p['beta']}, σ/T = {p['slope']}, "
+                         f"σ′/T′ = {p['sub_slope']}, n = {p['n']})", fontsize=9)
             ax.set_ylabel("radiance Lo")
             ax.grid(alpha=0.3)
+        ax = axes[-1][col]
+        base = curves[absorptions[0]]
+        for a, style in zip(absorptions[1:], ("--", "-", ":", "-.")):
+            for k, t in enumerate(theta_i_deg):
+                ax.plot(deg, (curves[a][k] - base[k]).numpy(), style, color=colours[k],
+                        label=f"a = {a:g}" if k == len(theta_i_deg) - 1 else None)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_title(f"{corr.capitalize()}: what absorption removes, L(a) − L(a = {absorptions[0]:g})", fontsize=9)
+        ax.set_ylabel("ΔLo")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower left")
+    for ax in axes[-1]:
+        ax.set_xlabel("θs (degrees), φs = 0")
     axes[0][0].legend(fontsize=8)
-    fig.suptitle("Thesis Figure 3.6: R–H (a = 0) and the absorptive model")
-    fig.tight_layout()
+    fig.suptitle("Thesis Figure 3.6: R–H (a = 0) and the absorptive model; colours are θi (legend, top left)")
     return save_figure(fig, path, dpi=110)
+
+
+def normal_map_figure(path, normals: Tensor, mask: Tensor | None = None, title: str = "normal map") -> Path:
+    """A normal map ``(3, H, W)`` drawn for people: titled, beside a colour key (a sphere).
+
+    The colours are the file encoding rgb = (n + 1)/2 of
+    :func:`torchskin.data.normal_maps.save_normal_map` (x right, y up, z to the camera).
+    """
+    import matplotlib.pyplot as plt
+
+    check_shape(normals, "normals", ndim=3, last=(3, None, None))
+    rgb = normals_to_rgb(normals.detach().cpu().double(), None if mask is None else mask.detach().cpu())
+    key, key_mask = sphere_normals(96)
+    key_rgb = normals_to_rgb(key, key_mask) + (~key_mask).double()          # white outside the key sphere
+    H, W = normals.shape[-2:]
+    fig, (ax, kx) = plt.subplots(1, 2, figsize=(6.5 * W / max(H, W) + 2.2, 6.5 * H / max(H, W) + 0.6),
+                                 width_ratios=(4, 1), layout="constrained")
+    ax.imshow(rgb.permute(1, 2, 0).numpy(), interpolation="nearest")
+    ax.set_title(title)
+    ax.axis("off")
+    kx.imshow(key_rgb.permute(1, 2, 0).clamp(0, 1).numpy())
+    kx.set_title("colour key\nrgb = (n + 1)/2", fontsize=9)
+    for text, xy in (("+x (right)", (1.0, 0.5)), ("+y (up)", (0.5, 1.02)), ("+z: facing\nthe camera", (0.5, 0.5))):
+        kx.annotate(text, xy, xycoords="axes fraction", fontsize=7, ha="center",
+                    va="bottom" if text.startswith("+y") else "center")
+    kx.axis("off")
+    return save_figure(fig, path, dpi=100)

@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
+from ..config import ConfigError, data_dir, load_config, resolve_path
 from ..data import curet
 from ..fitting import FitResult, fit
 from ..io import save_figure, write_text
@@ -24,6 +26,8 @@ SHORT = {"absorptive-exponential": "New Exp", "absorptive-gaussian": "New Gauss"
 
 @dataclass
 class ComparisonConfig:
+    """What to fit and where to write it; ``data`` and ``out`` are folders."""
+
     data: str
     out: str = "out/curet_comparison"
     normalization: str = "max"
@@ -36,15 +40,25 @@ class ComparisonConfig:
     fit_options: dict = field(default_factory=dict)
 
     @classmethod
-    def from_yaml(cls, path, **overrides) -> "ComparisonConfig":
-        import yaml
+    def from_yaml(cls, path, data=None, out=None) -> "ComparisonConfig":
+        """Read a YAML config; ``data``/``out`` (e.g. from the command line) override its values.
 
-        with open(path) as fh:
-            raw = yaml.safe_load(fh) or {}
+        Relative ``data``/``out`` in the file are taken against the file's folder;
+        without ``data`` anywhere, ``$TORCHSKIN_DATA/curet`` is used.
+        """
+        raw = load_config(path)
         unknown = set(raw) - set(cls.__dataclass_fields__)
         if unknown:
-            raise ValueError(f"{path}: unknown keys {sorted(unknown)}")
-        raw.update({k: v for k, v in overrides.items() if v is not None})
+            raise ConfigError(f"{path}: unknown keys {sorted(unknown)} (expected some of "
+                              f"{sorted(cls.__dataclass_fields__)})")
+        base = Path(path).resolve().parent
+        for key in ("data", "out"):
+            if raw.get(key) is not None:
+                raw[key] = str(resolve_path(raw[key], base))
+        if data is not None or raw.get("data") is None:
+            raw["data"] = str(data_dir(data, "curet"))
+        if out is not None:
+            raw["out"] = str(out)
         for key in ("models", "table_samples", "extra_samples", "figure_samples", "sphere_samples"):
             if key in raw:
                 raw[key] = tuple(raw[key])
@@ -68,21 +82,34 @@ class Comparison:
         return next(m for m in self.results if self.delta(m, sample) <= best + 1e-6)
 
 
+def fit_or_stop(model, data, **options) -> FitResult:
+    """:func:`torchskin.fitting.fit`, except that an interrupted fit raises ``KeyboardInterrupt``.
+
+    ``fit`` returns after a Ctrl-C with the unfinished curves flagged; a long
+    command must stop instead, so that no table is written from them.
+    """
+    result = fit(model, data, **options)
+    if result.interrupted or bool(np.any(np.asarray(result.status) == "interrupted")):
+        raise KeyboardInterrupt
+    return result
+
+
 def run(config: ComparisonConfig, progress: bool = False) -> Comparison:
+    """Fit every model of ``config`` to every sample; a Ctrl-C stops the whole run (``KeyboardInterrupt``)."""
     ds = curet.load(config.data)
     data = ds.measurements(exclude_specular=True)
     results, seconds = {}, {}
     # R–H first: its optimum (with a = 0) seeds the absorptive model that contains it
     order = sorted(config.models, key=lambda m: m.startswith("absorptive-"))
-    for name in order:
+    for name in tqdm(order, desc="models", disable=not progress, leave=False):
         t = time.perf_counter()
         options = dict(config.fit_options)
         nested = "rh-" + name.split("-", 1)[1] if name.startswith("absorptive-") else None
         if nested in results:
             options["init"] = {k: v for k, v in results[nested].params.items() if k in ("slope", "beta", "n")}
             options["init"]["absorption"] = 0.0
-        results[name] = fit(name, data, normalization=config.normalization, tie_slopes=config.tie_slopes,
-                            progress=progress, **options)
+        results[name] = fit_or_stop(name, data, normalization=config.normalization, tie_slopes=config.tie_slopes,
+                                    progress=progress, **options)
         seconds[name] = time.perf_counter() - t
     results = {m: results[m] for m in config.models}
     return Comparison(ds, results, seconds, config)
@@ -217,14 +244,12 @@ def report(cmp: Comparison) -> str:
 
 def figure_prediction(cmp: Comparison, sample: int, path) -> Path:
     """Measured and predicted normalized radiance of every model for one sample (like Figs 3.12/3.13)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     i = cmp.dataset.index(sample)
     models = list(cmp.results)
-    fig, axes = plt.subplots(len(models), 1, figsize=(9, 1.9 * len(models)), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(len(models), 1, figsize=(9, 1.9 * len(models)), sharex=True, squeeze=False,
+                             layout="constrained")
     for ax, m in zip(axes[:, 0], models):
         res = cmp.results[m]
         d, p, ok = res.data[i, 0], res.prediction[i, 0], res.valid[i, 0]
@@ -236,20 +261,16 @@ def figure_prediction(cmp: Comparison, sample: int, path) -> Path:
     axes[0, 0].legend(fontsize=8)
     axes[-1, 0].set_xlabel("measurement (non-specular, table.txt order)")
     fig.suptitle(f"CUReT {cmp.dataset.names.get(sample, '')} ({sample}) — {cmp.dataset.channels[0]} channel")
-    fig.tight_layout()
     return save_figure(fig, path, dpi=100)
 
 
 def figure_spheres(cmp: Comparison, samples, path, models=("absorptive-exponential", "absorptive-gaussian")) -> Path:
     """Spheres rendered with each sample's fitted parameters, light and camera on the axis (like Fig 3.14)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     models = [m for m in models if m in cmp.results]
-    fig, axes = plt.subplots(1, len(samples) * len(models), figsize=(3 * len(samples) * len(models), 3.8),
-                             squeeze=False)
+    fig, axes = plt.subplots(1, len(samples) * len(models), figsize=(3 * len(samples) * len(models) + 1, 3.8),
+                             squeeze=False, layout="constrained")
     images = {m: render_sphere_retro(cmp.results[m].model) for m in models}      # (samples, channels, H, W)
     col = 0
     for s in samples:
@@ -258,12 +279,13 @@ def figure_spheres(cmp: Comparison, samples, path, models=("absorptive-exponenti
             res = cmp.results[m]
             img = images[m][i, 0]
             ax = axes[0, col]
-            ax.imshow((img / img.max()).numpy(), cmap="gray", vmin=0, vmax=1)
+            shown = ax.imshow((img / img.max()).numpy(), cmap="gray", vmin=0, vmax=1)
             a = float(res.params["absorption"][i, 0]) if "absorption" in res.params else float("nan")
             ax.set_title(f"{cmp.dataset.names.get(s, '')} ({s})\n{SHORT[m]}, a = {a:.2f}", fontsize=9)
             ax.axis("off")
             col += 1
-    fig.tight_layout()
+    fig.colorbar(shown, ax=axes[0, :].tolist(), fraction=0.03, label="radiance / its maximum")
+    fig.suptitle("Spheres with the fitted parameters, light and camera on the axis (thesis Fig 3.14)")
     return save_figure(fig, path, dpi=100)
 
 

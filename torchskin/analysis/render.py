@@ -6,17 +6,8 @@ import math
 import torch
 from torch import Tensor
 
+from ..data.photometric import sphere_normals
 from ..models.base import ScatteringModel
-
-
-def sphere_normals(size: int = 128, dtype=torch.float64) -> tuple[Tensor, Tensor]:
-    """Unit normals ``(3, size, size)`` of a sphere seen along its axis, and its mask."""
-    c = (torch.arange(size, dtype=dtype) + 0.5) / size * 2 - 1
-    y, x = torch.meshgrid(-c, c, indexing="ij")
-    r2 = x * x + y * y
-    mask = r2 < 1
-    z = torch.sqrt((1 - r2).clamp_min(0))
-    return torch.stack((x, y, z)) * mask, mask
 
 
 def render_sphere_retro(model: ScatteringModel, size: int = 128) -> Tensor:

@@ -1,22 +1,22 @@
-"""Polarization imaging (thesis ch. 4, SPEC §6): measured DOP, Stokes parameters, sensor
-demosaicing, the specular/diffuse/mixed DOP models and their batched fit."""
+"""Polarization imaging (thesis ch. 4, SPEC §6): the measured DOP of a co/cross pair, Stokes
+parameters, and the polarization sensor's 2×2 mosaic.
+
+The DOP models against angle are in :mod:`torchskin.optics.dop`, their fit in
+:mod:`torchskin.capture.dop_fit`, the thesis's range statistics in
+:mod:`torchskin.capture.dop_statistics`."""
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from .._checks import as_tensor, check_angles, check_finite, check_shape, tiny
-from ..optics.dop import diffuse_dop_from_angle, specular_dop_from_cos
+from .._checks import as_tensor, check_finite, check_shape, tiny
 
 # IMX250MZR super-pixel: polarizer angles [[90, 45], [135, 0]] (top-left, top-right / bottom-left, bottom-right)
 IMX250MZR = ((90, 45), (135, 0))
 ANGLES = (0, 45, 90, 135)
-THESIS_RANGES = ((0, 15), (16, 30), (31, 45), (46, 60), (61, 75))
 
 
 def dop_from_pair(co, cross, min_total: float = 1e-6) -> tuple[Tensor, Tensor]:
@@ -100,113 +100,3 @@ def demosaic(raw, layout=IMX250MZR, mode: str = "superpixel") -> Tensor:
         sparse[..., r::2, c::2] = raw[..., r::2, c::2]
         out.append(F.conv2d(F.pad(sparse, (1, 1, 1, 1), mode="reflect"), kernel)[:, 0])
     return torch.stack(out, 1)
-
-
-# ---- DOP models against angle --------------------------------------------------------
-
-def _prep(theta, n):
-    theta = check_angles(as_tensor(theta, "theta"), "theta")
-    n = as_tensor(n, "n", like=theta)
-    return theta, n
-
-
-def mixed_dop(theta, n, diffuse_fraction) -> Tensor:
-    """Zhang–Hancock mixture (eq 4.5 as SPEC §6 restates it): ρ = |L_s ρ_s − L_d ρ_d|, L_s = 1 − L_d.
-
-    The specular part is polarized perpendicular to the plane of incidence and the
-    diffuse part parallel to it, so their Stokes vectors subtract. ρ_s at L_d = 0,
-    ρ_d at L_d = 1.
-    """
-    theta, n = _prep(theta, n)
-    ld = as_tensor(diffuse_fraction, "diffuse_fraction", like=theta)
-    return _mixed(torch.cos(theta), torch.sin(theta), n, ld)
-
-
-def _mixed(cos_t, sin_t, n, ld):
-    rs = specular_dop_from_cos(cos_t, n)
-    rd = diffuse_dop_from_angle(cos_t, sin_t, n)
-    return ((1 - ld) * rs - ld * rd).abs()
-
-
-def delta_rms_dop(measured: Tensor, predicted: Tensor) -> Tensor:
-    """Δ_RMSρ of eq 4.6: 100/K · sqrt(Σ (ρ_D − ρ_P)²) over the last dim (same 100/K form as 3.16)."""
-    k = measured.shape[-1]
-    return 100.0 / k * torch.sqrt(((measured - predicted) ** 2).sum(-1))
-
-
-class DopFit(NamedTuple):
-    diffuse_fraction: Tensor
-    n: Tensor
-    delta_rms: Tensor
-
-
-def fit_dop(theta, rho, ld_bounds=(0.0, 1.0), n_bounds=(1.0, 2.5), grid=(101, 151), refinements: int = 4) -> DopFit:
-    """Fit (L_d, n) of :func:`mixed_dop` to DOP curves ``rho (*batch, K)``, all curves at once.
-
-    An exhaustive grid over both parameters, then ``refinements`` zooms of the
-    grid around each curve's best point (each ×10 finer), minimizing Δ_RMSρ.
-    ``theta`` (radians, broadcastable to ``rho``) should stay within 0–75° as in the thesis.
-    """
-    rho = check_finite(as_tensor(rho, "rho"), "rho")
-    theta = check_angles(as_tensor(theta, "theta", like=rho), "theta")
-    theta = torch.broadcast_to(theta, rho.shape)
-    batch = rho.shape[:-1]
-    r = rho.reshape(-1, 1, rho.shape[-1])
-    ct, st = torch.cos(theta).reshape(r.shape), torch.sin(theta).reshape(r.shape)
-    lo = torch.tensor([ld_bounds[0], n_bounds[0]], dtype=rho.dtype, device=rho.device).expand(r.shape[0], 2)
-    hi = torch.tensor([ld_bounds[1], n_bounds[1]], dtype=rho.dtype, device=rho.device).expand(r.shape[0], 2)
-    best = None
-    for _ in range(refinements + 1):
-        a = lo[:, :1] + (hi[:, :1] - lo[:, :1]) * torch.linspace(0, 1, grid[0], dtype=rho.dtype, device=rho.device)
-        b = lo[:, 1:] + (hi[:, 1:] - lo[:, 1:]) * torch.linspace(0, 1, grid[1], dtype=rho.dtype, device=rho.device)
-        ld = a[:, :, None].expand(-1, -1, grid[1]).reshape(r.shape[0], -1, 1)
-        nn = b[:, None, :].expand(-1, grid[0], -1).reshape(r.shape[0], -1, 1)
-        err = ((r - _mixed(ct, st, nn, ld)) ** 2).sum(-1)
-        idx = err.argmin(1)
-        rows = torch.arange(r.shape[0], device=rho.device)
-        best = torch.stack([ld[rows, idx, 0], nn[rows, idx, 0]], -1)
-        span = (hi - lo) / torch.tensor([grid[0] - 1, grid[1] - 1], dtype=rho.dtype, device=rho.device)
-        glo = torch.tensor([ld_bounds[0], n_bounds[0]], dtype=rho.dtype, device=rho.device)
-        ghi = torch.tensor([ld_bounds[1], n_bounds[1]], dtype=rho.dtype, device=rho.device)
-        lo, hi = torch.maximum(best - span, glo), torch.minimum(best + span, ghi)
-    pred = _mixed(ct, st, best[:, 1:2, None], best[:, 0:1, None])
-    dr = delta_rms_dop(r, pred)[:, 0]
-    return DopFit(best[:, 0].reshape(batch), best[:, 1].reshape(batch), dr.reshape(batch))
-
-
-def average_in_ranges(theta_deg, rho, valid=None, ranges=THESIS_RANGES) -> tuple[Tensor, Tensor]:
-    """Mean DOP of ``rho (*batch, K)`` within each of the thesis's angle ranges (degrees).
-
-    The labelled ranges (0–15, 16–30, …) are made contiguous: range j covers
-    lo_j ≤ θ < lo_{j+1}, the last lo ≤ θ ≤ hi. Returns ``(means (*batch, R),
-    counts (*batch, R))``; an empty range gives NaN with count 0.
-    """
-    rho = as_tensor(rho, "rho")
-    theta = torch.broadcast_to(as_tensor(theta_deg, "theta_deg", like=rho), rho.shape)
-    valid = torch.ones_like(rho, dtype=torch.bool) if valid is None else torch.broadcast_to(valid, rho.shape)
-    means, counts = [], []
-    for j, (lo, hi) in enumerate(ranges):
-        upper = theta < ranges[j + 1][0] if j + 1 < len(ranges) else theta <= hi
-        m = valid & (theta >= lo) & upper
-        c = m.sum(-1)
-        s = torch.where(m, rho, torch.zeros_like(rho)).sum(-1)
-        means.append(torch.where(c > 0, s / c.clamp_min(1), torch.full_like(s, math.nan)))
-        counts.append(c)
-    return torch.stack(means, -1), torch.stack(counts, -1)
-
-
-def correlate(parameter, dop_means) -> tuple[np.ndarray, np.ndarray]:
-    """Pearson r and two-tailed p between a fitted parameter ``(N,)`` and each DOP range ``(N, R)``.
-
-    As the thesis's Tables 4.6/4.7; samples with a NaN in a range are left out of that range.
-    """
-    from scipy import stats
-
-    x = np.asarray(torch.as_tensor(parameter).detach().cpu(), dtype=float).reshape(-1)
-    y = np.asarray(torch.as_tensor(dop_means).detach().cpu(), dtype=float).reshape(x.shape[0], -1)
-    r, p = np.full(y.shape[1], np.nan), np.full(y.shape[1], np.nan)
-    for j in range(y.shape[1]):
-        ok = np.isfinite(x) & np.isfinite(y[:, j])
-        if ok.sum() >= 3 and np.ptp(x[ok]) > 0 and np.ptp(y[ok, j]) > 0:
-            r[j], p[j] = stats.pearsonr(x[ok], y[ok, j])
-    return r, p

@@ -16,7 +16,7 @@ from torch import Tensor
 
 from ..measurements import Measurements
 from ..geometry import from_sample_frame, is_specular
-from ._text import read_table, require_file
+from ._text import read_table, read_text, require_file
 
 CHANNEL_FILES = {"r": "rbrdf.dat", "g": "gbrdf.dat", "b": "bbrdf.dat"}
 
@@ -66,7 +66,7 @@ def _read_brdf(path: Path, k: int) -> tuple[np.ndarray, np.ndarray]:
 def _read_names(path: Path) -> dict[int, str]:
     names = {}
     if path.is_file():
-        for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        for lineno, line in enumerate(read_text(path, "CUReT sample names").splitlines(), 1):
             if not line.strip() or lineno == 1 and line.lower().startswith("sample"):
                 continue
             parts = line.split("\t", 1)

@@ -26,7 +26,8 @@ def _read_tga(path: Path) -> np.ndarray:
     start = 18 + id_len
     need = width * height * ch
     if len(raw) < start + need:
-        raise ValueError(f"{path}: truncated TGA ({len(raw) - start} of {need} pixel bytes)")
+        raise ValueError(f"{path}: truncated TGA: the file ends at byte offset {len(raw)}, its pixels need "
+                         f"bytes {start}–{start + need - 1}")
     img = np.frombuffer(raw, dtype=np.uint8, count=need, offset=start).reshape(height, width, ch)
     if not desc & 0x20:                       # origin at the bottom-left: flip to top-down
         img = img[::-1]
@@ -46,9 +47,10 @@ def read_image(path, dtype: torch.dtype = torch.float32) -> Tensor:
     else:
         import cv2
 
-        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        raw = np.fromfile(path, dtype=np.uint8)
+        img = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
         if img is None:
-            raise ValueError(f"{path}: not a readable image")
+            raise ValueError(f"{path}: not a decodable image ({raw.size} bytes, starting {raw[:8].tobytes()!r})")
         if img.ndim == 3:
             img = img[..., ::-1] if img.shape[2] == 3 else img[..., [2, 1, 0, 3]]
     scale = float(np.iinfo(img.dtype).max) if np.issubdtype(img.dtype, np.integer) else 1.0

@@ -17,7 +17,7 @@ from torch import Tensor
 from ..measurements import Measurements
 from ..geometry import direction
 from ..io import atomic_path
-from ._text import require_file
+from ._text import first_non_finite, require_file
 
 DIMS = (90, 90, 180)
 SCALE = (1.0 / 1500.0, 1.15 / 1500.0, 1.66 / 1500.0)
@@ -98,6 +98,9 @@ def load(path, dtype: torch.dtype = torch.float64) -> MerlBRDF:
         raise ValueError(f"{path}: expected {12 + 3 * n * 8} bytes, got {len(raw)}"
                          + (" — truncated" if len(raw) < 12 + 3 * n * 8 else ""))
     vals = np.frombuffer(raw[12:], dtype="<f8").reshape(3, *DIMS)
+    if not np.isfinite(vals).all():
+        raise ValueError(f"{path}: holds {int((~np.isfinite(vals)).sum())} non-finite values, the first "
+                         f"{first_non_finite(vals, 12, 8)}")
     scale = np.asarray(SCALE).reshape(3, 1, 1, 1)
     table = np.where(vals < 0, -1.0, vals * scale)
     return MerlBRDF(torch.as_tensor(table, dtype=dtype))

@@ -13,8 +13,9 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from ._text import require_file
+from ._text import read_text, require_file
 from .images import read_image
+from .normal_maps import load_normal_map
 
 
 @dataclass(frozen=True)
@@ -35,7 +36,7 @@ def load_psm(root, name: str = "gray", dtype=torch.float32) -> PhotometricSet:
     """
     root = Path(root)
     path = require_file(root / "lights.txt", "psm lights")
-    lines = [l.split() for l in path.read_text().splitlines() if l.strip()]
+    lines = [l.split() for l in read_text(path, "psm lights").splitlines() if l.strip()]
     if not lines or len(lines[0]) != 1 or not lines[0][0].isdigit():
         raise ValueError(f"{path}:1: expected the light count alone on the first line")
     count = int(lines[0][0])
@@ -57,16 +58,33 @@ def load_psm(root, name: str = "gray", dtype=torch.float32) -> PhotometricSet:
     return PhotometricSet(torch.stack(images), lights, mask, tuple(f"{name}.{i}" for i in range(len(images))))
 
 
+def _sphere(height: int, width: int, cx: float, cy: float, radius: float, dtype) -> tuple[Tensor, Tensor]:
+    # pixel (row, col) → (x right, y up) relative to the centre, in radii
+    yy, xx = torch.meshgrid(torch.arange(height, dtype=dtype), torch.arange(width, dtype=dtype), indexing="ij")
+    nx, ny = (xx - cx) / radius, -(yy - cy) / radius
+    r2 = nx ** 2 + ny ** 2
+    return torch.stack((nx, ny, torch.sqrt((1 - r2).clamp_min(0)))), r2 < 1
+
+
+def sphere_normals(size: int = 128, dtype=torch.float64) -> tuple[Tensor, Tensor]:
+    """Unit normals ``(3, size, size)`` of a sphere filling the image, seen along its axis, and its mask ``(size, size)``.
+
+    Example:
+        >>> n, mask = sphere_normals(4)
+        >>> [round(v, 4) for v in n[:, 1, 1].tolist()], int(mask.sum())     # (x, y, z) just up-left of centre
+        ([-0.25, 0.25, 0.9354], 12)
+    """
+    normals, mask = _sphere(size, size, (size - 1) / 2, (size - 1) / 2, size / 2, dtype)
+    return normals * mask, mask
+
+
 def sphere_from_mask(mask: Tensor) -> tuple[Tensor, float, float, float]:
     """Normals ``(3, H, W)`` of the sphere whose silhouette is ``mask (1, H, W)``, with its centre and radius."""
     ys, xs = torch.nonzero(mask[0], as_tuple=True)
     cy, cx = ys.double().mean(), xs.double().mean()
     r = math.sqrt(ys.numel() / math.pi)
-    H, W = mask.shape[-2:]
-    yy, xx = torch.meshgrid(torch.arange(H, dtype=torch.float64), torch.arange(W, dtype=torch.float64), indexing="ij")
-    nx, ny = (xx - cx) / r, -(yy - cy) / r
-    nz = torch.sqrt((1 - nx ** 2 - ny ** 2).clamp_min(0))
-    return torch.stack((nx, ny, nz)) * mask, float(cx), float(cy), r
+    normals, _ = _sphere(*mask.shape[-2:], float(cx), float(cy), r, torch.float64)
+    return normals * mask, float(cx), float(cy), r
 
 
 _YALE = re.compile(r"A([+-]\d{3})E([+-]\d{2})\.pgm$")
@@ -99,8 +117,6 @@ def load_yale(root, dtype=torch.float32, max_elevation: float = 90.0) -> Photome
 
 def load_diligent_normals(folder, dtype=torch.float32) -> tuple[Tensor, Tensor]:
     """DiLiGenT ``normal_map.png`` (8 or 16 bit, n = 2·rgb/max − 1) and ``mask.png`` → ``(3, H, W), (1, H, W)``."""
-    from ..capture.normal_maps import load_normal_map
-
     folder = Path(folder)
     return load_normal_map(require_file(folder / "normal_map.png", "DiLiGenT normals"),
                            require_file(folder / "mask.png", "DiLiGenT mask"), dtype=dtype)

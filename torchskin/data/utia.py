@@ -17,7 +17,7 @@ from torch import Tensor
 from ..measurements import Measurements
 from ..geometry import from_relative_azimuth
 from ..io import atomic_path
-from ._text import require_file
+from ._text import first_non_finite, require_file
 
 SHAPE = (3, 6, 48, 6, 48)
 THETA_STEP = math.radians(15.0)
@@ -64,7 +64,8 @@ def load(path, dtype: torch.dtype = torch.float64) -> UtiaBRDF:
                          + (" — truncated" if size < expected else ""))
     values = np.fromfile(path, dtype="<f8").reshape(SHAPE)
     if not np.isfinite(values).all():
-        raise ValueError(f"{path}: holds {int((~np.isfinite(values)).sum())} non-finite values")
+        raise ValueError(f"{path}: holds {int((~np.isfinite(values)).sum())} non-finite values, the first "
+                         f"{first_non_finite(values, 0, 8)}")
     theta, phi = axes(dtype)
     return UtiaBRDF(torch.as_tensor(values, dtype=dtype), theta, phi)
 

@@ -1,17 +1,12 @@
-"""Degree of polarization of specular and diffuse reflection (SPEC §6)."""
+"""Degree of polarization of specular, diffuse and mixed reflection against angle (SPEC §6)."""
 from __future__ import annotations
 
 import torch
 from torch import Tensor
 
-from .._checks import as_tensor, broadcast, check_angles, check_range, tiny
+from .._checks import as_tensor, check_range, tiny
+from ._arguments import angle_and_index
 from .fresnel import reflectances_from_cos
-
-
-def _prepare(theta, n) -> tuple[Tensor, Tensor]:
-    theta = check_angles(as_tensor(theta, "theta"), "theta")
-    n = check_range(as_tensor(n, "n", like=theta), "n", 1.0, None)
-    return broadcast(("theta", theta), ("n", n))
 
 
 def specular_dop_from_cos(cos_i: Tensor, n: Tensor) -> Tensor:
@@ -43,7 +38,7 @@ def specular_dop(theta, n) -> Tensor:
         >>> float(specular_dop(torch.atan(torch.tensor(1.5)), 1.5))  # Brewster: fully polarized
         1.0
     """
-    theta, n = _prepare(theta, n)
+    theta, n = angle_and_index(theta, n)
     return specular_dop_from_cos(torch.cos(theta), n)
 
 
@@ -57,7 +52,7 @@ def diffuse_dop(theta, n) -> Tensor:
         >>> float(diffuse_dop(0.0, 1.5))
         0.0
     """
-    theta, n = _prepare(theta, n)
+    theta, n = angle_and_index(theta, n)
     return diffuse_dop_from_angle(torch.cos(theta), torch.sin(theta), n)
 
 
@@ -66,8 +61,37 @@ def diffuse_dop_closed_form(theta, n) -> Tensor:
 
     (n − 1/n)² sin²θ / (2 + 2n² − (n + 1/n)² sin²θ + 4 cos θ √(n² − sin²θ))
     """
-    theta, n = _prepare(theta, n)
+    theta, n = angle_and_index(theta, n)
     s2 = torch.sin(theta) ** 2
     num = (n - 1.0 / n) ** 2 * s2
     den = 2 + 2 * n * n - (n + 1.0 / n) ** 2 * s2 + 4 * torch.cos(theta) * torch.sqrt(n * n - s2)
     return num / den
+
+
+def mixed_dop_from_angle(cos_t: Tensor, sin_t: Tensor, n: Tensor, diffuse_fraction: Tensor) -> Tensor:
+    """:func:`mixed_dop` from the cosine and sine of the angle; no input checks (hot path)."""
+    rs = specular_dop_from_cos(cos_t, n)
+    rd = diffuse_dop_from_angle(cos_t, sin_t, n)
+    return ((1 - diffuse_fraction) * rs - diffuse_fraction * rd).abs()
+
+
+def mixed_dop(theta, n, diffuse_fraction) -> Tensor:
+    """Zhang–Hancock mixture (eq 4.5 as SPEC §6 restates it): ρ = |L_s ρ_s − L_d ρ_d|, L_s = 1 − L_d.
+
+    The specular part is polarized perpendicular to the plane of incidence and the
+    diffuse part parallel to it, so their Stokes vectors subtract. ρ_s at L_d = 0,
+    ρ_d at L_d = 1.
+
+    Args:
+        theta: angle in radians, ``[0, π/2]``.
+        n: refractive index (≥ 1), broadcastable to ``theta``.
+        diffuse_fraction: L_d in ``[0, 1]``, broadcastable to ``theta``.
+
+    Example:
+        >>> t = torch.tensor(0.6, dtype=torch.float64)
+        >>> bool(torch.isclose(mixed_dop(t, 1.4, 0.0), specular_dop(t, 1.4)))
+        True
+    """
+    theta, n = angle_and_index(theta, n)
+    ld = check_range(as_tensor(diffuse_fraction, "diffuse_fraction", like=theta), "diffuse_fraction", 0.0, 1.0)
+    return mixed_dop_from_angle(torch.cos(theta), torch.sin(theta), n, ld)

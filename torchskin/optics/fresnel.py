@@ -9,7 +9,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from .._checks import as_tensor, broadcast, check_angles, check_range, tiny
+from .._checks import tiny
+from ._arguments import angle_and_index
 
 
 def _cos_transmitted(cos_i: Tensor, n_rel: Tensor) -> tuple[Tensor, Tensor]:
@@ -58,12 +59,6 @@ def unpolarized_from_cosines(cos_out: Tensor, cos_in: Tensor, n: Tensor) -> Tens
     return 0.5 * (r_s * r_s + r_p * r_p)
 
 
-def _prepare(theta, n_rel) -> tuple[Tensor, Tensor]:
-    theta = check_angles(as_tensor(theta, "theta"), "theta")
-    n_rel = check_range(as_tensor(n_rel, "n_rel", like=theta), "n_rel", 1e-6, None)
-    return broadcast(("theta", theta), ("n_rel", n_rel))
-
-
 def fresnel_amplitudes(theta, n_rel) -> tuple[Tensor, Tensor]:
     """Amplitude reflection coefficients ``(r_s, r_p)`` (thesis eq 4.1–4.2).
 
@@ -80,7 +75,7 @@ def fresnel_amplitudes(theta, n_rel) -> tuple[Tensor, Tensor]:
         >>> round(float(r_s), 4), round(float(r_p), 4)
         (-0.2, 0.2)
     """
-    theta, n_rel = _prepare(theta, n_rel)
+    theta, n_rel = angle_and_index(theta, n_rel, "n_rel", min_index=1e-6)
     r_s, r_p, tir = amplitudes_from_cos(torch.cos(theta), n_rel)
     one = torch.ones_like(r_s)
     return torch.where(tir, one, r_s), torch.where(tir, one, r_p)
@@ -94,7 +89,7 @@ def fresnel_reflectances(theta, n_rel) -> tuple[Tensor, Tensor]:
         >>> float(R_p) < 1e-12
         True
     """
-    theta, n_rel = _prepare(theta, n_rel)
+    theta, n_rel = angle_and_index(theta, n_rel, "n_rel", min_index=1e-6)
     return reflectances_from_cos(torch.cos(theta), n_rel)
 
 
@@ -107,7 +102,7 @@ def fresnel(theta, n_rel) -> Tensor:
         >>> round(float(fresnel(0.0, 1.5)), 6)
         0.04
     """
-    theta, n_rel = _prepare(theta, n_rel)
+    theta, n_rel = angle_and_index(theta, n_rel, "n_rel", min_index=1e-6)
     return unpolarized_from_cos(torch.cos(theta), n_rel)
 
 
@@ -121,7 +116,7 @@ def snell(theta, n_rel) -> tuple[Tensor, Tensor]:
         >>> round(float(t), 6), bool(tir)
         (0.5, False)
     """
-    theta, n_rel = _prepare(theta, n_rel)
+    theta, n_rel = angle_and_index(theta, n_rel, "n_rel", min_index=1e-6)
     cos_t, tir = _cos_transmitted(torch.cos(theta), n_rel)
     sin_t = torch.clamp(torch.sin(theta) / n_rel, max=1.0)
     return torch.atan2(sin_t, cos_t), tir

@@ -1,4 +1,4 @@
-"""Normal maps ↔ the usual PNG encoding rgb = (n + 1)/2 (camera frame: x right, y up, z to the camera)."""
+"""Normal-map files: the usual PNG encoding rgb = (n + 1)/2 (camera frame: x right, y up, z to the camera)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,7 +7,7 @@ import torch
 from torch import Tensor
 
 from .._checks import check_shape
-from ..data.images import read_image, write_png
+from .images import read_image, write_png
 
 
 def normals_to_rgb(normals: Tensor, mask: Tensor | None = None) -> Tensor:
@@ -24,8 +24,12 @@ def rgb_to_normals(rgb: Tensor) -> Tensor:
     return n / torch.linalg.vector_norm(n, dim=-3, keepdim=True).clamp_min(1e-12)
 
 
-def save_normal_map(path, normals: Tensor, mask: Tensor | None = None, bits: int = 8) -> Path:
-    """Write ``(3, H, W)`` normals as an 8- or 16-bit RGB PNG."""
+def save_normal_map(path, normals: Tensor, mask: Tensor | None = None, bits: int = 16) -> Path:
+    """Write ``(3, H, W)`` normals as a 16-bit (or 8-bit) RGB PNG, for programs to read back.
+
+    For people, :func:`torchskin.figures.normal_map_figure` draws the same map with a
+    title and a colour key.
+    """
     return write_png(path, normals_to_rgb(normals, mask), bits=bits)
 
 
