@@ -1,8 +1,11 @@
 """Capture on real data: photometric stereo, the synthetic light stage on real shapes, polarization.
 
-    python experiments/capture_demo.py [--data ../shared/data] [--out out/capture]
+    python experiments/capture_demo.py [--data DIR] [--out out/capture] [--stride 2] [--threads 1] [--quiet]
 
-Prints the numbers and writes the figures:
+--data is the folder holding the data sets (default $TORCHSKIN_DATA, else ../shared/data
+beside the repository); a missing data set is skipped with a note. Prints the numbers and
+writes the figures (normal maps as 16-bit PNGs for programs, with a ``*_view.png`` beside
+each for people):
   psm/gray           photometric-stereo normals vs the sphere's true normals
   yaleB02            normals and albedo of a real face from its 64 lights
   diligent_normals   gradient images rendered by the rig from each object's true
@@ -12,17 +15,22 @@ Prints the numbers and writes the figures:
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 from pathlib import Path
 
 import torch
+from tqdm.auto import tqdm
 
-from torchskin.capture import (LightStage, angular_error, photometric_stereo, render_capture, save_normal_map,
-                               spherical_gradient_normals)
+from torchskin.capture import LightStage, angular_error, photometric_stereo, render_capture, spherical_gradient_normals
 from torchskin.capture import polarization as pol
+from torchskin.config import DATA_VARIABLE
 from torchskin.data.images import read_image, write_png
+from torchskin.data.normal_maps import save_normal_map
 from torchskin.data.photometric import load_diligent_normals, load_psm, load_yale, sphere_from_mask
-from torchskin.io import save_figure
+from torchskin.figures import normal_map_figure
+from torchskin.io import prepare_output_dir, save_figure
 from torchskin.models import build_model
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,13 +40,18 @@ def _stats(err: torch.Tensor) -> str:
     return f"mean {float(err.mean()):.2f}°, median {float(err.median()):.2f}°, 95th pct {float(err.quantile(0.95)):.2f}°"
 
 
+def _normal_maps(path: Path, normals: torch.Tensor, valid: torch.Tensor, title: str):
+    save_normal_map(path, normals, valid)
+    normal_map_figure(path.with_name(path.stem + "_view.png"), normals, valid, title=title)
+
+
 def psm(data: Path, out: Path):
     ps = load_psm(data / "psm", "gray", torch.float64)
     truth, *_ = sphere_from_mask(ps.mask)
     n, albedo, valid = photometric_stereo(ps.images[None], ps.lights, mask=ps.mask[None])
     err = angular_error(n, truth[None], valid)
     print(f"psm/gray: {int(valid.sum())} pixels, angular error {_stats(err)}")
-    save_normal_map(out / "psm_gray_normals.png", n[0], valid[0])
+    _normal_maps(out / "psm_gray_normals.png", n[0], valid[0], "psm grey sphere: photometric-stereo normals")
 
 
 def yale(data: Path, out: Path):
@@ -46,7 +59,7 @@ def yale(data: Path, out: Path):
     n, albedo, valid = photometric_stereo(ys.images[None], ys.lights, shadow=0.05, highlight=0.99)
     print(f"yaleB02: {ys.images.shape[0]} lights, {int(valid.sum())} of {valid.numel()} pixels solved, "
           f"mean n_z {float(n[0, 2][valid[0, 0]].mean()):.3f}")
-    save_normal_map(out / "yale_normals.png", n[0], valid[0])
+    _normal_maps(out / "yale_normals.png", n[0], valid[0], "Yale B02: photometric-stereo normals (64 lights)")
     write_png(out / "yale_albedo.png", (albedo[0] / albedo[0].quantile(0.99)).clamp(0, 1))
 
 
@@ -69,14 +82,12 @@ def diligent(data: Path, out: Path, stride: int):
                 err = angular_error(n, normals, valid)
                 line.append(f"{shading}/{name}: mean {float(err.mean()):.2f}°, 95th {float(err.quantile(0.95)):.2f}°")
                 if shading == "skin model" and name == "40-LED dome":
-                    save_normal_map(out / f"diligent_{obj}_dome_normals.png", n[0], valid[0])
+                    _normal_maps(out / f"diligent_{obj}_dome_normals.png", n[0], valid[0],
+                                 f"DiLiGenT {obj}: normals from the 40-LED dome, skin model")
         print(f"diligent {obj} ({int(mask.sum())} px): " + "; ".join(line))
 
 
 def polarization(data: Path, out: Path):
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     raw = read_image(data / "polarization" / "fruits_IMX250MZR.png", torch.float64)
@@ -86,32 +97,55 @@ def polarization(data: Path, out: Path):
     ok = s.s0[0] > 0.02
     print(f"polarization: {tuple(raw.shape[-2:])} raw → {tuple(dop.shape)} DOP, median {float(dop[ok].median()):.3f}, "
           f"99th pct {float(dop[ok].quantile(0.99)):.3f}")
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
-    axes[0].imshow(s.s0[0] / s.s0[0].quantile(0.99), cmap="gray", vmin=0, vmax=1)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
+    axes[0].imshow((s.s0[0] / s.s0[0].quantile(0.99)).numpy(), cmap="gray", vmin=0, vmax=1)
     axes[0].set_title("S0 (intensity)")
-    im = axes[1].imshow(dop * ok, cmap="magma", vmin=0, vmax=0.5)
+    im = axes[1].imshow((dop * ok).numpy(), cmap="magma", vmin=0, vmax=0.5)
     axes[1].set_title("degree of linear polarization")
-    fig.colorbar(im, ax=axes[1], fraction=0.04)
+    fig.colorbar(im, ax=axes[1], fraction=0.04, label="DOP ρ = √(S1² + S2²)/S0 (0 where S0 ≤ 0.02)")
     for ax in axes:
         ax.axis("off")
-    fig.tight_layout()
+    fig.suptitle("IMX250MZR frame (fruits), super-pixel demosaicing")
     save_figure(fig, out / "fruits_dop.png", dpi=90)
 
 
-def main(argv=None):
+STEPS = {"psm": psm, "yaleB02": yale, "diligent_normals": diligent, "polarization": polarization}
+
+
+def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", default=str(ROOT.parent / "shared" / "data"))
-    parser.add_argument("--out", default="out/capture")
-    parser.add_argument("--stride", type=int, default=2, help="DiLiGenT subsampling (1 = full 612×512)")
+    parser.add_argument("--data", help=f"folder holding the data sets (default ${DATA_VARIABLE}, else "
+                                       "../shared/data beside the repository)")
+    parser.add_argument("--out", default="out/capture", help="output folder (default out/capture)")
+    parser.add_argument("--stride", type=int, default=2, help="DiLiGenT subsampling, 1 = full 612×512 (default 2)")
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar (default: shown on a terminal)")
     args = parser.parse_args(argv)
-    data, out = Path(args.data), Path(args.out)
-    t = time.perf_counter()
-    psm(data, out)
-    yale(data, out)
-    diligent(data, out, args.stride)
-    polarization(data, out)
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    torch.set_num_threads(args.threads)
+    source = "--data" if args.data else f"${DATA_VARIABLE}" if os.environ.get(DATA_VARIABLE) else "the default"
+    data = Path(args.data or os.environ.get(DATA_VARIABLE) or ROOT.parent / "shared" / "data")
+    try:
+        out = prepare_output_dir(args.out)
+        present = {name: step for name, step in STEPS.items() if (data / name).is_dir()}
+        for name in (n for n in STEPS if n not in present):
+            print(f"note: skipping {name}: no folder {data / name} (data from {source}; "
+                  f"pass --data or set {DATA_VARIABLE})")
+        if not present:
+            print(f"capture_demo: error: no data set found in {data}", file=sys.stderr)
+            return 2
+        t = time.perf_counter()
+        for name, step in tqdm(present.items(), desc="capture demo", disable=args.quiet or not sys.stderr.isatty()):
+            step(data, out, args.stride) if step is diligent else step(data, out)
+    except KeyboardInterrupt:
+        print("capture_demo: interrupted; files already written are complete", file=sys.stderr)
+        return 130
+    except (OSError, ValueError) as exc:
+        print(f"capture_demo: error: {exc}", file=sys.stderr)
+        return 2
     print(f"done in {time.perf_counter() - t:.1f} s; figures in {out}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

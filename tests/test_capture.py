@@ -12,6 +12,7 @@ from torchskin.capture.dop_fit import fit_dop
 from torchskin.capture.dop_statistics import average_in_ranges, correlate
 from torchskin.data.normal_maps import load_normal_map, normals_to_rgb, rgb_to_normals, save_normal_map
 from torchskin.data.photometric import sphere_normals
+from torchskin.figures import normal_map_figure
 from torchskin.models import build_model
 from torchskin.optics import diffuse_dop, diffuse_dop_closed_form, mixed_dop, specular_dop
 
@@ -103,6 +104,8 @@ def test_normal_map_png_round_trip(tmp_path):
     err = angular_error(back[None].double(), n, mask)
     assert float(err.max()) < 0.05                                  # 16-bit quantization
     torch.testing.assert_close(rgb_to_normals(normals_to_rgb(n)) * mask, n * mask)
+    view = normal_map_figure(tmp_path / "n_view.png", back, m, title="round trip")
+    assert view.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_rig_options_are_deterministic_and_reported():

@@ -63,7 +63,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("common options")
     group.add_argument("--quiet", action="store_true",
                        help="no progress bars (they are shown by default only when stderr is a terminal)")
-    group.add_argument("--threads", type=_positive_int, default=DEFAULT_THREADS,
+    group.add_argument("--threads", type=_positive_int, default=DEFAULT_THREADS, metavar="N",
                        help="torch intra-op threads; more than 1 is slower on a loaded 2-core machine")
 
 
@@ -113,12 +113,13 @@ class _Signals:
 
 def main(argv=None) -> int:
     """Run one command; exit status 0 on success, 2 for bad input, 128 + signal when interrupted."""
-    args = build_parser().parse_args(argv)
-    prefix = f"torchskin {args.command}"
+    prefix = "torchskin"
     # the figures are written to files: no display needed (a user's MPLBACKEND still wins)
     os.environ.setdefault("MPLBACKEND", "Agg")
     with _Signals() as signals:
         try:
+            args = build_parser().parse_args(argv)
+            prefix = f"torchskin {args.command}"
             import torch
 
             torch.set_num_threads(args.threads)

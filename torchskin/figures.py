@@ -92,9 +92,8 @@ def normal_map_figure(path, normals: Tensor, mask: Tensor | None = None, title: 
     ax.set_title(title)
     ax.axis("off")
     kx.imshow(key_rgb.permute(1, 2, 0).clamp(0, 1).numpy())
-    kx.set_title("colour key\nrgb = (n + 1)/2", fontsize=9)
-    for text, xy in (("+x (right)", (1.0, 0.5)), ("+y (up)", (0.5, 1.02)), ("+z: facing\nthe camera", (0.5, 0.5))):
-        kx.annotate(text, xy, xycoords="axes fraction", fontsize=7, ha="center",
-                    va="bottom" if text.startswith("+y") else "center")
+    kx.set_title("colour key", fontsize=9)
+    kx.text(0.5, -0.08, "rgb = (n + 1)/2\nred: x, to the right\ngreen: y, up\nblue: z, to the camera",
+            transform=kx.transAxes, ha="center", va="top", fontsize=8)
     kx.axis("off")
-    return save_figure(fig, path, dpi=100)
+    return save_figure(fig, path, dpi=100, bbox_inches="tight", pad_inches=0.15)

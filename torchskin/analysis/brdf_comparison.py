@@ -4,6 +4,7 @@ from __future__ import annotations
 import csv
 import io
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -85,12 +86,17 @@ class Comparison:
 def fit_or_stop(model, data, **options) -> FitResult:
     """:func:`torchskin.fitting.fit`, except that an interrupted fit raises ``KeyboardInterrupt``.
 
-    ``fit`` returns after a Ctrl-C with the unfinished curves flagged; a long
-    command must stop instead, so that no table is written from them.
+    ``fit`` returns after a Ctrl-C with the unfinished curves flagged (and warns);
+    a long command must stop instead, so that no table is written from them, and
+    say so once: the fit's own warnings are dropped then, and passed on otherwise.
     """
-    result = fit(model, data, **options)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = fit(model, data, **options)
     if result.interrupted or bool(np.any(np.asarray(result.status) == "interrupted")):
         raise KeyboardInterrupt
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return result
 
 

@@ -13,8 +13,9 @@ def register(subparsers) -> argparse.ArgumentParser:
                                           "print the parameters with their standard errors and Δ_RMS.")
     p.add_argument("--data", metavar="DIR", help="CUReT folder (table.txt + abrdf.dat or r/g/bbrdf.dat); "
                                   "default $TORCHSKIN_DATA/curet")
-    p.add_argument("--sample", type=int, required=True, help="CUReT sample number, e.g. 39 (human skin)")
-    p.add_argument("--model", default="absorptive-exponential", choices=available_models(), help="model to fit")
+    p.add_argument("--sample", type=int, required=True, metavar="N", help="CUReT sample number, e.g. 39 (human skin)")
+    p.add_argument("--model", default="absorptive-exponential", choices=available_models(), metavar="MODEL",
+                   help="model to fit, one of %(choices)s")
     p.add_argument("--normalization", default="max", choices=("max", "scale", "none"),
                    help="max: data and prediction over their own maxima (thesis ch. 3); scale: a free scale "
                         "per curve; none: calibrated data")

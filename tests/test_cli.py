@@ -1,0 +1,293 @@
+"""The command line as a user meets it: help, data lookup, errors, interrupts and output files (tiny inputs)."""
+import argparse
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from torchskin import __version__, cli
+from torchskin.analysis import brdf_comparison
+from torchskin.config import ConfigError, data_dir, load_config, resolve_path
+from torchskin.io import atomic_path, prepare_output_dir, write_text
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _tiny_curet(folder: Path, samples: int = 3, k: int = 24, seed: int = 0) -> Path:
+    """A CUReT folder of ``samples`` Oren–Nayar-like curves at ``k`` random geometries."""
+    g = np.random.default_rng(seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    tv, ti = g.uniform(0.1, 1.2, k), g.uniform(0.1, 1.2, k)
+    pv, pi = g.uniform(-np.pi, np.pi, k), g.uniform(-np.pi, np.pi, k)
+    rows = [f"{j + 1} {tv[j]:.6f} {pv[j]:.6f} {ti[j]:.6f} {pi[j]:.6f}" for j in range(k)]
+    (folder / "table.txt").write_text("\n".join(rows) + "\n")
+    brdf = [" ".join(f"{0.3 + 0.1 * s + 0.05 * np.cos(tv[j]):.6f}" for j in range(k)) for s in range(samples)]
+    (folder / "abrdf.dat").write_text("\n".join(f"{s + 1} {b}" for s, b in enumerate(brdf)) + "\n")
+    (folder / "samples.tsv").write_text("sample\tname\n" + "".join(f"{s + 1}\tTiny {s + 1}\n" for s in range(samples)))
+    return folder
+
+
+def _tiny_config(folder: Path, models=("lambertian", "oren-nayar"), **extra) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    lines = [f"models: [{', '.join(models)}]", "table_samples: []", "extra_samples: [1]", "figure_samples: [1]",
+             "sphere_samples: []"] + [f"{k}: {v}" for k, v in extra.items()]
+    path = folder / "tiny.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.fixture
+def no_data_env(monkeypatch):
+    monkeypatch.delenv("TORCHSKIN_DATA", raising=False)
+
+
+# ---- help, version, the dispatcher --------------------------------------------------
+
+def test_help_says_what_the_tool_does_and_every_option_has_help(capsys):
+    parser = cli.build_parser()
+    text = parser.format_help()
+    assert "light-scattering models" in text and "compare-curet" in text and "--version" in text
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(sub.choices) >= {"plot-model", "fit-brdf", "compare-curet"}
+    for name, p in sub.choices.items():
+        for action in p._actions:
+            if action.option_strings and action.dest != "help":
+                assert action.help, f"{name} {action.option_strings[0]}: no help text"
+                shown = p._get_formatter()._expand_help(action)
+                if action.default not in (None, False):
+                    assert "default" in shown, f"{name} {action.option_strings[0]}: help does not give the default"
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0 and __version__ in capsys.readouterr().out
+
+
+def test_threads_and_quiet_are_applied(tmp_path, monkeypatch, no_data_env):
+    seen = {}
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: seen.setdefault("threads", n))
+    data = _tiny_curet(tmp_path / "curet")
+    assert cli.main(["fit-brdf", "--data", str(data), "--sample", "1", "--model", "lambertian", "--threads", "3",
+                     "--quiet"]) == 0
+    assert seen["threads"] == 3
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["fit-brdf", "--sample", "1", "--threads", "0"])
+    assert exc.value.code == 2
+
+
+# ---- data location ------------------------------------------------------------------
+
+def test_data_defaults_to_the_environment_variable(tmp_path, monkeypatch, capsys):
+    _tiny_curet(tmp_path / "curet")
+    monkeypatch.setenv("TORCHSKIN_DATA", str(tmp_path))
+    assert cli.main(["fit-brdf", "--sample", "2", "--model", "lambertian"]) == 0
+    assert "CUReT sample 2 Tiny 2 [grey], 24 points" in capsys.readouterr().out
+
+
+def test_missing_data_is_one_line_naming_path_and_variable(tmp_path, monkeypatch, capsys, no_data_env):
+    assert cli.main(["fit-brdf", "--sample", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "TORCHSKIN_DATA" in err and "--data" in err
+    monkeypatch.setenv("TORCHSKIN_DATA", str(tmp_path / "nowhere"))
+    assert cli.main(["fit-brdf", "--sample", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(tmp_path / "nowhere" / "curet") in err and "TORCHSKIN_DATA" in err
+    with pytest.raises(FileNotFoundError, match="--data"):
+        data_dir(tmp_path / "missing", "curet")
+
+
+# ---- config -------------------------------------------------------------------------
+
+def test_load_config_errors_name_file_and_line(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("models: [lambertian]\nout: [x\ntie_slopes: true\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml:3:\d+: YAML syntax error"):
+        load_config(p)
+    p.write_bytes(b"out: r\xe9sultats\n")
+    with pytest.raises(ConfigError, match="byte offset 6"):
+        load_config(p)
+    p.write_text("- a list\n")
+    with pytest.raises(ConfigError, match="mapping"):
+        load_config(p)
+    p.write_text("")
+    assert load_config(p) == {}
+    with pytest.raises(FileNotFoundError, match="nope.yaml"):
+        load_config(tmp_path / "nope.yaml")
+    assert resolve_path("~/x", "/base") == Path.home() / "x"
+
+
+def test_cli_yaml_and_unknown_key_errors_exit_2(tmp_path, capsys):
+    p = tmp_path / "bad.yaml"
+    p.write_text("models: [lambertian\n")
+    assert cli.main(["compare-curet", "--config", str(p), "--data", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bad.yaml:2" in err
+    p.write_text("modles: [lambertian]\n")
+    assert cli.main(["compare-curet", "--config", str(p), "--data", str(tmp_path)]) == 2
+    assert "unknown keys ['modles']" in capsys.readouterr().err
+
+
+def test_compare_curet_resolves_paths_against_the_config_folder(tmp_path, monkeypatch, capsys, no_data_env):
+    _tiny_curet(tmp_path / "sets" / "curet")
+    cfg = _tiny_config(tmp_path / "configs", data="../sets/curet", out="../results")
+    monkeypatch.chdir(tmp_path / "sets")                            # not where the config is
+    old = os.umask(0o027)
+    try:
+        assert cli.main(["compare-curet", "--config", str(cfg)]) == 0
+    finally:
+        os.umask(old)
+    out = tmp_path / "results"
+    assert {p.name for p in out.iterdir()} == {"curet_fits.csv", "report.md", "prediction_sample_1.png"}
+    for p in out.iterdir():
+        assert p.stat().st_mode & 0o777 == 0o640                   # the umask's mode, not mkstemp's 0600
+    assert "fitted 2 models to 3 samples" in capsys.readouterr().out
+
+
+def test_experiment_script_shares_the_command(tmp_path, capsys, no_data_env):
+    spec = importlib.util.spec_from_file_location("curet_comparison", REPO / "experiments" / "curet_comparison.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    data = _tiny_curet(tmp_path / "curet")
+    cfg = _tiny_config(tmp_path, models=("lambertian",))
+    assert script.main(["--config", str(cfg), "--data", str(data), "--out", str(tmp_path / "o")]) == 0
+    assert (tmp_path / "o" / "report.md").is_file()
+    assert script.main(["--config", str(cfg), "--data", str(tmp_path / "none")]) == 2
+    assert "none" in capsys.readouterr().err
+
+
+# ---- output files -------------------------------------------------------------------
+
+def test_atomic_writes_get_the_umask_mode_and_clean_up_on_interrupt(tmp_path):
+    old = os.umask(0o002)
+    try:
+        path = write_text(tmp_path / "a.txt", "one")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o664
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_path(path) as tmp:
+            tmp.write_text("half")
+            raise KeyboardInterrupt
+    assert path.read_text() == "one" and [p.name for p in tmp_path.iterdir()] == ["a.txt"]
+    with pytest.raises(IsADirectoryError):
+        write_text(tmp_path, "x")
+
+
+def test_output_folder_is_checked_before_the_work(tmp_path, monkeypatch, capsys):
+    data = _tiny_curet(tmp_path / "curet")
+    cfg = _tiny_config(tmp_path / "cfg")
+    monkeypatch.setattr(brdf_comparison, "fit", lambda *a, **k: pytest.fail("fitted before checking the output"))
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert cli.main(["compare-curet", "--config", str(cfg), "--data", str(data), "--out", str(blocker)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "exists and is not a folder" in err
+    assert cli.main(["plot-model", "--out", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+
+    def refuse(path):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr("torchskin.io._create_temporary", refuse)
+    assert cli.main(["compare-curet", "--config", str(cfg), "--data", str(data), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Permission denied" in err and "Traceback" not in err
+    with pytest.raises(FileExistsError):
+        prepare_output_dir(blocker)
+
+
+# ---- undecodable data files ---------------------------------------------------------
+
+def test_undecodable_data_files_name_file_and_offset(tmp_path, capsys):
+    data = _tiny_curet(tmp_path / "curet")
+    raw = (data / "abrdf.dat").read_bytes()
+    (data / "abrdf.dat").write_bytes(raw[:10] + b"\xff" + raw[11:])
+    assert cli.main(["fit-brdf", "--data", str(data), "--sample", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "abrdf.dat" in err and "byte offset 10" in err
+
+    from torchskin.data import merl, utia
+    from torchskin.data.images import read_image
+
+    values = np.zeros(utia.SHAPE)
+    values.reshape(-1)[5] = np.nan                                  # C order: value 5 starts at byte 40
+    utia_path = tmp_path / "x.bin"
+    values.astype("<f8").tofile(utia_path)
+    with pytest.raises(ValueError, match="byte offset 40"):
+        utia.load(utia_path)
+    table = np.zeros((3, *merl.DIMS))
+    table.reshape(-1)[2] = np.inf
+    merl_path = tmp_path / "x.binary"
+    with open(merl_path, "wb") as fh:
+        fh.write(np.asarray(merl.DIMS, dtype="<i4").tobytes() + table.astype("<f8").tobytes())
+    with pytest.raises(ValueError, match="byte offset 28"):                 # 12-byte header + 2 × 8
+        merl.load(merl_path)
+    png = tmp_path / "broken.png"
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 20)
+    with pytest.raises(ValueError, match="broken.png: not a decodable image"):
+        read_image(png)
+
+
+# ---- interrupts ---------------------------------------------------------------------
+
+def test_an_interrupted_fit_stops_the_whole_comparison(tmp_path, monkeypatch, capsys):
+    data = _tiny_curet(tmp_path / "curet")
+    cfg = _tiny_config(tmp_path / "cfg")
+    real_fit = brdf_comparison.fit
+
+    def interrupted_second(name, *a, **k):
+        res = real_fit(name, *a, **k)
+        if name == "oren-nayar":                                     # as fit() returns after a Ctrl-C
+            res.interrupted = True
+            res.status[...] = "interrupted"
+        return res
+
+    monkeypatch.setattr(brdf_comparison, "fit", interrupted_second)
+    out = tmp_path / "o"
+    assert cli.main(["compare-curet", "--config", str(cfg), "--data", str(data), "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "interrupted (SIGINT)" in err
+    assert list(out.iterdir()) == []                                  # no table from interrupted fits
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_stops_the_command_process(tmp_path, sig, code):
+    data = _tiny_curet(tmp_path / "curet", samples=400, k=60)
+    cfg = _tiny_config(tmp_path / "cfg", models=("absorptive-exponential", "absorptive-gaussian", "rh-exponential",
+                                                  "rh-gaussian", "jensen", "oren-nayar"))
+    out = tmp_path / "o"
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "torchskin.cli", "compare-curet", "--config", str(cfg),
+                             "--data", str(data), "--out", str(out)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not out.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)                                                   # inside the fits
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == code, stderr
+    assert stderr.strip().count("\n") == 0 and "interrupted" in stderr and "Traceback" not in stderr
+    assert list(out.iterdir()) == []                                  # nothing written, no .tmp orphan
+
+
+def test_capture_demo_skips_missing_data_sets(tmp_path, capsys):
+    from torchskin.data.images import write_png
+
+    spec = importlib.util.spec_from_file_location("capture_demo", REPO / "experiments" / "capture_demo.py")
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    frame = torch.rand(1, 16, 20, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    write_png(tmp_path / "data" / "polarization" / "fruits_IMX250MZR.png", frame, bits=16)
+    out = tmp_path / "out"
+    assert demo.main(["--data", str(tmp_path / "data"), "--out", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    for name in ("psm", "yaleB02", "diligent_normals"):
+        assert f"note: skipping {name}: no folder {tmp_path / 'data' / name}" in text
+    assert "polarization: (16, 20) raw → (8, 10) DOP" in text and (out / "fruits_dop.png").is_file()
+    assert demo.main(["--data", str(tmp_path / "empty"), "--out", str(out)]) == 2
