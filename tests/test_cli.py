@@ -130,6 +130,9 @@ def test_cli_yaml_and_unknown_key_errors_exit_2(tmp_path, capsys):
     p.write_text("modles: [lambertian]\n")
     assert cli.main(["compare-curet", "--config", str(p), "--data", str(tmp_path)]) == 2
     assert "unknown keys ['modles']" in capsys.readouterr().err
+    p.write_text("models: lambertian\n")
+    assert cli.main(["compare-curet", "--config", str(p), "--data", str(tmp_path)]) == 2
+    assert "models: expected a list" in capsys.readouterr().err
 
 
 def test_compare_curet_resolves_paths_against_the_config_folder(tmp_path, monkeypatch, capsys, no_data_env):

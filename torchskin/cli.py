@@ -24,7 +24,8 @@ COMMANDS = [
 ]
 
 # measured (README, "Threads"): on a shared 2-core machine one intra-op thread ran the
-# CUReT comparison 2–6× faster than two
+# CUReT comparison's fits 2–50× faster than two (2.0 vs 4.5 s beside one busy process,
+# 8.7 vs 440 s at load average 14)
 DEFAULT_THREADS = 1
 EXIT_BAD_INPUT = 2
 

@@ -62,7 +62,11 @@ class ComparisonConfig:
             raw["out"] = str(out)
         for key in ("models", "table_samples", "extra_samples", "figure_samples", "sphere_samples"):
             if key in raw:
+                if not isinstance(raw[key], list):
+                    raise ConfigError(f"{path}: {key}: expected a list, got {raw[key]!r}")
                 raw[key] = tuple(raw[key])
+        if not isinstance(raw.get("fit_options", {}), dict):
+            raise ConfigError(f"{path}: fit_options: expected a mapping of fit() options, got {raw['fit_options']!r}")
         return cls(**raw)
 
 
