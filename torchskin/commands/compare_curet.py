@@ -13,7 +13,7 @@ def register(subparsers) -> argparse.ArgumentParser:
                     "paths in the config are taken against the config file's folder.")
     p.add_argument("--config", required=True, help="YAML config, e.g. configs/curet.yaml")
     p.add_argument("--data", metavar="DIR", help="CUReT folder; default the config's 'data', else $TORCHSKIN_DATA/curet")
-    p.add_argument("--out", metavar="DIR", help="output folder; default the config's 'out'")
+    p.add_argument("--out", metavar="DIR", help="output folder; default the config's 'out', else out/curet_comparison")
     return p
 
 
