@@ -14,7 +14,8 @@ from torchskin.data.normal_maps import load_normal_map, normals_to_rgb, rgb_to_n
 from torchskin.data.photometric import sphere_normals
 from torchskin.figures import normal_map_figure
 from torchskin.models import build_model
-from torchskin.optics import diffuse_dop, diffuse_dop_closed_form, mixed_dop, specular_dop
+from torchskin.fitting.metrics import delta_rms
+from torchskin.optics import diffuse_dop, diffuse_dop_closed_form, fresnel, mixed_dop, specular_dop
 
 
 def _sphere(size=48):
@@ -185,6 +186,12 @@ def test_dop_models():
     torch.testing.assert_close(diffuse_dop(theta, n), diffuse_dop_closed_form(theta, n))
     t = theta[1:].clone().requires_grad_()
     assert gradcheck(lambda x: mixed_dop(x, 1.4, 0.7), (t,))
+    with pytest.raises(ValueError, match="diffuse_fraction"):
+        mixed_dop(theta, n, 1.5)
+    with pytest.raises(ValueError, match="n: expected values >= 1"):
+        mixed_dop(theta, 0.9, 0.5)                                   # the one optics check refuses n < 1
+    with pytest.raises(ValueError, match="n_rel"):
+        fresnel(theta, -1.0)
 
 
 def test_fit_dop_recovers_parameters_batched():
@@ -196,6 +203,10 @@ def test_fit_dop_recovers_parameters_batched():
     torch.testing.assert_close(res.diffuse_fraction, ld, atol=1e-3, rtol=0)
     torch.testing.assert_close(res.n, n, atol=1e-3, rtol=0)
     assert float(res.delta_rms.max()) < 1e-3
+    torch.testing.assert_close(res.delta_rms, delta_rms(rho, mixed_dop(theta, res.n.unsqueeze(-1),
+                                                                       res.diffuse_fraction.unsqueeze(-1))))
+    with pytest.raises(ValueError, match="n_bounds"):
+        fit_dop(theta, rho, n_bounds=(0.5, 2.0))
 
 
 def test_angle_ranges_and_correlation():

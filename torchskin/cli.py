@@ -100,6 +100,8 @@ class _Signals:
 
     def _terminate(self, signum, frame):
         self.received = signum
+        # a second SIGTERM must not break into the clean-up the first one started
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         raise KeyboardInterrupt
 
     def __enter__(self):
