@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -256,6 +257,23 @@ def test_an_interrupted_fit_stops_the_whole_comparison(tmp_path, monkeypatch, ca
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "interrupted (SIGINT)" in err
     assert list(out.iterdir()) == []                                  # no table from interrupted fits
+
+
+def test_fit_brdf_exits_130_after_an_interrupted_fit(tmp_path, monkeypatch, capsys, recwarn):
+    data = _tiny_curet(tmp_path / "curet")
+
+    def interrupted(*a, **k):
+        warnings.warn("grid search interrupted: returning the best grid points found so far")
+        res = real_fit(*a, **k)
+        res.status[...] = "interrupted"
+        return res
+
+    real_fit = brdf_comparison.fit
+    monkeypatch.setattr(brdf_comparison, "fit", interrupted)
+    assert cli.main(["fit-brdf", "--data", str(data), "--sample", "1", "--model", "lambertian"]) == 130
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1
+    assert not [w for w in recwarn if "interrupted" in str(w.message)]  # the fit's own warning is not repeated
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
