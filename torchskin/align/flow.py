@@ -1,0 +1,387 @@
+"""Dense optical flow between two frames, in the warp convention of :mod:`torchskin.align.warp`.
+
+``flow = optical_flow(reference, moving)`` satisfies ``warp(moving, flow) ≈ reference``.
+
+``method="variational"`` is our own coarse-to-fine solver in torch (Brox et al. 2004 energy with
+the practices of Sun et al. 2010): a Charbonnier data term on brightness *and* gradient
+constancy, edge-aware Charbonnier smoothness, linearised per warp and solved by lagged-weight
+red-black SOR, with a 5 × 5 median filter of the flow after every warp. OpenCV has no
+differentiable, device-agnostic solver and kornia has none at all, hence the own solver; kornia
+gives the pieces (``build_pyramid``, ``spatial_gradient``, ``remap`` via :func:`warp`,
+``median_blur``). An optional global stage (similarity or homography from ORB matches with
+RANSAC, refined by OpenCV's ECC) runs first, so that large rotations (40°) are recovered.
+
+The OpenCV backends (``"dis"``, ``"deepflow"``, ``"tvl1"``, ``"farneback"``) run on 8-bit grey
+versions of the frames (channel mean, both frames scaled by the same range) and return the same
+convention. They are not differentiable.
+
+Gradients: the flow itself is estimated without autograd (an iterative solver with medians and
+RANSAC; the returned tensor never has ``requires_grad``). What is differentiable is the final
+warp: ``warp(moving, flow)`` carries gradients to ``moving`` and to ``flow`` (so a flow can be
+refined by gradient descent from this estimate, as the flash alignment does).
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from kornia.filters import gaussian_blur2d, median_blur, spatial_gradient
+from kornia.geometry.transform import build_pyramid
+from torch import Tensor, nn
+
+from torchskin._checks import tiny
+from torchskin.align.warp import check_flow, check_image, flow_valid_mask, pixel_grid, warp
+
+METHODS = ("variational", "dis", "deepflow", "tvl1", "farneback")
+GLOBAL_MOTIONS = (None, "similarity", "homography")
+DIS_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+               "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
+
+
+def _check_pair(reference: Tensor, moving: Tensor, mask: Tensor | None) -> Tensor | None:
+    check_image(reference, "reference")
+    check_image(moving, "moving")
+    if moving.shape != reference.shape:
+        raise ValueError(f"moving: expected the reference's shape {tuple(reference.shape)}, "
+                         f"got {tuple(moving.shape)}")
+    if moving.dtype != reference.dtype:
+        raise ValueError(f"moving: expected dtype {reference.dtype} like reference, got {moving.dtype}")
+    B, _, H, W = reference.shape
+    if min(H, W) < 8:
+        raise ValueError(f"reference: expected frames of at least 8 × 8 pixels, got {H} × {W}")
+    for name, img in (("reference", reference), ("moving", moving)):
+        flat = img.flatten(1)
+        dead = (flat.amax(1) - flat.amin(1)) <= tiny(img) * flat.abs().amax(1).clamp_min(1)
+        if bool(dead.any()):
+            raise ValueError(f"{name}: batch item(s) {dead.nonzero().flatten().tolist()} are constant "
+                             "(e.g. an all-black frame): no texture, the flow is undefined")
+    if mask is None:
+        return None
+    if not isinstance(mask, Tensor) or mask.dim() != 4 or mask.shape[1] != 1 or \
+            mask.shape[2:] != reference.shape[2:] or mask.shape[0] not in (1, B):
+        raise ValueError(f"mask: expected shape ({B} or 1, 1, {H}, {W}), "
+                         f"got {tuple(mask.shape) if isinstance(mask, Tensor) else type(mask).__name__}")
+    return mask.to(reference.device).bool().expand(B, 1, H, W)
+
+
+# --------------------------------------------------------------------------- global stage (OpenCV)
+
+def _to_uint8(reference: Tensor, moving: Tensor) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Channel-mean grey images, each pair scaled by its common 0.5–99.5 % range, as uint8."""
+    refs, movs = [], []
+    for b in range(reference.shape[0]):
+        a = reference[b].mean(0).detach().cpu().double().numpy()
+        m = moving[b].mean(0).detach().cpu().double().numpy()
+        lo, hi = np.percentile(np.concatenate([a.ravel(), m.ravel()]), [0.5, 99.5])
+        hi = hi if hi > lo else lo + 1.0
+        refs.append(np.clip((a - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8))
+        movs.append(np.clip((m - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8))
+    return refs, movs
+
+
+def _global_matrix(ref: np.ndarray, mov: np.ndarray, kind: str) -> np.ndarray:
+    """3 × 3 matrix taking reference pixel coordinates to moving ones (identity when it fails)."""
+    eye = np.eye(3)
+    orb = cv2.ORB_create(nfeatures=3000)
+    k1, d1 = orb.detectAndCompute(ref, None)
+    k2, d2 = orb.detectAndCompute(mov, None)
+    M = eye
+    if d1 is not None and d2 is not None and len(k1) >= 8 and len(k2) >= 8:
+        matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(d1, d2)
+        if len(matches) >= 8:
+            p1 = np.float32([k1[m.queryIdx].pt for m in matches])
+            p2 = np.float32([k2[m.trainIdx].pt for m in matches])
+            if kind == "similarity":
+                A, inl = cv2.estimateAffinePartial2D(p1, p2, method=cv2.RANSAC, ransacReprojThreshold=3.0)
+                if A is not None and inl is not None and inl.sum() >= 8:
+                    M = np.vstack([A, [0, 0, 1]])
+            else:
+                Hm, inl = cv2.findHomography(p1, p2, cv2.RANSAC, 3.0)
+                if Hm is not None and inl is not None and inl.sum() >= 8:
+                    M = Hm / Hm[2, 2]
+    # ECC refinement (robust to gain and bias); keeps the ORB estimate when it does not converge
+    motion = cv2.MOTION_AFFINE if kind == "similarity" else cv2.MOTION_HOMOGRAPHY
+    warp0 = (M[:2] if kind == "similarity" else M).astype(np.float32)
+    try:
+        _, warp1 = cv2.findTransformECC(ref, mov, warp0.copy(), motion,
+                                        (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-6), None, 5)
+        M1 = np.vstack([warp1, [0, 0, 1]]) if kind == "similarity" else warp1 / warp1[2, 2]
+        M = M1.astype(np.float64)
+    except cv2.error:
+        pass
+    return M
+
+
+def global_flow(reference: Tensor, moving: Tensor, kind: str = "similarity") -> Tensor:
+    """The flow ``M x − x`` of one global transform per batch item (``"similarity"`` or
+    ``"homography"``), estimated from ORB matches with RANSAC and refined by ECC (OpenCV; not
+    differentiable). Identity where no transform can be estimated.
+
+    Args:
+        reference, moving: ``(B, ch, H, W)``.
+
+    Returns:
+        ``(B, 2, H, W)`` with ``warp(moving, flow) ≈ reference``.
+    """
+    _check_pair(reference, moving, None)
+    if kind not in ("similarity", "homography"):
+        raise ValueError(f"kind: expected 'similarity' or 'homography', got {kind!r}")
+    refs, movs = _to_uint8(reference, moving)
+    B, _, H, W = reference.shape
+    xs, ys = pixel_grid(torch.empty(1, 2, H, W, dtype=reference.dtype, device=reference.device))
+    pts = torch.stack([xs, ys, torch.ones_like(xs)], 0).reshape(3, -1)
+    flows = []
+    for b in range(B):
+        M = torch.as_tensor(_global_matrix(refs[b], movs[b], kind), dtype=reference.dtype, device=reference.device)
+        q = M @ pts
+        q = q[:2] / q[2:]
+        flows.append((q - pts[:2]).reshape(2, H, W))
+    return torch.stack(flows)
+
+
+# --------------------------------------------------------------------------- variational solver
+
+def _charbonnier_weight(s2: Tensor, eps: float) -> Tensor:
+    """ψ'(s²) of the Charbonnier penalty ψ(s²) = sqrt(s² + ε²) (up to the factor ½)."""
+    return torch.rsqrt(s2 + eps * eps)
+
+
+def _normalise(img: Tensor, sigma: float) -> Tensor:
+    """Local contrast normalisation (I − Gσ*I) / sqrt(Gσ*(I − Gσ*I)² + ε): removes smooth
+    changes of shading and gain between differently lit frames, keeps texture."""
+    k = int(2 * round(3 * sigma) + 1)
+    blur = lambda x: gaussian_blur2d(x, (k, k), (sigma, sigma), border_type="replicate")
+    d = img - blur(img)
+    scale = d.flatten(1).std(1).clamp_min(tiny(img))[:, None, None, None]
+    return d / torch.sqrt(blur(d * d) + (0.05 * scale) ** 2)
+
+
+def _derivatives(img: Tensor) -> tuple[Tensor, Tensor]:
+    g = spatial_gradient(img, mode="diff", normalized=False)                 # (B, ch, 2, H, W)
+    return g[:, :, 0], g[:, :, 1]
+
+
+def _neighbours(f: Tensor, wx: Tensor, wy: Tensor) -> Tensor:
+    """Σ_q w_pq f_q over the 4-neighbourhood (zero-flux image border)."""
+    out = torch.zeros(torch.broadcast_shapes(f.shape, wx.shape[:-1] + (f.shape[-1],)), dtype=f.dtype, device=f.device)
+    out[..., :-1].addcmul_(wx, f[..., 1:])
+    out[..., 1:].addcmul_(wx, f[..., :-1])
+    out[..., :-1, :].addcmul_(wy, f[..., 1:, :])
+    out[..., 1:, :].addcmul_(wy, f[..., :-1, :])
+    return out
+
+
+def _smoothness_weights(flow: Tensor, edge: Tensor, eps: float) -> tuple[Tensor, Tensor]:
+    gx = flow[..., 1:] - flow[..., :-1]
+    gy = flow[..., 1:, :] - flow[..., :-1, :]
+    mag = F.pad(gx.pow(2).sum(1, keepdim=True), (0, 1)) + F.pad(gy.pow(2).sum(1, keepdim=True), (0, 0, 0, 1))
+    w = _charbonnier_weight(mag, eps) * edge
+    return 0.5 * (w[..., 1:] + w[..., :-1]), 0.5 * (w[..., 1:, :] + w[..., :-1, :])
+
+
+def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, opt: dict) -> Tensor:
+    """Refine ``flow`` on one pyramid level: ``warps`` linearisations, each solved by lagged-weight
+    red-black SOR, then a median filter."""
+    alpha, gamma, eps = opt["alpha"], opt["gamma"], opt["eps"]
+    B, _, H, W = ref.shape
+    rx, ry = _derivatives(ref)
+    grad_ref = torch.sqrt(rx.pow(2).sum(1, keepdim=True) + ry.pow(2).sum(1, keepdim=True))
+    edge = torch.exp(-opt["edge"] * grad_ref)
+    ys, xs = torch.meshgrid(torch.arange(H, device=ref.device), torch.arange(W, device=ref.device), indexing="ij")
+    red = ((xs + ys) % 2 == 0)[None, None]
+    omega = opt["omega"]
+    for _ in range(opt["warps"]):
+        mw = warp(mov, flow)
+        inside = flow_valid_mask(flow)
+        if valid is not None:
+            inside = inside & valid
+        inside = inside.to(ref.dtype)
+        mx, my = _derivatives(mw)
+        mxx, mxy = _derivatives(mx)
+        _, myy = _derivatives(my)
+        Ix, Iy, Iz = 0.5 * (mx + rx), 0.5 * (my + ry), mw - ref
+        Ixz, Iyz = mx - rx, my - ry
+        u0 = flow
+        UV = flow.clone()
+        for _ in range(opt["outer"]):
+            du, dv = (UV - u0).unbind(1)
+            du, dv = du[:, None], dv[:, None]
+            wd = _charbonnier_weight((Iz + Ix * du + Iy * dv) ** 2, eps) * inside
+            wg = gamma * _charbonnier_weight((Ixz + mxx * du + mxy * dv) ** 2 + (Iyz + mxy * du + myy * dv) ** 2,
+                                             eps) * inside
+            A11 = (wd * Ix * Ix + wg * (mxx * mxx + mxy * mxy)).sum(1, keepdim=True)
+            A12 = (wd * Ix * Iy + wg * (mxx * mxy + mxy * myy)).sum(1, keepdim=True)
+            A22 = (wd * Iy * Iy + wg * (mxy * mxy + myy * myy)).sum(1, keepdim=True)
+            b1 = (wd * Ix * Iz + wg * (mxx * Ixz + mxy * Iyz)).sum(1, keepdim=True)
+            b2 = (wd * Iy * Iz + wg * (mxy * Ixz + myy * Iyz)).sum(1, keepdim=True)
+            wx, wy = _smoothness_weights(UV, edge, opt["eps_smooth"])
+            wx, wy = alpha * wx, alpha * wy
+            D = _neighbours(torch.ones_like(edge), wx, wy)
+            # constant parts of the per-pixel update U = (A11 u0 − A12 (V − v0) − b1 + α N(U)) / (A11 + α D)
+            c1 = A11 * u0[:, :1] + A12 * u0[:, 1:] - b1
+            c2 = A22 * u0[:, 1:] + A12 * u0[:, :1] - b2
+            d1, d2 = A11 + D, A22 + D
+            for _ in range(opt["iterations"]):
+                for colour in (red, ~red):
+                    N = _neighbours(UV, wx, wy)
+                    U = (c1 - A12 * UV[:, 1:] + N[:, :1]) / d1
+                    U = UV[:, :1] + omega * (U - UV[:, :1])
+                    V = (c2 - A12 * U + N[:, 1:]) / d2
+                    V = UV[:, 1:] + omega * (V - UV[:, 1:])
+                    UV = torch.where(colour, torch.cat([U, V], 1), UV)
+        flow = median_blur(UV, opt["median"]) if opt["median"] > 1 else UV
+    return flow
+
+
+def _resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
+    """Resample a flow to ``size`` (pyramid convention: pixel areas, ``align_corners=False``)."""
+    h, w = flow.shape[-2:]
+    out = F.interpolate(flow, size=size, mode="bilinear", align_corners=False)
+    return out * torch.tensor([size[1] / w, size[0] / h], dtype=flow.dtype, device=flow.device)[None, :, None, None]
+
+
+VARIATIONAL_DEFAULTS = dict(alpha=3.0, gamma=1.0, eps=0.05, eps_smooth=0.01, edge=0.5, warps=3, outer=2,
+                            iterations=10, omega=1.8, median=5, min_size=24, sigma=2.0, normalize=True)
+
+
+def variational_flow(reference: Tensor, moving: Tensor, init: Tensor | None = None, mask: Tensor | None = None,
+                     **options) -> Tensor:
+    """The ``"variational"`` method of :func:`optical_flow` (same arguments; no global stage).
+
+    Options (defaults in ``VARIATIONAL_DEFAULTS``): ``alpha`` smoothness weight, ``gamma``
+    gradient-constancy weight, ``eps`` / ``eps_smooth`` Charbonnier ε of data and smoothness,
+    ``edge`` edge-awareness (weight exp(−edge·|∇I_ref|)), ``warps`` per level, ``outer`` lagged
+    weight updates per warp, ``iterations`` SOR sweeps per update, ``omega`` SOR relaxation,
+    ``median`` filter size (1: off), ``min_size`` coarsest level's short side, ``sigma`` and
+    ``normalize``: local contrast normalisation of every level (removes smooth shading changes).
+    """
+    unknown = set(options) - set(VARIATIONAL_DEFAULTS)
+    if unknown:
+        raise ValueError(f"options: unknown variational option(s) {sorted(unknown)}; "
+                         f"expected some of {sorted(VARIATIONAL_DEFAULTS)}")
+    opt = {**VARIATIONAL_DEFAULTS, **options}
+    B, _, H, W = reference.shape
+    levels = 0
+    while min(H, W) / 2 ** (levels + 1) >= opt["min_size"]:
+        levels += 1
+    with torch.no_grad():
+        refs = build_pyramid(reference, levels + 1)
+        movs = build_pyramid(moving, levels + 1)
+        masks = [None] * (levels + 1) if mask is None else \
+            [F.interpolate(mask.to(reference.dtype), size=r.shape[-2:], mode="area") > 0.5 for r in refs]
+        flow = torch.zeros(B, 2, *refs[-1].shape[-2:], dtype=reference.dtype, device=reference.device) \
+            if init is None else _resize_flow(init, refs[-1].shape[-2:])
+        for lvl in range(levels, -1, -1):
+            ref, mov = refs[lvl], movs[lvl]
+            if flow.shape[-2:] != ref.shape[-2:]:
+                flow = _resize_flow(flow, ref.shape[-2:])
+            if opt["normalize"]:
+                ref, mov = _normalise(ref, opt["sigma"]), _normalise(mov, opt["sigma"])
+            flow = _level_flow(ref, mov, flow, masks[lvl], opt)
+    return flow
+
+
+# --------------------------------------------------------------------------- OpenCV backends
+
+def _opencv_flow(reference: Tensor, moving: Tensor, method: str, options: dict) -> Tensor:
+    refs, movs = _to_uint8(reference, moving)
+    if method == "dis":
+        preset = options.pop("preset", "medium")
+        if preset not in DIS_PRESETS:
+            raise ValueError(f"preset: expected one of {sorted(DIS_PRESETS)}, got {preset!r}")
+        algo = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
+    elif method == "deepflow":
+        algo = cv2.optflow.createOptFlow_DeepFlow()
+    elif method == "tvl1":
+        algo = cv2.optflow.DualTVL1OpticalFlow_create()
+    else:
+        algo = None
+    if options:
+        raise ValueError(f"options: {sorted(options)} not understood by method {method!r}")
+    flows = []
+    for a, m in zip(refs, movs):
+        if algo is None:
+            f = cv2.calcOpticalFlowFarneback(a, m, None, 0.5, 5, 15, 5, 7, 1.5, 0)
+        else:
+            f = algo.calc(a, m, None)
+        flows.append(torch.from_numpy(np.ascontiguousarray(f.transpose(2, 0, 1))))
+    return torch.stack(flows).to(device=reference.device, dtype=reference.dtype)
+
+
+# --------------------------------------------------------------------------- public entry point
+
+def optical_flow(reference: Tensor, moving: Tensor, method: str = "variational", global_motion: str | None = None,
+                 init: Tensor | None = None, mask: Tensor | None = None, **options) -> Tensor:
+    """Dense flow with ``warp(moving, flow) ≈ reference`` (pixels; channel 0 = x right, 1 = y down).
+
+    Args:
+        reference: ``(B, ch, H, W)`` the frame to align to, finite, at least 8 × 8, not constant.
+        moving: ``(B, ch, H, W)`` the frame that moved (same shape and dtype).
+        method: ``"variational"`` (ours, torch, any device and dtype) or an OpenCV backend
+            ``"dis"`` (option ``preset="ultrafast"|"fast"|"medium"``, default medium),
+            ``"deepflow"``, ``"tvl1"``, ``"farneback"`` (CPU, 8-bit grey internally).
+        global_motion: ``None``, ``"similarity"`` or ``"homography"``: estimate one global
+            transform first (:func:`global_flow`) and start from it; needed for large rotations.
+        init: ``(B, 2, H, W)`` starting flow (variational only; added to nothing, used as is —
+            give either ``init`` or ``global_motion``).
+        mask: ``(B or 1, 1, H, W)`` where the data term counts (variational only; the smoothness
+            term fills in the flow elsewhere). Pixels whose ``x + flow`` leaves the image never
+            count in the data term either.
+        **options: solver options (see :func:`variational_flow`).
+
+    Returns:
+        ``(B, 2, H, W)`` flow in the inputs' dtype and device, without ``requires_grad``.
+
+    Raises:
+        ValueError: mismatched shapes or dtypes, NaN/Inf pixels, constant (e.g. all-black)
+            frames, unknown method or options.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> ref = torch.nn.functional.interpolate(torch.rand(1, 1, 16, 16, generator=g), size=(64, 64), mode="bicubic")
+        >>> truth = torch.zeros(1, 2, 64, 64); truth[:, 0] = 1.5
+        >>> moving = warp(ref, -truth)                      # the scene moved 1.5 px to the right
+        >>> flow = optical_flow(ref, moving)
+        >>> bool((flow[:, :, 8:-8, 8:-8] - truth[:, :, 8:-8, 8:-8]).norm(dim=1).mean() < 0.1)
+        True
+    """
+    mask = _check_pair(reference, moving, mask)
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    if global_motion not in GLOBAL_MOTIONS:
+        raise ValueError(f"global_motion: expected one of {GLOBAL_MOTIONS}, got {global_motion!r}")
+    if init is not None and global_motion is not None:
+        raise ValueError("init: give either init or global_motion, not both")
+    if method != "variational":
+        if init is not None or mask is not None:
+            raise ValueError(f"init/mask: only the variational method takes them, not {method!r}")
+        if global_motion is None:
+            return _opencv_flow(reference, moving, method, dict(options))
+        start = global_flow(reference, moving, global_motion)
+        residual = _opencv_flow(reference, warp(moving, start), method, dict(options))
+        return _compose(start, residual)
+    if init is not None:
+        check_flow(init, reference, "init")
+        init = init.detach().to(reference.dtype)
+    elif global_motion is not None:
+        init = global_flow(reference, moving, global_motion)
+    return variational_flow(reference.detach(), moving.detach(), init=init, mask=mask, **options)
+
+
+def _compose(first: Tensor, second: Tensor) -> Tensor:
+    """Flow of ``warp(warp(m, first), second)``: ``second(x) + first(x + second(x))``."""
+    return second + warp(first, second)
+
+
+class OpticalFlow(nn.Module):
+    """Module form of :func:`optical_flow` with fixed method and options; ``forward`` returns
+    the flow and ``warp(moving, flow)`` (the latter differentiable in ``moving``)."""
+
+    def __init__(self, method: str = "variational", global_motion: str | None = None, **options):
+        super().__init__()
+        self.method, self.global_motion, self.options = method, global_motion, options
+
+    def forward(self, reference: Tensor, moving: Tensor, mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        flow = optical_flow(reference, moving, self.method, self.global_motion, mask=mask, **self.options)
+        return flow, warp(moving, flow)
