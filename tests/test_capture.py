@@ -116,29 +116,53 @@ def test_rig_options_are_deterministic_and_reported():
     model = build_model("absorptive-exponential", batch_shape=(2,), dtype=torch.float64)
     model.set(slope=torch.tensor([0.3, 0.6]), beta=0.8, n=1.38, absorption=torch.tensor([0.1, 0.6]))
     kw = dict(model=model, regions=regions, flash_transform=(M, b), flash_falloff=0.5, read_noise=0.002,
-              shot_noise=1e-4, motion="rigid", motion_pixels=1.5, seed=7)
+              shot_noise=1e-4, seed=7)
     a = render_capture(LightStage.dome(), n, alb, mask, **kw)
     c = render_capture(LightStage.dome(), n, alb, mask, **kw)
     for k in a.images:
         assert torch.equal(a.images[k], c.images[k])
     assert set(a.images) == {"X", "Y", "Z", "Xc", "Yc", "Zc", "C", "flash_cross", "flash_co"}
-    assert float(a.flow["C"].abs().max()) == 0 and 0 < float(a.flow["X"].abs().max()) <= 1.5 * 1.5 + 1e-9
+    assert all(float(f.abs().max()) == 0 for f in a.flow.values())           # a static capture
     m = mask.expand_as(a.images["flash_co"])
     assert float(a.images["flash_co"][m].sum()) > float(a.images["flash_cross"][m].sum())  # the specular lobe
     assert a.truth["flash_transform"][0] is M and a.truth["regions"] is regions
-    nonrigid = render_capture(LightStage.dome(), n, alb, mask, motion="nonrigid", motion_pixels=2.0)
-    assert nonrigid.flow["Y"].abs().max() > 0
 
 
-def test_rig_motion_flow_is_the_warp():
+def test_rig_specular_is_the_registered_model():
     n, mask = _sphere(32)
-    alb = 0.5 * mask.to(torch.float64)
-    still = render_capture(LightStage.ideal(), n, alb, mask, specular=None)
-    moved = render_capture(LightStage.ideal(), n, alb, mask, specular=None, motion="rigid", motion_pixels=2.0,
-                           seed=3)
-    from torchskin.capture.rig import _warp
+    alb = 0.5 * mask.to(torch.float64).expand(1, 3, 32, 32)
+    default = render_capture(LightStage.ideal(), n, alb, mask)
+    shiny = build_model("beckmann-specular", albedo=0.3, roughness=0.1, dtype=torch.float64)
+    glossy = render_capture(LightStage.ideal(), n, alb, mask, specular=shiny)
+    none = render_capture(LightStage.ideal(), n, alb, mask, specular=None)
+    torch.testing.assert_close(none.images["flash_co"], none.images["flash_cross"])
+    lobe = default.images["flash_co"] - default.images["flash_cross"]
+    sharp = glossy.images["flash_co"] - glossy.images["flash_cross"]
+    # the lobe peaks where the normal bisects flash and view; a smoother, brighter lobe is more peaked
+    centre = lobe[0, 0].flatten().argmax()
+    assert abs(int(centre % 32) - 16) <= 2 and abs(int(centre // 32) - 16) <= 2
+    assert float(sharp.max() / sharp[mask.expand_as(sharp)].mean()) > float(lobe.max() / lobe[mask.expand_as(lobe)].mean())
 
-    torch.testing.assert_close(moved.images["X"], _warp(still.images["X"], moved.flow["X"]))
+
+def test_rig_colour_checker_ground_truth():
+    from torchskin.capture.colour_chart import macbeth_reflectance, patch_means
+
+    n, mask = _sphere(64)
+    small = mask & ((n[:, :1] ** 2 + n[:, 1:2] ** 2) < 0.16)               # leave the corners free
+    alb = 0.5 * small.to(torch.float64).expand(1, 3, 64, 64)
+    M = torch.tensor([[1.1, 0.05, 0.0], [0.0, 0.95, 0.02], [0.0, 0.0, 0.9]], dtype=torch.float64)
+    b = torch.tensor([0.01, 0.0, 0.02], dtype=torch.float64)
+    cap = render_capture(LightStage.ideal(), n, alb, small, flash_transform=(M, b), checker="top-left")
+    labels = cap.truth["checker"]
+    assert labels.shape == (64, 64) and int(labels.max()) == 23 and not bool((small[0, 0] & (labels != -1)).any())
+    led = patch_means(cap.images["C"], labels)[0]                           # C lights a flat card with ρ
+    torch.testing.assert_close(led, macbeth_reflectance())
+    flash = patch_means(cap.images["flash_cross"], labels)[0]
+    torch.testing.assert_close(flash, led @ M.T / math.pi * float(LightStage.ideal().flash_direction[2]) + b)
+    with pytest.raises(ValueError, match="checker"):
+        render_capture(LightStage.ideal(), n, alb, mask, checker="top-left")   # the full sphere overlaps it
+    with pytest.raises(ValueError, match="corner"):
+        render_capture(LightStage.ideal(), n, alb, small, checker="middle")
 
 
 # ---- polarization -------------------------------------------------------------------

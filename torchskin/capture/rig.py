@@ -11,55 +11,18 @@ import math
 from dataclasses import dataclass, field
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 from .._checks import check_finite, check_shape
 from ..geometry import beckmann_angles
-from ..models import Lambertian
+from ..models import Lambertian, build_model
 from ..models.base import ScatteringModel
 from ..models.directions import Directions
-from ..optics.fresnel import unpolarized_from_cos
+from .colour_chart import chart_labels, macbeth_reflectance
+from .sphere_points import fibonacci_sphere, icosphere
 
 GRADIENTS = ("X", "Y", "Z", "Xc", "Yc", "Zc", "C")
 FRAMES = GRADIENTS + ("flash_cross", "flash_co")
-
-
-def icosphere(subdivisions: int = 2, dtype=torch.float64) -> Tensor:
-    """Unit vertices of a geodesic sphere (12, 42, 162, 642… for 0, 1, 2, 3 subdivisions)."""
-    t = (1 + math.sqrt(5)) / 2
-    verts = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t), (0, -1, -t), (0, 1, -t),
-             (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
-    faces = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
-             (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11),
-             (6, 2, 10), (8, 6, 7), (9, 8, 1)]
-    verts = [tuple(c / math.sqrt(1 + t * t) for c in v) for v in verts]
-    for _ in range(subdivisions):
-        cache, new_faces = {}, []
-
-        def mid(a, b):
-            key = (min(a, b), max(a, b))
-            if key not in cache:
-                p = [(x + y) / 2 for x, y in zip(verts[a], verts[b])]
-                norm = math.sqrt(sum(c * c for c in p))
-                verts.append(tuple(c / norm for c in p))
-                cache[key] = len(verts) - 1
-            return cache[key]
-
-        for a, b, c in faces:
-            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
-            new_faces += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
-        faces = new_faces
-    return torch.tensor(verts, dtype=dtype)
-
-
-def fibonacci_sphere(count: int, dtype=torch.float64) -> Tensor:
-    """``count`` nearly uniform unit directions over the whole sphere (a quadrature for the ideal stage)."""
-    i = torch.arange(count, dtype=dtype) + 0.5
-    z = 1 - 2 * i / count
-    r = torch.sqrt((1 - z * z).clamp_min(0))
-    phi = math.pi * (3 - math.sqrt(5)) * i
-    return torch.stack((r * torch.cos(phi), r * torch.sin(phi), z), -1)
 
 
 @dataclass
@@ -119,19 +82,13 @@ class LightStage:
         return table[name]
 
 
-@dataclass(frozen=True)
-class Specular:
-    """The surface reflection the co-polarized flash image adds: a Beckmann microfacet lobe."""
-
-    albedo: float = 0.08
-    roughness: float = 0.3
-    n: float = 1.38
-
-
 @dataclass
 class Capture:
-    """Rendered frames ``(B, ch, H, W)`` by name (see ``FRAMES``), their ground-truth flows
-    ``(B, 2, H, W)`` (frame(p) = aligned(p + flow(p))), the mask and the truth used."""
+    """Rendered frames ``(B, ch, H, W)`` by name (see ``FRAMES``), the mask ``(B, 1, H, W)`` of
+    the subject (in the frame of ``C``), the truth used, and per frame the ground-truth flow
+    ``(B, 2, H, W)`` in the warp convention of :mod:`torchskin.align`: ``warp(frame, flow) ≈``
+    the frame at rest, ``warp(img, flow)(x) = img(x + flow(x))`` (zero for a static capture;
+    :func:`torchskin.align.move_capture` moves one)."""
 
     images: dict[str, Tensor]
     flow: dict[str, Tensor]
@@ -173,54 +130,73 @@ def _shading(model, params, normals: Tensor, lights: Tensor, view: Tensor, chunk
     return out
 
 
-def _specular(spec: Specular, normals: Tensor, light: Tensor, view: Tensor) -> Tensor:
-    h = light + view
-    h = h / torch.linalg.vector_norm(h)
-    cos_h = (normals * h).sum(-1).clamp_min(1e-6)
-    cos_v = (normals * view).sum(-1).clamp_min(1e-6)
-    cos_l = (normals * light).sum(-1)
-    tan2 = (1 - cos_h ** 2) / cos_h ** 2
-    m2 = spec.roughness ** 2
-    D = torch.exp(-tan2 / m2) / (math.pi * m2 * cos_h ** 4)
-    fres = unpolarized_from_cos((h * view).sum().clamp(0, 1).expand_as(cos_h), torch.tensor(spec.n, dtype=h.dtype))
-    return torch.where(cos_l > 0, spec.albedo * D * fres / (4 * cos_v), torch.zeros_like(cos_h))
+def flash_falloff_map(height: int, width: int, falloff, dtype=torch.float64, device=None) -> Tensor:
+    """The flash's fall-off ``(1, 1, H, W)``: 1/(1 + k r²), r the distance from the image centre in
+    half-widths (the corners at r = √2). ``falloff`` (k ≥ 0) may be a tensor with a gradient.
+
+    Example:
+        >>> f = flash_falloff_map(3, 3, 0.5)
+        >>> [round(float(v), 3) for v in (f[0, 0, 1, 1], f[0, 0, 0, 1], f[0, 0, 0, 0])]
+        [1.0, 0.667, 0.5]
+    """
+    ys, xs = torch.meshgrid(torch.linspace(-1, 1, height, dtype=dtype, device=device),
+                            torch.linspace(-1, 1, width, dtype=dtype, device=device), indexing="ij")
+    k = torch.as_tensor(falloff, dtype=dtype, device=device)
+    return (1 / (1 + k * (xs ** 2 + ys ** 2)))[None, None]
 
 
-def _flow(kind: str | None, magnitude: float, B: int, H: int, W: int, g: torch.Generator, dtype) -> Tensor:
-    if kind is None or magnitude == 0:
-        return torch.zeros(B, 2, H, W, dtype=dtype)
-    ys, xs = torch.meshgrid(torch.arange(H, dtype=dtype), torch.arange(W, dtype=dtype), indexing="ij")
-    if kind == "rigid":
-        t = (torch.rand(B, 2, generator=g, dtype=dtype) * 2 - 1) * magnitude
-        ang = (torch.rand(B, generator=g, dtype=dtype) * 2 - 1) * magnitude / (0.5 * max(H, W))
-        cx, cy = (W - 1) / 2, (H - 1) / 2
-        x0, y0 = xs - cx, ys - cy
-        c, s = torch.cos(ang)[:, None, None], torch.sin(ang)[:, None, None]
-        fx = c * x0 - s * y0 - x0 + t[:, 0, None, None]
-        fy = s * x0 + c * y0 - y0 + t[:, 1, None, None]
-        return torch.stack((fx, fy), 1)
-    if kind == "nonrigid":
-        coarse = (torch.rand(B, 2, 4, 4, generator=g, dtype=dtype) * 2 - 1) * magnitude
-        return F.interpolate(coarse, size=(H, W), mode="bicubic", align_corners=True)
-    raise ValueError(f"motion: expected None, 'rigid' or 'nonrigid', got {kind!r}")
+def sensor_noise(images: dict[str, Tensor], read_noise: float, shot_noise: float,
+                 generator: torch.Generator) -> dict[str, Tensor]:
+    """Gaussian sensor noise σ² = read² + shot · I added to each frame (a new dict; inputs kept)."""
+    if read_noise < 0 or shot_noise < 0:
+        raise ValueError(f"read_noise, shot_noise: expected ≥ 0, got {read_noise}, {shot_noise}")
+    if not (read_noise or shot_noise):
+        return dict(images)
+    out = {}
+    for name, img in images.items():
+        sigma = torch.sqrt(read_noise ** 2 + shot_noise * img.clamp_min(0))
+        out[name] = img + sigma * torch.randn(img.shape, generator=generator, dtype=img.dtype).to(img.device)
+    return out
 
 
-def _warp(image: Tensor, flow: Tensor) -> Tensor:
-    from kornia.geometry.transform import remap
-
-    B, _, H, W = image.shape
-    ys, xs = torch.meshgrid(torch.arange(H, dtype=image.dtype, device=image.device),
-                            torch.arange(W, dtype=image.dtype, device=image.device), indexing="ij")
-    return remap(image, xs + flow[:, 0], ys + flow[:, 1], mode="bilinear", padding_mode="border",
-                 align_corners=True)
+def _chart_frames(stage: LightStage, corner: str, H: int, W: int, channels: int, dtype) -> tuple[Tensor, dict, Tensor]:
+    """A flat matte colour chart facing the camera: its reflectance image ``(1, 3, H, W)``, its
+    Lambertian shading per frame (before fall-off and colour matrix) and its labels ``(H, W)``."""
+    labels = chart_labels(H, W, corner)
+    refl = macbeth_reflectance(dtype)
+    if channels != 3:
+        raise ValueError(f"checker: needs RGB albedo (3 channels), got {channels}")
+    card = torch.full((3, H, W), 0.02, dtype=dtype)           # the chart's black surround
+    on = labels >= 0
+    card[:, on] = refl[labels[on]].T
+    card = card * (labels != -1)
+    flat = torch.tensor([[0.0, 0.0, 1.0]], dtype=dtype)
+    leds = stage.led_directions.to(dtype)
+    lambert = (flat @ leds.T).clamp_min(0)[0] / math.pi                # (N,)
+    shade = {}
+    for name in GRADIENTS:
+        if stage.ideal_lambertian:
+            # full-sphere integrals of SPEC §7 for n = (0, 0, 1)
+            axis = "XYZ".index(name[0]) if name != "C" else None
+            sign = -1.0 if name.endswith("c") else 1.0
+            shade[name] = 1.0 if axis is None else (1 + sign * 2 * float(flat[0, axis]) / 3) / 2
+        else:
+            shade[name] = float(lambert @ (stage.pattern(name).to(dtype) * stage.solid_angle))
+    shade["flash"] = float((flat[0] * stage.flash_direction.to(dtype)).sum().clamp_min(0)) / math.pi
+    return card[None], shade, labels
 
 
 def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Tensor | None = None,
                    model: ScatteringModel | None = None, regions: Tensor | None = None,
-                   specular: Specular | None = Specular(), flash_transform: tuple[Tensor, Tensor] | None = None,
-                   flash_falloff: float = 0.0, read_noise: float = 0.0, shot_noise: float = 0.0,
-                   motion: str | None = None, motion_pixels: float = 0.0, seed: int = 0) -> Capture:
-    """Render a light-stage capture of ``B`` subjects.
+                   specular: ScatteringModel | str | None = "beckmann-specular",
+                   flash_transform: tuple[Tensor, Tensor] | None = None, flash_falloff: float = 0.0,
+                   read_noise: float = 0.0, shot_noise: float = 0.0, seed: int = 0,
+                   checker: str | None = None) -> Capture:
+    """Render a static light-stage capture of ``B`` subjects.
+
+    Motion is not rendered here: :func:`torchskin.align.move_capture` moves a capture and
+    records the ground-truth flows. For a moving, noisy capture render without noise and
+    give the noise to ``move_capture``, so that the moved frames carry fresh, unwarped noise.
 
     Args:
         normals: ``(B, 3, H, W)`` unit normals (camera frame).
@@ -229,18 +205,22 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
         model: scattering model for the diffuse (cross-polarized) shading; default
             Lambertian (albedo 1). Parameters: ``batch_shape ()`` everywhere,
             ``(R,)`` with ``regions (B, H, W)`` labels, or ``(B, H, W)`` per pixel.
-        specular: the lobe added to the co-polarized flash image (None: none).
+        specular: the lobe added to the co-polarized flash image: a scattering model of
+            ``batch_shape ()`` or a registry name (default ``"beckmann-specular"`` at its
+            defaults: albedo 0.08, roughness 0.3, n 1.38); None for none.
         flash_transform: ``(M (3, 3), b (3,))``: flash images become M·I + b
             (the LED-to-flash colour difference; eq 4.9 recovers T = M⁻¹, c = −M⁻¹b).
-        flash_falloff: flash intensity × 1/(1 + k r²), r the distance from the image
-            centre in half-widths.
-        read_noise, shot_noise: Gaussian noise σ² = read² + shot·I.
-        motion: ``"rigid"`` or ``"nonrigid"`` per frame (``C`` stays the reference),
-            up to ``motion_pixels``.
-        seed: all randomness (noise, motion).
+        flash_falloff: flash intensity × 1/(1 + k r²) (:func:`flash_falloff_map`).
+        read_noise, shot_noise: Gaussian noise σ² = read² + shot·I (:func:`sensor_noise`).
+        seed: the noise.
+        checker: a corner (``"top-left"``, ``"top-right"``, ``"bottom-left"``,
+            ``"bottom-right"``) for a 24-patch colour chart (:mod:`~torchskin.capture.colour_chart`):
+            a flat matte card facing the camera, lit by every pattern and by the flash (with its
+            fall-off and colour transform); it must not overlap the mask. Its patch labels
+            ``(H, W)`` are ``truth["checker"]``, its reflectances ``truth["checker_reflectance"]``.
 
     Returns:
-        :class:`Capture`.
+        :class:`Capture` with zero flows.
     """
     check_shape(normals, "normals", ndim=4, last=(3, None, None))
     check_finite(normals, "normals")
@@ -252,6 +232,8 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     if mask is None:
         mask = (torch.linalg.vector_norm(normals, dim=1, keepdim=True) > 0.5) & (normals[:, 2:3] > 0)
     mask = mask.bool()
+    if isinstance(specular, str):
+        specular = build_model(specular, dtype=dtype)
     g = torch.Generator().manual_seed(seed)
     n_pix = normals.permute(0, 2, 3, 1)[mask[:, 0]]                         # (P, 3)
     view = torch.tensor([0.0, 0.0, 1.0], dtype=dtype)
@@ -283,36 +265,33 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     diffuse[mask[:, 0]] = _shading(model, params, n_pix, flash[None], view)[:, 0]
     spec = torch.zeros(B, H, W, dtype=dtype)
     if specular is not None:
-        spec[mask[:, 0]] = _specular(specular, n_pix, flash, view)
-    falloff = torch.ones(1, 1, H, W, dtype=dtype)
-    if flash_falloff:
-        ys, xs = torch.meshgrid(torch.linspace(-1, 1, H, dtype=dtype), torch.linspace(-1, 1, W, dtype=dtype),
-                                indexing="ij")
-        falloff = (1 / (1 + flash_falloff * (xs ** 2 + ys ** 2)))[None, None]
-    cross = albedo * diffuse.unsqueeze(1) * falloff
-    co = cross + spec.unsqueeze(1) * falloff * mask
+        spec[mask[:, 0]] = _shading(specular, _pixel_params(specular, None, mask), n_pix, flash[None], view)[:, 0]
+    falloff = flash_falloff_map(H, W, flash_falloff, dtype)
+    cross = albedo * diffuse.unsqueeze(1)
+    co = cross + spec.unsqueeze(1) * mask
+    labels = None
+    if checker is not None:
+        card, card_shade, labels = _chart_frames(stage, checker, H, W, albedo.shape[1], dtype)
+        if bool((mask[:, 0] & (labels != -1)).any()):
+            raise ValueError(f"checker: the chart in the {checker} corner overlaps the mask; leave room for it")
+        for name in GRADIENTS:
+            images[name] = images[name] + card * card_shade[name]
+        cross, co = cross + card * card_shade["flash"], co + card * card_shade["flash"]
+    cross, co = cross * falloff, co * falloff
+    lit = mask if labels is None else mask | (labels != -1)
     if flash_transform is not None:
         M, b = (torch.as_tensor(t, dtype=dtype) for t in flash_transform)
         if albedo.shape[1] != 3 or M.shape != (3, 3) or b.shape != (3,):
             raise ValueError("flash_transform: needs RGB images, a (3, 3) matrix and a (3,) offset")
-        cross = (torch.einsum("ij,bjhw->bihw", M, cross) + b[None, :, None, None]) * mask
-        co = (torch.einsum("ij,bjhw->bihw", M, co) + b[None, :, None, None]) * mask
+        cross = (torch.einsum("ij,bjhw->bihw", M, cross) + b[None, :, None, None]) * lit
+        co = (torch.einsum("ij,bjhw->bihw", M, co) + b[None, :, None, None]) * lit
     images["flash_cross"], images["flash_co"] = cross, co
-    # motion, then noise
-    flows = {}
-    for name in FRAMES:
-        flows[name] = torch.zeros(B, 2, H, W, dtype=dtype) if name == "C" else \
-            _flow(motion, motion_pixels, B, H, W, g, dtype)
-        if name != "C" and motion is not None and motion_pixels:
-            images[name] = _warp(images[name], flows[name])
-    if read_noise or shot_noise:
-        for name in FRAMES:
-            img = images[name]
-            sigma = torch.sqrt(read_noise ** 2 + shot_noise * img.clamp_min(0))
-            images[name] = img + sigma * torch.randn(img.shape, generator=g, dtype=dtype)
+    images = sensor_noise(images, read_noise, shot_noise, g)
+    flows = {name: torch.zeros(B, 2, H, W, dtype=dtype) for name in FRAMES}
     truth = {"normals": normals, "albedo": albedo, "mask": mask, "led_directions": leds,
              "flash_direction": flash, "params": {k: v.detach() for k, v in model.physical().items()},
              "regions": regions, "specular": specular, "flash_transform": flash_transform,
              "flash_falloff": flash_falloff, "read_noise": read_noise, "shot_noise": shot_noise,
-             "motion": motion, "seed": seed}
+             "seed": seed, "checker": labels, "checker_reflectance": None if labels is None else
+             macbeth_reflectance(dtype)}
     return Capture(images, flows, mask, truth)

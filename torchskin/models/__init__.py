@@ -7,11 +7,12 @@ from .oren_nayar import OrenNayar, oren_nayar_radiance
 from .parameters import ParameterSpec
 from .ragheb_hancock import (AbsorptiveRaghebHancock, RaghebHancock, absorptive_radiance, layered_terms,
                              ragheb_hancock_radiance)
+from .specular import BeckmannSpecular, beckmann_specular_radiance
 from .registry import available_models, build_model, register_model
 
 __all__ = [
     "ScatteringModel", "ParameterSpec", "Directions", "build_model", "register_model", "available_models",
     "Lambertian", "OrenNayar", "JensenDiffuse", "RaghebHancock", "AbsorptiveRaghebHancock",
     "lambertian_radiance", "oren_nayar_radiance", "jensen_radiance", "ragheb_hancock_radiance",
-    "absorptive_radiance", "layered_terms",
+    "absorptive_radiance", "layered_terms", "BeckmannSpecular", "beckmann_specular_radiance",
 ]

@@ -9,6 +9,7 @@ from .jensen import JensenDiffuse
 from .lambertian import Lambertian
 from .oren_nayar import OrenNayar
 from .ragheb_hancock import AbsorptiveRaghebHancock, RaghebHancock
+from .specular import BeckmannSpecular
 
 _REGISTRY: dict[str, Callable[..., ScatteringModel]] = {}
 
@@ -46,5 +47,6 @@ for _name, _factory in {
     "rh-exponential": partial(RaghebHancock, "exponential"),
     "absorptive-gaussian": partial(AbsorptiveRaghebHancock, "gaussian"),
     "absorptive-exponential": partial(AbsorptiveRaghebHancock, "exponential"),
+    "beckmann-specular": BeckmannSpecular,
 }.items():
     register_model(_name, _factory)

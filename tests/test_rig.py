@@ -1,0 +1,136 @@
+"""The light stage's parts: sphere point sets, the Beckmann specular model, synthetic motion."""
+import math
+
+import pytest
+import torch
+from torch.autograd import gradcheck
+
+from torchskin.align.motion import invert_flow, motion_flow, move_capture
+from torchskin.align.warp import warp
+from torchskin.analysis.render import sphere_normals
+from torchskin.capture import LightStage, render_capture
+from torchskin.capture.sphere_points import fibonacci_sphere, icosphere
+from torchskin.capture.skin_colour import pigment_albedo
+from torchskin.models import BeckmannSpecular, Directions, beckmann_specular_radiance, build_model
+
+
+def test_sphere_points():
+    for s, count in ((0, 12), (1, 42), (2, 162)):
+        v = icosphere(s)
+        assert v.shape == (count, 3)
+        torch.testing.assert_close(v.norm(dim=1), torch.ones(count, dtype=torch.float64))
+    p = fibonacci_sphere(2000)
+    assert float(p.mean(0).abs().max()) < 1e-3 and float((p[:, 2] > 0).float().mean()) == 0.5
+    with pytest.raises(ValueError, match="count"):
+        fibonacci_sphere(0)
+
+
+# ---- the specular lobe as a registered model ------------------------------------------------
+
+def test_beckmann_specular_registered_and_function_equals_module():
+    m = build_model("beckmann-specular", albedo=0.2, roughness=0.25, n=1.5, dtype=torch.float64)
+    assert isinstance(m, BeckmannSpecular) and m.registry_name == "beckmann-specular"
+    ti = torch.tensor([0.1, 0.5, 1.0, 1.4], dtype=torch.float64)
+    ts = torch.tensor([0.2, 0.5, 0.3, 1.5], dtype=torch.float64)
+    ps = torch.tensor([0.0, 0.3, 2.0, 3.1], dtype=torch.float64)
+    torch.testing.assert_close(m(ti, ts, ps), beckmann_specular_radiance(ti, ts, ps, 0.2, 0.25, 1.5))
+    assert set(BeckmannSpecular.bounds()) == {"albedo", "roughness", "n"}
+    assert all(s.lower < s.default < s.upper for s in BeckmannSpecular.specs)
+
+
+def test_beckmann_specular_closed_form_and_reciprocity():
+    # mirror direction at normal incidence: D = 1/(π m²), F = ((n−1)/(n+1))², L = ρ D F / 4
+    L = beckmann_specular_radiance(0.0, 0.0, 0.0, 0.5, 0.3, 1.5)
+    assert float(L) == pytest.approx(0.5 * (0.2 ** 2) / (math.pi * 0.09) / 4, rel=1e-6)   # float32
+    g = torch.Generator().manual_seed(0)
+    ti, ts = (torch.rand(200, generator=g, dtype=torch.float64) * 1.5 for _ in range(2))
+    ps = torch.rand(200, generator=g, dtype=torch.float64) * 2 * math.pi
+    fwd = beckmann_specular_radiance(ti, ts, ps, 0.3, 0.4, 1.4) / torch.cos(ti)
+    back = beckmann_specular_radiance(ts, ti, ps, 0.3, 0.4, 1.4) / torch.cos(ts)
+    assert float(((fwd - back).abs() / fwd.abs().clamp_min(1e-300)).max()) < 1e-12
+    # brightest in the mirror direction, and finite at grazing angles and below the horizon
+    assert float(beckmann_specular_radiance(0.5, 0.5, 0.0, 0.1, 0.3, 1.4)) > \
+        float(beckmann_specular_radiance(0.5, 0.5, 1.0, 0.1, 0.3, 1.4))
+    edge = beckmann_specular_radiance(torch.tensor([math.pi / 2, 0.0, math.pi / 2]),
+                                      torch.tensor([math.pi / 2, math.pi / 2, 0.0]), 0.0, 0.1, 0.3, 1.4)
+    assert torch.isfinite(edge).all() and float(edge[0]) == 0.0 and float(edge[2]) == 0.0
+
+
+@pytest.mark.parametrize("where", ["interior", "lower", "upper", "normal"])
+def test_beckmann_specular_gradcheck(where):
+    vals = {"interior": (0.3, 0.4, 1.4), "lower": (0.0, 0.02, 1.0), "upper": (1.0, 1.0, 2.5),
+            "normal": (0.2, 0.3, 1.38)}[where]
+    p = [torch.tensor(v, dtype=torch.float64, requires_grad=True) for v in vals]
+    if where == "normal":
+        ti = torch.tensor([1e-3, 2e-3], dtype=torch.float64, requires_grad=True)
+        ts = torch.tensor([1e-3, 0.01], dtype=torch.float64, requires_grad=True)
+    else:
+        ti = torch.tensor([0.2, 0.7, 1.3], dtype=torch.float64, requires_grad=True)
+        ts = torch.tensor([0.4, 0.7, 1.5], dtype=torch.float64, requires_grad=True)
+    ps = torch.full_like(ti, 0.3).requires_grad_()
+    assert gradcheck(beckmann_specular_radiance, (ti, ts, ps, *p))
+
+
+def test_beckmann_model_parameters_get_gradients():
+    m = BeckmannSpecular(dtype=torch.float64)
+    d = Directions.from_angles(torch.tensor([0.3]), torch.tensor([0.4]), torch.tensor([0.1]))
+    L = m.evaluate(m.physical(), d)
+    L.sum().backward()
+    assert all(torch.isfinite(p.grad).all() and float(p.grad.abs()) > 0 for p in m.parameters())
+
+
+# ---- synthetic motion: ground truth in the warp convention ----------------------------------
+
+def _smooth_image(H=48, W=48):
+    ys, xs = torch.meshgrid(torch.arange(H, dtype=torch.float64), torch.arange(W, dtype=torch.float64),
+                            indexing="ij")
+    return torch.stack([torch.sin(xs / 5) + 2, torch.cos(ys / 7) + 2, torch.sin((xs + ys) / 9) + 2])[None]
+
+
+@pytest.mark.parametrize("kind", ["rigid", "nonrigid"])
+def test_motion_flow_magnitude_and_inverse(kind):
+    f = motion_flow(kind, 4.0, 2, 40, 48, torch.Generator().manual_seed(3))
+    torch.testing.assert_close(f.norm(dim=1).flatten(1).amax(1), torch.full((2,), 4.0, dtype=torch.float64))
+    g = invert_flow(f)
+    # g undoes f: warp(warp(img, g), f) = img up to interpolation
+    torch.testing.assert_close(warp(f, g) + g, torch.zeros_like(g), atol=1e-5, rtol=0)
+
+
+def test_move_capture_flow_is_the_warp_convention():
+    n, mask = sphere_normals(48, dtype=torch.float64)
+    n, mask = n[None], mask[None, None]
+    still = render_capture(LightStage.ideal(), n, _smooth_image() * 0.2, None, specular=None)
+    for kind in ("rigid", "nonrigid"):
+        moved = move_capture(still, kind, magnitude=3.0, seed=2)
+        assert float(moved.flow["C"].abs().max()) == 0 and torch.equal(moved.images["C"], still.images["C"])
+        for name in ("X", "flash_cross"):
+            back = warp(moved.images[name], moved.flow[name])
+            inner = (mask & (n[:, 2:3] > 0.5)).expand_as(back)       # away from the silhouette
+            undone = float((back - still.images[name])[inner].abs().mean())
+            assert undone < 0.2 * float((moved.images[name] - still.images[name])[inner].abs().mean())
+    # a fixed clockwise rotation of one frame, and fresh noise after the motion
+    rot = move_capture(still, "rigid", angle=10.0, frames=["Xc"], read_noise=0.01, seed=1)
+    assert set(k for k, v in rot.flow.items() if v.abs().max() > 0) == {"Xc"}
+    assert float(rot.flow["Xc"][0, 1, 24, 47]) > 0                   # the right edge moves down
+    assert float((rot.images["X"] - still.images["X"]).std()) == pytest.approx(0.01, rel=0.05)
+    assert still.flow["Xc"].abs().max() == 0                         # the input is not modified
+    with pytest.raises(ValueError, match="kind"):
+        move_capture(still, "wobbly")
+    with pytest.raises(KeyError, match="frames"):
+        move_capture(still, frames=["W"])
+    with pytest.raises(ValueError, match="magnitude"):
+        move_capture(still, magnitude=(5.0, 2.0))
+
+
+def test_chart_stays_still_and_pigment_albedo():
+    n, mask = sphere_normals(64, dtype=torch.float64)
+    n, mask = n[None], mask[None, None]
+    small = mask & ((n[:, :1] ** 2 + n[:, 1:2] ** 2) < 0.16)
+    alb = pigment_albedo(torch.rand(1, 1, 64, 64, generator=torch.Generator().manual_seed(0),
+                                    dtype=torch.float64)) * small
+    cap = render_capture(LightStage.ideal(), n, alb, small, checker="bottom-right")
+    moved = move_capture(cap, "rigid", magnitude=4.0)
+    chart = cap.truth["checker"] != -1
+    assert torch.equal(moved.images["X"][..., chart], cap.images["X"][..., chart])
+    with pytest.raises(ValueError, match="pigment"):
+        pigment_albedo(-torch.ones(1, 1, 2, 2))
