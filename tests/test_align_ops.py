@@ -255,3 +255,58 @@ def test_endpoint_error_values_and_mask():
     assert torch.allclose(EndpointError()(f, t, m), torch.tensor([5.0, 1.0]))
     with pytest.raises(ValueError, match="truth: expected the flow's shape"):
         endpoint_error(f, t[:1])
+
+
+# ---------------------------------------------------------------- colour checker in a photograph
+
+def _photograph(with_chart=True, seed=0):
+    """A rendered 24-patch chart, perspective-warped onto a textured background, with noise."""
+    import cv2
+    import numpy as np
+
+    from torchskin.capture.colour_chart import macbeth_reflectance
+
+    refl = macbeth_reflectance(torch.float64).numpy()
+    rng = np.random.default_rng(seed)
+    H, W = 240, 320
+    img = (cv2.resize(rng.random((12, 16, 3)), (W, H), interpolation=cv2.INTER_CUBIC) * 0.3 + 0.1
+           + rng.normal(0, 0.03, (H, W, 3))).clip(0, 1)
+    if with_chart:
+        P, G = 24, 5
+        ch, cw = 4 * P + 5 * G, 6 * P + 7 * G
+        chart = np.full((ch, cw, 3), 0.02)
+        for r in range(4):
+            for c in range(6):
+                chart[G + r * (P + G):G + r * (P + G) + P, G + c * (P + G):G + c * (P + G) + P] = refl[6 * r + c]
+        M = cv2.getPerspectiveTransform(np.float32([[0, 0], [cw, 0], [cw, ch], [0, ch]]),
+                                        np.float32([[70, 50], [270, 65], [262, 195], [62, 180]]))
+        inside = cv2.warpPerspective(np.ones((ch, cw)), M, (W, H))[..., None]
+        img = img * (1 - inside) + cv2.warpPerspective(chart, M, (W, H)) * inside
+    img = 0.7 * img + rng.normal(0, 0.005, img.shape)
+    return torch.from_numpy(img).permute(2, 0, 1)[None], torch.from_numpy(refl)
+
+
+def test_find_colour_checker_in_a_synthetic_photograph():
+    from torchskin.align import find_colour_checker
+
+    img, refl = _photograph()
+    found = find_colour_checker(img)
+    assert found.means.shape == (24, 3) and found.centres.shape == (24, 2) and found.corners.shape == (4, 2)
+    assert (found.means / 0.7 - refl).abs().max() < 0.01             # patch order and values
+    # the means feed eq 4.9 directly: the chart under a second light gives back the transform
+    T0, c0 = _transform()
+    other = apply_colour_transform(img, T0, c0)
+    T, c = fit_colour_transform(found.means, find_colour_checker(other).means)
+    assert torch.allclose(T, T0, atol=0.02) and torch.allclose(c, c0, atol=0.01)
+
+
+def test_find_colour_checker_says_when_there_is_none():
+    from torchskin.align import NoColourCheckerFound, find_colour_checker
+
+    img, _ = _photograph(with_chart=False)
+    with pytest.raises(NoColourCheckerFound, match="no colour checker found"):
+        find_colour_checker(img)
+    with pytest.raises(ValueError, match=r"expected one RGB photograph \(1, 3, H, W\)"):
+        find_colour_checker(img[:, :1])
+    with pytest.raises(ValueError, match="rows, cols"):
+        find_colour_checker(img, rows=5, cols=5)

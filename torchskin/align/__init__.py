@@ -7,3 +7,4 @@ from torchskin.align.invariants import (SUV, IlluminationInvariant, SpecularInva
                                         specular_invariant, suv, suv_rotation)
 from torchskin.align.metrics import (AlignmentError, AlignmentErrorMetric, EndpointError, alignment_error,
                                      endpoint_error)
+from torchskin.align.checker import ColourChecker, NoColourCheckerFound, find_colour_checker

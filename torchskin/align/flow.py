@@ -143,8 +143,10 @@ def global_flow(reference: Tensor, moving: Tensor, kind: str = "similarity") -> 
 # --------------------------------------------------------------------------- variational solver
 
 def _charbonnier_weight(s2: Tensor, eps: float) -> Tensor:
-    """ψ'(s²) of the Charbonnier penalty ψ(s²) = sqrt(s² + ε²) (up to the factor ½)."""
-    return torch.rsqrt(s2 + eps * eps)
+    """ψ'(s²) of the Charbonnier penalty ψ(s²) = ε² sqrt(1 + s²/ε²), scaled to ψ'(0) = 1, so
+    that small residuals are penalised quadratically whatever ε (ε only sets where the
+    penalty turns linear; a zero starting flow does not freeze the smoothness weight)."""
+    return torch.rsqrt(1 + s2 / (eps * eps))
 
 
 def _normalise(img: Tensor, sigma: float) -> Tensor:
@@ -164,7 +166,7 @@ def _derivatives(img: Tensor) -> tuple[Tensor, Tensor]:
 
 def _neighbours(f: Tensor, wx: Tensor, wy: Tensor) -> Tensor:
     """Σ_q w_pq f_q over the 4-neighbourhood (zero-flux image border)."""
-    out = torch.zeros(torch.broadcast_shapes(f.shape, wx.shape[:-1] + (f.shape[-1],)), dtype=f.dtype, device=f.device)
+    out = torch.zeros_like(f)
     out[..., :-1].addcmul_(wx, f[..., 1:])
     out[..., 1:].addcmul_(wx, f[..., :-1])
     out[..., :-1, :].addcmul_(wy, f[..., 1:, :])
@@ -180,26 +182,29 @@ def _smoothness_weights(flow: Tensor, edge: Tensor, eps: float) -> tuple[Tensor,
     return 0.5 * (w[..., 1:] + w[..., :-1]), 0.5 * (w[..., 1:, :] + w[..., :-1, :])
 
 
-def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, opt: dict) -> Tensor:
+def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, opt: dict, sweeps: int,
+                finest: bool) -> Tensor:
     """Refine ``flow`` on one pyramid level: ``warps`` linearisations, each solved by lagged-weight
     red-black SOR, then a median filter."""
     alpha, gamma, eps = opt["alpha"], opt["gamma"], opt["eps"]
     B, _, H, W = ref.shape
     rx, ry = _derivatives(ref)
+    # second derivatives of the reference, once per level (near convergence the warped frame's
+    # are the same, and they cost two gradient passes per warp)
+    mxx, mxy = _derivatives(rx)
+    _, myy = _derivatives(ry)
     grad_ref = torch.sqrt(rx.pow(2).sum(1, keepdim=True) + ry.pow(2).sum(1, keepdim=True))
     edge = torch.exp(-opt["edge"] * grad_ref)
     ys, xs = torch.meshgrid(torch.arange(H, device=ref.device), torch.arange(W, device=ref.device), indexing="ij")
     red = ((xs + ys) % 2 == 0)[None, None]
     omega = opt["omega"]
-    for _ in range(opt["warps"]):
+    for k in range(opt["warps"]):
         mw = warp(mov, flow)
         inside = flow_valid_mask(flow)
         if valid is not None:
             inside = inside & valid
         inside = inside.to(ref.dtype)
         mx, my = _derivatives(mw)
-        mxx, mxy = _derivatives(mx)
-        _, myy = _derivatives(my)
         Ix, Iy, Iz = 0.5 * (mx + rx), 0.5 * (my + ry), mw - ref
         Ixz, Iyz = mx - rx, my - ry
         u0 = flow
@@ -222,7 +227,7 @@ def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, op
             c1 = A11 * u0[:, :1] + A12 * u0[:, 1:] - b1
             c2 = A22 * u0[:, 1:] + A12 * u0[:, :1] - b2
             d1, d2 = A11 + D, A22 + D
-            for _ in range(opt["iterations"]):
+            for _ in range(sweeps):
                 for colour in (red, ~red):
                     N = _neighbours(UV, wx, wy)
                     U = (c1 - A12 * UV[:, 1:] + N[:, :1]) / d1
@@ -230,7 +235,11 @@ def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, op
                     V = (c2 - A12 * U + N[:, 1:]) / d2
                     V = UV[:, 1:] + omega * (V - UV[:, 1:])
                     UV = torch.where(colour, torch.cat([U, V], 1), UV)
-        flow = median_blur(UV, opt["median"]) if opt["median"] > 1 else UV
+        # the median after every warp (Sun et al.), but on the finest level only after the last
+        # one: there it costs most and changes the intermediate flows little
+        if opt["median"] > 1 and (k == opt["warps"] - 1 or not finest):
+            UV = median_blur(UV, opt["median"])
+        flow = UV
     return flow
 
 
@@ -241,8 +250,8 @@ def _resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
     return out * torch.tensor([size[1] / w, size[0] / h], dtype=flow.dtype, device=flow.device)[None, :, None, None]
 
 
-VARIATIONAL_DEFAULTS = dict(alpha=3.0, gamma=1.0, eps=0.05, eps_smooth=0.01, edge=0.5, warps=3, outer=2,
-                            iterations=10, omega=1.8, median=5, min_size=24, sigma=2.0, normalize=True)
+VARIATIONAL_DEFAULTS = dict(alpha=5.0, gamma=0.5, eps=0.05, eps_smooth=0.2, edge=0.1, warps=2, outer=2,
+                            iterations=2, omega=1.8, median=5, min_size=24, sigma=3.0, normalize=True)
 
 
 def variational_flow(reference: Tensor, moving: Tensor, init: Tensor | None = None, mask: Tensor | None = None,
@@ -278,7 +287,9 @@ def variational_flow(reference: Tensor, moving: Tensor, init: Tensor | None = No
                 flow = _resize_flow(flow, ref.shape[-2:])
             if opt["normalize"]:
                 ref, mov = _normalise(ref, opt["sigma"]), _normalise(mov, opt["sigma"])
-            flow = _level_flow(ref, mov, flow, masks[lvl], opt)
+            # coarse levels are cheap and need long-range propagation: more sweeps there
+            flow = _level_flow(ref, mov, flow, masks[lvl], opt, opt["iterations"] * min(2 ** lvl, 8),
+                               lvl == 0)
     return flow
 
 

@@ -1,0 +1,174 @@
+"""torchskin.align.optical_flow: convention, accuracy (synthetic and real Yale B02 frames), errors."""
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from conftest import require_data
+from torchskin.align import OpticalFlow, endpoint_error, global_flow, optical_flow, warp
+from torchskin.align.flow import _compose
+
+
+def _texture(size, seed=0, dtype=torch.float32, ch=3):
+    g = torch.Generator().manual_seed(seed)
+    img = sum(F.interpolate(torch.rand(1, ch, size // k, size // k, generator=g, dtype=torch.float64),
+                            size=(size, size), mode="bicubic", align_corners=False) for k in (2, 4, 8))
+    return (img / 3).to(dtype)
+
+
+def _smooth_flow(size, magnitude, seed=0, dtype=torch.float32):
+    g = torch.Generator().manual_seed(seed)
+    f = F.interpolate(torch.rand(1, 2, 4, 4, generator=g, dtype=torch.float64) * 2 - 1, size=(size, size),
+                      mode="bicubic", align_corners=True)
+    return (f * magnitude / f.norm(dim=1).amax()).to(dtype)
+
+
+def _inner(size, margin=12):
+    m = torch.zeros(1, 1, size, size, dtype=torch.bool)
+    m[..., margin:-margin, margin:-margin] = True
+    return m
+
+
+def test_variational_recovers_smooth_flow_subpixel_and_convention():
+    moving = _texture(96)
+    truth = _smooth_flow(96, 4.0)
+    reference = warp(moving, truth)                     # warp(moving, truth) = reference by construction
+    reference = reference + 0.005 * torch.randn(reference.shape, generator=torch.Generator().manual_seed(1))
+    flow = optical_flow(reference, moving)
+    assert flow.shape == (1, 2, 96, 96) and flow.dtype == torch.float32 and not flow.requires_grad
+    assert float(endpoint_error(flow, truth, _inner(96))) < 0.15
+    before = (moving - reference)[..., 12:-12, 12:-12].abs().mean()
+    after = (warp(moving, flow) - reference)[..., 12:-12, 12:-12].abs().mean()
+    assert after < 0.25 * before
+
+
+@pytest.mark.parametrize("method", ["dis", "deepflow", "tvl1", "farneback"])
+def test_opencv_backends_share_the_convention(method):
+    moving = _texture(64, seed=2)
+    truth = torch.zeros(1, 2, 64, 64)
+    truth[:, 0], truth[:, 1] = 2.0, -1.0                # reference(x) = moving(x + (2, -1))
+    reference = warp(moving, truth)
+    flow = optical_flow(reference, moving, method)
+    assert flow.shape == (1, 2, 64, 64) and flow.dtype == torch.float32
+    assert float(endpoint_error(flow, truth, _inner(64))) < 0.5
+
+
+def test_global_stage_recovers_a_40_degree_rotation():
+    size = 96
+    moving = _texture(size, seed=3)
+    ys, xs = torch.meshgrid(torch.arange(size, dtype=torch.float32), torch.arange(size, dtype=torch.float32),
+                            indexing="ij")
+    a, c = math.radians(40), (size - 1) / 2
+    x0, y0 = xs - c, ys - c
+    truth = torch.stack([math.cos(a) * x0 - math.sin(a) * y0 - x0, math.sin(a) * x0 + math.cos(a) * y0 - y0])[None]
+    reference = warp(moving, truth)
+    disk = ((x0 ** 2 + y0 ** 2) < (0.3 * size) ** 2)[None, None]
+    assert float(endpoint_error(optical_flow(reference, moving), truth, disk)) > 3     # local flow alone fails
+    for kind in ("similarity", "homography"):
+        flow = optical_flow(reference, moving, global_motion=kind)
+        assert float(endpoint_error(flow, truth, disk)) < 0.3, kind
+    assert float(endpoint_error(global_flow(reference, moving), truth, disk)) < 1.0
+
+
+def test_gradients_flow_through_the_final_warp_float64():
+    moving = _texture(24, seed=4, dtype=torch.float64, ch=2)
+    truth = _smooth_flow(24, 1.5, dtype=torch.float64)
+    reference = warp(moving, truth)
+    flow = optical_flow(reference, moving)
+    assert flow.dtype == torch.float64 and not flow.requires_grad
+    m = moving[..., 4:12, 4:12].clone().requires_grad_()
+    f = flow[..., 4:12, 4:12].clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda mm, ff: warp(mm, ff), (m, f))
+    m = moving.clone().requires_grad_()
+    aligned = OpticalFlow()(reference, m)[1]
+    aligned.sum().backward()
+    assert m.grad is not None and torch.isfinite(m.grad).all()
+
+
+def test_module_equals_function_and_inputs_untouched():
+    moving = _texture(48, seed=5)
+    reference = warp(moving, _smooth_flow(48, 2.0))
+    keep = (reference.clone(), moving.clone())
+    flow, aligned = OpticalFlow(alpha=4.0)(reference, moving)
+    assert torch.equal(flow, optical_flow(reference, moving, alpha=4.0))
+    assert torch.equal(aligned, warp(moving, flow))
+    assert torch.equal(reference, keep[0]) and torch.equal(moving, keep[1])
+
+
+def test_flow_leaving_the_image_stays_finite_and_accurate_inside():
+    # a 6 px shift: the right-hand band samples outside the image (border padding); the data
+    # term ignores those pixels and the smoothness term fills them in
+    moving = _texture(96, seed=6)
+    truth = torch.zeros(1, 2, 96, 96)
+    truth[:, 0] = 6.0
+    reference = warp(moving, truth)
+    flow = optical_flow(reference, moving)
+    assert torch.isfinite(flow).all()
+    assert float(endpoint_error(flow, truth, _inner(96, 8))) < 0.3
+
+
+def test_bad_input():
+    a = _texture(32)
+    with pytest.raises(ValueError, match="moving: expected the reference's shape"):
+        optical_flow(a, a[..., :-1])
+    with pytest.raises(ValueError, match="moving: expected finite"):
+        optical_flow(a, torch.where(torch.rand_like(a) < 0.01, torch.nan, a))
+    with pytest.raises(ValueError, match="moving: batch item.*constant .*all-black"):
+        optical_flow(a, torch.zeros_like(a))
+    with pytest.raises(ValueError, match="moving: expected dtype"):
+        optical_flow(a, a.double())
+    with pytest.raises(ValueError, match="method"):
+        optical_flow(a, a, "lucas-kanade")
+    with pytest.raises(ValueError, match="unknown variational option"):
+        optical_flow(a, a, smoothness=3)
+    with pytest.raises(ValueError, match="not understood by method 'deepflow'"):
+        optical_flow(a, a, "deepflow", preset="fast")
+    with pytest.raises(ValueError, match="either init or global_motion"):
+        optical_flow(a, a, global_motion="similarity", init=torch.zeros(1, 2, 32, 32))
+    with pytest.raises(ValueError, match="init: expected shape"):
+        optical_flow(a, a, init=torch.zeros(1, 2, 32, 31))
+    with pytest.raises(ValueError, match="mask: expected shape"):
+        optical_flow(a, a, mask=torch.ones(1, 1, 31, 32, dtype=torch.bool))
+    with pytest.raises(ValueError, match="at least 8"):
+        optical_flow(a[..., :4, :4], a[..., :4, :4])
+
+
+YALE_PAIRS = 8
+
+
+def test_real_yale_frames_under_two_lights():
+    """Pairs of real photographs of one face under two lights ≤ 25° apart, one warped by a known
+    smooth flow up to 5 px. The Yale frames themselves are misregistered by up to ~2 px (the
+    subject moved between exposures); that motion is measured once per pair as a global affine
+    map (ORB + ECC on the unwarped pair) and composed with the known flow into the truth. The
+    non-affine remainder of the subject's own motion stays in every method's error."""
+    from torchskin.data.photometric import load_yale
+
+    root = require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent
+    ys = load_yale(root, torch.float32)
+    L, names = ys.lights, ys.names
+    ang = torch.rad2deg(torch.acos((L @ L.T).clamp(-1, 1)))
+    frontal = L[:, 2] > math.cos(math.radians(35))
+    pairs = [(i, j) for i in range(len(names)) for j in range(i + 1, len(names))
+             if ang[i, j] <= 25 and frontal[i] and frontal[j]]
+    pairs = pairs[::max(1, len(pairs) // YALE_PAIRS)][:YALE_PAIRS]
+    base = ys.images[names.index("yaleB02_P00A+000E+00")][None]
+    H, W = base.shape[-2:]
+    face = F.avg_pool2d(base, 9, 1, 4) > 0.15
+    face[..., :12, :] = face[..., -12:, :] = face[..., :12] = face[..., -12:] = False
+    ours, dis = [], []
+    for k, (i, j) in enumerate(pairs):
+        a, b = ys.images[i][None], ys.images[j][None]
+        own = global_flow(a, b, "similarity")
+        known = F.interpolate(torch.rand(1, 2, 4, 4, generator=torch.Generator().manual_seed(k)) * 2 - 1,
+                              size=(H, W), mode="bicubic", align_corners=True)
+        known = known * (5.0 / known.norm(dim=1).amax())
+        truth = _compose(own, known)
+        reference = warp(a, known)
+        ours.append(float(endpoint_error(optical_flow(reference, b, sigma=2.0, gamma=2.0, alpha=3.0, warps=8,
+                                                      iterations=30, median=7), truth, face)))
+        dis.append(float(endpoint_error(optical_flow(reference, b, "dis"), truth, face)))
+    mean_ours, mean_dis = sum(ours) / len(ours), sum(dis) / len(dis)
+    # measured: ours 0.49, DIS-medium 1.07 (DeepFlow 0.67)
+    assert mean_ours < 0.5 and mean_ours < mean_dis
