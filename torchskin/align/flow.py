@@ -350,12 +350,13 @@ def optical_flow(reference: Tensor, moving: Tensor, method: str = "variational",
 
     Example:
         >>> g = torch.Generator().manual_seed(0)
-        >>> ref = torch.nn.functional.interpolate(torch.rand(1, 1, 16, 16, generator=g), size=(64, 64), mode="bicubic")
+        >>> moving = torch.nn.functional.interpolate(torch.rand(1, 3, 32, 32, generator=g), size=(64, 64),
+        ...                                          mode="bicubic")
         >>> truth = torch.zeros(1, 2, 64, 64); truth[:, 0] = 1.5
-        >>> moving = warp(ref, -truth)                      # the scene moved 1.5 px to the right
+        >>> ref = warp(moving, truth)                       # the scene moved 1.5 px to the left
         >>> flow = optical_flow(ref, moving)
-        >>> bool((flow[:, :, 8:-8, 8:-8] - truth[:, :, 8:-8, 8:-8]).norm(dim=1).mean() < 0.1)
-        True
+        >>> (flow - truth)[:, :, 8:-8, 8:-8].norm(dim=1).mean() < 0.1
+        tensor(True)
     """
     mask = _check_pair(reference, moving, mask)
     if method not in METHODS:
