@@ -6,7 +6,9 @@ Frames: a multi-scale colour texture (skin-like blotches and fine grain), moved 
 up to 8 px — rigid (rotation + translation) or non-rigid (a smooth bicubic field) — with
 Gaussian noise (σ = 0.01 of the range) on both frames. The truth is in the warp convention:
 ``reference = warp(moving, truth)`` (then noise). EPE is averaged inside a 16 px margin. All
-methods run in the same process on the same frames, one thread each (``--threads``).
+methods run in the same process on the same frames, one thread each (``--threads``). Time is
+CPU time of the process (``time.process_time``: robust to other jobs on a shared machine) and,
+in brackets, wall time.
 """
 from __future__ import annotations
 
@@ -70,21 +72,23 @@ def main() -> None:
     optical_flow(*pair("rigid", 64, 99)[:2])                                  # warm-up
     rows = []
     for kind in ("rigid", "nonrigid"):
-        totals = {m: [0.0, 0.0] for m in methods}
+        totals = {m: [0.0, 0.0, 0.0] for m in methods}
         for i in range(args.pairs):
             ref, mov, truth, mask = pair(kind, args.size, 1000 * (kind == "nonrigid") + i)
             for name, kw in methods.items():
-                t0 = time.perf_counter()
+                t0, w0 = time.process_time(), time.perf_counter()
                 flow = optical_flow(ref, mov, **kw)
-                totals[name][1] += time.perf_counter() - t0
+                totals[name][1] += time.process_time() - t0
+                totals[name][2] += time.perf_counter() - w0
                 totals[name][0] += float(endpoint_error(flow, truth, mask))
-        rows.append((kind, {m: (e / args.pairs, t / args.pairs) for m, (e, t) in totals.items()}))
-    print(f"\n| motion | method | EPE (px) | time (s) | EPE / best baseline | time / DeepFlow |")
+        rows.append((kind, {m: tuple(v / args.pairs for v in vals) for m, vals in totals.items()}))
+    print(f"\n| motion | method | EPE (px) | CPU s (wall s) | EPE / best baseline | CPU time / DeepFlow |")
     print("|---|---|---|---|---|---|")
     for kind, res in rows:
         best = min(res["dis-medium"][0], res["deepflow"][0])
-        for name, (epe, t) in res.items():
-            print(f"| {kind} | {name} | {epe:.3f} | {t:.2f} | {epe / best:.2f} | {t / res['deepflow'][1]:.2f} |")
+        for name, (epe, t, wall) in res.items():
+            print(f"| {kind} | {name} | {epe:.3f} | {t:.2f} ({wall:.2f}) | {epe / best:.2f} | "
+                  f"{t / res['deepflow'][1]:.2f} |")
 
 
 if __name__ == "__main__":

@@ -166,8 +166,8 @@ def test_real_yale_frames_under_two_lights():
         known = known * (5.0 / known.norm(dim=1).amax())
         truth = _compose(own, known)
         reference = warp(a, known)
-        ours.append(float(endpoint_error(optical_flow(reference, b, sigma=2.0, gamma=2.0, alpha=3.0, warps=8,
-                                                      iterations=30, median=7), truth, face)))
+        ours.append(float(endpoint_error(optical_flow(reference, b, sigma=2.0, gamma=2.0, alpha=3.0, warps=4,
+                                                      iterations=10, median=7), truth, face)))
         dis.append(float(endpoint_error(optical_flow(reference, b, "dis"), truth, face)))
     mean_ours, mean_dis = sum(ours) / len(ours), sum(dis) / len(dis)
     # measured: ours 0.49, DIS-medium 1.07 (DeepFlow 0.67)

@@ -183,23 +183,23 @@ def _smoothness_weights(flow: Tensor, edge: Tensor, eps: float) -> tuple[Tensor,
 
 
 def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, opt: dict, sweeps: int,
-                finest: bool) -> Tensor:
-    """Refine ``flow`` on one pyramid level: ``warps`` linearisations, each solved by lagged-weight
-    red-black SOR, then a median filter."""
+                warps: int, finest: bool) -> Tensor:
+    """Refine ``flow`` on one pyramid level: ``warps`` linearisations, each solved by ``outer``
+    lagged-weight updates of ``sweeps`` red-black SOR sweeps, then a median filter."""
     alpha, gamma, eps = opt["alpha"], opt["gamma"], opt["eps"]
-    B, _, H, W = ref.shape
+    H, W = ref.shape[-2:]
     rx, ry = _derivatives(ref)
-    # second derivatives of the reference, once per level (near convergence the warped frame's
-    # are the same, and they cost two gradient passes per warp)
-    mxx, mxy = _derivatives(rx)
-    _, myy = _derivatives(ry)
+    # second derivatives of the reference stand in for the warped frame's (equal near
+    # convergence): once per level instead of two gradient passes per warp
+    rxx, rxy = _derivatives(rx)
+    _, ryy = _derivatives(ry)
     grad_ref = torch.sqrt(rx.pow(2).sum(1, keepdim=True) + ry.pow(2).sum(1, keepdim=True))
     edge = torch.exp(-opt["edge"] * grad_ref)
     ys, xs = torch.meshgrid(torch.arange(H, device=ref.device), torch.arange(W, device=ref.device), indexing="ij")
     red = ((xs + ys) % 2 == 0)[None, None]
     omega = opt["omega"]
-    for k in range(opt["warps"]):
-        mw = warp(mov, flow)
+    for k in range(warps):
+        mw = warp(mov, flow, mode=opt["interpolation"])
         inside = flow_valid_mask(flow)
         if valid is not None:
             inside = inside & valid
@@ -213,13 +213,13 @@ def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, op
             du, dv = (UV - u0).unbind(1)
             du, dv = du[:, None], dv[:, None]
             wd = _charbonnier_weight((Iz + Ix * du + Iy * dv) ** 2, eps) * inside
-            wg = gamma * _charbonnier_weight((Ixz + mxx * du + mxy * dv) ** 2 + (Iyz + mxy * du + myy * dv) ** 2,
+            wg = gamma * _charbonnier_weight((Ixz + rxx * du + rxy * dv) ** 2 + (Iyz + rxy * du + ryy * dv) ** 2,
                                              eps) * inside
-            A11 = (wd * Ix * Ix + wg * (mxx * mxx + mxy * mxy)).sum(1, keepdim=True)
-            A12 = (wd * Ix * Iy + wg * (mxx * mxy + mxy * myy)).sum(1, keepdim=True)
-            A22 = (wd * Iy * Iy + wg * (mxy * mxy + myy * myy)).sum(1, keepdim=True)
-            b1 = (wd * Ix * Iz + wg * (mxx * Ixz + mxy * Iyz)).sum(1, keepdim=True)
-            b2 = (wd * Iy * Iz + wg * (mxy * Ixz + myy * Iyz)).sum(1, keepdim=True)
+            A11 = (wd * Ix * Ix + wg * (rxx * rxx + rxy * rxy)).sum(1, keepdim=True)
+            A12 = (wd * Ix * Iy + wg * (rxx * rxy + rxy * ryy)).sum(1, keepdim=True)
+            A22 = (wd * Iy * Iy + wg * (rxy * rxy + ryy * ryy)).sum(1, keepdim=True)
+            b1 = (wd * Ix * Iz + wg * (rxx * Ixz + rxy * Iyz)).sum(1, keepdim=True)
+            b2 = (wd * Iy * Iz + wg * (rxy * Ixz + ryy * Iyz)).sum(1, keepdim=True)
             wx, wy = _smoothness_weights(UV, edge, opt["eps_smooth"])
             wx, wy = alpha * wx, alpha * wy
             D = _neighbours(torch.ones_like(edge), wx, wy)
@@ -237,7 +237,7 @@ def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, op
                     UV = torch.where(colour, torch.cat([U, V], 1), UV)
         # the median after every warp (Sun et al.), but on the finest level only after the last
         # one: there it costs most and changes the intermediate flows little
-        if opt["median"] > 1 and (k == opt["warps"] - 1 or not finest):
+        if opt["median"] > 1 and (k == warps - 1 or not finest):
             UV = median_blur(UV, opt["median"])
         flow = UV
     return flow
@@ -250,8 +250,9 @@ def _resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
     return out * torch.tensor([size[1] / w, size[0] / h], dtype=flow.dtype, device=flow.device)[None, :, None, None]
 
 
-VARIATIONAL_DEFAULTS = dict(alpha=5.0, gamma=0.5, eps=0.05, eps_smooth=0.2, edge=0.1, warps=2, outer=2,
-                            iterations=2, omega=1.8, median=5, min_size=24, sigma=3.0, normalize=True)
+VARIATIONAL_DEFAULTS = dict(alpha=8.0, gamma=0.5, eps=0.05, eps_smooth=0.2, edge=0.1, warps=2, outer=2,
+                            iterations=2, omega=1.8, median=5, min_size=24, sigma=4.0, normalize=True,
+                            interpolation="bilinear")
 
 
 def variational_flow(reference: Tensor, moving: Tensor, init: Tensor | None = None, mask: Tensor | None = None,
@@ -260,8 +261,10 @@ def variational_flow(reference: Tensor, moving: Tensor, init: Tensor | None = No
 
     Options (defaults in ``VARIATIONAL_DEFAULTS``): ``alpha`` smoothness weight, ``gamma``
     gradient-constancy weight, ``eps`` / ``eps_smooth`` Charbonnier ε of data and smoothness,
-    ``edge`` edge-awareness (weight exp(−edge·|∇I_ref|)), ``warps`` per level, ``outer`` lagged
-    weight updates per warp, ``iterations`` SOR sweeps per update, ``omega`` SOR relaxation,
+    ``edge`` edge-awareness (weight exp(−edge·|∇I_ref|)), ``warps`` per level (for 512-px frames;
+    ×√2 per halving of the frame), ``outer`` lagged weight updates per warp, ``iterations`` SOR
+    sweeps per update (on a 512-px level; ×2 per halving of the level), ``omega`` SOR relaxation,
+    ``interpolation`` of the warp inside the solver,
     ``median`` filter size (1: off), ``min_size`` coarsest level's short side, ``sigma`` and
     ``normalize``: local contrast normalisation of every level (removes smooth shading changes).
     """
@@ -274,6 +277,7 @@ def variational_flow(reference: Tensor, moving: Tensor, init: Tensor | None = No
     levels = 0
     while min(H, W) / 2 ** (levels + 1) >= opt["min_size"]:
         levels += 1
+    warps = opt["warps"] * min(max(1, round((512 / min(H, W)) ** 0.5)), 4)
     with torch.no_grad():
         refs = build_pyramid(reference, levels + 1)
         movs = build_pyramid(moving, levels + 1)
@@ -287,9 +291,12 @@ def variational_flow(reference: Tensor, moving: Tensor, init: Tensor | None = No
                 flow = _resize_flow(flow, ref.shape[-2:])
             if opt["normalize"]:
                 ref, mov = _normalise(ref, opt["sigma"]), _normalise(mov, opt["sigma"])
-            # coarse levels are cheap and need long-range propagation: more sweeps there
-            flow = _level_flow(ref, mov, flow, masks[lvl], opt, opt["iterations"] * min(2 ** lvl, 8),
-                               lvl == 0)
+            # small levels are cheap and need more work to converge: below 512 px the sweeps grow ×2
+            # per halving of the level (at most ×16), and small frames get more warps on every level
+            # (×√2 per halving of the frame, at most ×4; not per level: the many small operations of
+            # the coarse levels cost more in overhead than in arithmetic)
+            sweeps = opt["iterations"] * min(max(1, round(512 / min(ref.shape[-2:]))), 16)
+            flow = _level_flow(ref, mov, flow, masks[lvl], opt, sweeps, warps, lvl == 0)
     return flow
 
 
