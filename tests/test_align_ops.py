@@ -1,8 +1,13 @@
 """torchskin.align operations: warp, invariants, colour transform, checker, metrics."""
+import math
+
 import pytest
 import torch
 
-from torchskin.align import Warp, flow_valid_mask, warp
+from torchskin.align import (SUV, AlignmentErrorMetric, ColourTransform, EndpointError, IlluminationInvariant,
+                             NoColourCheckerFound, SpecularInvariant, Warp, alignment_error, apply_colour_transform,
+                             endpoint_error, find_colour_checker, fit_colour_transform, flow_valid_mask,
+                             illumination_invariant, specular_invariant, suv, suv_rotation, warp)
 
 
 def _smooth_image(H=32, W=40, dtype=torch.float64):
@@ -68,13 +73,6 @@ def test_warp_bad_input(img, flow, match):
 
 
 # ---------------------------------------------------------------- invariants (eq 4.7, eqs 4.14-4.16)
-import math
-
-from torchskin.align import (SUV, ColourTransform, IlluminationInvariant, SpecularInvariant, alignment_error,
-                             AlignmentErrorMetric, EndpointError, apply_colour_transform, endpoint_error,
-                             fit_colour_transform, illumination_invariant, specular_invariant, suv, suv_rotation)
-
-
 def _pixels(*rgb, dtype=torch.float64):
     return torch.tensor(rgb, dtype=dtype).T.reshape(1, 3, 1, len(rgb))
 
@@ -287,8 +285,6 @@ def _photograph(with_chart=True, seed=0):
 
 
 def test_find_colour_checker_in_a_synthetic_photograph():
-    from torchskin.align import find_colour_checker
-
     img, refl = _photograph()
     found = find_colour_checker(img)
     assert found.means.shape == (24, 3) and found.centres.shape == (24, 2) and found.corners.shape == (4, 2)
@@ -301,8 +297,6 @@ def test_find_colour_checker_in_a_synthetic_photograph():
 
 
 def test_find_colour_checker_says_when_there_is_none():
-    from torchskin.align import NoColourCheckerFound, find_colour_checker
-
     img, _ = _photograph(with_chart=False)
     with pytest.raises(NoColourCheckerFound, match="no colour checker found"):
         find_colour_checker(img)
