@@ -141,7 +141,7 @@ def move_capture(capture: Capture, kind: str = "rigid", magnitude: float | tuple
             m = lo + (hi - lo) * float(torch.rand((), generator=g, dtype=torch.float64))
             flow = motion_flow(kind, m, B, H, W, g, img.dtype)
         flow = flow.to(img.device)
-        moved = warp(img, invert_flow(flow))
+        moved = warp(img, invert_flow(flow), mode="bicubic")
         if chart is not None:
             moved = torch.where(chart.to(img.device), img, moved)
         images[name], flows[name] = moved, flow

@@ -8,11 +8,11 @@ photometry and X is aligned to it directly.
 Flash frames (where the thesis failed): a colour transform (eq 4.9, from a colour checker when
 one is given, else estimated from the frame itself), the specular-invariant projection
 (eq 4.16) and a rendering of the flash view from the normals of the aligned gradients give a
-target; then — beyond the thesis — one optimisation moves the flow, the global scale, the
-flash fall-off k of 1/(1 + k r²) (:func:`torchskin.capture.flash_falloff_map`) and, without a
-checker, the colour transform together, through the differentiable warp, starting from
-:func:`~torchskin.align.optical_flow`. The attenuation that defeated the thesis is modelled
-instead of ignored.
+target; then — beyond the thesis — one optimisation (Adam) moves the flow, the global scale and
+the flash fall-off k of 1/(1 + k r²) (:func:`torchskin.capture.flash_falloff_map`) together,
+through the differentiable warp, starting from :func:`~torchskin.align.optical_flow`. The
+attenuation that defeated the thesis is modelled instead of ignored. Without a checker the
+colour transform is first estimated from the unaligned frame and re-fitted on the aligned one.
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from torchskin.align.colour import apply_colour_transform, fit_colour_transform
-from torchskin.align.flow import optical_flow
+from torchskin.align.flow import global_flow, optical_flow
 from torchskin.align.invariants import illumination_invariant, specular_invariant
 from torchskin.align.metrics import AlignmentError, alignment_error
 from torchskin.align.warp import check_image, warp
@@ -36,6 +36,9 @@ PAIRS = (("X", "Xc"), ("Y", "Yc"), ("Z", "Zc"))
 REQUIRED = ("X", "Y", "Z", "Xc", "Yc", "Zc", "C")
 FLASH = ("flash_cross", "flash_co")
 FLASH_MODES = ("render", "skip")
+# aligned frames are resampled bicubically: bilinear resampling blurs, and a blur of the shading
+# reads as misalignment in E_P wherever a gradient frame is dark
+INTERPOLATION = "bicubic"
 
 
 @dataclass
@@ -57,7 +60,9 @@ class AlignedCapture:
     - ``gains``: complement gains g per pair ``(B,)``; ``colour_transform``: ``(T, c)`` used for
       the flash; ``flash_scale``/``flash_falloff``: per flash frame ``(B,)``.
     - ``normals``, ``albedo``, ``valid``: from the aligned gradients; ``rendering``: the flash
-      view rendered from them (LED colour space, before scale and fall-off).
+      view rendered from them (LED colour space, before scale and fall-off);
+      ``flash_reference``: per flash frame s · fall-off · rendering, its reference for E_align;
+      :meth:`alignment_errors` recomputes ``after`` over another mask.
     """
 
     images: dict[str, Tensor]
@@ -74,6 +79,24 @@ class AlignedCapture:
     albedo: Tensor | None = None
     valid: Tensor | None = None
     rendering: Tensor | None = None
+    flash_reference: dict[str, Tensor] = field(default_factory=dict)
+    source_colour: Tensor | None = None
+
+    def alignment_errors(self, mask: Tensor, threshold: float = 15.0) -> dict[str, AlignmentError]:
+        """E_align of every aligned frame against its reference (as in ``after``) over another ``mask``
+        ``(B or 1, 1, H, W)`` — e.g. the subject without its silhouette."""
+        out = {}
+        C = self.images["C"]
+        for g_name, c_name in PAIRS:
+            if g_name in self.gains:
+                B = C - self.gains[g_name][:, None, None, None] * self.images[c_name]
+                out[g_name] = out[c_name] = alignment_error(self.images[g_name], B, mask, threshold)
+        for name, ref in self.flash_reference.items():
+            al = self.images[name]
+            if name == "flash_co":
+                ref, al = _uv_norm(ref, self.source_colour), _uv_norm(al, self.source_colour)
+            out[name] = alignment_error(ref, al, mask, threshold)
+        return out
 
     def report(self, item: int = 0) -> str:
         """A Markdown table of E_align (μ and σ of eq 4.18) before/after per frame for batch ``item``."""
@@ -172,36 +195,34 @@ def _scale_falloff(moving: Tensor, target: Tensor, mask: Tensor, grid: Tensor) -
 
 
 def _joint_flash(frame: Tensor, rendering: Tensor, mask: Tensor, flow0: Tensor, T: Tensor, c: Tensor,
-                 scale: Tensor, k: Tensor, source: Tensor, fixed_colour: bool, steps: int, lr: float,
-                 smoothness: float, grid: int, bar) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-    """Flow, scale, fall-off (and colour transform) refined together by Adam on the specular-invariant
-    residual ``UV(T warp(frame) + c) − s · warp(fall) · UV(rendering)``; the flow correction lives on a
-    coarse grid (one node per ``grid`` pixels, bicubic) so that it stays smooth."""
+                 scale: Tensor, k: Tensor, source: Tensor, steps: int, lr: float, smoothness: float, grid: int,
+                 bar) -> tuple[Tensor, Tensor, Tensor]:
+    """Flow, scale and fall-off refined together by Adam on the specular-invariant residual
+    ``UV(T warp(frame) + c) − s · warp(fall) · UV(rendering)``; the flow correction lives on a coarse
+    grid (one node per ``grid`` pixels, bicubic) so that it stays smooth. The colour transform is
+    held: U and V see only two of its three output directions."""
     B, _, H, W = frame.shape
     dtype, dev = frame.dtype, frame.device
     gh, gw = max(2, H // grid + 1), max(2, W // grid + 1)
     delta = torch.zeros(B, 2, gh, gw, dtype=dtype, device=dev, requires_grad=True)
     log_s = scale.log().detach().clone().requires_grad_(True)
     raw_k = torch.log(torch.expm1(k.clamp_min(1e-4))).detach().clone().requires_grad_(True)
-    T_var = T.detach().clone().requires_grad_(not fixed_colour)
-    c_var = c.detach().clone().requires_grad_(not fixed_colour)
-    params = [delta, log_s, raw_k] + ([] if fixed_colour else [T_var, c_var])
-    opt = torch.optim.Adam([{"params": [delta], "lr": lr}, {"params": params[1:], "lr": 0.01}])
+    opt = torch.optim.Adam([{"params": [delta], "lr": lr}, {"params": [log_s, raw_k], "lr": 0.01}])
     target_uv = specular_invariant(rendering, source)
     m = mask.to(dtype)
     level = (target_uv.abs().sum(1, keepdim=True) * m).flatten(1).sum(1) / m.flatten(1).sum(1)
     level = level[:, None, None, None].clamp_min(1e-12)
     ones = torch.ones(B, 1, H, W, dtype=dtype, device=dev)
+    frame_uv = specular_invariant(apply_colour_transform(frame, T, c), source)
     for _ in range(steps):
         opt.zero_grad()
         flow = flow0 + F.interpolate(delta, size=(H, W), mode="bicubic", align_corners=True)
-        moved = warp(frame, flow)
-        corrected = torch.einsum("ij,bjhw->bihw", T_var, moved) + c_var[None, :, None, None]
         k_now = F.softplus(raw_k)
         fall = torch.stack([flash_falloff_map(H, W, kk, dtype, dev)[0] for kk in k_now])
         fall = warp(fall * ones, flow)
         pred = log_s.exp()[:, None, None, None] * fall * target_uv
-        r = (specular_invariant(corrected, source) - pred) / level
+        # the colour transform is affine per pixel, so it commutes with the warp
+        r = (warp(frame_uv, flow) - pred) / level
         data = (torch.sqrt(r * r + 1e-6) * m).flatten(1).sum(1) / m.flatten(1).sum(1)
         dx, dy = delta[..., :, 1:] - delta[..., :, :-1], delta[..., 1:, :] - delta[..., :-1, :]
         smooth = (dx ** 2).flatten(1).mean(1) + (dy ** 2).flatten(1).mean(1)
@@ -210,11 +231,11 @@ def _joint_flash(frame: Tensor, rendering: Tensor, mask: Tensor, flow0: Tensor, 
         bar.update(1)
     with torch.no_grad():
         flow = flow0 + F.interpolate(delta, size=(H, W), mode="bicubic", align_corners=True)
-    return flow.detach(), T_var.detach(), c_var.detach(), log_s.exp().detach(), F.softplus(raw_k).detach()
+    return flow.detach(), log_s.exp().detach(), F.softplus(raw_k).detach()
 
 
 def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render", checker=None,
-                  method: str = "variational", global_motion: str | None = "similarity",
+                  method: str = "variational", global_motion: str | None = "rotation-search", refine: int = 1,
                   flash_direction=(0.0, 0.0, 1.0), source_colour=(1.0, 1.0, 1.0), joint_steps: int = 150,
                   max_error: float = 0.5, progress: bool | None = None, **flow_options) -> AlignedCapture:
     """Align every frame of a light-stage capture onto its constant frame ``C``.
@@ -230,8 +251,9 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
             (long, −1 off the chart; e.g. ``capture.truth["checker"]``), or a pair of patch
             colours ``(flash (N, 3), led (N, 3))``; None: the transform is estimated from the
             flash frame and the rendering (and refined with the flow).
-        method, global_motion, **flow_options: for :func:`~torchskin.align.optical_flow`
-            (the global stage serves the gradient pairs; the flash starts from the pairs' frame).
+        method, **flow_options: for :func:`~torchskin.align.optical_flow`.
+        global_motion, refine: how each complement's flow starts and how many alternation
+            rounds follow (see :func:`align_pair`); the flash starts from rest in C's frame.
         flash_direction: direction towards the flash (camera frame; default along the view).
         source_colour: the flash's colour in the LEDs' colour space after the colour transform
             (the SUV source; white LEDs: (1, 1, 1)).
@@ -257,24 +279,13 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
     try:
         inv_C = illumination_invariant(C)
         for g_name, c_name in PAIRS:
-            X, Xc = frames[g_name], frames[c_name]
-            flow_c = optical_flow(inv_C, illumination_invariant(Xc), global_motion=global_motion, **opts)
-            Xc_al = warp(Xc, flow_c)
-            bar.update(1)
-            gain = _gain(C, X, Xc_al, mask)
-            target = C - gain[:, None, None, None] * Xc_al
-            flow_x = optical_flow(target, X, **opts)
-            X_al = warp(X, flow_x)
-            bar.update(1)
-            gain = _gain(C, X_al, Xc_al, mask)
-            g4 = gain[:, None, None, None]
-            gains[g_name] = gain
-            pair_before = alignment_error(X, C - _gain(C, X, Xc, mask)[:, None, None, None] * Xc, mask)
-            pair_after = alignment_error(X_al, C - g4 * Xc_al, mask)
-            for name, fl, al in ((g_name, flow_x, X_al), (c_name, flow_c, Xc_al)):
+            pair = _align_pair(C, frames[g_name], frames[c_name], mask, inv_C, global_motion, opts, bar, refine)
+            gains[g_name] = pair.gain
+            for name, fl, al in ((g_name, pair.flow, pair.aligned), (c_name, pair.flow_complement,
+                                                                     pair.complement)):
                 out_images[name], flows[name] = al, fl
-                before[name], after[name] = pair_before, pair_after
-                failed[name] = _flag(pair_before, pair_after, fl, max_error)
+                before[name], after[name] = pair.before, pair.after
+                failed[name] = _flag(pair.before, pair.after, fl, max_error)
         normals, albedo, valid = spherical_gradient_normals(
             out_images["X"], out_images["Y"], out_images["Z"],
             *(gains[g][:, None, None, None] * out_images[c] for g, c in PAIRS), C=C, mask=mask)
@@ -285,6 +296,7 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
         rendering = render_diffuse(normals, albedo, flash_direction)
         result.rendering = rendering
         source = torch.as_tensor(source_colour, dtype=C.dtype, device=C.device)
+        result.source_colour = source
         fmask = mask & valid & (rendering.mean(1, keepdim=True) > 0)
         T, c, fixed = _colour_transform(checker, frames, rendering, fmask, C)
         grid = torch.linspace(0, 2, 21).tolist()
@@ -297,33 +309,176 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
             ref_uv = scale[:, None, None, None] * fall * specular_invariant(rendering, source)
             flow0 = optical_flow(ref_uv, specular_invariant(corrected, source), mask=fmask, **opts)
             bar.update(1)
-            flow, T_f, c_f, scale, k = _joint_flash(frame, rendering, fmask, flow0, T, c, scale, k, source,
-                                                    fixed, joint_steps, 0.05, 1.0, 8, bar)
-            aligned = apply_colour_transform(warp(frame, flow), T_f, c_f)
+            flow, scale, k = _joint_flash(frame, rendering, fmask, flow0, T, c, scale, k, source, joint_steps,
+                                          0.05, 1.0, 8, bar)
             fall = torch.stack([flash_falloff_map(H, W, kk, C.dtype, C.device)[0] for kk in k])
             s4 = scale[:, None, None, None]
             reference = s4 * warp(fall, flow) * rendering
-            unaligned = apply_colour_transform(frame, T_f, c_f)
+            moved = warp(frame, flow, mode=INTERPOLATION)
+            if not fixed:
+                # no checker: the colour transform from the aligned cross-polarized frame (no highlights),
+                # onto its reference; the co-polarized frame reuses it
+                sel = fmask[:, 0]
+                T, c = fit_colour_transform(moved.permute(0, 2, 3, 1)[sel], reference.permute(0, 2, 3, 1)[sel])
+                fixed = True
+            aligned = apply_colour_transform(moved, T, c)
+            unaligned = apply_colour_transform(frame, T, c)
+            reference_before = s4 * fall * rendering
             if name == "flash_co":
-                ref_b, al_b, un_b = (_uv_norm(t, source) for t in (reference, aligned, unaligned))
+                ref_b, al_b, un_b, rb = (_uv_norm(t, source) for t in (reference, aligned, unaligned,
+                                                                      reference_before))
             else:
-                ref_b, al_b, un_b = reference, aligned, unaligned
-            before[name] = alignment_error(s4 * fall * rendering if name != "flash_co" else
-                                           _uv_norm(s4 * fall * rendering, source), un_b, fmask)
+                ref_b, al_b, un_b, rb = reference, aligned, unaligned, reference_before
+            before[name] = alignment_error(rb, un_b, fmask)
             after[name] = alignment_error(ref_b, al_b, fmask)
             out_images[name], flows[name] = aligned, flow
             failed[name] = _flag(before[name], after[name], flow, max_error)
             result.flash_scale[name], result.flash_falloff[name] = scale, k
-            if not fixed:
-                T, c = T_f, c_f
+            result.flash_reference[name] = reference
         result.colour_transform = (T, c)
         return result
     finally:
         bar.close()
 
 
+@dataclass
+class PairAlignment:
+    """A gradient pair aligned to C (:func:`align_pair`): the aligned gradient and complement, their
+    flows (``warp(input, flow) = aligned``), the complement gain g, and E_align of
+    (A = X, B = C − g X̂) before and after."""
+
+    aligned: Tensor
+    complement: Tensor
+    flow: Tensor
+    flow_complement: Tensor
+    gain: Tensor
+    before: AlignmentError
+    after: AlignmentError
+
+
+def _similarity_flow(angle: Tensor, shift: Tensor, H: int, W: int, like: Tensor) -> Tensor:
+    """``(B, 2, H, W)`` flow x ↦ R(angle)(x − c) + c + shift − x (c the image centre)."""
+    ys, xs = torch.meshgrid(torch.arange(H, dtype=like.dtype, device=like.device),
+                            torch.arange(W, dtype=like.dtype, device=like.device), indexing="ij")
+    x0, y0 = xs - (W - 1) / 2, ys - (H - 1) / 2
+    c, s = torch.cos(angle)[:, None, None], torch.sin(angle)[:, None, None]
+    return torch.stack((c * x0 - s * y0 - x0 + shift[:, 0, None, None],
+                        s * x0 + c * y0 - y0 + shift[:, 1, None, None]), 1)
+
+
+def _rotation_search(reference: Tensor, moving: Tensor, mask: Tensor, max_angle: float = 45.0,
+                     step: float = 2.5, max_shift: float = 8.0) -> Tensor:
+    """The similarity (a rotation about the image centre within ±``max_angle``, then a shift within
+    ±``max_shift`` pixels) that best maps ``moving`` onto ``reference``, as a starting flow ``(B, 2, H, W)``.
+
+    A brute-force search at about 64 pixels across (whole pixels of that scale for the shift),
+    scored by the L1 residual over the mask. The feature-based global stage can lose large
+    rotations of faintly textured invariant images; an exhaustive search over so few
+    parameters cannot be led astray, and the flow that follows refines what it leaves."""
+    B, _, H, W = reference.shape
+    factor = max(1, min(H, W) // 64)
+    ref = F.avg_pool2d(reference, factor) if factor > 1 else reference
+    mov = F.avg_pool2d(moving, factor) if factor > 1 else moving
+    m = (F.interpolate(mask.to(reference.dtype), size=ref.shape[-2:], mode="area") > 0.5).to(ref.dtype)
+    h, w = ref.shape[-2:]
+    zero = torch.zeros(B, 2, dtype=ref.dtype, device=ref.device)
+    reach = int(round(max_shift / factor))
+    stride = 1 if reach <= 4 else 2
+    shifts = [(dy, dx) for dy in range(-reach, reach + 1, stride) for dx in range(-reach, reach + 1, stride)]
+    best_err = torch.full((B,), float("inf"), dtype=ref.dtype, device=ref.device)
+    best_angle = torch.zeros(B, dtype=ref.dtype, device=ref.device)
+    best_d = torch.zeros(B, 2, dtype=ref.dtype, device=ref.device)
+    for a in torch.arange(-max_angle, max_angle + step / 2, step, dtype=ref.dtype).deg2rad():
+        angle = a.expand(B).to(ref.device)
+        # rotated(x) = ref(x − d) with d = R⁻¹ t: rolling it back by d lines it up with ref
+        rotated = warp(mov, _similarity_flow(angle, zero, h, w, ref))
+        for dy, dx in shifts:
+            err = ((ref - torch.roll(rotated, (-dy, -dx), (2, 3))).abs().sum(1, keepdim=True) * m).flatten(1).sum(1)
+            better = err < best_err
+            best_err = torch.where(better, err, best_err)
+            best_angle = torch.where(better, angle, best_angle)
+            d = torch.tensor([dx, dy], dtype=ref.dtype, device=ref.device).expand(B, 2)
+            best_d = torch.where(better[:, None], d, best_d)
+    c, s = torch.cos(best_angle), torch.sin(best_angle)
+    shift = torch.stack((c * best_d[:, 0] - s * best_d[:, 1], s * best_d[:, 0] + c * best_d[:, 1]), 1) * factor
+    return _similarity_flow(best_angle, shift, H, W, reference)
+
+
+def _composed_flow(reference: Tensor, moved_by, init: Tensor, opts: dict) -> Tensor:
+    """Flow onto ``reference`` of the frame ``moved_by(f)`` (the frame warped by ``f``, then turned into
+    the flow's input), starting at ``init``: the residual flow r of ``moved_by(init)`` is estimated from
+    rest and composed, f = r + warp(init, r). (Starting the solver from rest on the pre-warped frame
+    keeps a good global estimate that the solver's own ``init`` path can lose.)"""
+    residual = optical_flow(reference, moved_by(init), **opts)
+    return residual + warp(init, residual)
+
+
+def _global_start(inv_C: Tensor, inv: Tensor, mask: Tensor, global_motion) -> Tensor:
+    if global_motion is None:
+        return torch.zeros(inv_C.shape[0], 2, *inv_C.shape[-2:], dtype=inv_C.dtype, device=inv_C.device)
+    if global_motion == "rotation-search":
+        return _rotation_search(inv_C, inv, mask)
+    return global_flow(inv_C, inv, kind=global_motion)
+
+
+def _align_pair(C, X, Xc, mask, inv_C, global_motion, opts, bar, refine: int) -> PairAlignment:
+    init = _global_start(inv_C, illumination_invariant(Xc), mask, global_motion)
+    flow_c = _composed_flow(inv_C, lambda f: illumination_invariant(warp(Xc, f)), init, opts)
+    Xc_al = warp(Xc, flow_c, mode=INTERPOLATION)
+    bar.update(1)
+    gain = _gain(C, X, Xc_al, mask)
+    flow_x = optical_flow(C - gain[:, None, None, None] * Xc_al, X, **opts)
+    X_al = warp(X, flow_x, mode=INTERPOLATION)
+    # Wilson et al.'s alternation, now in one photometry: X̂ against (C − X)/g, then X again
+    for _ in range(refine):
+        gain = _gain(C, X_al, Xc_al, mask)
+        flow_c = _composed_flow((C - X_al) / gain[:, None, None, None], lambda f: warp(Xc, f), flow_c, opts)
+        Xc_al = warp(Xc, flow_c, mode=INTERPOLATION)
+        flow_x = _composed_flow(C - gain[:, None, None, None] * Xc_al, lambda f: warp(X, f), flow_x, opts)
+        X_al = warp(X, flow_x, mode=INTERPOLATION)
+    bar.update(1)
+    gain = _gain(C, X_al, Xc_al, mask)
+    before = alignment_error(X, C - _gain(C, X, Xc, mask)[:, None, None, None] * Xc, mask)
+    after = alignment_error(X_al, C - gain[:, None, None, None] * Xc_al, mask)
+    return PairAlignment(X_al, Xc_al, flow_x, flow_c, gain, before, after)
+
+
+def align_pair(C: Tensor, X: Tensor, Xc: Tensor, mask: Tensor | None = None, method: str = "variational",
+               global_motion: str | None = "rotation-search", refine: int = 1, **flow_options) -> PairAlignment:
+    """Align one gradient pair to ``C`` (SPEC §8): X̂ → C through the illumination-invariant images
+    (eq 4.7), then X → C − g X̂ (g the least-squares complement gain, C ≈ X + g X̂).
+
+    Args:
+        C, X, Xc: ``(B, 3, H, W)`` the constant frame, a gradient and its complement.
+        mask: ``(B or 1, 1, H, W)`` where E_align counts (default: C above 5 % of its maximum).
+        method, **flow_options: for :func:`~torchskin.align.optical_flow`.
+        global_motion: the start of X̂'s flow: ``"rotation-search"`` (default: the best rotation
+            about the image centre within ±45°), ``"similarity"`` / ``"homography"`` (the
+            feature-based :func:`~torchskin.align.flow.global_flow`) or None (from rest).
+        refine: rounds of the alternation X̂ → (C − X)/g, X → C − g X̂ after the first pass.
+
+    Returns:
+        :class:`PairAlignment`.
+
+    Example:
+        >>> n = torch.zeros(1, 3, 32, 32, dtype=torch.float64); n[:, 2] = 1
+        >>> rho = 0.3 + 0.4 * torch.rand(1, 3, 32, 32, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+        >>> pair = align_pair(rho, rho / 2, rho / 2, global_motion=None)
+        >>> float(pair.after.e_align), round(float(pair.gain), 6)
+        (0.0, 1.0)
+    """
+    frames, mask = _check_images({"C": C, "X": X, "Y": X, "Z": X, "Xc": Xc, "Yc": Xc, "Zc": Xc}, mask, "skip")
+    bar = _progress(2, False)
+    try:
+        return _align_pair(frames["C"], frames["X"], frames["Xc"], mask, illumination_invariant(frames["C"]),
+                           global_motion, dict(method=method, **flow_options), bar, refine)
+    finally:
+        bar.close()
+
+
 def _colour_transform(checker, frames: dict, rendering: Tensor, mask: Tensor, C: Tensor):
-    """``(T, c, fixed)``: from the checker (fixed during the joint step) or a first estimate from the pixels."""
+    """``(T, c, fixed)``: from the checker, or (not fixed) a first estimate from the unaligned pixels
+    against the rendering, re-fitted once the frame is aligned."""
     ref_name = "flash_cross" if "flash_cross" in frames else "flash_co"
     if checker is None:
         sel = mask[:, 0]

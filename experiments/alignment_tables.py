@@ -1,0 +1,298 @@
+"""Tables 4.9 and 4.10 of the thesis reproduced on light-stage captures of real shapes, and the
+flash-frame alignment the thesis could not do.
+
+Shapes: the Yale B02 face (normals and albedo by photometric stereo from its 64 real images) and
+the DiLiGenT bear, buddha and cat (ground-truth normal maps), rendered on the 40-LED dome with
+a skin-like albedo (`torchskin.capture.skin_colour.pigment_albedo`: from the Yale albedo for the
+face, from a smooth random pigment map for the objects) and sensor noise.
+
+- Table 4.9: the complement of each gradient pair rotated clockwise by 0–40° (4° steps) and
+  aligned back by `torchskin.align.align_pair`; E_align (eq 4.18, μ and σ) of (X, C − X̂).
+- Table 4.10: the complement rotated by 8° and its brightness scaled by 1.05–1.35.
+- Flash: colour transform (M, b), flash fall-off 0.3 and 3–8 px rigid motion of every frame
+  but C; `align_capture` with and without the rendered colour checker; EPE against the ground
+  truth over the face mask and E_align before/after.
+
+Run: ``PYTHONPATH=$PWD python experiments/alignment_tables.py [--data DIR] [--out DIR] [--quick]``
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+from torchskin.align.metrics import alignment_error, endpoint_error
+from torchskin.align.motion import move_capture
+from torchskin.align.pipeline import align_capture, align_pair
+from torchskin.capture import LightStage, photometric_stereo, render_capture
+from torchskin.capture.skin_colour import pigment_albedo
+from torchskin.data.photometric import load_diligent_normals, load_yale
+from torchskin.io import write_text
+
+ANGLES = tuple(range(0, 41, 4))
+BRIGHTNESS = (1.05, 1.10, 1.15, 1.20, 1.25, 1.30, 1.35)
+# the thesis's Tables 4.9 and 4.10: μ of E_align per gradient pair, samples 1 and 2
+THESIS_ROTATION = {
+    ("1", "X"): (0.0704, 0.0684, 0.0700, 0.0715, 0.0744, 0.0803, 0.1000, 0.1300, 0.1532, 0.1541, 0.1593),
+    ("1", "Y"): (0.0806, 0.0807, 0.0808, 0.0809, 0.0845, 0.0849, 0.1184, 0.1368, 0.1849, 0.2107, 0.2011),
+    ("1", "Z"): (0.0739, 0.0712, 0.0715, 0.0750, 0.0741, 0.0915, 0.0998, 0.1249, 0.1583, 0.1634, 0.1513),
+    ("2", "X"): (0.0256, 0.0241, 0.0236, 0.0242, 0.0372, 0.0416, 0.0460, 0.0512, 0.0526, 0.0716, 0.0670),
+    ("2", "Y"): (0.0287, 0.0276, 0.0275, 0.0291, 0.0340, 0.0416, 0.0456, 0.0631, 0.0710, 0.0842, 0.0884),
+    ("2", "Z"): (0.0356, 0.0329, 0.0327, 0.0354, 0.0362, 0.0389, 0.0567, 0.0628, 0.0769, 0.0768, 0.0889),
+}
+THESIS_BRIGHTNESS = {
+    ("1", "X"): (0.0705, 0.0707, 0.0711, 0.0855, 0.1128, 0.1188, 0.1191),
+    ("1", "Y"): (0.0806, 0.0809, 0.0810, 0.0819, 0.0825, 0.0837, 0.0862),
+    ("1", "Z"): (0.0807, 0.0762, 0.0797, 0.0906, 0.0867, 0.0855, 0.0821),
+    ("2", "X"): (0.0239, 0.0240, 0.0268, 0.0243, 0.0306, 0.0407, 0.0481),
+    ("2", "Y"): (0.0274, 0.0275, 0.0276, 0.0275, 0.0276, 0.0277, 0.0275),
+    ("2", "Z"): (0.0340, 0.0351, 0.0433, 0.0455, 0.0436, 0.0426, 0.0486),
+}
+READ_NOISE, SHOT_NOISE = 0.002, 5e-5
+FLASH_M = ((1.10, 0.06, 0.00), (0.02, 0.95, 0.03), (0.04, 0.00, 0.82))
+FLASH_B = (0.01, 0.00, 0.02)
+
+
+def face_sample(root: Path, pad: int = 32, dtype=torch.float64):
+    """Normals, mask and a skin albedo of the Yale B02 face, padded so a colour chart fits beside it."""
+    ys = load_yale(root, dtype)
+    n, grey, valid = photometric_stereo(ys.images[None], ys.lights, shadow=0.05, highlight=0.99)
+    n, grey, valid = (F.pad(t, (pad, pad, pad, pad)) for t in (n, grey, valid))
+    mask = valid & (n[:, 2:3] > 0.2)
+    pigment = -torch.log((grey / grey[mask].quantile(0.9)).clamp(0.05, 1.0))
+    return n * mask, mask, pigment_albedo(pigment) * mask
+
+
+def object_sample(folder: Path, stride: int = 2, seed: int = 0, dtype=torch.float64):
+    """A DiLiGenT shape's normals and mask with a smooth random skin albedo."""
+    normals, mask = load_diligent_normals(folder, dtype)
+    normals, mask = normals[None, :, ::stride, ::stride], mask[None, :, ::stride, ::stride].bool()
+    H, W = normals.shape[-2:]
+    g = torch.Generator().manual_seed(seed)
+    # blotches at two scales (a sixteenth and a quarter of the object): a flow needs texture to see
+    pigment = torch.zeros(1, 1, H, W, dtype=dtype)
+    for cells, weight in ((16, 0.6), (64, 0.5)):
+        coarse = torch.rand(1, 1, max(2, H * cells // 512), max(2, W * cells // 512), generator=g, dtype=dtype)
+        pigment = pigment + weight * F.interpolate(coarse, size=(H, W), mode="bicubic", align_corners=False)
+    pigment = pigment.clamp_min(0)
+    return normals * mask, mask, pigment_albedo(pigment) * mask
+
+
+def samples(data: Path, quick: bool, objects: int = 3):
+    out = {}
+    yale = data / "yaleB02"
+    if (yale / "yaleB02_P00A+000E+00.pgm").exists():
+        out["1"] = [("Yale B02 face", *face_sample(yale))]
+    else:
+        print(f"note: {yale} not found, sample 1 (face) skipped", file=sys.stderr)
+    objs = []
+    for i, name in enumerate(("bear", "buddha", "cat")[:1 if quick else objects]):
+        folder = data / "diligent_normals" / name
+        if (folder / "normal_map.png").exists():
+            objs.append((f"DiLiGenT {name}", *object_sample(folder, stride=4, seed=i)))
+        else:
+            print(f"note: {folder} not found, skipped", file=sys.stderr)
+    if objs:
+        out["2"] = objs
+    return out
+
+
+def inner_mask(mask, width: int = 2):
+    """The mask without its outermost ``width`` pixels: there a resampled frame mixes in the black
+    background, which no flow can undo (90 % of the counted pixels of a rotated DiLiGenT pair lie there)."""
+    return ~(F.max_pool2d((~mask).to(torch.float64), 2 * width + 1, 1, width) > 0)
+
+
+def _pair_errors(cap, axis: str, angle: float, brightness: float, seed: int):
+    """(μ, σ) of E_align over the inner mask, μ over the full mask, μ before alignment (full mask)."""
+    moved = move_capture(cap, "rigid", angle=angle, frames=[axis + "c"], read_noise=READ_NOISE,
+                         shot_noise=SHOT_NOISE, seed=seed)
+    im = moved.images
+    pair = align_pair(im["C"], im[axis], brightness * im[axis + "c"], mask=cap.mask)
+    inner = alignment_error(pair.aligned, im["C"] - pair.gain[:, None, None, None] * pair.complement,
+                            inner_mask(cap.mask))
+    return (float(inner.e_align[0]), float(inner.e_align_std[0]), float(pair.after.e_align[0]),
+            float(pair.before.e_align[0]))
+
+
+def gradient_tables(shapes: dict, angles=ANGLES, brightness=BRIGHTNESS, stage=None, progress=True):
+    """E_align (μ, σ) per sample, axis and column, averaged over the sample's shapes."""
+    from tqdm.auto import tqdm
+
+    stage = stage or LightStage.dome()
+    cols = [("rot", a, 1.0) for a in angles] + [("bright", 8.0, b) for b in brightness]
+    results = {}
+    total = sum(len(v) for v in shapes.values()) * 3 * len(cols)
+    with tqdm(total=total, desc="tables", disable=not progress) as bar:
+        for sample, items in shapes.items():
+            for axis in "XYZ":
+                row = {}
+                for kind, angle, b in cols:
+                    vals = []
+                    for j, (_, n, mask, albedo) in enumerate(items):
+                        cap = render_capture(stage, n, albedo, mask, specular=None)
+                        vals.append(_pair_errors(cap, axis, angle, b, seed=j))
+                        bar.update(1)
+                    row[(kind, angle if kind == "rot" else b)] = tuple(sum(v[i] for v in vals) / len(vals)
+                                                                       for i in range(4))
+                results[(sample, axis)] = row
+    return results
+
+
+def markdown_tables(results: dict, angles=ANGLES, brightness=BRIGHTNESS) -> tuple[str, bool]:
+    ok = True
+    parts = []
+    for kind, cols, thesis, title in (
+            ("rot", angles, THESIS_ROTATION, "Table 4.9 — complement rotated clockwise by r°"),
+            ("bright", brightness, THESIS_BRIGHTNESS, "Table 4.10 — complement rotated 8° and scaled by b")):
+        head = "r" if kind == "rot" else "b"
+        lines = [f"### {title}", "",
+                 f"| sample | pair | | " + " | ".join(f"{head} = {c:g}" for c in cols) + " |",
+                 "|---|---|---|" + "---|" * len(cols)]
+        for (sample, axis), row in results.items():
+            full = dict(zip(ANGLES if kind == "rot" else BRIGHTNESS, thesis[(sample, axis)]))
+            ours = [row[(kind, c)] for c in cols]
+            th = [full[c] for c in cols]
+            ok &= all(o[0] <= t for o, t in zip(ours, th))
+            lines.append(f"| {sample} | {axis} − {axis}̂ | ours μ (inner mask) | " + " | ".join(f"{o[0]:.4f}" for o in ours) + " |")
+            lines.append("| | | ours σ (inner mask) | " + " | ".join(f"{o[1]:.4f}" for o in ours) + " |")
+            lines.append("| | | thesis μ | " + " | ".join(f"{t:.4f}" for t in th) + " |")
+            lines.append("| | | ours μ, full mask | " + " | ".join(f"{o[2]:.4f}" for o in ours) + " |")
+            lines.append("| | | before μ, full mask | " + " | ".join(f"{o[3]:.4f}" for o in ours) + " |")
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts) + "\n", ok
+
+
+def flash_experiment(name, n, mask, albedo, stage, checker: bool, seed: int = 0, progress=False):
+    """Align a moved capture with flash colour transform and fall-off 0.3; EPE and E_align per frame."""
+    M, b = torch.tensor(FLASH_M, dtype=n.dtype), torch.tensor(FLASH_B, dtype=n.dtype)
+    cap = render_capture(stage, n, albedo, mask, flash_transform=(M, b), flash_falloff=0.3,
+                         checker="top-left" if checker else None)
+    moved = move_capture(cap, "rigid", magnitude=(3.0, 8.0), seed=seed, read_noise=READ_NOISE,
+                         shot_noise=SHOT_NOISE)
+    t0 = time.perf_counter()
+    res = align_capture(moved.images, mask=mask, checker=cap.truth["checker"] if checker else None,
+                        flash_direction=stage.flash_direction, progress=progress)
+    seconds = time.perf_counter() - t0
+    epe = {k: float(endpoint_error(res.flows[k], moved.flow[k], mask)[0]) for k in res.flows if k != "C"}
+    pair = sum(float(res.after[a].e_align[0]) for a in "XYZ") / 3
+    inner = res.alignment_errors(inner_mask(mask))
+    pair_inner = sum(float(inner[a].e_align[0]) for a in "XYZ") / 3
+    return {"name": name, "result": res, "moved": moved, "still": cap, "epe": epe, "pair_e_align": pair,
+            "inner": inner, "pair_inner": pair_inner, "seconds": seconds}
+
+
+def flash_markdown(runs) -> tuple[str, bool]:
+    ok = True
+    lines = ["| shape | stage | checker | frame | EPE (px) | E_align before | E_align after | "
+             "after / gradient pairs' | inner mask: after, / pairs' | fall-off k (true 0.3) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for stage_name, checker, r in runs:
+        res = r["result"]
+        for f in ("flash_cross", "flash_co"):
+            ratio = float(res.after[f].e_align[0]) / max(r["pair_e_align"], 1e-12)
+            if f == "flash_cross":
+                ok &= r["epe"][f] < 1.0 and ratio <= 1.5
+            inner = float(r["inner"][f].e_align[0])
+            lines.append(f"| {r['name']} | {stage_name} | {'yes' if checker else 'no'} | {f} | {r['epe'][f]:.3f} | "
+                         f"{float(res.before[f].e_align[0]):.4f} | {float(res.after[f].e_align[0]):.4f} | "
+                         f"{ratio:.2f} | {inner:.4f}, {inner / max(r['pair_inner'], 1e-12):.2f} | "
+                         f"{float(res.flash_falloff[f][0]):.3f} |")
+    return "\n".join(lines) + "\n", ok
+
+
+def figure_4_14(run, path: Path) -> Path:
+    """Before/after difference images of the pair (C, X) and of the flash, like the thesis's Fig 4.14."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from torchskin.io import save_figure
+
+    res, moved = run["result"], run["moved"]
+    mask = res.mask[0, 0]
+    C, X, Xc = moved.images["C"], moved.images["X"], moved.images["Xc"]
+    g = res.gains["X"][0]
+    before = ((C - g * Xc) - X).abs().mean(1)[0] * mask
+    after = ((C - g * res.images["Xc"]) - res.images["X"]).abs().mean(1)[0] * mask
+    fb = res.before["flash_cross"].ep[0, 0] * mask
+    fa = res.after["flash_cross"].ep[0, 0] * mask
+    fig, axes = plt.subplots(1, 4, figsize=(13, 4), constrained_layout=True)
+    vmax = float(before.quantile(0.99))
+    for ax, img, title, vm in ((axes[0], before, "|C − X̂ − X| before", vmax),
+                               (axes[1], after, "|C − X̂ − X| after", vmax),
+                               (axes[2], fb, "flash E_P (%) before", 60.0),
+                               (axes[3], fa, "flash E_P (%) after", 60.0)):
+        im = ax.imshow(img.numpy(), cmap="magma", vmin=0, vmax=vm)
+        ax.set_title(title)
+        ax.axis("off")
+        fig.colorbar(im, ax=ax, shrink=0.7, label="|difference|" if "|" in title[:2] else "E_P (%)")
+    fig.suptitle(f"{run['name']}: alignment error before / after (cf. thesis Fig 4.14)")
+    return save_figure(fig, path, dpi=110)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--data", default=os.environ.get("TORCHSKIN_DATA", str(Path(__file__).resolve().parents[1]
+                                                                                / ".." / "shared" / "data")),
+                        help="the shared data folder (default $TORCHSKIN_DATA or ../shared/data)")
+    parser.add_argument("--out", default="experiments/out/alignment", help="output folder (default %(default)s)")
+    parser.add_argument("--figure", default="docs/alignment_fig_4_14.png",
+                        help="the Fig 4.14-like figure (default %(default)s)")
+    parser.add_argument("--quick", action="store_true", help="one DiLiGenT shape, fewer columns")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default %(default)s)")
+    parser.add_argument("--objects", type=int, default=3, choices=(1, 2, 3),
+                        help="DiLiGenT shapes in sample 2: bear[, buddha[, cat]] (default %(default)s)")
+    parser.add_argument("--skip-tables", action="store_true", help="only the flash experiment")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(f"threads: {torch.get_num_threads()}")
+    shapes = samples(Path(args.data), args.quick, args.objects)
+    if not shapes:
+        print(f"error: no data under {args.data} (set TORCHSKIN_DATA)", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    report = ["# Alignment: Tables 4.9/4.10 and the flash frame", "",
+              f"Rig: 40-LED dome, sensor noise read {READ_NOISE}, shot {SHOT_NOISE}; torch threads "
+              f"{torch.get_num_threads()}. E_align (eq 4.18, threshold 15 %) over the subject's mask less its "
+              "outermost 2 pixels (the inner mask: there a resampled frame mixes in the black background, "
+              "which no flow can undo); the full-mask μ is shown beside it.", ""]
+    ok_all = True
+    if not args.skip_tables:
+        angles = ANGLES[::2] if args.quick else ANGLES
+        bright = BRIGHTNESS[::3] if args.quick else BRIGHTNESS
+        t0 = time.perf_counter()
+        results = gradient_tables(shapes, angles, bright)
+        text, ok = markdown_tables(results, angles, bright)
+        ok_all &= ok
+        report += ["Sample 1: " + ", ".join(s[0] for s in shapes.get("1", [])) + "; sample 2: " +
+                   ", ".join(s[0] for s in shapes.get("2", [])) + f" (mean). {time.perf_counter() - t0:.0f} s.", "",
+                   text, f"Every column ≤ the thesis: **{'yes' if ok else 'no'}**", ""]
+        print(text)
+        write_text(out / "alignment_tables.md", "\n".join(report) + "\n")
+        report = ["# Alignment: the flash frame", ""]
+    runs = []
+    face = shapes.get("1", shapes.get("2"))[0]
+    for stage_name, stage in (("dome", LightStage.dome()), ("ideal", LightStage.ideal())):
+        for checker in (True, False):
+            runs.append((stage_name, checker, flash_experiment(face[0], *face[1:], stage, checker)))
+    text, ok = flash_markdown(runs)
+    ok_all &= ok
+    report += ["### Flash frame (colour transform, fall-off 0.3, 3–8 px rigid motion)", "", text,
+               "", "Per-frame report of the dome run with a checker:", "", runs[0][2]["result"].report(),
+               f"align_capture took {runs[0][2]['seconds']:.1f} s ({tuple(face[1].shape[-2:])} pixels)."]
+    print(text)
+    figure_4_14(runs[0][2], Path(args.figure))
+    write_text(out / "alignment_flash.md", "\n".join(report) + "\n")
+    print(f"wrote {out} (alignment_tables.md, alignment_flash.md) and {args.figure}")
+    return 0 if ok_all else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,183 @@
+"""align_capture / align_pair on rig captures: gradient pairs (Tables 4.9/4.10, fast versions),
+the flash frame with colour transform and fall-off, bad input, and the ``align`` command."""
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from conftest import require_data
+from torchskin.align.metrics import endpoint_error
+from torchskin.align.motion import move_capture
+from torchskin.align.pipeline import AlignedCapture, align_capture, align_pair
+from torchskin.analysis.render import sphere_normals
+from torchskin.capture import LightStage, photometric_stereo, render_capture
+from torchskin.capture.skin_colour import pigment_albedo
+
+M = torch.tensor([[1.10, 0.06, 0.00], [0.02, 0.95, 0.03], [0.04, 0.00, 0.82]], dtype=torch.float64)
+B = torch.tensor([0.01, 0.00, 0.02], dtype=torch.float64)
+NOISE = dict(read_noise=0.002, shot_noise=5e-5)
+
+
+def _pigment(H, W, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    p = torch.zeros(1, 1, H, W, dtype=torch.float64)
+    for cells, weight in ((4, 0.6), (12, 0.5)):
+        coarse = torch.rand(1, 1, cells, cells, generator=g, dtype=torch.float64)
+        p = p + weight * F.interpolate(coarse, size=(H, W), mode="bicubic", align_corners=False)
+    return p.clamp_min(0)
+
+
+def _sphere_subject(size=48, pad=20):
+    n, mask = sphere_normals(size, dtype=torch.float64)
+    n, mask = F.pad(n[None], (pad,) * 4), F.pad(mask[None, None], (pad,) * 4)
+    H, W = n.shape[-2:]
+    return n, mask, pigment_albedo(_pigment(H, W)) * mask
+
+
+@pytest.fixture(scope="module")
+def face():
+    """The Yale B02 face (photometric-stereo normals and albedo) at half resolution, padded."""
+    root = require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent
+    from torchskin.data.photometric import load_yale
+
+    ys = load_yale(root, torch.float64)
+    n, grey, valid = photometric_stereo(ys.images[None], ys.lights, shadow=0.05, highlight=0.99)
+    n, grey, valid = (F.avg_pool2d(t.double(), 2) for t in (n, grey, valid))
+    n = n / n.norm(dim=1, keepdim=True).clamp_min(1e-12)
+    n, grey, valid = (F.pad(t, (20,) * 4) for t in (n, grey, valid))
+    mask = (valid > 0.99) & (n[:, 2:3] > 0.2)
+    pigment = -torch.log((grey / grey[mask].quantile(0.9)).clamp(0.05, 1.0))
+    return n * mask, mask, pigment_albedo(pigment) * mask
+
+
+# ---- gradient pairs ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("angle, brightness, thesis", [(20.0, 1.0, 0.0803), (8.0, 1.3, 0.1188)])
+def test_rotated_complement_on_the_face_beats_the_thesis(face, angle, brightness, thesis):
+    n, mask, albedo = face
+    cap = render_capture(LightStage.dome(), n, albedo, mask, specular=None)
+    moved = move_capture(cap, "rigid", angle=angle, frames=["Xc"], seed=1, **NOISE)
+    im = moved.images
+    pair = align_pair(im["C"], im["X"], brightness * im["Xc"], mask=mask)
+    # thesis Table 4.9 (r = 20°) and 4.10 (b = 1.30 at 8°), sample 1, X − X̂: μ of E_align
+    assert float(pair.after.e_align) < thesis
+    assert float(pair.before.e_align) > 3 * float(pair.after.e_align)
+    assert float(pair.gain) == pytest.approx(1 / brightness, rel=0.02)          # C ≈ X + g · (b X̂)
+    assert float(endpoint_error(pair.flow_complement, moved.flow["Xc"], mask)) < 0.5
+
+
+def test_pair_without_motion_is_left_alone():
+    n, mask, albedo = _sphere_subject()
+    cap = render_capture(LightStage.ideal(), n, albedo, mask, specular=None)
+    im = cap.images
+    pair = align_pair(im["C"], im["Y"], im["Yc"], mask=mask, global_motion=None, refine=0)
+    assert float(pair.after.e_align) < 0.01 and float(pair.flow.abs().max()) < 0.2
+    torch.testing.assert_close(pair.gain, torch.ones(1, dtype=torch.float64), atol=1e-3, rtol=0)
+
+
+# ---- the whole capture, the flash frame included -------------------------------------------
+
+@pytest.fixture(scope="module")
+def aligned_face(face):
+    n, mask, albedo = face
+    cap = render_capture(LightStage.ideal(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3,
+                         checker="top-left")
+    moved = move_capture(cap, "rigid", magnitude=(3.0, 8.0), seed=4, **NOISE)
+    images = {k: v.clone() for k, v in moved.images.items()}
+    res = align_capture(images, mask=mask, checker=cap.truth["checker"], joint_steps=100, progress=False,
+                        flash_direction=LightStage.ideal().flash_direction)
+    for k in images:                                                   # nothing modified in place
+        assert torch.equal(images[k], moved.images[k])
+    return cap, moved, res
+
+
+def test_flash_alignment_with_colour_transform_and_falloff(aligned_face):
+    cap, moved, res = aligned_face
+    assert isinstance(res, AlignedCapture) and set(res.images) == set(moved.images)
+    mask = cap.mask
+    for name in ("X", "Yc", "flash_cross", "flash_co"):
+        epe = float(endpoint_error(res.flows[name], moved.flow[name], mask))
+        assert epe < 1.0, (name, epe)
+    # at half resolution the flash's E_align is bounded by its rendering (noisy normals at dim, grazing
+    # pixels: 0.027 with no motion at all); measured 2.0× the gradient pairs' here, within 1.5× on the
+    # full-resolution face (experiments/alignment_tables.py)
+    pair = sum(float(res.after[a].e_align) for a in "XYZ") / 3
+    assert float(res.after["flash_cross"].e_align) <= 2.5 * pair
+    inner = ~(F.max_pool2d((~mask).double(), 5, 1, 2) > 0)
+    assert float(res.alignment_errors(inner)["flash_cross"].e_align) < float(res.after["flash_cross"].e_align)
+    torch.testing.assert_close(res.alignment_errors(mask)["X"].e_align, res.after["X"].e_align)
+    assert float(res.before["flash_cross"].e_align) > 3 * float(res.after["flash_cross"].e_align)
+    assert float(res.flash_falloff["flash_cross"]) == pytest.approx(0.3, abs=0.08)
+    T, c = res.colour_transform
+    # the colour transform undoes the flash's colour matrix up to a scale (the fall-off varies over the chart)
+    TM = T @ M
+    torch.testing.assert_close(TM / TM.diagonal().mean(), torch.eye(3, dtype=torch.float64), atol=0.05, rtol=0)
+    assert not any(bool(f.any()) for f in res.failed.values())
+    report = res.report()
+    assert "flash_cross" in report and "fall-off" in report
+
+
+def test_flash_without_checker_estimates_the_colour_transform():
+    n, mask, albedo = _sphere_subject()
+    cap = render_capture(LightStage.ideal(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3)
+    moved = move_capture(cap, "rigid", magnitude=4.0, seed=2, **NOISE)
+    images = {k: v for k, v in moved.images.items() if k != "flash_co"}
+    res = align_capture(images, mask=mask, joint_steps=80, progress=False,
+                        flash_direction=LightStage.ideal().flash_direction)
+    # a small, faintly textured sphere: the flash lands within 1.5 px (the face does better, above)
+    assert float(endpoint_error(res.flows["flash_cross"], moved.flow["flash_cross"], mask)) < 1.5
+    assert float(res.after["flash_cross"].e_align) < 0.7 * float(res.before["flash_cross"].e_align)
+
+
+# ---- bad input -----------------------------------------------------------------------------
+
+def test_bad_input_named_errors():
+    n, mask, albedo = _sphere_subject(24, 4)
+    im = render_capture(LightStage.ideal(), n, albedo, mask).images
+    with pytest.raises(ValueError, match=r"missing frame\(s\) \['Zc'\]"):
+        align_capture({k: v for k, v in im.items() if k != "Zc"})
+    with pytest.raises(ValueError, match=r"images\['X'\].*shape"):
+        align_capture({**im, "X": im["X"][..., :-1]})
+    with pytest.raises(ValueError, match="RGB|3 channels"):
+        align_capture({**im, "Y": im["Y"][:, :1]})
+    with pytest.raises(ValueError, match="all-black"):
+        align_capture({**im, "Z": torch.zeros_like(im["Z"])})
+    nan = im["C"].clone()
+    nan[0, 0, 3, 3] = float("nan")
+    with pytest.raises(ValueError, match="C"):
+        align_capture({**im, "C": nan})
+    with pytest.raises(ValueError, match="unknown frame"):
+        align_capture({**im, "W": im["C"]})
+    with pytest.raises(ValueError, match="flash"):
+        align_capture(im, flash="ignore")
+    with pytest.raises(ValueError, match="mask"):
+        align_capture(im, mask=torch.ones(1, 1, 5, 5, dtype=torch.bool))
+
+
+# ---- the command ---------------------------------------------------------------------------
+
+def test_align_command_writes_frames_flows_and_report(tmp_path):
+    from torchskin.commands.align import flow_colour_wheel, load_capture, main
+
+    n, mask, albedo = _sphere_subject(40, 12)
+    cap = render_capture(LightStage.ideal(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3)
+    moved = move_capture(cap, "rigid", magnitude=3.0, seed=1, **NOISE)
+    src = tmp_path / "capture"
+    src.mkdir()
+    for name, img in moved.images.items():
+        if name != "flash_co":
+            np.save(src / f"{name}.npy", img[0].permute(1, 2, 0).numpy())
+    assert set(load_capture(src)) == set(moved.images) - {"flash_co"}
+    out = tmp_path / "out"
+    assert main(["align", "--capture", str(src), "--out", str(out), "--joint-steps", "40", "--no-progress"]) in (0, 1)
+    for name in ("X", "flash_cross", "C"):
+        assert (out / f"{name}.png").stat().st_size > 0 and (out / f"{name}.npy").exists()
+    flow = np.load(out / "flow_X.npy")
+    assert flow.shape == (*mask.shape[-2:], 2)
+    assert (out / "flow_flash_cross.png").exists() and "E_align before" in (out / "report.md").read_text()
+    assert not list(out.glob(".*"))                                   # no temporary files left
+    (src / "Zc.npy").unlink()
+    with pytest.raises(FileNotFoundError, match="Zc"):
+        load_capture(src)
+    wheel = flow_colour_wheel(torch.stack([torch.ones(4, 4), torch.zeros(4, 4)]))
+    assert wheel.shape == (3, 4, 4) and float(wheel[0].min()) == 1.0
