@@ -298,7 +298,7 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
         source = torch.as_tensor(source_colour, dtype=C.dtype, device=C.device)
         result.source_colour = source
         fmask = mask & valid & (rendering.mean(1, keepdim=True) > 0)
-        T, c, fixed = _colour_transform(checker, frames, rendering, fmask, C)
+        T, c, fixed, labels, src_patches, dst_patches = _colour_transform(checker, frames, rendering, fmask, C)
         grid = torch.linspace(0, 2, 21).tolist()
         for name in flash_names:
             frame = frames[name]
@@ -321,6 +321,16 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
                 sel = fmask[:, 0]
                 T, c = fit_colour_transform(moved.permute(0, 2, 3, 1)[sel], reference.permute(0, 2, 3, 1)[sel])
                 fixed = True
+            elif labels is not None and name == flash_names[0]:
+                # the flash lights the chart through its fall-off too: now that k is known, re-fit the
+                # transform onto fall-off × LED patch colours, and the scale with it
+                T, c = fit_colour_transform(src_patches, patch_means(fall, labels)[0] * dst_patches)
+                corrected = apply_colour_transform(moved, T, c)
+                model = warp(fall, flow) * rendering
+                m = fmask.to(C.dtype)
+                scale = (corrected * model * m).flatten(1).sum(1) / (model * model * m).flatten(1).sum(1)
+                s4 = scale[:, None, None, None]
+                reference = s4 * model
             aligned = apply_colour_transform(moved, T, c)
             unaligned = apply_colour_transform(frame, T, c)
             reference_before = s4 * fall * rendering
@@ -477,19 +487,21 @@ def align_pair(C: Tensor, X: Tensor, Xc: Tensor, mask: Tensor | None = None, met
 
 
 def _colour_transform(checker, frames: dict, rendering: Tensor, mask: Tensor, C: Tensor):
-    """``(T, c, fixed)``: from the checker, or (not fixed) a first estimate from the unaligned pixels
-    against the rendering, re-fitted once the frame is aligned."""
+    """``(T, c, fixed, labels, flash patches, LED patches)``: from the checker, or (not fixed) a first
+    estimate from the unaligned pixels against the rendering, re-fitted once the frame is aligned."""
     ref_name = "flash_cross" if "flash_cross" in frames else "flash_co"
     if checker is None:
         sel = mask[:, 0]
         src = frames[ref_name].permute(0, 2, 3, 1)[sel]
         dst = rendering.permute(0, 2, 3, 1)[sel]
         T, c = fit_colour_transform(src, dst)
-        return T, c, False
+        return T, c, False, None, None, None
+    labels = None
     if isinstance(checker, Tensor):
         if checker.shape != C.shape[-2:]:
             raise ValueError(f"checker: expected patch labels of shape {tuple(C.shape[-2:])}, "
                              f"got {tuple(checker.shape)}")
+        labels = checker
         src = patch_means(frames[ref_name], checker)[0]
         dst = patch_means(C, checker)[0]
     else:
@@ -498,4 +510,4 @@ def _colour_transform(checker, frames: dict, rendering: Tensor, mask: Tensor, C:
         except (TypeError, ValueError) as exc:
             raise ValueError("checker: expected patch labels (H, W) or a pair (flash (N, 3), led (N, 3))") from exc
     T, c = fit_colour_transform(src, dst)
-    return T, c, True
+    return T, c, True, labels, src, dst
