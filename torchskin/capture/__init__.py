@@ -1,8 +1,8 @@
 """Capture: photometric normals, polarization, and a synthetic light stage."""
-from . import dop_fit, dop_statistics, photometry, polarization, rig
+from . import colour_chart, dop_fit, dop_statistics, photometry, polarization, rig, sphere_points
 from .photometry import angular_error, photometric_stereo, render_diffuse, spherical_gradient_normals
-from .rig import Capture, LightStage, Specular, render_capture
+from .rig import Capture, LightStage, flash_falloff_map, render_capture, sensor_noise
 
-__all__ = ["photometry", "polarization", "dop_fit", "dop_statistics", "rig", "spherical_gradient_normals",
-           "photometric_stereo", "render_diffuse", "angular_error", "LightStage", "Specular", "Capture",
-           "render_capture"]
+__all__ = ["photometry", "polarization", "dop_fit", "dop_statistics", "rig", "colour_chart", "sphere_points",
+           "spherical_gradient_normals", "photometric_stereo", "render_diffuse", "angular_error", "LightStage",
+           "Capture", "flash_falloff_map", "sensor_noise", "render_capture"]
