@@ -70,7 +70,8 @@ def test_real_curet_loads():
     assert int(ds.specular.sum()) == 7
     m = ds.measurements(exclude_specular=True)
     assert m.radiance.shape == (61, 1, 198)
-    assert 0 < int((~m.valid).sum()) < 100     # a few non-positive values, masked
+    assert 0 < int((m.radiance <= 0).sum()) < 100      # a few non-positive values...
+    assert bool(m.valid.all())                         # ...kept as measurements (SPEC §5)
 
 
 def test_real_curet_sanity_anchor():

@@ -46,7 +46,7 @@ def test_recovers_true_parameters(name):
     if name == "jensen":
         # only α' and η are identified; the fit says so
         want = TRUTH[name]["sigma_s"] / (TRUTH[name]["sigma_s"] + TRUTH[name]["sigma_a"])
-        torch.testing.assert_close(res.derived["alpha_prime"], torch.full((2,), want, dtype=torch.float64),
+        torch.testing.assert_close(res.summaries["alpha_prime"], torch.full((2,), want, dtype=torch.float64),
                                    atol=1e-3, rtol=0)
         torch.testing.assert_close(res.params["eta"], torch.full((2,), 1.4, dtype=torch.float64), atol=1e-3, rtol=0)
         assert any("alpha" in n for n in res.notes)
@@ -145,26 +145,42 @@ def test_metrics_reported_match_definitions():
     assert 0 < float(res.stderr["slope"]) < 1
 
 
-def test_masking_excludes_invalid_points():
+def test_masking_excludes_invalid_points_and_keeps_non_positive_ones():
     data = _synthetic("rh-gaussian", TRUTH["rh-gaussian"], batch=(2,))
     bad = data.radiance.clone()
     bad[0, :10] = float("nan")
-    bad[0, 10:15] = -1.0
-    bad[1, 5:20] = 0.0
+    bad[1, 5:20] = 0.0           # true zeros: dark directions, measured
     res = fit("rh-gaussian", Measurements(data.theta_i, data.theta_s, data.phi_s, bad))
-    assert res.num_points.tolist() == [135, 135]
-    for k, v in TRUTH["rh-gaussian"].items():
-        torch.testing.assert_close(res.params[k], torch.full((2,), v, dtype=torch.float64), atol=1e-3, rtol=0)
+    assert res.num_points.tolist() == [140, 150]
+    assert res.chi2_points.tolist() == [140, 135]
+    assert any("data > 0" in n for n in res.notes)
+    torch.testing.assert_close(res.params["beta"][0], torch.tensor(0.7, dtype=torch.float64), atol=1e-3, rtol=0)
+    assert float(res.delta_rms[1]) > 1e-3           # the zeros are fitted, not dropped
     w = torch.ones_like(data.radiance)
     w[:, :50] = 0
     res_w = fit("rh-gaussian", Measurements(data.theta_i, data.theta_s, data.phi_s, data.radiance, weight=w))
     assert res_w.num_points.tolist() == [100, 100]
 
 
+def test_non_positive_points_count_in_delta_rms():
+    """Issue 9 item 4: Δ_RMS and RMSE over every finite point (a negative one included), χ²/ν over data > 0."""
+    ti, ts, ps = _directions(40)
+    L = torch.cos(ti) * torch.cos(ts) / math.pi
+    noisy = L.clone()
+    noisy[:3] = -0.01
+    res = fit("lambertian", Measurements(ti, ts, ps, noisy), normalization="none")
+    p, d = res.prediction, res.data
+    assert int(res.num_points) == 40 and int(res.chi2_points) == 37
+    assert float(res.delta_rms) == pytest.approx(100 / 40 * float(((d - p) ** 2).sum().sqrt()))
+    assert float(res.rmse) == pytest.approx(float(((d - p) ** 2).mean().sqrt()))
+    keep = d > 0
+    assert float(res.chi2_dof) == pytest.approx(float((((p - d) ** 2)[keep] / d[keep]).sum() / (37 - 1)))
+
+
 def test_too_few_points_is_a_status_not_a_crash_and_never_nan():
     data = _synthetic("absorptive-exponential", TRUTH["absorptive-exponential"], batch=(3,))
     rad = data.radiance.clone()
-    rad[1] = 0.0
+    rad[1, 2:] = float("nan")
     rad[2, 3:] = float("nan")
     res = fit("absorptive-exponential", Measurements(data.theta_i, data.theta_s, data.phi_s, rad))
     assert res.status.tolist() == ["ok", "too_few_points", "too_few_points"]
@@ -220,19 +236,19 @@ def test_measurements_errors():
 
 
 def test_interrupted_grid_returns_best_so_far(monkeypatch):
-    import torchskin.fitting.grid as grid_mod
+    import torchskin.fitting.losses as losses_mod
 
     data = _synthetic("rh-exponential", TRUTH["rh-exponential"])
     calls = {"n": 0}
-    real = grid_mod._SharedLoss.__call__
+    real = losses_mod.expanded_sse
 
-    def flaky(self, P):
+    def flaky(*args):
         calls["n"] += 1
         if calls["n"] > 1:
             raise KeyboardInterrupt
-        return real(self, P)
+        return real(*args)
 
-    monkeypatch.setattr(grid_mod._SharedLoss, "__call__", flaky)
+    monkeypatch.setattr(losses_mod, "expanded_sse", flaky)
     with pytest.warns(UserWarning, match="interrupted"):
         res = fit("rh-exponential", data, method="grid", max_memory=2e6)
     assert res.interrupted and res.status.tolist() == "interrupted"

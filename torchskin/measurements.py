@@ -14,8 +14,9 @@ from ._checks import as_tensor, check_angles, check_finite
 class Measurements:
     """Radiance curves ``(*batch, K)`` with angles broadcastable to them.
 
-    Invalid points — NaN radiance, radiance ≤ 0 and zero weight — are kept but
-    masked (:attr:`valid`), never passed to a fit.
+    Invalid points — NaN/Inf radiance and zero weight — are kept but masked
+    (:attr:`valid`), never passed to a fit. Zero and negative radiance are
+    valid: noisy measurements of dark directions (SPEC §5).
 
     Args:
         theta_i, theta_s, phi_s: Beckmann-frame angles (radians), broadcastable
@@ -77,8 +78,8 @@ class Measurements:
 
     @property
     def valid(self) -> Tensor:
-        """``(*batch, K)`` mask of usable points."""
-        ok = torch.isfinite(self.radiance) & (self.radiance > 0)
+        """``(*batch, K)`` mask of usable points: finite radiance (of any sign) with non-zero weight."""
+        ok = torch.isfinite(self.radiance)
         if self.weight is not None:
             ok = ok & (self.weight > 0)
         return ok

@@ -1,16 +1,16 @@
 """``fit``: inverse rendering of a batch of radiance curves (SPEC §5)."""
 from __future__ import annotations
 
+import warnings
 
 import numpy as np
 import torch
 
+from ..measurements import Measurements
 from ..models.base import ScatteringModel
 from ..models.registry import build_model
-from ..models.ragheb_hancock import RaghebHancock
-from .gradient import levenberg_marquardt, to_x, to_z
-from .grid import grid_search
-from ..measurements import Measurements
+from .grid import grid_search, shared_fixed
+from .levenberg_marquardt import levenberg_marquardt, to_x, to_z
 from .metrics import chi2_per_dof, delta_rms, rmse
 from .objective import Objective
 from .result import FitResult
@@ -18,49 +18,82 @@ from .space import COARSE_GRID, THESIS_GRID, SearchSpace
 from .uncertainty import standard_errors
 
 METHODS = ("grid", "gradient", "grid+gradient")
+DTYPES = (torch.float32, torch.float64)
+# bytes held per (curve, start, stencil point, measurement) by the LM and the standard errors:
+# the layered model's intermediates, measured on the absorptive model (see experiments/bench_fit.py)
+_WORK_PER_VALUE = 40
 
 
 def _build(model, batch_shape, tie_slopes: bool, dtype, device) -> ScatteringModel:
     if isinstance(model, ScatteringModel):
-        name = model.registry_name
-        tie_slopes = getattr(model, "tie_slopes", tie_slopes)
+        name, tie_slopes = model.registry_name, getattr(model, "tie_slopes", True)
     elif isinstance(model, str):
         name = model
     else:
         raise TypeError(f"model: expected a registry name or a ScatteringModel, got {type(model).__name__}")
-    probe = build_model(name)
-    kwargs = {"tie_slopes": tie_slopes} if isinstance(probe, RaghebHancock) else {}
-    return build_model(name, batch_shape=batch_shape, dtype=dtype, device=device, **kwargs)
+    # tied slopes are the layered models' default; only untying is an option to pass on
+    config = {} if tie_slopes else {"tie_slopes": False}
+    try:
+        return build_model(name, batch_shape=batch_shape, dtype=dtype, device=device, **config)
+    except (KeyError, TypeError) as exc:
+        if config and "tie_slopes" in str(exc):
+            raise ValueError(f"tie_slopes: {name} has no slopes to untie") from None
+        raise
+
+
+def _check_arguments(method, data, starts, random_starts, max_iter, max_memory, dtype):
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    if not isinstance(data, Measurements):
+        raise TypeError(f"data: expected Measurements, got {type(data).__name__}")
+    if dtype not in DTYPES:
+        raise TypeError(f"dtype: expected torch.float32 or torch.float64, got {dtype}")
+    for name, value, least in (("starts", starts, 1), ("random_starts", random_starts, 0), ("max_iter", max_iter, 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise ValueError(f"{name}: expected an integer ≥ {least}, got {value!r}")
+    if not max_memory > 0:
+        raise ValueError(f"max_memory: expected a positive number of bytes, got {max_memory!r}")
 
 
 def fit(model, data: Measurements, normalization: str = "max", method: str = "grid+gradient", *,
-        bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 4, random_starts: int = 2, init: dict | None = None,
-        max_iter: int = 30, max_memory: float = 256e6, seed: int = 0, tie_slopes: bool = True,
-        progress: bool = False, dtype: torch.dtype = torch.float64) -> FitResult:
-    """Fit ``model`` to every curve of ``data`` at once.
+        bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 4,
+        random_starts: int = 2, init: dict | None = None, max_iter: int = 30, max_memory: float = 256e6,
+        seed: int = 0, tie_slopes: bool = True, progress: bool = False,
+        dtype: torch.dtype = torch.float64) -> FitResult:
+    """Fit ``model`` to every curve of ``data``, in chunks of curves that fit ``max_memory``.
 
     Args:
         model: registry name (``"absorptive-exponential"``…) or a model instance
             (its configuration is used; a new model of the data's batch shape is fitted).
-        data: :class:`Measurements`, radiance ``(*batch, K)``.
+        data: :class:`Measurements`, radiance ``(*batch, K)``; every finite point
+            with non-zero weight is fitted, zero and negative radiance included.
         normalization: ``"max"`` (each curve and prediction over its own max, thesis ch. 3),
-            ``"scale"`` (a free positive scale per curve in closed form, ch. 5) or ``"none"``.
+            ``"scale"`` (a free positive scale per curve in closed form, ch. 5) or ``"none"``
+            (see :mod:`torchskin.fitting.losses`).
         method: ``"grid"`` (exhaustive, default the thesis's grid), ``"gradient"``
-            (multi-start Levenberg–Marquardt from seeded random starts) or
-            ``"grid+gradient"`` (LM from the best points of a grid, default coarse; the
-            LM only accepts improving steps, so it is never worse than the grid).
+            (multi-start bounded Levenberg–Marquardt with finite-difference Jacobians,
+            from seeded random starts) or ``"grid+gradient"`` (the LM from the best points
+            of a grid, default coarse; the LM only accepts improving steps, so it is
+            never worse than the grid).
         bounds: fit ranges per parameter (default: the thesis's ch. 3 ranges).
-        fixed: values held fixed (floats or tensors broadcastable to the batch).
+        fixed: values held fixed (finite floats or tensors broadcastable to the batch).
         grid: points per parameter axis.
         starts: starts per curve for the gradient stage (the best grid points, or random for "gradient").
         random_starts: extra seeded random starts per curve for "grid+gradient".
         init: one more start per curve for the gradient stages, as physical values
             (floats or tensors broadcastable to the batch; missing free parameters take
             their defaults) — e.g. an R–H fit with absorption 0 to seed the absorptive model.
-        max_memory: bytes per grid chunk.
+        max_iter: LM iterations at most.
+        max_memory: bytes of working memory for the whole fit (grid, LM, standard
+            errors), beyond the data and the result; the curves are fitted in chunks
+            that fit it, with the same results as in one piece.
+        progress: show progress bars (tqdm).
+        dtype: ``torch.float32`` or ``torch.float64``.
 
     Returns:
         :class:`FitResult` with parameters, standard errors, bound flags, Δ_RMS, RMSE, χ²/ν.
+        A Ctrl-C stops the fit: the curves not reached get status ``"interrupted"``
+        and NaN parameters and metrics (never placeholder values).
 
     Example:
         >>> ti = torch.linspace(0.1, 1.2, 30); ts = torch.linspace(1.2, 0.1, 30); ps = torch.zeros(30)
@@ -70,54 +103,91 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
         >>> round(float(res.params["roughness"]), 4), round(float(res.params["albedo"]), 4)
         (0.4, 0.6)
     """
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
-    if not isinstance(data, Measurements):
-        raise TypeError(f"data: expected Measurements, got {type(data).__name__}")
-    if starts < 1:
-        raise ValueError(f"starts: expected at least 1, got {starts}")
+    _check_arguments(method, data, starts, random_starts, max_iter, max_memory, dtype)
     device = data.radiance.device
     batch = data.batch_shape
     fitted_model = _build(model, batch, tie_slopes, dtype, device)
     space = SearchSpace.build(fitted_model, normalization, bounds, fixed, like=data.radiance.to(dtype))
+    for k, v in space.fixed.items():
+        if not _broadcasts(v.shape, batch) or torch.broadcast_shapes(v.shape, batch) != batch:
+            raise ValueError(f"fixed[{k!r}]: shape {tuple(v.shape)} does not broadcast to the data's batch shape "
+                             f"{tuple(batch)}")
     obj = Objective(fitted_model, data, space, normalization, dtype)
     names, P = space.names, len(space.names)
-    interrupted = False
+    uses_grid = method != "gradient" and P > 0
+    if uses_grid and obj.shared:
+        shared_fixed(obj)                                   # refuse per-curve fixed values up front
+    axes = space.grid_axes(grid, THESIS_GRID if method == "grid" else COARSE_GRID, dtype, device) if uses_grid else {}
 
-    if P == 0:
-        values = torch.zeros((obj.C, 0), dtype=dtype, device=device)
-    elif method == "gradient":
-        g = torch.Generator(device="cpu").manual_seed(seed)
+    # every start that does not come from the grid is drawn here for all curves at once,
+    # so that a chunk's curves get the same starts as in one piece
+    g = torch.Generator(device="cpu").manual_seed(seed)
+    if method == "gradient":
         z0 = torch.rand((obj.C, starts, P), generator=g, dtype=dtype)
         defaults = torch.tensor([fitted_model.spec(n).default for n in names], dtype=dtype)
         z0[:, 0] = to_z(obj, defaults)
-        if init is not None:
-            z0 = torch.cat([z0, _init_start(obj, fitted_model, init).cpu()], 1)
-        z, sse, interrupted = levenberg_marquardt(obj, z0.to(device), max_iter=max_iter, progress=progress)
-        values = _best(obj, z, sse)
     else:
-        axes = space.grid_axes(grid, THESIS_GRID if method == "grid" else COARSE_GRID, dtype, device)
-        keep = 1 if method == "grid" else starts
+        z0 = torch.rand((obj.C, random_starts if method == "grid+gradient" else 0, P), generator=g, dtype=dtype)
+    z0 = z0.to(device)
+    if init is not None and method != "grid":
+        z0 = torch.cat([z0, _init_start(obj, fitted_model, init)], 1)
+    keep = 1 if method == "grid" else starts
+    n_starts = z0.shape[1] + (keep if uses_grid and method != "grid" else 0)
+    per_curve = _WORK_PER_VALUE * obj.D.element_size() * obj.K * max(1, n_starts * (1 + P), 2 * P + 1)
+    chunk = max(1, int(max_memory // per_curve))
+
+    out = _Collected(obj, P, fitted_model)
+    interrupted = False
+    from tqdm.auto import tqdm
+
+    many = obj.C > chunk
+    try:
+        with tqdm(total=obj.C, disable=not (progress and many), desc="fit", unit="curve", leave=False) as bar:
+            for start in range(0, obj.C, chunk):
+                part = slice(start, min(obj.C, start + chunk))
+                sub = obj.subset(part)
+                values, found, stopped = _fit_chunk(sub, method, axes, keep, z0[part], max_iter, max_memory,
+                                                    progress and not many)
+                out.store(part, sub, values, found, stopped)
+                bar.update(sub.C)
+                if stopped:
+                    interrupted = True
+                    break
+    except KeyboardInterrupt:
+        warnings.warn("fit interrupted: the curves not reached are marked 'interrupted'", stacklevel=2)
+        interrupted = True
+    return out.result(method, interrupted)
+
+
+def _broadcasts(shape, batch) -> bool:
+    try:
+        torch.broadcast_shapes(shape, batch)
+        return True
+    except RuntimeError:
+        return False
+
+
+def _fit_chunk(obj: Objective, method, axes, keep, z_extra, max_iter, max_memory, progress):
+    """Fit the curves of ``obj``; returns physical values ``(C, P)``, which curves were reached, interrupted."""
+    P = len(obj.space.names)
+    if P == 0:
+        return torch.zeros((obj.C, 0), dtype=obj.dtype, device=obj.device), \
+            torch.ones(obj.C, dtype=torch.bool, device=obj.device), False
+    found = torch.ones(obj.C, dtype=torch.bool, device=obj.device)
+    interrupted = False
+    if method == "gradient":
+        z0 = z_extra
+    else:
         top, interrupted = grid_search(obj, axes, keep=keep, max_memory=max_memory, progress=progress)
-        if method == "grid":
-            values = top.values[:, 0]
-        else:
-            z0 = to_z(obj, top.values)
-            if random_starts:
-                # seeded random starts beside the grid's best: the max-normalized loss has
-                # kinks (where the prediction's argmax moves) that can fence off a basin
-                g = torch.Generator(device="cpu").manual_seed(seed)
-                extra = torch.rand((obj.C, random_starts, P), generator=g, dtype=dtype).to(device)
-                z0 = torch.cat([z0, extra], 1)
-            if init is not None:
-                z0 = torch.cat([z0, _init_start(obj, fitted_model, init)], 1)
-            z, sse, stopped = levenberg_marquardt(obj, z0, max_iter=max_iter, progress=progress)
-            interrupted |= stopped
-            values = _best(obj, z, sse)
-    return _result(fitted_model, obj, values, method, interrupted)
+        found = top.found
+        if method == "grid" or interrupted:
+            return top.values[:, 0], found, interrupted
+        z0 = torch.cat([to_z(obj, top.values), z_extra], 1)
+    z, sse, stopped = levenberg_marquardt(obj, z0, max_iter=max_iter, progress=progress)
+    return _best(obj, z, sse), found, interrupted or stopped
 
 
-def _init_start(obj: Objective, model: ScatteringModel, init: dict) -> torch.Tensor:
+def _init_start(obj: Objective, model: ScatteringModel, init: dict):
     unknown = set(init) - set(obj.space.names) - set(obj.space.fixed) - set(model.derived())
     if unknown:
         raise KeyError(f"init: {sorted(unknown)} are not parameters of {model.registry_name}")
@@ -132,71 +202,110 @@ def _init_start(obj: Objective, model: ScatteringModel, init: dict) -> torch.Ten
     return to_z(obj, torch.stack(cols, -1)).unsqueeze(1)
 
 
-def _best(obj: Objective, z: torch.Tensor, sse: torch.Tensor) -> torch.Tensor:
+def _best(obj: Objective, z, sse):
     idx = torch.nan_to_num(sse, nan=torch.inf).argmin(1)
     best = z[torch.arange(z.shape[0], device=z.device), idx]
     x = to_x(obj, best)
     return torch.stack([x[n] for n in obj.space.names], -1)
 
 
-def _result(model: ScatteringModel, obj: Objective, values: torch.Tensor, method: str,
-            interrupted: bool) -> FitResult:
-    space, names, batch = obj.space, obj.space.names, model.batch_shape
-    x = {n: values[:, j:j + 1] for j, n in enumerate(names)}
-    with torch.no_grad():
-        pred = obj.fitted(x)[:, 0]
-    P = len(names)
-    too_few = obj.count < P + 1
-    status = np.where(too_few.cpu().numpy(), "too_few_points", "interrupted" if interrupted else "ok")
-    dr = delta_rms(obj.D, pred, obj.valid)
-    rm = rmse(obj.D, pred, obj.valid)
-    chi = chi2_per_dof(obj.D, pred, P, obj.valid)
-    r = torch.sqrt(obj.W) * (obj.D - pred)
-    sse = (r * r).sum(-1)
-    if P:
-        se, cond = standard_errors(obj, values)
-    else:
-        se, cond = values, torch.ones(obj.C, dtype=values.dtype, device=values.device)
-    inf = torch.full_like(dr, torch.inf)
-    dr, rm, chi, sse = (torch.where(too_few, inf, t) for t in (dr, rm, chi, sse))
+class _Collected:
+    """Per-curve outputs of the chunks, NaN until a chunk fills them."""
 
-    def shaped(t):
-        return t.reshape(batch)
+    def __init__(self, obj: Objective, P: int, model: ScatteringModel):
+        self.obj, self.model = obj, model
+        nan = dict(dtype=obj.dtype, device=obj.device)
+        C, K = obj.C, obj.K
+        self.values = torch.full((C, P), torch.nan, **nan)
+        self.se = torch.full((C, P), torch.nan, **nan)
+        self.cond = torch.full((C,), torch.nan, **nan)
+        self.pred = torch.full((C, K), torch.nan, **nan)
+        self.scale = torch.full((C,), torch.nan, **nan)
+        self.fitted = torch.zeros(C, dtype=torch.bool, device=obj.device)
+        self.stopped = torch.ones(C, dtype=torch.bool, device=obj.device)
 
-    free_vals = {n: values[:, j] for j, n in enumerate(names)}
-    for n in names:
-        free_vals[n] = torch.where(too_few, torch.full_like(free_vals[n], model.spec(n).default), free_vals[n])
-    fixed_vals = {k: v[:, 0] for k, v in obj.fixed.items()}
-    params = model.complete({**fixed_vals, **free_vals})
-    stderr, at_bound = {}, {}
-    for k in params:
-        source = model.derived().get(k, k)
-        if source in names:
-            j = names.index(source)
-            lo, hi = space.bounds[source]
-            tol = 1e-6 * (hi - lo)
-            stderr[k] = shaped(torch.where(too_few, inf, se[:, j]))
-            v = params[k]
-            at_bound[k] = shaped((v <= lo + tol) | (v >= hi - tol))
-        else:
-            unidentified = source in space.unidentified
-            stderr[k] = shaped(torch.full_like(dr, torch.inf if unidentified else 0.0))
-            at_bound[k] = shaped(torch.zeros_like(dr, dtype=torch.bool))
-    params = {k: shaped(v) for k, v in params.items()}
-    with torch.no_grad():
-        model.set(**{n: params[n] for n in model.free_names()})
-    notes = [f"{n} only scales the radiance and cannot be fitted with {obj.normalization!r} normalization: "
-             f"held at {model.spec(n).default}" for n in space.unidentified]
-    notes += model.identifiability_notes(obj.normalization)
-    scale = None
-    if obj.normalization == "scale" and P:
-        raw = obj.predict(x)[:, 0]
-        scale = shaped((pred.sum(-1) / raw.sum(-1).clamp_min(1e-300)))
-    return FitResult(model_name=model.registry_name, method=method, normalization=obj.normalization,
-                     params=params, stderr=stderr, at_bound=at_bound, delta_rms=shaped(dr), rmse=shaped(rm),
-                     chi2_dof=shaped(chi), sse=shaped(sse), num_points=shaped(obj.count),
-                     status=status.reshape(tuple(batch)), model=model,
-                     prediction=pred.reshape(*batch, obj.K), data=obj.D.reshape(*batch, obj.K),
-                     valid=obj.valid.reshape(*batch, obj.K), free=names, condition=shaped(cond),
-                     scale=scale, derived={k: shaped(v) for k, v in model.summaries(params).items()},
-                     notes=notes, interrupted=interrupted)
+    def store(self, part: slice, sub: Objective, values, found, stopped: bool) -> None:
+        names = sub.space.names
+        values = torch.where(found.unsqueeze(-1), values, torch.full_like(values, torch.nan))
+        x = {n: values[:, j:j + 1] for j, n in enumerate(names)}
+        with torch.no_grad():
+            safe = {n: torch.nan_to_num(v, nan=(sub.space.bounds[n][0] + sub.space.bounds[n][1]) / 2)
+                    for n, v in x.items()}
+            pred = sub.fitted(safe)[:, 0]
+            if sub.normalization == "scale" and names:
+                raw = sub.predict(safe)[:, 0]
+                self.scale[part] = pred.sum(-1) / raw.sum(-1).clamp_min(1e-300)
+            if names:
+                se, cond = standard_errors(sub, torch.where(found.unsqueeze(-1), values, torch.stack(
+                    [safe[n][:, 0] for n in names], -1)))
+            else:
+                se, cond = values, torch.ones(sub.C, dtype=values.dtype, device=values.device)
+        self.values[part], self.se[part], self.cond[part] = values, se, cond
+        self.pred[part] = torch.where(found.unsqueeze(-1), pred, torch.full_like(pred, torch.nan))
+        self.fitted[part] = found
+        self.stopped[part] = stopped
+
+    def result(self, method: str, interrupted: bool) -> FitResult:
+        obj, model = self.obj, self.model
+        space, names, batch = obj.space, obj.space.names, model.batch_shape
+        P = len(names)
+        fitted, pred = self.fitted, self.pred
+        too_few = obj.count < P + 1
+        reached = fitted & ~self.stopped
+        status = np.where(too_few.cpu().numpy(), "too_few_points",
+                          np.where(reached.cpu().numpy(), "ok", "interrupted"))
+        positive = obj.valid & (obj.D > 0)
+        dr = delta_rms(obj.D, pred, obj.valid)
+        rm = rmse(obj.D, pred, obj.valid)
+        chi = chi2_per_dof(obj.D, pred, P, obj.valid)
+        r = torch.sqrt(obj.W) * (obj.D - pred)
+        sse = torch.where(obj.valid, r * r, torch.zeros_like(r)).sum(-1)
+        nan = torch.full_like(dr, torch.nan)
+        inf = torch.full_like(dr, torch.inf)
+        dr, rm, chi, sse = (torch.where(too_few, inf, torch.where(fitted, t, nan)) for t in (dr, rm, chi, sse))
+
+        def shaped(t):
+            return t.reshape(batch)
+
+        free_vals = {n: self.values[:, j] for j, n in enumerate(names)}
+        for n in names:
+            free_vals[n] = torch.where(too_few, torch.full_like(free_vals[n], model.spec(n).default), free_vals[n])
+        fixed_vals = {k: v[:, 0] for k, v in obj.fixed.items()}
+        params = model.complete({**fixed_vals, **free_vals})
+        stderr, at_bound = {}, {}
+        for k in params:
+            source = model.derived().get(k, k)
+            if source in names:
+                j = names.index(source)
+                lo, hi = space.bounds[source]
+                tol = 1e-6 * (hi - lo)
+                stderr[k] = shaped(torch.where(too_few, inf, self.se[:, j]))
+                v = params[k]
+                at_bound[k] = shaped((v <= lo + tol) | (v >= hi - tol))
+            else:
+                unidentified = source in space.unidentified
+                stderr[k] = shaped(torch.where(fitted | too_few, torch.full_like(dr, torch.inf if unidentified
+                                                                                 else 0.0), nan))
+                at_bound[k] = shaped(torch.zeros_like(dr, dtype=torch.bool))
+        params = {k: shaped(v) for k, v in params.items()}
+        with torch.no_grad():
+            # the model holds the fitted values, and its defaults for curves not reached
+            model.set(**{n: torch.where(torch.isfinite(params[n]), params[n],
+                                        torch.full_like(params[n], model.spec(n).default))
+                         for n in model.free_names()})
+        notes = [f"{n} only scales the radiance and cannot be fitted with {obj.normalization!r} normalization: "
+                 f"held at {model.spec(n).default}" for n in space.unidentified]
+        notes += model.identifiability_notes(obj.normalization)
+        chi_points = positive.sum(-1)
+        if bool((chi_points < obj.count).any()):
+            notes.append("χ²/ν (eq 3.17) divides by the data: it uses only the points with data > 0 "
+                         "(chi2_points); Δ_RMS, RMSE and the fit use every valid point (num_points)")
+        scale = shaped(self.scale) if obj.normalization == "scale" and P else None
+        return FitResult(model_name=model.registry_name, method=method, normalization=obj.normalization,
+                         params=params, stderr=stderr, at_bound=at_bound, delta_rms=shaped(dr), rmse=shaped(rm),
+                         chi2_dof=shaped(chi), sse=shaped(sse), num_points=shaped(obj.count),
+                         chi2_points=shaped(chi_points), status=status.reshape(tuple(batch)), model=model,
+                         prediction=pred.reshape(*batch, obj.K), data=obj.D.reshape(*batch, obj.K),
+                         valid=obj.valid.reshape(*batch, obj.K), free=names, condition=shaped(self.cond),
+                         scale=scale, summaries={k: shaped(v) for k, v in model.summaries(params).items()},
+                         notes=notes, interrupted=interrupted)

@@ -1,13 +1,18 @@
 """Exhaustive grid search over every curve at once, in memory-bounded chunks.
 
-For curves sharing their directions the loss of every grid point against every
-curve comes from two matrix products (Σ w·d·p and Σ w·p²), so the cost is that
-of evaluating the model once per grid point, not once per (point, curve). For
-the layered models only (slope, sub_slope, n) need the model itself: the
-radiance is linear in the basis [S, S·u, S·v, F] with coefficients
-(β, −βa, βa², 1 − β) (u = cos²θ_i + cos²θ_s, v = cos²θ_i cos²θ_s), so β and the
-absorption a cost one small matrix product per (slope, n) — the thesis's
-5.05 M-point grid becomes 500 model evaluations.
+Models may declare :attr:`~torchskin.models.base.ScatteringModel.linear_parameters`,
+which enter the radiance only through the coefficients of a basis
+(``linear_basis``/``linear_coefficients``: radiance = Σ_b c_b · basis_b). The grid
+evaluates the basis once per point of the other ("outer") parameters and gets
+the loss of every combination of the linear ("inner") ones from the moments
+Σ w d·basis_b and Σ w basis_b·basis_e — for the layered models β and the
+absorption a cost a small matrix product per (slope, n), so the thesis's
+5.05 M-point grid becomes 500 model evaluations. Only ``max`` normalization
+needs each combination's prediction itself, for its peak.
+
+Curves sharing their directions share the basis (one evaluation for all);
+curves with their own directions get their own basis, at C times the cost of
+the model evaluations but the same moment algebra.
 """
 from __future__ import annotations
 
@@ -16,10 +21,9 @@ import warnings
 import torch
 from torch import Tensor
 
-from .._checks import tiny
 from ..models.directions import Directions
-from ..models.ragheb_hancock import RaghebHancock, layered_terms
-from .objective import Objective, masked_max
+from . import losses
+from .objective import Objective
 
 
 class TopK:
@@ -41,53 +45,10 @@ class TopK:
         self.loss, keep = torch.topk(all_loss, S, dim=1, largest=False)
         self.values = torch.gather(all_vals, 1, keep.unsqueeze(-1).expand(-1, -1, all_vals.shape[-1]))
 
-
-class _SharedLoss:
-    """Loss of grid predictions ``P (G, K)`` against all curves (shared directions)."""
-
-    def __init__(self, obj: Objective):
-        self.obj = obj
-        self.WD = (obj.W * obj.D).T.contiguous()                          # (K, C)
-        self.Wt = obj.W.T.contiguous()
-        self.DWD = (obj.W * obj.D * obj.D).sum(-1)                        # (C,)
-        masks, self.group = torch.unique(obj.valid, dim=0, return_inverse=True)
-        self.masks = masks                                                # (U, K)
-
-    def _max(self, P: Tensor) -> Tensor:
-        """Masked max of each prediction row for each curve's mask → (G, C)."""
-        full, arg = P.max(-1)
-        per_mask = []
-        for m in self.masks:
-            mx = full.clone()
-            bad = ~m[arg]                           # the unmasked argmax is an invalid point: redo those rows
-            if bool(bad.any()):
-                mx[bad] = masked_max(P[bad], m).squeeze(-1)
-            per_mask.append(mx)
-        return torch.stack(per_mask, 1)[:, self.group]
-
-    def __call__(self, P: Tensor) -> Tensor:
-        pwd = P @ self.WD
-        pwp = (P * P) @ self.Wt
-        mode = self.obj.normalization
-        if mode == "none":
-            return self.DWD - 2 * pwd + pwp
-        if mode == "scale":
-            k = (pwd / pwp.clamp_min(tiny(P))).clamp_min(0.0)
-            return self.DWD - 2 * k * pwd + k * k * pwp
-        m = self._max(P).clamp_min(tiny(P))
-        return self.DWD - 2 * pwd / m + pwp / (m * m)
-
-
-def _per_curve_loss(obj: Objective, P: Tensor) -> Tensor:
-    """Loss of predictions ``(G, C, K)`` when every curve has its own directions."""
-    valid = obj.valid
-    if obj.normalization == "max":
-        P = P / masked_max(P, valid).clamp_min(tiny(P))
-    elif obj.normalization == "scale":
-        k = (obj.W * obj.D * P).sum(-1, keepdim=True) / (obj.W * P * P).sum(-1, keepdim=True).clamp_min(tiny(P))
-        P = k.clamp_min(0.0) * P
-    r = obj.D - P
-    return (obj.W * r * r).sum(-1)
+    @property
+    def found(self) -> Tensor:
+        """``(C,)``: True where at least one grid point was evaluated."""
+        return torch.isfinite(self.loss[:, 0])
 
 
 def _progress(total: int, show: bool, desc: str):
@@ -96,29 +57,7 @@ def _progress(total: int, show: bool, desc: str):
     return tqdm(total=total, disable=not show, desc=desc, leave=False)
 
 
-def grid_search(obj: Objective, axes: dict[str, Tensor], keep: int = 1, max_memory: float = 256e6,
-                progress: bool = False) -> tuple[TopK, bool]:
-    """Evaluate every combination of ``axes`` for every curve.
-
-    Returns the ``keep`` best grid points per curve and whether the search was
-    interrupted (Ctrl-C stops it early and keeps the best found so far).
-    """
-    names = list(axes)
-    top = TopK(obj.C, keep, len(names), obj.dtype, obj.device)
-    layered = isinstance(obj.model, RaghebHancock) and obj.shared and "beta" in axes
-    interrupted = False
-    try:
-        if layered:
-            _layered_grid(obj, axes, top, max_memory, progress)
-        else:
-            _generic_grid(obj, axes, top, max_memory, progress)
-    except KeyboardInterrupt:
-        warnings.warn("grid search interrupted: returning the best grid points found so far", stacklevel=2)
-        interrupted = True
-    return top, interrupted
-
-
-def _shared_fixed(obj: Objective) -> dict[str, Tensor]:
+def shared_fixed(obj: Objective) -> dict[str, Tensor]:
     """The fixed values as scalars; a shared-direction grid needs them equal across curves."""
     for v in obj.fixed.values():
         if bool((v != v[:1]).any()):
@@ -127,78 +66,125 @@ def _shared_fixed(obj: Objective) -> dict[str, Tensor]:
     return {k: v[0, 0] for k, v in obj.fixed.items()}
 
 
-def _cartesian(axes: list[Tensor]) -> Tensor:
+def _cartesian(axes: list[Tensor], dtype, device) -> Tensor:
     if not axes:
-        return torch.zeros((1, 0))
-    return torch.cartesian_prod(*axes).reshape(-1, len(axes))
+        return torch.zeros((1, 0), dtype=dtype, device=device)
+    return torch.cartesian_prod(*axes).reshape(-1, len(axes)).to(dtype=dtype, device=device)
 
 
-def _generic_grid(obj: Objective, axes: dict[str, Tensor], top: TopK, max_memory: float, progress: bool):
-    names = list(axes)
-    combos = _cartesian(list(axes.values())).to(obj.dtype)
-    per_point = obj.K * 8 * (4 if obj.shared else 4 * obj.C)
-    chunk = max(1, int(max_memory // per_point))
-    shared_loss = _SharedLoss(obj) if obj.shared else None
-    if obj.shared:
-        scalars = _shared_fixed(obj)
-    else:
-        dirs = Directions(*[t.reshape(1, obj.C, obj.K) for t in obj.dirs])
-    with _progress(combos.shape[0], progress, "grid") as bar:
-        for start in range(0, combos.shape[0], chunk):
-            vals = combos[start:start + chunk].to(obj.device)
-            G = vals.shape[0]
-            x = {n: vals[:, i] for i, n in enumerate(names)}
-            if obj.shared:
-                fixed = {k: v.expand(G) for k, v in scalars.items()}
-                params = {k: v.unsqueeze(-1) for k, v in obj.model.complete({**fixed, **x}).items()}
-                P = obj.model.evaluate(params, obj.dirs).expand(G, obj.K)
-                loss = shared_loss(P)
-            else:
-                fixed = {k: v.reshape(1, obj.C) for k, v in obj.fixed.items()}
-                full = obj.model.complete({**{k: v.expand(G, obj.C) for k, v in fixed.items()},
-                                           **{k: v.unsqueeze(-1).expand(G, obj.C) for k, v in x.items()}})
-                P = obj.model.evaluate({k: v.unsqueeze(-1) for k, v in full.items()}, dirs)
-                loss = _per_curve_loss(obj, P)
-            top.update(loss, vals)
-            bar.update(G)
+def grid_search(obj: Objective, axes: dict[str, Tensor], keep: int = 1, max_memory: float = 256e6,
+                progress: bool = False) -> tuple[TopK, bool]:
+    """Evaluate every combination of ``axes`` for every curve.
 
-
-def _layered_grid(obj: Objective, axes: dict[str, Tensor], top: TopK, max_memory: float, progress: bool):
+    Returns the ``keep`` best grid points per curve and whether the search was
+    interrupted (Ctrl-C stops it early and keeps the best found so far; see
+    :attr:`TopK.found` for the curves it reached).
+    """
     names = list(axes)
     model = obj.model
-    fixed = _shared_fixed(obj)
-    outer_names = [n for n in ("slope", "sub_slope", "n") if n in axes]
-    inner_names = [n for n in ("beta", "absorption") if n in axes]
-    outer = _cartesian([axes[n] for n in outer_names]).to(obj.dtype).to(obj.device)
-    inner = _cartesian([axes[n] for n in inner_names]).to(obj.dtype).to(obj.device)
-    has_abs = "absorption" in model.parameter_names()
-    beta = inner[:, inner_names.index("beta")]
-    if "absorption" in inner_names:
-        a = inner[:, inner_names.index("absorption")]
-    else:
-        a = fixed.get("absorption", torch.zeros((), dtype=obj.dtype, device=obj.device)).expand_as(beta) \
-            if has_abs else torch.zeros_like(beta)
-    coef = torch.stack([beta, -beta * a, beta * a * a, 1 - beta], -1)      # (I, 4)
-    n_inner = inner.shape[0]
-    chunk = max(1, int(max_memory // (n_inner * obj.K * 8 * 4)))
-    loss_fn = _SharedLoss(obj)
-    d = obj.dirs
-    with _progress(outer.shape[0] * n_inner, progress, "grid") as bar:
-        for start in range(0, outer.shape[0], chunk):
-            o = outer[start:start + chunk]
-            O = o.shape[0]
-            vals = {n: o[:, i] for i, n in enumerate(outer_names)}
-            vals = {**{k: v.expand(O) for k, v in fixed.items() if k in ("slope", "sub_slope", "n")}, **vals}
-            p = model.complete(vals)
-            t = layered_terms(d, p["slope"].unsqueeze(-1), p["sub_slope"].unsqueeze(-1), p["n"].unsqueeze(-1),
-                              model.correlation)
-            u = t.cos2_i + t.cos2_s
-            v = t.cos2_i * t.cos2_s
-            basis = torch.stack([t.subsurface, t.subsurface * u, t.subsurface * v,
-                                 t.surface.expand_as(t.subsurface)], 1)   # (O, 4, K)
-            P = torch.einsum("ij,ojk->oik", coef, basis).reshape(O * n_inner, obj.K)
-            loss = loss_fn(P)
-            cand = torch.cat([o.repeat_interleave(n_inner, 0), inner.repeat(O, 1)], 1)
-            order = [(outer_names + inner_names).index(n) for n in names]
-            top.update(loss, cand[:, order])
-            bar.update(O * n_inner)
+    inner_names = [n for n in names if n in model.linear_parameters]
+    outer_names = [n for n in names if n not in inner_names]
+    outer = _cartesian([axes[n] for n in outer_names], obj.dtype, obj.device)
+    inner = _cartesian([axes[n] for n in inner_names], obj.dtype, obj.device)
+    order = [(outer_names + inner_names).index(n) for n in names]
+    top = TopK(obj.C, keep, len(names), obj.dtype, obj.device)
+    fixed = shared_fixed(obj) if obj.shared else {k: v.reshape(1, obj.C) for k, v in obj.fixed.items()}
+    search = _SharedGrid(obj, fixed) if obj.shared else _PerCurveGrid(obj, fixed)
+    coef = search.coefficients(dict(zip(inner_names, inner.unbind(-1))))
+    I = inner.shape[0]
+    item = obj.D.element_size()
+    chunk = max(1, int(max_memory // (search.bytes_per_outer(I, coef.shape[-1]) * item)))
+    interrupted = False
+    try:
+        with _progress(outer.shape[0] * I, progress, "grid") as bar:
+            for start in range(0, outer.shape[0], chunk):
+                o = outer[start:start + chunk]
+                O = o.shape[0]
+                loss = search.loss(dict(zip(outer_names, o.unbind(-1))), coef, max_memory / item)   # (O, I, C)
+                cand = torch.cat([o.repeat_interleave(I, 0), inner.repeat(O, 1)], 1)
+                top.update(loss.reshape(O * I, obj.C), cand[:, order])
+                bar.update(O * I)
+    except KeyboardInterrupt:
+        warnings.warn("grid search interrupted: returning the best grid points found so far", stacklevel=2)
+        interrupted = True
+    return top, interrupted
+
+
+class _SharedGrid:
+    """Curves with one set of directions: one basis ``(O, B, K)`` for all of them."""
+
+    def __init__(self, obj: Objective, fixed: dict[str, Tensor]):
+        self.obj, self.fixed = obj, fixed
+        self.pairwise = losses.PairwiseSSE(obj.D, obj.valid, obj.W, obj.normalization)
+
+    def coefficients(self, inner: dict[str, Tensor]) -> Tensor:
+        I = next(iter(inner.values())).shape[0] if inner else 1
+        p = {**{k: v.expand(I) for k, v in self.fixed.items()}, **inner}
+        return self.obj.model.linear_coefficients(p).expand(I, -1)      # (I, B)
+
+    def bytes_per_outer(self, I: int, B: int) -> int:
+        return (B + B * B + 2 * I) * self.obj.K + (B + B * B + 4 * I) * self.obj.C
+
+    def loss(self, outer: dict[str, Tensor], coef: Tensor, budget: float) -> Tensor:
+        obj, model, pw = self.obj, self.obj.model, self.pairwise
+        O = next(iter(outer.values())).shape[0] if outer else 1
+        p = model.complete({**{k: v.expand(O) for k, v in self.fixed.items()}, **outer})
+        basis = model.linear_basis({k: v.unsqueeze(-1) for k, v in p.items()}, obj.dirs)
+        basis = basis.expand(O, -1, obj.K)                              # (O, B, K)
+        B, I = basis.shape[1], coef.shape[0]
+        bd = basis @ pw.WD                                              # (O, B, C)
+        gram = (basis.unsqueeze(2) * basis.unsqueeze(1)).reshape(O, B * B, obj.K) @ pw.Wt   # (O, BB, C)
+        pwd = torch.einsum("ib,obc->oic", coef, bd)
+        cc = (coef.unsqueeze(-1) * coef.unsqueeze(-2)).reshape(I, B * B)
+        pwp = torch.einsum("if,ofc->oic", cc, gram)
+        peak = None
+        if obj.normalization == "max":
+            P = torch.einsum("ib,obk->oik", coef, basis).reshape(O * I, obj.K)
+            peak = pw.peak(P).reshape(O, I, obj.C)
+        return losses.expanded_sse(pw.DWD, pwd, pwp, peak, obj.normalization)
+
+
+class _PerCurveGrid:
+    """Curves with their own directions: a basis ``(O, C, B, K)`` per curve."""
+
+    def __init__(self, obj: Objective, fixed: dict[str, Tensor]):
+        self.obj, self.fixed = obj, fixed
+        self.dirs = Directions(*[t.reshape(1, obj.C, obj.K) for t in obj.dirs])
+        self.WD = obj.W * obj.D
+        self.DWD = (self.WD * obj.D).sum(-1)
+        self.masked = not bool(obj.valid.all())
+
+    def coefficients(self, inner: dict[str, Tensor]) -> Tensor:
+        I = next(iter(inner.values())).shape[0] if inner else 1
+        p = {**self.fixed, **{k: v.unsqueeze(-1) for k, v in inner.items()}}
+        c = self.obj.model.linear_coefficients(p)
+        c = c.reshape(1, 1, -1) if c.dim() == 1 else c
+        return c.expand(I, self.obj.C, c.shape[-1])                     # (I, C, B)
+
+    def bytes_per_outer(self, I: int, B: int) -> int:
+        # the basis and moments per curve; the peak's predictions are bounded separately
+        return self.obj.C * ((B + 1) * self.obj.K + B + B * B + 4 * I)
+
+    def loss(self, outer: dict[str, Tensor], coef: Tensor, budget: float) -> Tensor:
+        obj, model = self.obj, self.obj.model
+        C, K = obj.C, obj.K
+        p = model.complete({**self.fixed, **{k: v.reshape(-1, 1) for k, v in outer.items()}})
+        O = next(iter(outer.values())).shape[0] if outer else 1
+        basis = model.linear_basis({k: v.unsqueeze(-1) for k, v in p.items()}, self.dirs)
+        basis = basis.expand(O, C, -1, K)                               # (O, C, B, K)
+        bd = torch.einsum("ocbk,ck->ocb", basis, self.WD)
+        gram = torch.einsum("ocbk,ocek,ck->ocbe", basis, basis, obj.W)
+        pwd = torch.einsum("icb,ocb->oic", coef, bd)
+        pwp = torch.einsum("icb,ice,ocbe->oic", coef, coef, gram)
+        peak = None
+        if obj.normalization == "max":
+            I = coef.shape[0]
+            step = max(1, int(budget // (2 * O * C * K)))
+            parts = []
+            for s in range(0, I, step):
+                P = torch.einsum("icb,ocbk->oick", coef[s:s + step], basis)
+                if self.masked:
+                    P = torch.where(obj.valid, P, torch.full_like(P, -torch.inf))
+                parts.append(P.amax(-1))
+            peak = torch.cat(parts, 1)
+        return losses.expanded_sse(self.DWD, pwd, pwp, peak, obj.normalization)

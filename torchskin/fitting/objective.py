@@ -6,25 +6,22 @@ import copy
 import torch
 from torch import Tensor
 
-from .._checks import tiny
 from ..models.base import ScatteringModel
 from ..models.directions import Directions
 from ..measurements import Measurements
+from . import losses
 from .space import SearchSpace
 
-NORMALIZATIONS = ("max", "scale", "none")
-
-
-def masked_max(x: Tensor, valid: Tensor) -> Tensor:
-    """Max over the last dim among ``valid`` entries (keepdim)."""
-    return torch.where(valid, x, torch.full_like(x, -torch.inf)).amax(-1, keepdim=True)
+NORMALIZATIONS = losses.MODES
 
 
 class Objective:
     """Flattened curves ``(C, K)`` and the maps from parameters to residuals.
 
     Parameter tensors handed in have shape ``(C, S)`` (S starts per curve);
-    predictions and residuals ``(C, S, K)``.
+    predictions and residuals ``(C, S, K)``. The loss is :mod:`.losses`'s, with
+    the data normalized once here (``D``); ``valid`` marks every finite point
+    with non-zero weight.
     """
 
     def __init__(self, model: ScatteringModel, data: Measurements, space: SearchSpace, normalization: str,
@@ -39,9 +36,7 @@ class Objective:
         self.valid = data.valid.reshape(self.C, self.K)
         w = torch.ones_like(rad) if data.weight is None else data.weight.to(dtype).reshape(self.C, self.K)
         self.W = torch.where(self.valid, w, torch.zeros_like(w))
-        self.D = torch.where(self.valid, rad, torch.zeros_like(rad))
-        if normalization == "max":
-            self.D = self.D / masked_max(self.D, self.valid).clamp_min(tiny(self.D))
+        self.D = losses.normalize_data(rad, self.valid, normalization)
         self.count = self.valid.sum(-1)
         if self.shared:
             angles = [getattr(data, n).to(dtype).reshape(-1)[-self.K:] if getattr(data, n).numel() > 1
@@ -54,8 +49,8 @@ class Objective:
                       for k, v in space.fixed.items()}
         self.dtype, self.device = dtype, device
 
-    def subset(self, index: Tensor) -> "Objective":
-        """The same objective restricted to curves ``index``."""
+    def subset(self, index) -> "Objective":
+        """The same objective restricted to curves ``index`` (indices, a mask or a slice)."""
         sub = copy.copy(self)
         sub.D, sub.W, sub.valid, sub.count = self.D[index], self.W[index], self.valid[index], self.count[index]
         sub.fixed = {k: v[index] for k, v in self.fixed.items()}
@@ -72,38 +67,36 @@ class Objective:
         return {**{k: v.expand_as(first) for k, v in self.fixed.items()}, **x}
 
     def params(self, x: dict[str, Tensor]) -> dict[str, Tensor]:
-        """Free values ``(C, S)`` + fixed + derived, each ready to broadcast against ``(C, S, K)``."""
+        """Free values ``(C, S)`` + fixed + tied, each ready to broadcast against ``(C, S, K)``."""
         return {k: v.unsqueeze(-1) for k, v in self.model.complete(self._with_fixed(x)).items()}
 
     def predict(self, x: dict[str, Tensor]) -> Tensor:
         return self.model.evaluate(self.params(x), self.dirs)
 
-    def normalize(self, pred: Tensor, valid: Tensor) -> Tensor:
-        """Apply the normalization to predictions ``(..., K)`` against ``self.D``."""
-        if self.normalization == "max":
-            return pred / masked_max(pred, valid).clamp_min(tiny(pred))
-        if self.normalization == "scale":
-            W, D = self.W.unsqueeze(-2), self.D.unsqueeze(-2)
-            k = (W * D * pred).sum(-1, keepdim=True) / (W * pred * pred).sum(-1, keepdim=True).clamp_min(tiny(pred))
-            return k.clamp_min(0.0) * pred
-        return pred
+    def _normalize(self, pred: Tensor, extra: int) -> Tensor:
+        shape = (self.C,) + (1,) * extra + (self.K,)
+        return losses.normalize(pred, self.D.reshape(shape), self.valid.reshape(shape), self.W.reshape(shape),
+                                self.normalization)
 
     def fitted(self, x: dict[str, Tensor]) -> Tensor:
         """Normalized predictions ``(C, S, K)``."""
-        return self.normalize(self.predict(x), self.valid.unsqueeze(-2))
+        return self._normalize(self.predict(x), 1)
+
+    def _residuals(self, pred: Tensor, extra: int) -> Tensor:
+        shape = (self.C,) + (1,) * extra + (self.K,)
+        return losses.residuals(pred, self.D.reshape(shape), self.valid.reshape(shape), self.W.reshape(shape),
+                                self.normalization)
 
     def residuals(self, x: dict[str, Tensor]) -> Tensor:
         """Weighted residuals ``(C, S, K)``, zero at invalid points."""
-        return torch.sqrt(self.W).unsqueeze(-2) * (self.D.unsqueeze(-2) - self.fitted(x))
+        return self._residuals(self.predict(x), 1)
 
     def residuals_and_jacobian(self, x: dict[str, Tensor], steps: dict[str, float]) -> tuple[Tensor, Tensor]:
         """Residuals ``(C, S, K)`` at ``x`` and their forward-difference Jacobian ``(C, S, K, P)``
         in physical units (one ``steps`` entry per free parameter, in ``space.names`` order)."""
         params = {k: v.unsqueeze(-1) for k, v in self._with_fixed(x).items()}        # (C, S, 1)
         pred = self.model.evaluate_perturbed(params, self.dirs, steps)                # (C, S, 1 + P, K)
-        C, S, m, K = pred.shape
-        fitted = self.normalize(pred.reshape(C, S * m, K), self.valid.unsqueeze(-2)).reshape(C, S, m, K)
-        r = torch.sqrt(self.W)[:, None, None] * (self.D[:, None, None] - fitted)
+        r = self._residuals(pred, 2)
         h = torch.tensor([steps[n] for n in self.space.names], dtype=r.dtype, device=r.device)
         J = (r[:, :, 1:] - r[:, :, :1]) / h[:, None]
         return r[:, :, 0], J.transpose(-1, -2)

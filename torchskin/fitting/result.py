@@ -31,6 +31,7 @@ class FitResult:
     chi2_dof: Tensor
     sse: Tensor
     num_points: Tensor
+    chi2_points: Tensor
     status: np.ndarray
     model: ScatteringModel
     prediction: Tensor
@@ -39,7 +40,7 @@ class FitResult:
     free: tuple[str, ...]
     condition: Tensor
     scale: Tensor | None = None
-    derived: dict[str, Tensor] = field(default_factory=dict)
+    summaries: dict[str, Tensor] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     interrupted: bool = False
 
@@ -61,7 +62,7 @@ class FitResult:
             cols[k] = flat(v)
             cols[f"{k}_stderr"] = flat(self.stderr[k])
             cols[f"{k}_at_bound"] = flat(self.at_bound[k])
-        for k, v in self.derived.items():
+        for k, v in self.summaries.items():
             cols[k] = flat(v)
         index = list(np.ndindex(*self.batch_shape)) if len(self.batch_shape) else [()]
         status = self.status.reshape(-1).tolist()
@@ -89,7 +90,7 @@ class FitResult:
             tag = " (fixed)" if k not in self.free and se == 0 else ""
             tag += " [at bound]" if bool(self.at_bound[k][index]) else ""
             lines.append(f"  {k:12s} = {float(v[index]):.5f} ± {se:.5f}{tag}")
-        for k, v in self.derived.items():
+        for k, v in self.summaries.items():
             lines.append(f"  {k:12s} = {float(v[index]):.5f} (derived)")
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)

@@ -4,15 +4,16 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from .gradient import residuals_and_jacobian
+from .levenberg_marquardt import central_step, residuals_and_jacobian
 from .objective import Objective
 
 
 def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10) -> tuple[Tensor, Tensor]:
     """Per-parameter standard errors ``(C, P)`` and the condition number ``(C,)``.
 
-    cov = s² (JᵀJ)⁻¹ with J the Jacobian of the residuals in physical units and
-    s² = SSE / (K − p). A parameter that loads on a direction the data do not
+    cov = s² (JᵀJ)⁻¹ with J the Jacobian of the residuals in physical units
+    (central differences, steps ε^(1/3) of each parameter's fit range, so float32
+    gives the errors of float64) and s² = SSE / (K − p). A parameter that loads on a direction the data do not
     constrain (eigenvalue below ``rcond`` of the largest) gets an infinite error.
     """
     names = obj.space.names
@@ -21,19 +22,24 @@ def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10) -> tup
         return obj.residuals({n: z[..., j] for j, n in enumerate(names)})
 
     z = values.unsqueeze(1)                                      # (C, 1, P)
-    r, J = residuals_and_jacobian(fn, z, h=1e-7)
+    widths = torch.tensor([hi - lo for lo, hi in (obj.space.bounds[n] for n in names)],
+                          dtype=values.dtype, device=values.device)
+    r, J = residuals_and_jacobian(fn, z, central_step(values.dtype) * widths)
     r, J = r[:, 0], J[:, 0]
     P = len(names)
     dof = (obj.count - P).clamp_min(1).to(r.dtype)
     s2 = (r * r).sum(-1) / dof
-    H = torch.einsum("ckp,ckq->cpq", J, J)
+    # the small (P, P) algebra in float64 whatever the fit's dtype: a float32 eigh would see
+    # eigenvalues below ~1e-7 of the largest as noise
+    Jd = J.double()
+    H = torch.einsum("ckp,ckq->cpq", Jd, Jd)
     evals, evecs = torch.linalg.eigh(H)
     top = evals[:, -1:].clamp_min(1e-300)
     ok = evals > rcond * top
     inv = torch.where(ok, 1.0 / torch.where(ok, evals, torch.ones_like(evals)), torch.zeros_like(evals))
-    cov = torch.einsum("cpm,cm,cqm->cpq", evecs, inv, evecs) * s2[:, None, None]
+    cov = torch.einsum("cpm,cm,cqm->cpq", evecs, inv, evecs) * s2.double()[:, None, None]
     null_load = torch.einsum("cpm,cm->cp", evecs ** 2, (~ok).to(evecs.dtype))
     se = torch.sqrt(cov.diagonal(dim1=-2, dim2=-1).clamp_min(0))
-    se = torch.where(null_load > 1e-6, torch.full_like(se, torch.inf), se)
-    cond = evals[:, -1] / evals[:, 0].clamp_min(1e-300)
+    se = torch.where(null_load > 1e-6, torch.full_like(se, torch.inf), se).to(J.dtype)
+    cond = (evals[:, -1] / evals[:, 0].clamp_min(1e-300)).to(J.dtype)
     return se, cond

@@ -40,6 +40,8 @@ class ScatteringModel(nn.Module, ABC):
     # parameters that only scale the radiance: unidentifiable from normalized data
     scale_only: ClassVar[frozenset[str]] = frozenset()
     registry_name: ClassVar[str] = ""
+    # parameters that enter only through the coefficients of a basis (see linear_basis)
+    linear_parameters: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, batch_shape=(), *, dtype: torch.dtype | None = None, device=None, **values):
         super().__init__()
@@ -151,6 +153,21 @@ class ScatteringModel(nn.Module, ABC):
         """
         points = [self.complete(params)] + [self.complete({**params, k: params[k] + h}) for k, h in steps.items()]
         return torch.stack([self.evaluate(p, d) for p in points], -2)
+
+    def linear_basis(self, params: Mapping[str, Tensor], d: Directions) -> Tensor:
+        """Basis ``(..., B, K)`` with radiance = Σ_b c_b · basis_b, c = ``linear_coefficients(params)``.
+
+        The basis depends only on the parameters outside :attr:`linear_parameters`
+        (``params`` holds those, complete), so a fit can vary the linear ones at
+        the cost of a small matrix product. Without linear parameters the basis
+        is the radiance itself (B = 1).
+        """
+        return self.evaluate(params, d).unsqueeze(-2)
+
+    def linear_coefficients(self, params: Mapping[str, Tensor]) -> Tensor:
+        """Coefficients ``(..., B)`` of :meth:`linear_basis` from the :attr:`linear_parameters` in ``params``."""
+        like = next(iter(params.values()), None)
+        return torch.ones(1, dtype=None if like is None else like.dtype, device=None if like is None else like.device)
 
     def forward(self, theta_i, theta_s, phi_s) -> Tensor:
         ref = next(self.parameters(), None)

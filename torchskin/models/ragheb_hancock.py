@@ -152,6 +152,36 @@ class RaghebHancock(ScatteringModel):
         return _layered(d, params["slope"], params["sub_slope"], params["beta"], params["n"],
                         params.get("absorption"), self.correlation)
 
+    linear_parameters = ("beta",)
+
+    def linear_basis(self, params, d: Directions) -> Tensor:
+        """[S, F] (R–H) or [S, S·u, S·v, F] (absorptive), u = cos²θ_i + cos²θ_s, v = cos²θ_i cos²θ_s:
+        the absorption-free subsurface S and the surface F of :class:`LayeredTerms`, stacked on dim −2.
+
+        Example:
+            >>> m = AbsorptiveRaghebHancock("gaussian", slope=0.4, beta=0.7, absorption=0.3)
+            >>> p = {k: v.unsqueeze(-1) for k, v in m.physical().items()}
+            >>> d = Directions.from_angles(torch.tensor([0.2, 0.5]), torch.tensor([0.4, 0.9]), torch.zeros(2))
+            >>> L = (m.linear_coefficients(m.physical()).unsqueeze(-1) * m.linear_basis(p, d)).sum(-2)
+            >>> torch.allclose(L, m.evaluate(p, d))
+            True
+        """
+        t = layered_terms(d, params["slope"], params["sub_slope"], params["n"], self.correlation)
+        sub, surface = torch.broadcast_tensors(t.subsurface, t.surface)
+        if "absorption" not in self.parameter_names():
+            return torch.stack([sub, surface], -2)
+        u = t.cos2_i + t.cos2_s
+        v = t.cos2_i * t.cos2_s
+        return torch.stack([sub, sub * u, sub * v, surface], -2)
+
+    def linear_coefficients(self, params) -> Tensor:
+        """(β, 1 − β) (R–H) or (β, −βa, βa², 1 − β) (absorptive), stacked on the last dim."""
+        beta = params["beta"]
+        if "absorption" not in self.parameter_names():
+            return torch.stack(torch.broadcast_tensors(beta, 1.0 - beta), -1)
+        a = params["absorption"]
+        return torch.stack(torch.broadcast_tensors(beta, -beta * a, beta * a * a, 1.0 - beta), -1)
+
     def evaluate_perturbed(self, params, d: Directions, steps) -> Tensor:
         # β and a enter after the expensive terms (radiance = β S (1 − a c_i²)(1 − a c_s²) + (1 − β) F),
         # so only steps in slope, sub_slope or n need the terms evaluated again
@@ -180,6 +210,7 @@ class AbsorptiveRaghebHancock(RaghebHancock):
     """The thesis's new model: R–H with the absorption fraction a ∈ [0, 1] (eq 3.12–3.13)."""
 
     specs = (_SLOPE, _SUB_SLOPE, _BETA, _N, _ABSORPTION)
+    linear_parameters = ("beta", "absorption")
 
     @property
     def registry_name(self) -> str:  # type: ignore[override]

@@ -1,4 +1,9 @@
-"""Batched, bound-constrained Levenberg–Marquardt for all curves and starts at once.
+"""Method ``"gradient"``: a batched, bounded Levenberg–Marquardt for all curves and starts at once.
+
+The Jacobian of the residuals is taken by forward differences whose step is
+scaled to the dtype (√ε of the unit box, at least 1e-6), evaluated by the model
+as one stencil (:meth:`~torchskin.models.base.ScatteringModel.evaluate_perturbed`,
+which the layered models answer reusing their terms for steps in β and a).
 
 Parameters are optimized in the unit box z = (x − lo)/(hi − lo) ∈ [0, 1]^P,
 with steps projected back into it and parameters that rest on a bound with the
@@ -19,7 +24,16 @@ from .objective import Objective
 
 MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
 PRUNE_AFTER, PRUNE_RATIO = 10, 3.0
-FD_STEP = 1e-6  # forward-difference step in the unit box
+
+
+def fd_step(dtype: torch.dtype) -> float:
+    """Forward-difference step in the unit box: √ε of the dtype (float32: 3.5e-4), at least 1e-6."""
+    return max(1e-6, torch.finfo(dtype).eps ** 0.5)
+
+
+def central_step(dtype: torch.dtype) -> float:
+    """Central-difference step in the unit box: ε^(1/3) of the dtype (float32: 4.9e-3, float64: 6.1e-6)."""
+    return torch.finfo(dtype).eps ** (1 / 3)
 
 
 def to_x(obj: Objective, z: Tensor) -> dict[str, Tensor]:
@@ -40,21 +54,23 @@ def to_z(obj: Objective, values: Tensor) -> Tensor:
     return torch.stack(cols, -1)
 
 
-def residuals_and_jacobian(fn, z: Tensor, h: float = 1e-6) -> tuple[Tensor, Tensor]:
+def residuals_and_jacobian(fn, z: Tensor, h: Tensor | float) -> tuple[Tensor, Tensor]:
     """``fn(z)`` ``(C, S, K)`` and its Jacobian ``(C, S, K, P)`` by central differences.
 
-    All 2P + 1 points go through ``fn`` in one batched call. This is several
-    times faster here than forward-mode AD (``torch.func.jvp``), whose tangents
-    of the broadcast (C, S, K) intermediates cost ~6 forward passes each; in
-    float64 the error (~h²) is far below any measurement noise. Points a step h
-    outside the box are fine: the model formulas extend smoothly.
+    ``h`` is the step per parameter (a float or a ``(P,)`` tensor). All 2P + 1
+    points go through ``fn`` in one batched call. This is several times faster
+    here than forward-mode AD (``torch.func.jvp``), whose tangents of the
+    broadcast (C, S, K) intermediates cost ~6 forward passes each; with the
+    step of :func:`central_step` the error (~h² + ε/h) is ~ε^(2/3) in either
+    dtype. Points a step outside the box are fine: the model formulas extend smoothly.
     """
     C, S, P = z.shape
-    eye = torch.eye(P, dtype=z.dtype, device=z.device)
-    offsets = torch.cat([torch.zeros(1, P, dtype=z.dtype, device=z.device), h * eye, -h * eye])
+    h = torch.as_tensor(h, dtype=z.dtype, device=z.device).expand(P)
+    step = torch.diag(h)
+    offsets = torch.cat([torch.zeros(1, P, dtype=z.dtype, device=z.device), step, -step])
     zz = (z.unsqueeze(2) + offsets).reshape(C, S * (2 * P + 1), P)
     r = fn(zz).reshape(C, S, 2 * P + 1, -1)
-    J = (r[:, :, 1:P + 1] - r[:, :, P + 1:]) / (2 * h)
+    J = (r[:, :, 1:P + 1] - r[:, :, P + 1:]) / (2 * h[:, None])
     return r[:, :, 0], J.transpose(-1, -2)
 
 
@@ -76,7 +92,8 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
     eye = torch.eye(P, dtype=z.dtype, device=z.device)
     widths = torch.tensor([hi - lo for lo, hi in (obj.space.bounds[n] for n in obj.space.names)],
                           dtype=z.dtype, device=z.device)
-    steps = {n: FD_STEP * float(w) for n, w in zip(obj.space.names, widths)}   # physical forward steps
+    h = fd_step(z.dtype)
+    steps = {n: h * float(w) for n, w in zip(obj.space.names, widths)}   # physical forward steps
     interrupted = False
     from tqdm.auto import tqdm
 
