@@ -1,149 +1,286 @@
-"""Fit the absorptive Exponential model to all 61 CUReT samples: torchskin vs per-sample SciPy.
+"""Fitting at scale, measured: speed against SciPy, the global optimum, memory, per-curve angles, float32 errors.
 
-    python experiments/bench_fit.py [--data ../shared/data/curet] [--skip-full-grid]
+    python experiments/bench_fit.py [--data DIR] [--threads 1] [--sections speed,optimum,angles,memory,stderr]
+                                    [--curves 10000] [--memory-curves 100000] [--write-optima]
 
-Same problem for both (SPEC §5): 198 non-specular points, `max` normalization,
-slope tied, the thesis's bounds. torchskin runs ``fit(method="grid+gradient")``
-on the whole batch (its coarse grid included in the time). The baseline is
-``scipy.optimize.minimize(method="L-BFGS-B")`` per sample and per start, from
-the same starts (the 4 best points of torchskin's coarse grid, found outside
-the baseline's time, and the same 2 seeded random starts), with exact
-gradients from torch autograd (float64). Then
-the thesis's full 5.05 M-point grid is timed on all samples.
+Sections (each prints its numbers and ratios; the baseline always runs in the same process):
+
+- ``speed``: ``fit("absorptive-exponential", method="grid+gradient")`` on the 61 CUReT
+  samples (198 non-specular points, ``max`` normalization, slope tied) against
+  ``scipy.optimize.minimize(method="L-BFGS-B")`` per sample and per start from
+  the same number of starts, with exact gradients from torch autograd (float64).
+- ``optimum``: for every model, the default ``fit`` against a thorough SciPy
+  multi-start (L-BFGS-B from 16 scrambled-Sobol starts, the best point of a
+  coarse grid and the default fit's own answer); ``--write-optima`` stores its
+  Δ_RMS per sample in ``tests/data/curet_optima.json`` (the fixture the tests
+  compare with).
+- ``angles``: the same curves with shared and with per-curve angle tensors, at
+  61 curves and at ``--curves`` (the CUReT curves repeated with 1 % noise).
+- ``memory``: ``--memory-curves`` curves × 198 angles of the absorptive model in
+  float32, fitted in a subprocess whose peak RSS (``getrusage``) is its own;
+  throughput per curve beside the 61-curve one.
+- ``stderr``: float32 against float64 standard errors on sample 39 (Human Skin).
+
+Only the public API (``fit``, ``Measurements``, models, ``SearchSpace``) is used,
+so ``PYTHONPATH=/work/main python experiments/bench_fit.py`` measures the code
+before a change with the same script.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 from scipy.optimize import minimize
+from scipy.stats import qmc
 
 from torchskin.data import curet
-from torchskin.fitting import COARSE_GRID, delta_rms, fit
-from torchskin.fitting.api import _build
-from torchskin.fitting.grid import grid_search
-from torchskin.fitting.objective import Objective
+from torchskin.fitting import COARSE_GRID, Measurements, fit
 from torchskin.fitting.space import SearchSpace
-from torchskin.models import Directions
+from torchskin.models import Directions, build_model
 
 MODEL = "absorptive-exponential"
-STARTS = 4
-RANDOM_STARTS = 2
+MODELS = ("lambertian", "oren-nayar", "jensen", "rh-gaussian", "rh-exponential",
+          "absorptive-gaussian", "absorptive-exponential")
+REPO = Path(__file__).resolve().parents[1]
+OPTIMA = REPO / "tests" / "data" / "curet_optima.json"
+SOBOL_STARTS = 16
 
 
-def coarse_starts(data):
-    model = _build(MODEL, data.batch_shape, True, torch.float64, "cpu")
-    space = SearchSpace.build(model, "max")
-    obj = Objective(model, data, space, "max")
-    top, _ = grid_search(obj, space.grid_axes(None, COARSE_GRID, torch.float64, "cpu"), keep=STARTS)
-    # the same seeded random starts that fit() adds (seed 0)
-    g = torch.Generator().manual_seed(0)
-    z = torch.rand((obj.C, RANDOM_STARTS, len(space.names)), generator=g, dtype=torch.float64)
-    lo = torch.tensor([space.bounds[n][0] for n in space.names], dtype=torch.float64)
-    hi = torch.tensor([space.bounds[n][1] for n in space.names], dtype=torch.float64)
-    return obj, torch.cat([top.values, lo + (hi - lo) * z], 1)   # (61, S, P)
+def default_data_dir() -> str:
+    root = os.environ.get("TORCHSKIN_DATA")
+    return str(Path(root) / "curet") if root else str(REPO.parent / "shared" / "data" / "curet")
 
 
-def scipy_fit(data, space, starts):
-    model = _build(MODEL, (), True, torch.float64, "cpu")
-    names = space.names
-    bounds = [space.bounds[n] for n in names]
-    ti, ts, ps = (t.to(torch.float64) for t in (data.theta_i, data.theta_s, data.phi_s))
-    d = Directions.from_angles(ti, ts, ps)
-    out = []
-    for c in range(data.num_curves):
-        y = data.radiance.reshape(-1, data.num_angles)[c]
-        ok = torch.isfinite(y) & (y > 0)
-        yn = torch.where(ok, y, torch.zeros_like(y)) / y[ok].max()
+class SciPyCurve:
+    """One curve's max-normalized least squares as SciPy sees it: physical parameters, autograd gradient."""
 
-        def loss_and_grad(x):
-            xt = torch.tensor(x, dtype=torch.float64, requires_grad=True)
-            params = model.complete({n: xt[j] for j, n in enumerate(names)})
-            pred = model.evaluate(params, d)
-            pn = pred / pred[ok].max()
-            loss = ((yn - pn)[ok] ** 2).sum()
-            loss.backward()
-            return float(loss.detach()), xt.grad.numpy().copy()
+    def __init__(self, name: str, data: Measurements, c: int):
+        self.model = build_model(name, dtype=torch.float64)
+        space = SearchSpace.build(self.model, "max")
+        self.names, self.bounds = space.names, [space.bounds[n] for n in space.names]
+        self.fixed = {k: torch.as_tensor(v, dtype=torch.float64) for k, v in space.fixed.items()}
+        ti, ts, ps = (t.to(torch.float64) for t in (data.theta_i, data.theta_s, data.phi_s))
+        self.d = Directions.from_angles(ti, ts, ps)
+        y = data.radiance.reshape(-1, data.num_angles)[c].to(torch.float64)
+        self.ok = torch.isfinite(y)                 # every finite point (SPEC §5), non-positive ones too
+        self.y = y[self.ok] / y[self.ok].max()
 
+    def loss(self, x: np.ndarray, grad: bool = True):
+        xt = torch.tensor(x, dtype=torch.float64, requires_grad=grad)
+        params = self.model.complete({**self.fixed, **{n: xt[j] for j, n in enumerate(self.names)}})
+        pred = self.model.evaluate(params, self.d)[self.ok]
+        loss = ((self.y - pred / pred.max()) ** 2).sum()
+        if not grad:
+            return float(loss)
+        loss.backward()
+        return float(loss.detach()), xt.grad.numpy().copy()
+
+    def delta_rms(self, x: np.ndarray) -> float:
+        return 100.0 / int(self.ok.sum()) * math.sqrt(self.loss(x, grad=False))
+
+    def minimize(self, starts) -> np.ndarray:
+        if not self.names:
+            return np.zeros(0)
         best = None
-        for x0 in starts[c].numpy():
-            r = minimize(loss_and_grad, x0, jac=True, method="L-BFGS-B", bounds=bounds)
+        for x0 in starts:
+            r = minimize(self.loss, np.clip(x0, *zip(*self.bounds)), jac=True, method="L-BFGS-B", bounds=self.bounds)
             if best is None or r.fun < best.fun:
                 best = r
-        out.append(best.x)
-    return np.array(out)
+        return best.x
 
 
-def delta_rms_of(obj, values):
-    """Δ_RMS (eq 3.16) of parameter rows ``values`` (C, P) under the same objective."""
-    x = {n: torch.as_tensor(values[:, j:j + 1]) for j, n in enumerate(obj.space.names)}
-    return delta_rms(obj.D, obj.fitted(x)[:, 0], obj.valid).numpy()
+def values_of(res, names, c):
+    return np.array([float(res.params[n].reshape(-1)[c]) for n in names])
+
+
+def thorough_optima(name: str, data: Measurements, seed: int = 0) -> tuple[np.ndarray, float]:
+    """Δ_RMS per curve of a SciPy multi-start (Sobol starts + coarse grid's best + the default fit's answer)."""
+    ours = fit(name, data)
+    grid = fit(name, data, method="grid", grid=COARSE_GRID_FOR(name))
+    t = time.perf_counter()
+    out = []
+    for c in range(data.num_curves):
+        curve = SciPyCurve(name, data, c)
+        if curve.names:
+            lo, hi = (np.array(b) for b in zip(*curve.bounds))
+            sobol = qmc.Sobol(len(curve.names), scramble=True, seed=seed + c).random(SOBOL_STARTS)
+            starts = list(lo + (hi - lo) * sobol) + [values_of(grid, curve.names, c), values_of(ours, curve.names, c)]
+            x = curve.minimize(starts)
+        else:
+            x = np.zeros(0)
+        out.append(curve.delta_rms(x))
+    return np.array(out), time.perf_counter() - t
+
+
+def COARSE_GRID_FOR(name):
+    space = SearchSpace.build(build_model(name), "max")
+    return {n: COARSE_GRID.get(n, 21) for n in space.names}
+
+
+def section_speed(data):
+    starts, random_starts = 4, 2
+    fit(MODEL, data)                                                   # warm-up
+    times = []
+    for _ in range(3):
+        t = time.perf_counter()
+        res = fit(MODEL, data, starts=starts, random_starts=random_starts)
+        times.append(time.perf_counter() - t)
+    t_ours = float(np.median(times))
+    # the baseline from as many starts: scrambled Sobol points (its own, not torchskin's grid)
+    t = time.perf_counter()
+    base = []
+    for c in range(data.num_curves):
+        curve = SciPyCurve(MODEL, data, c)
+        lo, hi = (np.array(b) for b in zip(*curve.bounds))
+        sobol = qmc.Sobol(len(curve.names), scramble=True, seed=c).random(8)[:starts + random_starts]
+        base.append(curve.delta_rms(curve.minimize(lo + (hi - lo) * sobol)))
+    t_base = time.perf_counter() - t
+    ours = res.delta_rms.reshape(-1).numpy()
+    print(f"[speed] torchskin grid+gradient {t_ours:.2f} s (median of 3) for {data.num_curves} curves; "
+          f"scipy L-BFGS-B ({starts + random_starts} starts/curve) {t_base:.2f} s → speed-up {t_base / t_ours:.1f}x "
+          f"(target ≥ 20x); Δ_RMS torchskin − scipy: worst {np.max(ours - base):+.4f}, mean {np.mean(ours - base):+.4f}")
+    return t_ours, t_base
+
+
+def section_optimum(data, ids, write: bool):
+    table, worst = {}, {}
+    t_fit_total = t_scipy_total = 0.0
+    for name in MODELS:
+        t = time.perf_counter()
+        res = fit(name, data)
+        t_fit = time.perf_counter() - t
+        ours = res.delta_rms.reshape(-1).numpy()
+        best, t_scipy = thorough_optima(name, data)
+        best = np.minimum(best, ours)          # the best optimum found by anyone
+        gap = ours - best
+        i = int(np.argmax(gap))
+        worst[name] = float(gap[i])
+        t_fit_total += t_fit
+        t_scipy_total += t_scipy
+        table[name] = {str(s): round(float(b), 6) for s, b in zip(ids, best)}
+        print(f"[optimum] {name:24s} default fit {t_fit:6.2f} s, scipy multi-start {t_scipy:7.1f} s "
+              f"({t_scipy / t_fit:.0f}x); worst Δ_RMS gap {gap[i]:+.4f} (sample {ids[i]}), "
+              f"{int((gap > 0.002).sum())} samples over +0.002")
+        sys.stdout.flush()
+    print(f"[optimum] all models: worst gap {max(worst.values()):+.4f} (target ≤ +0.002); "
+          f"default fits {t_fit_total:.1f} s vs scipy multi-start {t_scipy_total:.1f} s")
+    if write:
+        OPTIMA.parent.mkdir(parents=True, exist_ok=True)
+        meta = {"_about": "Best Δ_RMS (eq 3.16, max normalization, every finite point, slope tied, thesis bounds) "
+                          "per CUReT sample (198 non-specular points) found by experiments/bench_fit.py: SciPy "
+                          f"L-BFGS-B from {SOBOL_STARTS} scrambled-Sobol starts, a coarse grid's best and "
+                          "torchskin's default fit, float64."}
+        OPTIMA.write_text(json.dumps({**meta, **table}, indent=1) + "\n")
+        print(f"[optimum] wrote {OPTIMA}")
+
+
+def repeated(data: Measurements, n: int, seed: int = 0) -> Measurements:
+    """``n`` curves: the CUReT curves repeated, with 1 % multiplicative noise."""
+    g = torch.Generator().manual_seed(seed)
+    base = data.radiance.reshape(-1, data.num_angles)
+    idx = torch.arange(n) % base.shape[0]
+    rad = base[idx] * (1 + 0.01 * torch.randn((n, data.num_angles), generator=g, dtype=base.dtype))
+    return Measurements(data.theta_i, data.theta_s, data.phi_s, rad)
+
+
+def per_curve(data: Measurements) -> Measurements:
+    return Measurements(*(a.expand(data.radiance.shape).clone() for a in data.angles()), data.radiance)
+
+
+def section_angles(data, big: int):
+    for n in (data.num_curves, big):
+        shared = data if n == data.num_curves else repeated(data, n)
+        own = per_curve(shared)
+        fit(MODEL, data)                                                # warm-up
+        t = time.perf_counter()
+        a = fit(MODEL, shared)
+        t_shared = time.perf_counter() - t
+        t = time.perf_counter()
+        b = fit(MODEL, own)
+        t_own = time.perf_counter() - t
+        diff = float((a.delta_rms - b.delta_rms).abs().max())
+        print(f"[angles] {n:6d} curves: shared {t_shared:7.2f} s ({1e3 * t_shared / n:.2f} ms/curve), per-curve "
+              f"{t_own:7.2f} s → ratio {t_own / t_shared:.2f} (target ≤ 3); max |ΔΔ_RMS| {diff:.1e}")
+        sys.stdout.flush()
+
+
+def memory_child(n: int, data_dir: str) -> None:
+    data = curet.load(data_dir).measurements(exclude_specular=True)
+    big = repeated(data, n)
+    big = Measurements(big.theta_i.float(), big.theta_s.float(), big.phi_s.float(), big.radiance.float())
+    t = time.perf_counter()
+    res = fit(MODEL, big, dtype=torch.float32)
+    dt = time.perf_counter() - t
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    ok = int((torch.isfinite(res.delta_rms)).sum())
+    print(json.dumps({"curves": n, "seconds": dt, "peak_rss": rss, "finite": ok}))
+
+
+def section_memory(data, data_dir: str, n: int, threads: int):
+    small = Measurements(data.theta_i.float(), data.theta_s.float(), data.phi_s.float(), data.radiance.float())
+    fit(MODEL, small, dtype=torch.float32)
+    t = time.perf_counter()
+    fit(MODEL, small, dtype=torch.float32)
+    per61 = (time.perf_counter() - t) / data.num_curves
+    cmd = [sys.executable, __file__, "--data", data_dir, "--threads", str(threads), "--memory-child", str(n)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
+    r = json.loads(out)
+    print(f"[memory] {n} curves × {data.num_angles} angles, float32, {MODEL}: {r['seconds']:.1f} s, peak RSS "
+          f"{r['peak_rss'] / 2 ** 30:.2f} GiB (target < 2 GiB), {r['finite']} curves fitted; "
+          f"{1e3 * r['seconds'] / n:.2f} ms/curve vs {1e3 * per61:.2f} ms/curve at 61 "
+          f"(ratio {r['seconds'] / n / per61:.2f}, target ≤ 1)")
+
+
+def section_stderr(ds):
+    data = ds.measurements(samples=[39], exclude_specular=True)
+    r64 = fit(MODEL, data, dtype=torch.float64)
+    r32 = fit(MODEL, data.to(torch.float32), dtype=torch.float32)
+    parts = []
+    for n in ("slope", "beta", "n", "absorption"):
+        a, b = float(r64.stderr[n].reshape(-1)[0]), float(r32.stderr[n].reshape(-1)[0])
+        parts.append(f"{n} {b:.4g}/{a:.4g} = {b / a:.3f}")
+    print("[stderr] sample 39, float32/float64 standard errors: " + ", ".join(parts) + " (target 0.9–1.1)")
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", default=str(Path(__file__).resolve().parents[1].parent / "shared/data/curet"))
-    parser.add_argument("--skip-full-grid", action="store_true")
-    parser.add_argument("--threads", type=int, default=None,
-                        help="torch intra-op threads for both sides (default: torch's own choice)")
+    parser.add_argument("--data", default=default_data_dir(), help="CUReT folder (default: $TORCHSKIN_DATA/curet)")
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    parser.add_argument("--sections", default="speed,optimum,angles,memory,stderr",
+                        help="comma-separated sections to run (default: all)")
+    parser.add_argument("--curves", type=int, default=10_000, help="curves for the large angles case (default 10000)")
+    parser.add_argument("--memory-curves", type=int, default=100_000, help="curves for the memory case (default 100000)")
+    parser.add_argument("--write-optima", action="store_true", help="write tests/data/curet_optima.json")
+    parser.add_argument("--memory-child", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads)
+    if args.memory_child:
+        memory_child(args.memory_child, args.data)
+        return
     ds = curet.load(args.data)
     data = ds.measurements(exclude_specular=True)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; {data.num_curves} curves × "
-          f"{data.num_angles} points, model {MODEL}, max normalization, slope tied")
-
-    fit(MODEL, data)                                                  # warm-up (imports, allocator)
-
-    def time_ours():
-        times = []
-        for _ in range(3):
-            t = time.perf_counter()
-            out = fit(MODEL, data, normalization="max", method="grid+gradient", starts=STARTS,
-                      random_starts=RANDOM_STARTS)
-            times.append(time.perf_counter() - t)
-        return out, float(np.median(times))
-
-    # this class of machine drifts in speed over minutes: time torchskin (median of 3)
-    # both before and after the long baseline, and report the ratio against each
-    res, t_before = time_ours()
-    obj, starts = coarse_starts(data)
-    t = time.perf_counter()
-    base = scipy_fit(data, obj.space, starts)
-    t_base = time.perf_counter() - t
-    base_dr = delta_rms_of(obj, base)
-    _, t_after = time_ours()
-    t_ours = max(t_before, t_after)
-    ours_dr = res.delta_rms.reshape(-1).numpy()
-
-    print(f"\n{'sample':>6s} {'name':22s} {'Δ_RMS torchskin':>16s} {'Δ_RMS scipy':>12s} {'diff':>8s}")
-    for c, sid in enumerate(ds.sample_ids):
-        print(f"{sid:6d} {ds.names.get(sid, ''):22.22s} {ours_dr[c]:16.4f} {base_dr[c]:12.4f} "
-              f"{ours_dr[c] - base_dr[c]:+8.4f}")
-    worst = float((ours_dr - base_dr).max())
-    print(f"\ntorchskin grid+gradient: {t_before:.2f} s before, {t_after:.2f} s after the baseline "
-          f"(median of 3 each) for {data.num_curves} samples")
-    print(f"scipy L-BFGS-B baseline: {t_base:.2f} s ({STARTS + RANDOM_STARTS} starts per sample, "
-          f"autograd gradients)")
-    print(f"speed-up: {t_base / t_before:.1f}x / {t_base / t_after:.1f}x; against the slower of the two "
-          f"{t_base / t_ours:.1f}x (target ≥ 20x)")
-    print(f"Δ_RMS torchskin − scipy: worst {worst:+.4f} (target ≤ +0.002), mean {np.mean(ours_dr - base_dr):+.4f}, "
-          f"torchskin better on {(ours_dr < base_dr - 1e-6).sum()} samples")
-
-    if not args.skip_full_grid:
-        t = time.perf_counter()
-        full = fit(MODEL, data, normalization="max", method="grid")
-        t_full = time.perf_counter() - t
-        n_points = 50 * 100 * 10 * 101
-        print(f"\nthesis grid ({n_points / 1e6:.2f} M points × {data.num_angles} measurements) on all "
-              f"{data.num_curves} samples: {t_full:.1f} s = {t_full / data.num_curves:.2f} s per sample (target ≤ 1 s)")
-        gap = ours_dr - full.delta_rms.reshape(-1).numpy()
-        print(f"grid+gradient vs full grid Δ_RMS: mean {gap.mean():+.4f}, worst {gap.max():+.4f}, "
-              f"better on {(gap < -1e-6).sum()} samples")
+          f"{data.num_angles} points, max normalization, slope tied; code from {Path(fit.__code__.co_filename).parents[2]}")
+    sections = args.sections.split(",")
+    if "speed" in sections:
+        section_speed(data)
+    if "optimum" in sections:
+        section_optimum(data, ds.sample_ids, args.write_optima)
+    if "angles" in sections:
+        section_angles(data, args.curves)
+    if "memory" in sections:
+        section_memory(data, args.data, args.memory_curves, args.threads)
+    if "stderr" in sections:
+        section_stderr(ds)
 
 
 if __name__ == "__main__":

@@ -1,9 +1,11 @@
-"""Fitting scattering models to measured radiance: grid search, gradient refinement, uncertainty."""
+"""Fitting scattering models to measured radiance: grid search, Levenberg–Marquardt refinement, uncertainty."""
+from . import losses
 from .api import fit
 from ..measurements import Measurements
 from .metrics import chi2_per_dof, delta_rms, rmse
+from .losses import CurveLoss
 from .result import FitResult
 from .space import COARSE_GRID, THESIS_BOUNDS, THESIS_GRID, SearchSpace
 
-__all__ = ["fit", "Measurements", "FitResult", "delta_rms", "rmse", "chi2_per_dof",
+__all__ = ["fit", "Measurements", "losses", "CurveLoss", "FitResult", "delta_rms", "rmse", "chi2_per_dof",
            "THESIS_BOUNDS", "THESIS_GRID", "COARSE_GRID", "SearchSpace"]

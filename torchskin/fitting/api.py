@@ -240,6 +240,7 @@ class _Collected:
                     [safe[n][:, 0] for n in names], -1)))
             else:
                 se, cond = values, torch.ones(sub.C, dtype=values.dtype, device=values.device)
+        se = torch.where(found.unsqueeze(-1), se, torch.full_like(se, torch.nan))
         self.values[part], self.se[part], self.cond[part] = values, se, cond
         self.pred[part] = torch.where(found.unsqueeze(-1), pred, torch.full_like(pred, torch.nan))
         self.fitted[part] = found

@@ -16,8 +16,13 @@ class FitResult:
 
     ``delta_rms`` is the thesis's eq 3.16 exactly as printed (100/K outside the
     root); ``rmse`` is the ordinary root-mean-square error of the same
-    normalized residuals. ``stderr`` is infinite for a parameter the data do not
-    determine; fixed parameters have error 0.
+    normalized residuals. Both, and the fit, use every valid point (``num_points``
+    per curve: finite, non-zero weight, of any sign); χ²/ν divides by the data and
+    uses only the points with data > 0 (``chi2_points``). ``stderr`` is infinite
+    for a parameter the data do not determine; fixed parameters have error 0.
+    ``summaries`` holds the model's well-determined combinations of parameters.
+    Curves a Ctrl-C kept the fit from reaching have status ``"interrupted"`` and
+    NaN parameters and metrics.
     """
 
     model_name: str
@@ -57,7 +62,7 @@ class FitResult:
         rows = []
         flat = lambda t: t.reshape(-1).tolist()
         cols = {"delta_rms": flat(self.delta_rms), "rmse": flat(self.rmse), "chi2_dof": flat(self.chi2_dof),
-                "num_points": flat(self.num_points)}
+                "num_points": flat(self.num_points), "chi2_points": flat(self.chi2_points)}
         for k, v in self.params.items():
             cols[k] = flat(v)
             cols[f"{k}_stderr"] = flat(self.stderr[k])
@@ -77,14 +82,29 @@ class FitResult:
         try:
             import pandas as pd
         except ImportError as exc:
-            raise ImportError("to_frame() needs pandas; use to_records() for a list of dicts") from exc
+            raise ImportError("to_frame() needs pandas, which torchskin does not install: "
+                              "`pip install pandas`, or use to_records() for a list of dicts") from exc
         return pd.DataFrame(self.to_records())
 
-    def summary(self, index=()) -> str:
-        """A readable block for one curve."""
+    def summary(self, index=None, max_rows: int = 20) -> str:
+        """A readable block for one curve (``index`` into the batch), or a table of all curves.
+
+        With ``index=None`` a one-curve result prints its block and a many-curve
+        result a table of its first ``max_rows`` curves (status, Δ_RMS, free parameters).
+        """
+        n = int(np.prod(self.batch_shape)) if len(self.batch_shape) else 1
+        if index is None and n == 1:
+            index = (0,) * len(self.batch_shape)
+        if index is None:
+            return self._table(max_rows)
+        status = self.status[index]
+        if not isinstance(status, str):
+            raise IndexError(f"index {index!r} selects {np.size(status)} curves of batch shape "
+                             f"{tuple(self.batch_shape)}; give one index per batch dimension")
         lines = [f"{self.model_name} ({self.normalization} normalization, {self.method}): "
-                 f"status {self.status[index]}, Δ_RMS (eq 3.16) = {float(self.delta_rms[index]):.4f}, "
-                 f"RMSE = {float(self.rmse[index]):.5f}, χ²/ν = {float(self.chi2_dof[index]):.5f}"]
+                 f"status {status}, Δ_RMS (eq 3.16) = {float(self.delta_rms[index]):.4f}, "
+                 f"RMSE = {float(self.rmse[index]):.5f}, χ²/ν = {float(self.chi2_dof[index]):.5f} "
+                 f"({int(self.num_points[index])} points, χ² over {int(self.chi2_points[index])})"]
         for k, v in self.params.items():
             se = float(self.stderr[k][index])
             tag = " (fixed)" if k not in self.free and se == 0 else ""
@@ -93,4 +113,20 @@ class FitResult:
         for k, v in self.summaries.items():
             lines.append(f"  {k:12s} = {float(v[index]):.5f} (derived)")
         lines += [f"  note: {n}" for n in self.notes]
+        return "\n".join(lines)
+
+    def _table(self, max_rows: int) -> str:
+        rows = self.to_records()
+        names = list(self.free)
+        head = f"{'index':>12s} {'status':>14s} {'delta_rms':>10s} " + " ".join(f"{k:>10.10s}" for k in names)
+        lines = [f"{self.model_name} ({self.normalization} normalization, {self.method}), "
+                 f"{len(rows)} curves of batch shape {tuple(self.batch_shape)}:", head]
+        for r in rows[:max_rows]:
+            lines.append(f"{str(r['index']):>12s} {r['status']:>14s} {r['delta_rms']:10.4f} "
+                         + " ".join(f"{r[k]:10.4f}" for k in names))
+        if len(rows) > max_rows:
+            lines.append(f"… {len(rows) - max_rows} more; summary(index) shows one curve in full")
+        counts = {s: int((self.status == s).sum()) for s in np.unique(self.status)}
+        lines.append("status: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
+        lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)

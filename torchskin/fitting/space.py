@@ -53,6 +53,8 @@ class SearchSpace:
             if name in fixed or name in unidentified:
                 v = torch.as_tensor(fixed.get(name, spec.default), dtype=like.dtype if like is not None else None,
                                     device=like.device if like is not None else None)
+                if not bool(torch.isfinite(v).all()):
+                    raise ValueError(f"fixed[{name!r}]: expected finite values, got {v.tolist()}")
                 if bool((v < spec.lower).any()) or bool((v > spec.upper).any()):
                     raise ValueError(f"fixed {name}: expected values in [{spec.lower}, {spec.upper}]")
                 fixed_t[name] = v
