@@ -10,7 +10,7 @@ from ..measurements import Measurements
 from ..models.base import ScatteringModel
 from ..models.registry import build_model
 from .grid import grid_search, shared_fixed
-from .levenberg_marquardt import levenberg_marquardt, to_x, to_z
+from .levenberg_marquardt import levenberg_marquardt, polish, to_x, to_z
 from .metrics import chi2_per_dof, delta_rms, rmse
 from .objective import Objective
 from .result import FitResult
@@ -22,6 +22,7 @@ DTYPES = (torch.float32, torch.float64)
 # bytes held per (curve, start, stencil point, measurement) by the LM and the standard errors:
 # the layered model's intermediates, measured on the absorptive model (see experiments/bench_fit.py)
 _WORK_PER_VALUE = 40
+POOL = 8   # "grid+gradient" picks its starts among the POOL × starts best grid points (see _diverse)
 
 
 def _build(model, batch_shape, tie_slopes: bool, dtype, device) -> ScatteringModel:
@@ -56,7 +57,7 @@ def _check_arguments(method, data, starts, random_starts, max_iter, max_memory, 
 
 
 def fit(model, data: Measurements, normalization: str = "max", method: str = "grid+gradient", *,
-        bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 4,
+        bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 6,
         random_starts: int = 2, init: dict | None = None, max_iter: int = 30, max_memory: float = 256e6,
         seed: int = 0, tie_slopes: bool = True, progress: bool = False,
         dtype: torch.dtype = torch.float64) -> FitResult:
@@ -178,13 +179,40 @@ def _fit_chunk(obj: Objective, method, axes, keep, z_extra, max_iter, max_memory
     if method == "gradient":
         z0 = z_extra
     else:
-        top, interrupted = grid_search(obj, axes, keep=keep, max_memory=max_memory, progress=progress)
+        pool = keep if method == "grid" else keep * POOL
+        top, interrupted = grid_search(obj, axes, keep=pool, max_memory=max_memory, progress=progress)
         found = top.found
         if method == "grid" or interrupted:
             return top.values[:, 0], found, interrupted
-        z0 = torch.cat([to_z(obj, top.values), z_extra], 1)
+        z0 = torch.cat([_diverse(to_z(obj, top.values), keep), z_extra], 1)
     z, sse, stopped = levenberg_marquardt(obj, z0, max_iter=max_iter, progress=progress)
-    return _best(obj, z, sse), found, interrupted or stopped
+    idx = torch.nan_to_num(sse, nan=torch.inf).argmin(1)
+    rows = torch.arange(z.shape[0], device=z.device)
+    zb, sb = z[rows, idx], sse[rows, idx]
+    if not stopped:
+        zb, sb, stopped = polish(obj, zb, sb, max_iter=max_iter, progress=progress)
+    x = to_x(obj, zb)
+    return torch.stack([x[n] for n in obj.space.names], -1), found, interrupted or stopped
+
+
+def _diverse(z: torch.Tensor, keep: int, spacing: float = 0.1) -> torch.Tensor:
+    """``keep`` of the ranked grid points ``z`` ``(C, N, P)``, greedily at least ``spacing`` apart (max norm
+    in the unit box) where the pool allows: the best points of a grid are often neighbours in one basin."""
+    C, N, P = z.shape
+    far = (z.unsqueeze(2) - z.unsqueeze(1)).abs().amax(-1) >= spacing           # (C, N, N)
+    rank = torch.arange(N, device=z.device).expand(C, N)
+    available = torch.ones((C, N), dtype=torch.bool, device=z.device)
+    taken = torch.zeros((C, N), dtype=torch.bool, device=z.device)
+    rows = torch.arange(C, device=z.device)
+    chosen = []
+    for _ in range(min(keep, N)):
+        # the best available point, else the best not yet taken
+        pick = torch.where(available & ~taken, rank, N).amin(1)
+        pick = torch.where(pick < N, pick, torch.where(~taken, rank, N).amin(1))
+        chosen.append(pick)
+        taken[rows, pick] = True
+        available &= far[rows, pick]
+    return z[rows.unsqueeze(1), torch.stack(chosen, 1)]
 
 
 def _init_start(obj: Objective, model: ScatteringModel, init: dict):
@@ -200,13 +228,6 @@ def _init_start(obj: Objective, model: ScatteringModel, init: dict):
         except RuntimeError as exc:
             raise ValueError(f"init[{n!r}]: shape {tuple(v.shape)} does not broadcast to {tuple(batch)}") from exc
     return to_z(obj, torch.stack(cols, -1)).unsqueeze(1)
-
-
-def _best(obj: Objective, z, sse):
-    idx = torch.nan_to_num(sse, nan=torch.inf).argmin(1)
-    best = z[torch.arange(z.shape[0], device=z.device), idx]
-    x = to_x(obj, best)
-    return torch.stack([x[n] for n in obj.space.names], -1)
 
 
 class _Collected:

@@ -147,3 +147,43 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
         warnings.warn("gradient refinement interrupted: returning the current iterates", stacklevel=2)
         interrupted = True
     return z, sse, interrupted
+
+
+PROBE_STEPS = (0.05,)    # pattern-search steps of the polish, in the unit box
+PROBE_ITER = 6                 # LM iterations from each probe before the best one goes on
+
+
+def polish(obj: Objective, z: Tensor, sse: Tensor, rounds: int = 2, max_iter: int = 30,
+           progress: bool = False) -> tuple[Tensor, Tensor, bool]:
+    """Move each curve's best point ``z`` ``(C, P)`` (loss ``sse`` ``(C,)``) out of a basin beside a kink.
+
+    The max-normalized loss has kinks where the prediction's peak moves to
+    another direction, and they fence off basins: CUReT sample 31's best
+    R–H fit lies 0.04 of the slope range from a local minimum across one, with β
+    to be re-balanced on the way. Each round starts the LM for
+    :data:`PROBE_ITER` iterations from ±steps of :data:`PROBE_STEPS` along every
+    parameter, and runs the best that beats the current point to convergence.
+    Returns the points, their losses and whether it was interrupted.
+    """
+    C, P = z.shape
+    eye = torch.eye(P, dtype=z.dtype, device=z.device)
+    offsets = torch.cat([s * sign * eye for s in PROBE_STEPS for sign in (1, -1)])      # (Q, P)
+    interrupted = False
+    for _ in range(rounds):
+        trial = (z.unsqueeze(1) + offsets).clamp(0.0, 1.0)                              # (C, Q, P)
+        zt, st, stopped = levenberg_marquardt(obj, trial, max_iter=PROBE_ITER, progress=progress)
+        if stopped:
+            return z, sse, True
+        best, arg = torch.nan_to_num(st, nan=torch.inf).min(1)
+        better = best < sse * (1 - 1e-9)
+        if not bool(better.any()):
+            break
+        idx = better.nonzero().squeeze(-1)
+        zn, sn, stopped = levenberg_marquardt(obj.subset(idx), zt[idx, arg[idx]].unsqueeze(1), max_iter=max_iter,
+                                              progress=progress)
+        keep = sn[:, 0] < sse[idx]
+        z[idx[keep]] = zn[keep, 0]
+        sse[idx[keep]] = sn[keep, 0]
+        if stopped:
+            return z, sse, True
+    return z, sse, interrupted
