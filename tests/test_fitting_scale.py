@@ -157,3 +157,24 @@ def test_summary_of_many_curves_and_one():
     single = fit("rh-exponential", Measurements(one_curve.theta_i, one_curve.theta_s, one_curve.phi_s,
                                                 one_curve.radiance[0]), max_iter=5)
     assert "status ok," in single.summary()
+
+
+def test_model_instance_bounds_and_frozen_elements():
+    data = _curves(C=3)
+    m = build_model("absorptive-exponential", batch_shape=(3,), dtype=torch.float64)
+    m.set_bounds(beta=(0.2, 0.6))
+    m.set(n=1.45, absorption=torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64))
+    m.freeze("n")                                                    # every element: held as fixed
+    m.freeze("absorption", torch.tensor([True, False, True]))       # per element
+    res = fit(m, data)
+    assert torch.all(res.params["beta"] <= 0.6 + 1e-12) and torch.all(res.params["beta"] >= 0.2 - 1e-12)
+    torch.testing.assert_close(res.params["n"], torch.full((3,), 1.45, dtype=torch.float64))
+    assert "n" not in res.free
+    a = res.params["absorption"]
+    torch.testing.assert_close(a[[0, 2]], torch.tensor([0.1, 0.3], dtype=torch.float64))
+    assert float(res.stderr["absorption"][0]) == 0.0 and float(res.stderr["absorption"][1]) > 0
+    free = fit("absorptive-exponential", data, bounds={"beta": (0.2, 0.6)}, fixed={"n": 1.45})
+    assert abs(float(a[1]) - float(free.params["absorption"][1])) < 1e-3    # the free element is fitted
+    with pytest.raises(ValueError, match="frozen"):
+        fit(build_model("absorptive-exponential", batch_shape=(2,)).set(n=1.2).freeze("n", torch.tensor([True, False])),
+            _curves(C=2))

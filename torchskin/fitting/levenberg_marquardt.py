@@ -117,7 +117,7 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
             H = torch.einsum("nkp,nkq->npq", J, J)
             za = za[:, 0]
             # hold parameters on a bound that the descent direction −g pushes outwards
-            held = ((za <= 0) & (g > 0)) | ((za >= 1) & (g < 0))
+            held = ((za <= 0) & (g > 0)) | ((za >= 1) & (g < 0)) | sub.held
             free = (~held).to(z.dtype)
             H = H * free.unsqueeze(-1) * free.unsqueeze(-2) + (1 - free).diag_embed()
             g = g * free
@@ -170,7 +170,7 @@ def polish(obj: Objective, z: Tensor, sse: Tensor, rounds: int = 2, max_iter: in
     offsets = torch.cat([s * sign * eye for s in PROBE_STEPS for sign in (1, -1)])      # (Q, P)
     interrupted = False
     for _ in range(rounds):
-        trial = (z.unsqueeze(1) + offsets).clamp(0.0, 1.0)                              # (C, Q, P)
+        trial = (z.unsqueeze(1) + offsets * ~obj.held.unsqueeze(1)).clamp(0.0, 1.0)    # (C, Q, P)
         zt, st, stopped = levenberg_marquardt(obj, trial, max_iter=PROBE_ITER, progress=progress)
         if stopped:
             return z, sse, True

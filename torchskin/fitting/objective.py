@@ -48,12 +48,15 @@ class Objective:
         self.fixed = {k: torch.broadcast_to(v.to(device=device, dtype=dtype), data.batch_shape).reshape(self.C, 1)
                       for k, v in space.fixed.items()}
         self.dtype, self.device = dtype, device
+        # (C, P): free parameters held at their start for some curves (a model's frozen elements)
+        self.held = torch.zeros((self.C, len(space.names)), dtype=torch.bool, device=device)
 
     def subset(self, index) -> "Objective":
         """The same objective restricted to curves ``index`` (indices, a mask or a slice)."""
         sub = copy.copy(self)
         sub.D, sub.W, sub.valid, sub.count = self.D[index], self.W[index], self.valid[index], self.count[index]
         sub.fixed = {k: v[index] for k, v in self.fixed.items()}
+        sub.held = self.held[index]
         if not self.shared:
             sub.dirs = Directions(*[t[index] for t in self.dirs])
         sub.C = sub.D.shape[0]

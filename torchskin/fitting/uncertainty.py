@@ -26,6 +26,7 @@ def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10) -> tup
                           dtype=values.dtype, device=values.device)
     r, J = residuals_and_jacobian(fn, z, central_step(values.dtype) * widths)
     r, J = r[:, 0], J[:, 0]
+    J = J * ~obj.held.unsqueeze(1)                                # held parameters are not estimated
     P = len(names)
     dof = (obj.count - P).clamp_min(1).to(r.dtype)
     s2 = (r * r).sum(-1) / dof
@@ -41,5 +42,6 @@ def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10) -> tup
     null_load = torch.einsum("cpm,cm->cp", evecs ** 2, (~ok).to(evecs.dtype))
     se = torch.sqrt(cov.diagonal(dim1=-2, dim2=-1).clamp_min(0))
     se = torch.where(null_load > 1e-6, torch.full_like(se, torch.inf), se).to(J.dtype)
+    se = torch.where(obj.held, torch.zeros_like(se), se)
     cond = (evals[:, -1] / evals[:, 0].clamp_min(1e-300)).to(J.dtype)
     return se, cond
