@@ -5,10 +5,11 @@
 
 Sections (each prints its numbers and ratios; the baseline always runs in the same process):
 
-- ``speed``: ``fit("absorptive-exponential", method="grid+gradient")`` on the 61 CUReT
+- ``speed``: the default ``fit("absorptive-exponential")`` on the 61 CUReT
   samples (198 non-specular points, ``max`` normalization, slope tied) against
   ``scipy.optimize.minimize(method="L-BFGS-B")`` per sample and per start from
-  the same number of starts, with exact gradients from torch autograd (float64).
+  as many starts (``--scipy-starts``, scrambled Sobol points), with exact
+  gradients from torch autograd (float64).
 - ``optimum``: for every model, the default ``fit`` against a thorough SciPy
   multi-start (L-BFGS-B from 8 scrambled-Sobol starts, the best point of a
   coarse grid and the default fit's own answer); ``--write-optima`` stores its
@@ -126,13 +127,12 @@ def COARSE_GRID_FOR(name):
     return {n: COARSE_GRID.get(n, 21) for n in space.names}
 
 
-def section_speed(data):
-    starts, random_starts = 4, 2
+def section_speed(data, n_starts: int):
     fit(MODEL, data)                                                   # warm-up
     times = []
     for _ in range(3):
         t = time.perf_counter()
-        res = fit(MODEL, data, starts=starts, random_starts=random_starts)
+        res = fit(MODEL, data)                                         # the defaults
         times.append(time.perf_counter() - t)
     t_ours = float(np.median(times))
     # the baseline from as many starts: scrambled Sobol points (its own, not torchskin's grid)
@@ -141,12 +141,12 @@ def section_speed(data):
     for c in range(data.num_curves):
         curve = SciPyCurve(MODEL, data, c)
         lo, hi = (np.array(b) for b in zip(*curve.bounds))
-        sobol = qmc.Sobol(len(curve.names), scramble=True, seed=c).random(8)[:starts + random_starts]
+        sobol = qmc.Sobol(len(curve.names), scramble=True, seed=c).random(8)[:n_starts]
         base.append(curve.delta_rms(curve.minimize(lo + (hi - lo) * sobol)))
     t_base = time.perf_counter() - t
     ours = res.delta_rms.reshape(-1).numpy()
     print(f"[speed] torchskin grid+gradient {t_ours:.2f} s (median of 3) for {data.num_curves} curves; "
-          f"scipy L-BFGS-B ({starts + random_starts} starts/curve) {t_base:.2f} s → speed-up {t_base / t_ours:.1f}x "
+          f"scipy L-BFGS-B ({n_starts} starts/curve) {t_base:.2f} s → speed-up {t_base / t_ours:.1f}x "
           f"(target ≥ 20x); Δ_RMS torchskin − scipy: worst {np.max(ours - base):+.4f}, mean {np.mean(ours - base):+.4f}")
     return t_ours, t_base
 
@@ -268,6 +268,8 @@ def main(argv=None):
                         help="comma-separated sections to run (default: all)")
     parser.add_argument("--curves", type=int, default=10_000, help="curves for the large angles case (default 10000)")
     parser.add_argument("--memory-curves", type=int, default=100_000, help="curves for the memory case (default 100000)")
+    parser.add_argument("--scipy-starts", type=int, default=8,
+                        help="starts per curve of the speed baseline (default 8: as many as the default fit's LM)")
     parser.add_argument("--write-optima", action="store_true", help="write tests/data/curet_optima.json")
     parser.add_argument("--models", default=",".join(MODELS), help="models of the optimum section (default: all)")
     parser.add_argument("--memory-child", type=int, default=0, help=argparse.SUPPRESS)
@@ -282,7 +284,7 @@ def main(argv=None):
           f"{data.num_angles} points, max normalization, slope tied; code from {Path(fit.__code__.co_filename).parents[2]}")
     sections = args.sections.split(",")
     if "speed" in sections:
-        section_speed(data)
+        section_speed(data, args.scipy_starts)
     if "optimum" in sections:
         section_optimum(data, ds.sample_ids, args.write_optima, args.models.split(","))
     if "angles" in sections:

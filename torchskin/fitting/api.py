@@ -22,7 +22,7 @@ DTYPES = (torch.float32, torch.float64)
 # bytes held per (curve, start, stencil point, measurement) by the LM and the standard errors:
 # the layered model's intermediates, measured on the absorptive model (see experiments/bench_fit.py)
 _WORK_PER_VALUE = 40
-POOL = 8   # "grid+gradient" picks its starts among the POOL × starts best grid points (see _diverse)
+POOL = 4   # "grid+gradient" picks its starts among the POOL × starts best grid points (see _diverse)
 
 
 def _build(model, batch_shape, tie_slopes: bool, dtype, device) -> ScatteringModel:

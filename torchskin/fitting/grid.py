@@ -97,7 +97,7 @@ def grid_search(obj: Objective, axes: dict[str, Tensor], keep: int = 1, max_memo
     cost a prediction per (combination, curve). Instead a first pass ranks the
     combinations by a lower bound of their loss from the moments alone (see
     ``_PerCurveGrid._bound``) and takes the exact loss of the best
-    :data:`BOUND_CANDIDATES` per curve; its ``keep``-th value is a threshold no
+    :data:`BOUND_CANDIDATES` + 2 ``keep`` per curve; its ``keep``-th value is a threshold no
     final candidate exceeds. The second pass computes the peak only where the
     bound is below the threshold — the result is that of the exhaustive search.
     """
@@ -132,7 +132,7 @@ def grid_search(obj: Objective, axes: dict[str, Tensor], keep: int = 1, max_memo
         with _progress(outer.shape[0] * I * (2 if bounded else 1), progress, "grid") as bar:
             threshold = None
             if bounded:
-                ranked = TopK(obj.C, BOUND_CANDIDATES, len(names), obj.dtype, obj.device)
+                ranked = TopK(obj.C, BOUND_CANDIDATES + 2 * keep, len(names), obj.dtype, obj.device)
                 sweep(ranked, bar, bound_only=True)
                 threshold = _threshold(obj, ranked, keep, max_memory)
             sweep(top, bar, threshold)
