@@ -1,4 +1,9 @@
-"""Batched, bound-constrained Levenberg–Marquardt for all curves and starts at once.
+"""Method ``"gradient"``: a batched, bounded Levenberg–Marquardt for all curves and starts at once.
+
+The Jacobian of the residuals is taken by forward differences whose step is
+scaled to the dtype (√ε of the unit box, at least 1e-6), evaluated by the model
+as one stencil (:meth:`~torchskin.models.base.ScatteringModel.evaluate_perturbed`,
+which the layered models answer reusing their terms for steps in β and a).
 
 Parameters are optimized in the unit box z = (x − lo)/(hi − lo) ∈ [0, 1]^P,
 with steps projected back into it and parameters that rest on a bound with the
@@ -19,7 +24,16 @@ from .objective import Objective
 
 MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
 PRUNE_AFTER, PRUNE_RATIO = 10, 3.0
-FD_STEP = 1e-6  # forward-difference step in the unit box
+
+
+def fd_step(dtype: torch.dtype) -> float:
+    """Forward-difference step in the unit box: √ε of the dtype (float32: 3.5e-4), at least 1e-6."""
+    return max(1e-6, torch.finfo(dtype).eps ** 0.5)
+
+
+def central_step(dtype: torch.dtype) -> float:
+    """Central-difference step in the unit box: ε^(1/3) of the dtype (float32: 4.9e-3, float64: 6.1e-6)."""
+    return torch.finfo(dtype).eps ** (1 / 3)
 
 
 def to_x(obj: Objective, z: Tensor) -> dict[str, Tensor]:
@@ -40,21 +54,23 @@ def to_z(obj: Objective, values: Tensor) -> Tensor:
     return torch.stack(cols, -1)
 
 
-def residuals_and_jacobian(fn, z: Tensor, h: float = 1e-6) -> tuple[Tensor, Tensor]:
+def residuals_and_jacobian(fn, z: Tensor, h: Tensor | float) -> tuple[Tensor, Tensor]:
     """``fn(z)`` ``(C, S, K)`` and its Jacobian ``(C, S, K, P)`` by central differences.
 
-    All 2P + 1 points go through ``fn`` in one batched call. This is several
-    times faster here than forward-mode AD (``torch.func.jvp``), whose tangents
-    of the broadcast (C, S, K) intermediates cost ~6 forward passes each; in
-    float64 the error (~h²) is far below any measurement noise. Points a step h
-    outside the box are fine: the model formulas extend smoothly.
+    ``h`` is the step per parameter (a float or a ``(P,)`` tensor). All 2P + 1
+    points go through ``fn`` in one batched call. This is several times faster
+    here than forward-mode AD (``torch.func.jvp``), whose tangents of the
+    broadcast (C, S, K) intermediates cost ~6 forward passes each; with the
+    step of :func:`central_step` the error (~h² + ε/h) is ~ε^(2/3) in either
+    dtype. Points a step outside the box are fine: the model formulas extend smoothly.
     """
     C, S, P = z.shape
-    eye = torch.eye(P, dtype=z.dtype, device=z.device)
-    offsets = torch.cat([torch.zeros(1, P, dtype=z.dtype, device=z.device), h * eye, -h * eye])
+    h = torch.as_tensor(h, dtype=z.dtype, device=z.device).expand(P)
+    step = torch.diag(h)
+    offsets = torch.cat([torch.zeros(1, P, dtype=z.dtype, device=z.device), step, -step])
     zz = (z.unsqueeze(2) + offsets).reshape(C, S * (2 * P + 1), P)
     r = fn(zz).reshape(C, S, 2 * P + 1, -1)
-    J = (r[:, :, 1:P + 1] - r[:, :, P + 1:]) / (2 * h)
+    J = (r[:, :, 1:P + 1] - r[:, :, P + 1:]) / (2 * h[:, None])
     return r[:, :, 0], J.transpose(-1, -2)
 
 
@@ -76,7 +92,8 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
     eye = torch.eye(P, dtype=z.dtype, device=z.device)
     widths = torch.tensor([hi - lo for lo, hi in (obj.space.bounds[n] for n in obj.space.names)],
                           dtype=z.dtype, device=z.device)
-    steps = {n: FD_STEP * float(w) for n, w in zip(obj.space.names, widths)}   # physical forward steps
+    h = fd_step(z.dtype)
+    steps = {n: h * float(w) for n, w in zip(obj.space.names, widths)}   # physical forward steps
     interrupted = False
     from tqdm.auto import tqdm
 
@@ -100,7 +117,7 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
             H = torch.einsum("nkp,nkq->npq", J, J)
             za = za[:, 0]
             # hold parameters on a bound that the descent direction −g pushes outwards
-            held = ((za <= 0) & (g > 0)) | ((za >= 1) & (g < 0))
+            held = ((za <= 0) & (g > 0)) | ((za >= 1) & (g < 0)) | sub.held
             free = (~held).to(z.dtype)
             H = H * free.unsqueeze(-1) * free.unsqueeze(-2) + (1 - free).diag_embed()
             g = g * free
@@ -129,4 +146,44 @@ def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, tol: flo
     except KeyboardInterrupt:
         warnings.warn("gradient refinement interrupted: returning the current iterates", stacklevel=2)
         interrupted = True
+    return z, sse, interrupted
+
+
+PROBE_STEPS = (0.05,)    # pattern-search steps of the polish, in the unit box
+PROBE_ITER = 6                 # LM iterations from each probe before the best one goes on
+
+
+def polish(obj: Objective, z: Tensor, sse: Tensor, rounds: int = 2, max_iter: int = 30,
+           progress: bool = False) -> tuple[Tensor, Tensor, bool]:
+    """Move each curve's best point ``z`` ``(C, P)`` (loss ``sse`` ``(C,)``) out of a basin beside a kink.
+
+    The max-normalized loss has kinks where the prediction's peak moves to
+    another direction, and they fence off basins: CUReT sample 31's best
+    R–H fit lies 0.04 of the slope range from a local minimum across one, with β
+    to be re-balanced on the way. Each round starts the LM for
+    :data:`PROBE_ITER` iterations from ±steps of :data:`PROBE_STEPS` along every
+    parameter, and runs the best that beats the current point to convergence.
+    Returns the points, their losses and whether it was interrupted.
+    """
+    C, P = z.shape
+    eye = torch.eye(P, dtype=z.dtype, device=z.device)
+    offsets = torch.cat([s * sign * eye for s in PROBE_STEPS for sign in (1, -1)])      # (Q, P)
+    interrupted = False
+    for _ in range(rounds):
+        trial = (z.unsqueeze(1) + offsets * ~obj.held.unsqueeze(1)).clamp(0.0, 1.0)    # (C, Q, P)
+        zt, st, stopped = levenberg_marquardt(obj, trial, max_iter=PROBE_ITER, progress=progress)
+        if stopped:
+            return z, sse, True
+        best, arg = torch.nan_to_num(st, nan=torch.inf).min(1)
+        better = best < sse * (1 - 1e-9)
+        if not bool(better.any()):
+            break
+        idx = better.nonzero().squeeze(-1)
+        zn, sn, stopped = levenberg_marquardt(obj.subset(idx), zt[idx, arg[idx]].unsqueeze(1), max_iter=max_iter,
+                                              progress=progress)
+        keep = sn[:, 0] < sse[idx]
+        z[idx[keep]] = zn[keep, 0]
+        sse[idx[keep]] = sn[keep, 0]
+        if stopped:
+            return z, sse, True
     return z, sse, interrupted
