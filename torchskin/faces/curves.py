@@ -1,0 +1,245 @@
+"""Radiance curves of face regions (issue 11 §3, SPEC §9): per subject × region × channel, the
+flash frame's radiance against θ, the angle between the normal and the flash/view direction,
+0–70° only, averaged in angle bins (or the thesis's sampled pixels), as :class:`Measurements`.
+
+The flash sits beside the camera, the retro-reflection case of SPEC §1: θ_i = θ_s = θ and
+φ_s = π. When ``dataset.yaml`` puts the flash off the camera axis, θ_i is the angle to the flash
+(the binning angle), θ_s the bin's mean angle to the camera, and φ_s stays π (a small offset).
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from ..capture.photometry import spherical_gradient_normals
+from ..capture.rig import GRADIENTS
+from ..measurements import Measurements
+from .dataset import DatasetError, FaceDataset, SubjectFrames
+from .face_shape import REGION_LABELS, REGION_NAMES
+from .regions import FaceNotFoundError, FaceRegions, face_regions
+
+RGB = ("R", "G", "B")
+
+
+@dataclass(frozen=True)
+class Skip:
+    """A subject (``region`` None) or one region of a subject left out, and why."""
+
+    subject: str
+    region: str | None
+    reason: str
+
+
+@dataclass
+class FaceCurves:
+    """Curves of a cohort.
+
+    Attributes:
+        measurements: :class:`Measurements`, radiance ``(S, 4, C, K)`` for subjects × regions ×
+            channels; angles ``(S, 4, 1, K)``; ``weight`` 0 where there is no data (NaN radiance).
+        subjects, ages ``(S,)``, covariates (column → list, as in the dataset), regions, channels.
+        counts: ``(S, 4, K)`` pixels behind each point (per region; the same for every channel).
+        stderr: ``(S, 4, C, K)`` standard error of each bin mean (NaN with fewer than 2 pixels).
+        usable: ``(S, 4)`` regions with a curve (False for the ones in ``skipped``).
+        skipped: :class:`Skip` records — subjects left out entirely and regions without a curve.
+        face_regions: subject → :class:`FaceRegions` used (labels stored as uint8).
+        mode, bin_edges_deg: ``"bins"`` with its edges ``(K + 1,)``, or ``"pixels"`` (edges None).
+    """
+
+    measurements: Measurements
+    subjects: tuple[str, ...]
+    ages: Tensor
+    covariates: dict[str, list]
+    regions: tuple[str, ...]
+    channels: tuple[str, ...]
+    counts: Tensor
+    stderr: Tensor
+    usable: Tensor
+    skipped: list[Skip] = field(default_factory=list)
+    face_regions: dict[str, FaceRegions] = field(default_factory=dict)
+    mode: str = "bins"
+    bin_edges_deg: Tensor | None = None
+
+    def curve(self, subject: str, region: str, channel: str) -> tuple[Tensor, Tensor]:
+        """``(θ in degrees, radiance)`` of one curve, empty points dropped."""
+        s, r, c = self.subjects.index(subject), self.regions.index(region), self.channels.index(channel)
+        m = self.measurements
+        rad = m.radiance[s, r, c]
+        theta = torch.broadcast_to(m.theta_i, m.radiance.shape)[s, r, c]
+        keep = torch.isfinite(rad)
+        return torch.rad2deg(theta[keep]), rad[keep]
+
+
+def subject_normals(frames: SubjectFrames) -> tuple[Tensor, Tensor]:
+    """Normals ``(3, H, W)`` and their validity ``(1, H, W)``: the normal map when the subject has
+    one, else the spherical-gradient normals of its seven frames (SPEC §7, complement form)."""
+    if frames.normals is not None:
+        n = frames.normals
+        valid = (torch.linalg.vector_norm(n, dim=0, keepdim=True) > 0.5) & (n[2:3] > 0)
+        return n, valid
+    im = frames.images
+    missing = [g for g in GRADIENTS if g not in im]
+    if missing:
+        raise DatasetError(f"no normals file and missing gradient frame(s) {', '.join(missing)}", frames.subject)
+    n, _, valid = spherical_gradient_normals(*(im[g][None] for g in GRADIENTS))
+    return n[0], valid[0] & (n[0, 2:3] > 0)
+
+
+def _bin_region(theta: Tensor, values: Tensor, edges: Tensor, min_count: int):
+    """Bin means ``(C, K)``, stderr ``(C, K)``, mean θ ``(K,)`` and counts ``(K,)``."""
+    K = edges.numel() - 1
+    idx = torch.bucketize(theta, edges[1:-1], right=True)
+    counts = torch.bincount(idx, minlength=K).to(torch.float64)
+    tsum = torch.bincount(idx, weights=theta, minlength=K)
+    C = values.shape[0]
+    sums = torch.stack([torch.bincount(idx, weights=values[c], minlength=K) for c in range(C)])
+    sq = torch.stack([torch.bincount(idx, weights=values[c] ** 2, minlength=K) for c in range(C)])
+    ok = counts >= min_count
+    n = counts.clamp_min(1)
+    mean = torch.where(ok, sums / n, torch.full_like(sums, math.nan))
+    var = ((sq - sums ** 2 / n) / (n - 1).clamp_min(1)).clamp_min(0)
+    se = torch.where(ok & (counts >= 2), torch.sqrt(var / n), torch.full_like(var, math.nan))
+    centres = (edges[:-1] + edges[1:]) / 2
+    theta_mean = torch.where(ok, tsum / n, centres)
+    return mean, se, theta_mean, torch.where(ok, counts, torch.zeros_like(counts))
+
+
+def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float = 2.0, max_angle_deg: float = 70.0,
+                   mode: str = "bins", pixels: int = 1000, min_pixels: int = 20, min_bin_count: int = 3,
+                   weights: str = "counts", seed: int = 0, progress: bool | None = None,
+                   dtype=torch.float64) -> FaceCurves:
+    """Radiance against θ per subject × region × channel.
+
+    Args:
+        dataset: a :class:`FaceDataset` (subjects are read one at a time).
+        subjects: ids to use (default: all).
+        bin_width_deg, max_angle_deg: bins of θ from 0 to ``max_angle_deg`` (the thesis drops > 70°).
+        mode: ``"bins"`` (bin means) or ``"pixels"`` (``pixels`` pixels sampled per region, seeded).
+        min_pixels: a region with fewer usable pixels gets no curve (listed in ``skipped``).
+        min_bin_count: bins with fewer pixels are left empty.
+        weights: ``"counts"`` (pixels per bin, scaled to mean 1 per curve), ``"stderr"``
+            (1 / stderr², scaled likewise) or ``"none"`` (1 for every point with data).
+        progress: a progress bar over subjects (default: on a TTY).
+
+    Subjects whose frames fail to load, whose face is not found, or whose flash frame has another
+    channel count than the first subject's are left out and listed in ``skipped``.
+
+    Returns:
+        :class:`FaceCurves`.
+    """
+    if mode not in ("bins", "pixels"):
+        raise ValueError(f"mode: expected 'bins' or 'pixels', got {mode!r}")
+    if weights not in ("counts", "stderr", "none"):
+        raise ValueError(f"weights: expected 'counts', 'stderr' or 'none', got {weights!r}")
+    if not 0 < max_angle_deg <= 90:
+        raise ValueError(f"max_angle_deg: expected a value in (0, 90], got {max_angle_deg}")
+    if mode == "bins" and not 0 < bin_width_deg <= max_angle_deg:
+        raise ValueError(f"bin_width_deg: expected a value in (0, max_angle_deg], got {bin_width_deg}")
+    if mode == "pixels" and pixels < 1:
+        raise ValueError(f"pixels: expected at least 1, got {pixels}")
+    names = list(dataset.subjects) if subjects is None else [str(s) for s in subjects]
+    for s in names:
+        dataset.index(s)
+    from tqdm.auto import tqdm
+
+    show = sys.stderr.isatty() if progress is None else progress
+    max_theta = math.radians(max_angle_deg)
+    if mode == "bins":
+        K = max(1, math.ceil(max_angle_deg / bin_width_deg - 1e-9))
+        edges = torch.linspace(0, K * bin_width_deg, K + 1, dtype=torch.float64).clamp(max=max_angle_deg)
+        edges_rad = torch.deg2rad(edges)
+    else:
+        K, edges, edges_rad = pixels, None, None
+    flash_dir = dataset.flash_direction.to(torch.float64)
+    view = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
+    retro = bool(torch.allclose(flash_dir, view, atol=1e-6))
+    gen = torch.Generator().manual_seed(seed)
+    kept, rows, skipped, maps = [], [], [], {}
+    channels = None
+    R = len(REGION_NAMES)
+    for sid in tqdm(names, desc="curves", unit="subject", disable=not show):
+        try:
+            frames = dataset.load(sid)
+            normals, valid = subject_normals(frames)
+            regions = face_regions(frames, normals)
+        except (DatasetError, FaceNotFoundError) as exc:
+            skipped.append(Skip(sid, None, str(exc)))
+            continue
+        flash = frames.images["flash_cross"].to(torch.float64)
+        ch = RGB if flash.shape[0] == 3 else ("grey",)
+        if channels is None:
+            channels = ch
+        elif ch != channels:
+            skipped.append(Skip(sid, None, f"flash frame has {len(ch)} channel(s), the cohort {len(channels)}"))
+            continue
+        n = normals.to(torch.float64)
+        cos_f = torch.einsum("i,ihw->hw", flash_dir, n).clamp(-1, 1)
+        theta_f = torch.acos(cos_f)
+        theta_v = torch.acos(n[2].clamp(-1, 1))
+        usable = valid[0] & (cos_f > 0) & (theta_f <= max_theta + 1e-12) & torch.isfinite(flash).all(0)
+        if frames.mask is not None:
+            usable &= frames.mask[0]
+        C = len(channels)
+        rad = torch.full((R, C, K), math.nan, dtype=torch.float64)
+        se = torch.full((R, C, K), math.nan, dtype=torch.float64)
+        th_i = torch.zeros(R, 1, K, dtype=torch.float64)
+        th_s = torch.zeros(R, 1, K, dtype=torch.float64)
+        cnt = torch.zeros(R, K, dtype=torch.float64)
+        ok = torch.zeros(R, dtype=torch.bool)
+        for r, region in enumerate(REGION_NAMES):
+            sel = usable & (regions.labels.to(usable.device) == REGION_LABELS[region])
+            count = int(sel.sum())
+            if mode == "bins":
+                th_i[r, 0] = (edges_rad[:-1] + edges_rad[1:]) / 2
+            if count < min_pixels:
+                skipped.append(Skip(sid, region, f"{count} usable pixels at θ ≤ {max_angle_deg:g}° "
+                                                 f"(fewer than {min_pixels})"))
+                th_s[r] = th_i[r]
+                continue
+            ok[r] = True
+            tf, tv, vals = theta_f[sel], theta_v[sel], flash[:, sel]
+            if mode == "bins":
+                mean, s_e, tmean, counts = _bin_region(tf, torch.cat([vals, tv[None]]), edges_rad, min_bin_count)
+                rad[r], se[r], th_i[r, 0], cnt[r] = mean[:-1], s_e[:-1], tmean, counts
+                # θ_s: the bins' mean angle to the camera (the same as θ_i for a co-located flash)
+                th_s[r, 0] = tmean if retro else torch.where(counts > 0, mean[-1], tmean)
+            else:
+                pick = torch.randperm(count, generator=gen)[:K]
+                m = pick.numel()
+                rad[r, :, :m] = vals[:, pick]
+                th_i[r, 0, :m] = tf[pick]
+                th_s[r, 0, :m] = tf[pick] if retro else tv[pick]
+                cnt[r, :m] = 1
+        maps[sid] = FaceRegions(regions.labels.to(torch.uint8), regions.source, regions.box, regions.nose_tip,
+                                regions.brow_row, regions.half_size, regions.notes)
+        kept.append(sid)
+        rows.append((rad, se, th_i, th_s, cnt, ok))
+    if not kept:
+        reasons = "; ".join(f"{s.subject}: {s.reason}" for s in skipped[:3])
+        raise ValueError(f"extract_curves: no subject gave curves ({reasons})")
+    rad = torch.stack([r[0] for r in rows])
+    se = torch.stack([r[1] for r in rows])
+    th_i = torch.stack([r[2] for r in rows])
+    th_s = torch.stack([r[3] for r in rows])
+    counts = torch.stack([r[4] for r in rows])
+    usable = torch.stack([r[5] for r in rows])
+    has = torch.isfinite(rad)
+    if weights == "counts":
+        w = counts[:, :, None, :].expand_as(rad).clone()
+    elif weights == "stderr":
+        w = torch.where(torch.isfinite(se) & (se > 0), 1 / se.clamp_min(1e-12) ** 2, torch.zeros_like(se))
+    else:
+        w = torch.ones_like(rad)
+    w = torch.where(has, w, torch.zeros_like(w))
+    mean_w = w.sum(-1, keepdim=True) / (w > 0).sum(-1, keepdim=True).clamp_min(1)
+    w = w / mean_w.clamp_min(1e-300)
+    idx = [dataset.index(s) for s in kept]
+    meas = Measurements(th_i.to(dtype), th_s.to(dtype), torch.full_like(th_i, math.pi).to(dtype), rad.to(dtype),
+                        w.to(dtype))
+    covariates = {k: [v[i] for i in idx] for k, v in dataset.covariates.items()}
+    return FaceCurves(meas, tuple(kept), dataset.ages[idx].clone(), covariates, REGION_NAMES, channels, counts,
+                      se.to(dtype), usable, skipped, maps, mode, edges)

@@ -1,0 +1,513 @@
+"""The face-capture dataset format (issue 11 §1): reading with validation, writing atomically.
+
+::
+
+    DATASET/
+      subjects.csv   subject,age,gender,skin_type,cosmetics[,extra columns → covariates]
+      dataset.yaml   optional: flash_direction [x, y, z] (default [0, 0, 1]), bit_depth, notes
+      <subject>/X Y Z Xc Yc Zc C      gradient frames (required unless normals is given)
+      <subject>/flash_cross           cross-polarized flash frame (required)
+      <subject>/flash_co              optional co-polarized flash frame
+      <subject>/normals               optional normal map: PNG n = 2·v/max − 1, .npy the vectors
+      <subject>/mask                  optional skin mask (non-zero = skin)
+      <subject>/regions               optional labels 0 none, 1 forehead, 2 left cheek, 3 right cheek, 4 nose
+
+Each frame is ``<name>.png`` (8/16 bit), ``.tif``/``.tiff`` or ``.npy`` (float, ``(H, W)`` or
+``(H, W, ch)``, RGB). All files of one subject share one size. Images go through OpenCV.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Mapping, Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ..capture.rig import GRADIENTS
+
+FLASH = ("flash_cross", "flash_co")
+MAPS = ("normals", "mask", "regions")
+FILE_NAMES = GRADIENTS + FLASH + MAPS
+EXTENSIONS = (".png", ".tif", ".tiff", ".npy")
+REQUIRED_COLUMNS = ("subject", "age", "gender", "skin_type", "cosmetics")
+MAX_LABEL = 4
+
+
+class DatasetError(ValueError):
+    """A problem with a dataset, naming the subject (or None), the file and what is wrong."""
+
+    def __init__(self, problem: str, subject: str | None = None, file: os.PathLike | None = None):
+        self.problem, self.subject, self.file = problem, subject, None if file is None else Path(file)
+        where = " ".join(p for p in (f"subject {subject!r}:" if subject is not None else "",
+                                     f"{self.file}:" if self.file is not None else "") if p)
+        super().__init__(f"{where} {problem}".strip())
+
+
+@dataclass(frozen=True)
+class SubjectFrames:
+    """One subject's capture, loaded: ``images`` by frame name ``(ch, H, W)``, ``normals (3, H, W)``,
+    ``mask (1, H, W)`` bool and ``regions (H, W)`` int64, each None when the dataset has none."""
+
+    subject: str
+    images: dict[str, Tensor]
+    normals: Tensor | None
+    mask: Tensor | None
+    regions: Tensor | None
+    files: dict[str, Path]
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return tuple(self.images["flash_cross"].shape[-2:])
+
+
+def _read_array(path: Path) -> np.ndarray:
+    """Pixels as stored (``(H, W)`` or ``(H, W, ch)``, RGB order) or a DatasetError naming the file."""
+    if path.suffix == ".npy":
+        try:
+            arr = np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as exc:
+            raise DatasetError(f"not a readable .npy array ({exc})", file=path) from None
+        if arr.ndim not in (2, 3) or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+            raise DatasetError(f"expected a numeric (H, W) or (H, W, ch) array, got {arr.dtype} {arr.shape}", file=path)
+        return arr
+    import cv2
+
+    arr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if arr is None:
+        raise DatasetError("not a readable image (corrupt or unsupported file)", file=path)
+    if arr.ndim == 3:
+        arr = arr[..., ::-1] if arr.shape[2] == 3 else arr[..., [2, 1, 0, 3]]
+    return np.ascontiguousarray(arr)
+
+
+def _to_image(arr: np.ndarray, dtype) -> Tensor:
+    scale = float(np.iinfo(arr.dtype).max) if np.issubdtype(arr.dtype, np.integer) else 1.0
+    t = torch.as_tensor(arr.astype(np.float64) / scale, dtype=dtype)
+    return t.unsqueeze(0) if t.dim() == 2 else t.permute(2, 0, 1).contiguous()
+
+
+def _decode(name: str, arr: np.ndarray, path: Path, subject: str, dtype) -> Tensor:
+    """A stored array → the tensor of its kind, checking what the format promises."""
+    if name == "regions":
+        if arr.ndim == 3:
+            arr = arr[..., 0]
+        if np.issubdtype(arr.dtype, np.floating) and not np.all(arr == np.round(arr)):
+            raise DatasetError("region labels must be whole numbers", subject, path)
+        labels = torch.as_tensor(arr.astype(np.int64))
+        if int(labels.min()) < 0 or int(labels.max()) > MAX_LABEL:
+            raise DatasetError(f"region labels must lie in 0…{MAX_LABEL}, found {int(labels.min())}…{int(labels.max())}",
+                               subject, path)
+        return labels
+    if name == "mask":
+        return torch.as_tensor((arr[..., 0] if arr.ndim == 3 else arr) != 0).unsqueeze(0)
+    if name == "normals":
+        if arr.ndim != 3 or arr.shape[2] < 3:
+            raise DatasetError(f"a normal map needs 3 channels, got shape {arr.shape}", subject, path)
+        if path.suffix == ".npy":
+            n = torch.as_tensor(arr[..., :3].astype(np.float64)).permute(2, 0, 1)
+        else:
+            n = 2 * _to_image(arr[..., :3], torch.float64) - 1
+        length = torch.linalg.vector_norm(n, dim=0, keepdim=True)
+        n = torch.where((length - 1).abs() < 0.1, n / length.clamp_min(1e-12), torch.zeros_like(n))
+        return n.to(dtype)
+    img = _to_image(arr, dtype)
+    if img.shape[0] not in (1, 3):
+        raise DatasetError(f"expected a grey or RGB frame, got {img.shape[0]} channels", subject, path)
+    if not torch.isfinite(img).all():
+        raise DatasetError("frame holds NaN/Inf values", subject, path)
+    return img
+
+
+def _find(folder: Path, name: str) -> Path | None:
+    hits = [folder / f"{name}{ext}" for ext in EXTENSIONS if (folder / f"{name}{ext}").is_file()]
+    if len(hits) > 1:
+        raise DatasetError(f"frame {name!r} is stored twice: {', '.join(p.name for p in hits)}", folder.name, folder)
+    return hits[0] if hits else None
+
+
+def _subject_files(folder: Path, subject: str) -> dict[str, Path]:
+    files = {name: p for name in FILE_NAMES if (p := _find(folder, name)) is not None}
+    if "flash_cross" not in files:
+        raise DatasetError(f"missing frame 'flash_cross' (one of {', '.join('flash_cross' + e for e in EXTENSIONS)})",
+                           subject, folder)
+    if "normals" not in files:
+        missing = [g for g in GRADIENTS if g not in files]
+        if missing:
+            raise DatasetError(f"missing gradient frame(s) {', '.join(missing)} (needed when there is no normals map)",
+                               subject, folder)
+    return files
+
+
+def _load_subject(subject: str, files: Mapping[str, Path], dtype) -> SubjectFrames:
+    images, maps, size, ref = {}, {}, None, None
+    for name, path in files.items():
+        try:
+            arr = _read_array(path)
+        except DatasetError as exc:
+            raise DatasetError(exc.problem, subject, path) from None
+        t = _decode(name, arr, path, subject, dtype)
+        if size is None:
+            size, ref = tuple(t.shape[-2:]), path.name
+        elif tuple(t.shape[-2:]) != size:
+            raise DatasetError(f"size {tuple(t.shape[-2:])} does not match {ref}'s {size}", subject, path)
+        (maps if name in MAPS else images)[name] = t
+    return SubjectFrames(subject, images, maps.get("normals"), maps.get("mask"), maps.get("regions"), dict(files))
+
+
+def _parse_rows(path: Path) -> list[dict[str, str]]:
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise DatasetError(f"cannot read ({exc.strerror})", file=path) from None
+    reader = csv.DictReader(io.StringIO(text))
+    header = [h.strip() for h in (reader.fieldnames or [])]
+    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    if missing:
+        raise DatasetError(f"missing column(s) {', '.join(missing)}; the header must hold {', '.join(REQUIRED_COLUMNS)}",
+                           file=path)
+    reader.fieldnames = header
+    rows = []
+    for row in reader:
+        if not any((v or "").strip() for v in row.values()):
+            continue
+        rows.append({k: (v or "").strip() for k, v in row.items() if k is not None})
+    if not rows:
+        raise DatasetError("no subjects listed", file=path)
+    return rows
+
+
+def _parse_row(row: Mapping[str, str], line: int, path: Path) -> dict:
+    subject = row["subject"]
+    where = f"line {line}"
+
+    def bad(problem):
+        return DatasetError(f"{where}: {problem}", subject, path)
+
+    try:
+        age = float(row["age"])
+    except ValueError:
+        raise bad(f"age {row['age']!r} is not a number") from None
+    if not math.isfinite(age) or age < 0:
+        raise bad(f"age {row['age']!r} must be a non-negative number")
+    gender = row["gender"].upper()
+    if gender not in ("M", "F"):
+        raise bad(f"gender {row['gender']!r}: expected M or F")
+    try:
+        skin = int(row["skin_type"])
+    except ValueError:
+        raise bad(f"skin_type {row['skin_type']!r} is not a whole number") from None
+    if not 1 <= skin <= 6:
+        raise bad(f"skin_type {skin}: expected a Fitzpatrick type 1–6")
+    cosmetics = row["cosmetics"].lower()
+    if cosmetics not in ("yes", "no"):
+        raise bad(f"cosmetics {row['cosmetics']!r}: expected yes or no")
+    extra = {k: v for k, v in row.items() if k not in REQUIRED_COLUMNS}
+    return {"subject": subject, "age": age, "gender": gender, "skin_type": skin, "cosmetics": cosmetics, **extra}
+
+
+def _read_meta(path: Path) -> dict:
+    if not path.is_file():
+        return {}
+    import yaml
+
+    try:
+        meta = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f" line {mark.line + 1}" if mark is not None else ""
+        raise DatasetError(f"not valid YAML{line}: {getattr(exc, 'problem', exc)}", file=path) from None
+    if not isinstance(meta, dict):
+        raise DatasetError("expected a mapping of settings", file=path)
+    if "flash_direction" in meta:
+        v = meta["flash_direction"]
+        try:
+            vec = [float(c) for c in v]
+        except (TypeError, ValueError):
+            vec = []
+        if len(vec) != 3 or not all(math.isfinite(c) for c in vec) or math.hypot(*vec) == 0:
+            raise DatasetError(f"flash_direction: expected three numbers [x, y, z], not all zero, got {v!r}", file=path)
+        meta["flash_direction"] = vec
+    return meta
+
+
+@dataclass
+class FaceDataset:
+    """A validated capture dataset; frames are read on demand, one subject at a time.
+
+    Attributes:
+        root: the dataset folder.
+        subjects: subject ids in ``subjects.csv`` order.
+        ages: ``(S,)`` float64.
+        covariates: column → list per subject (``gender``, ``skin_type``, ``cosmetics`` and any extra column).
+        flash_direction: unit ``(3,)`` towards the flash (camera frame), from ``dataset.yaml``.
+        meta: everything in ``dataset.yaml``.
+        files: subject → frame name → path.
+        skipped: ``(subject, reason)`` of subjects left out with ``on_error="skip"``.
+    """
+
+    root: Path
+    subjects: tuple[str, ...]
+    ages: Tensor
+    covariates: dict[str, list]
+    flash_direction: Tensor
+    meta: dict
+    files: dict[str, dict[str, Path]]
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    dtype: torch.dtype = torch.float32
+
+    def __len__(self) -> int:
+        return len(self.subjects)
+
+    def __iter__(self) -> Iterator[SubjectFrames]:
+        for s in self.subjects:
+            yield self.load(s)
+
+    def index(self, subject: str) -> int:
+        try:
+            return self.subjects.index(subject)
+        except ValueError:
+            raise KeyError(f"subject {subject!r} is not in {self.root}") from None
+
+    def load(self, subject: str | int) -> SubjectFrames:
+        """Read one subject's frames (fresh from disk every call)."""
+        name = self.subjects[subject] if isinstance(subject, int) else self.subjects[self.index(subject)]
+        return _load_subject(name, self.files[name], self.dtype)
+
+    __getitem__ = load
+
+    def row(self, subject: str) -> dict:
+        i = self.index(subject)
+        return {"subject": subject, "age": float(self.ages[i]), **{k: v[i] for k, v in self.covariates.items()}}
+
+
+def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch.float32) -> FaceDataset:
+    """Open and validate a capture dataset.
+
+    Checks ``subjects.csv`` (columns, ages that are numbers, M/F, skin type 1–6, yes/no,
+    duplicate ids), that every row has a folder and every folder a row, that each subject has
+    its required frames, and (``verify``) that every file decodes and all of a subject's files
+    share one size. Frames are not kept: :meth:`FaceDataset.load` reads one subject at a time.
+
+    Args:
+        on_error: ``"raise"`` the first problem as :class:`DatasetError`, or ``"skip"`` the
+            subjects with a problem, listing them in ``skipped`` (problems of the whole dataset —
+            no ``subjects.csv``, missing columns, duplicate ids, bad ``dataset.yaml`` — always raise).
+        verify: decode every file now (the default; off: only check that the files exist).
+
+    Example:
+        >>> import tempfile
+        >>> root = tempfile.mkdtemp()
+        >>> frames = {"s1": {"flash_cross": torch.rand(3, 8, 8), "normals": torch.tensor([0.0, 0.0, 1.0]).view(3, 1, 1).expand(3, 8, 8)}}
+        >>> _ = write_dataset(root + "/d", [{"subject": "s1", "age": 31, "gender": "F", "skin_type": 3, "cosmetics": "no"}], frames)
+        >>> ds = load_dataset(root + "/d"); ds.subjects, ds.ages.tolist(), ds.load("s1").normals.shape
+        (('s1',), [31.0], torch.Size([3, 8, 8]))
+    """
+    if on_error not in ("raise", "skip"):
+        raise ValueError(f"on_error: expected 'raise' or 'skip', got {on_error!r}")
+    root = Path(path)
+    if not root.is_dir():
+        raise DatasetError("no such dataset folder", file=root)
+    csv_path = root / "subjects.csv"
+    if not csv_path.is_file():
+        raise DatasetError("missing subjects.csv", file=root)
+    meta = _read_meta(root / "dataset.yaml")
+    rows = _parse_rows(csv_path)
+    seen: dict[str, int] = {}
+    for line, row in enumerate(rows, 2):
+        sid = row["subject"]
+        if not sid:
+            raise DatasetError(f"line {line}: empty subject id", file=csv_path)
+        if sid in seen:
+            raise DatasetError(f"duplicate subject id {sid!r} on lines {seen[sid]} and {line}", sid, csv_path)
+        seen[sid] = line
+    folders = {p.name for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")}
+    skipped: list[tuple[str, str]] = []
+
+    def problem(exc: DatasetError):
+        if on_error == "raise":
+            raise exc
+        skipped.append((exc.subject, str(exc)))
+
+    for name in sorted(folders - set(seen)):
+        problem(DatasetError("folder has no row in subjects.csv", name, root / name))
+    parsed, files = [], {}
+    for line, row in enumerate(rows, 2):
+        sid = row["subject"]
+        try:
+            entry = _parse_row(row, line, csv_path)
+            if sid not in folders:
+                raise DatasetError(f"line {line}: listed in subjects.csv but there is no folder {sid}/", sid, csv_path)
+            found = _subject_files(root / sid, sid)
+            if verify:
+                _load_subject(sid, found, dtype)
+        except DatasetError as exc:
+            problem(exc if exc.subject is not None else DatasetError(exc.problem, sid, exc.file))
+            continue
+        parsed.append(entry)
+        files[sid] = found
+    if not parsed:
+        raise DatasetError("no usable subjects" + (f" ({len(skipped)} skipped: {skipped[0][1]} …)" if skipped else ""),
+                           file=root)
+    covariates = {k: [p[k] for p in parsed] for k in parsed[0] if k not in ("subject", "age")}
+    flash = torch.tensor(meta.get("flash_direction", [0.0, 0.0, 1.0]), dtype=torch.float64)
+    return FaceDataset(root, tuple(p["subject"] for p in parsed), torch.tensor([p["age"] for p in parsed], dtype=torch.float64),
+                       covariates, flash / torch.linalg.vector_norm(flash), meta, files, skipped, dtype)
+
+
+def _encode(name: str, t: Tensor, bits: int) -> np.ndarray:
+    """A tensor → the array stored for it (PNG-ready, channels last, RGB)."""
+    t = t.detach().cpu()
+    if name == "regions":
+        t = t.squeeze(0) if t.dim() == 3 else t
+        if t.dim() != 2 or t.is_floating_point() and not bool((t == t.round()).all()):
+            raise ValueError(f"regions: expected (H, W) integer labels, got {tuple(t.shape)} {t.dtype}")
+        if int(t.min()) < 0 or int(t.max()) > MAX_LABEL:
+            raise ValueError(f"regions: labels must lie in 0…{MAX_LABEL}")
+        return t.numpy().astype(np.uint8)
+    if name == "mask":
+        t = t.squeeze(0) if t.dim() == 3 else t
+        if t.dim() != 2:
+            raise ValueError(f"mask: expected (H, W) or (1, H, W), got {tuple(t.shape)}")
+        return (t != 0).numpy().astype(np.uint8) * 255
+    if t.dim() != 3 or t.shape[0] not in ((3,) if name == "normals" else (1, 3)):
+        raise ValueError(f"{name}: expected ({'3' if name == 'normals' else '1 or 3'}, H, W), got {tuple(t.shape)}")
+    if not torch.isfinite(t).all():
+        raise ValueError(f"{name}: expected finite values")
+    v = (t.double() + 1) / 2 if name == "normals" else t.double()
+    top = 255 if bits == 8 else 65535
+    arr = (v.clamp(0, 1) * top).round().numpy().astype(np.uint8 if bits == 8 else np.uint16)
+    return arr[0] if arr.shape[0] == 1 else arr.transpose(1, 2, 0)
+
+
+def _write_array(path: Path, arr: np.ndarray) -> None:
+    import cv2
+
+    if arr.ndim == 3:
+        arr = np.ascontiguousarray(arr[..., ::-1])
+    if not cv2.imwrite(str(path), arr):
+        raise OSError(f"{path}: could not write the image")
+
+
+def _csv_text(rows: Sequence[Mapping]) -> str:
+    columns = list(REQUIRED_COLUMNS)
+    for r in rows:
+        columns += [k for k in r if k not in columns]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, columns, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k, "") for k in columns})
+    return buf.getvalue()
+
+
+class DatasetWriter:
+    """Write a dataset subject by subject into a hidden folder beside ``path``; on a clean exit
+    it replaces ``path`` in one rename (an interrupted write leaves no half dataset behind).
+
+    ``bits`` 8 or 16 stores PNGs (regions and mask always 8 bit); ``"npy"`` stores float arrays
+    (normals as the vectors themselves).
+    """
+
+    def __init__(self, path, flash_direction=None, notes: str | None = None, bits: int | str = 16,
+                 overwrite: bool = False, extra: Mapping | None = None):
+        if bits not in (8, 16, "npy"):
+            raise ValueError(f"bits: expected 8, 16 or 'npy', got {bits!r}")
+        self.path, self.bits, self.overwrite = Path(path), bits, overwrite
+        if self.path.exists() and not overwrite and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise FileExistsError(f"{self.path}: exists and is not empty (pass overwrite=True to replace it)")
+        self.meta = {"flash_direction": [float(v) for v in (flash_direction if flash_direction is not None else (0, 0, 1))],
+                     "bit_depth": bits, **({"notes": notes} if notes else {}), **dict(extra or {})}
+        self.rows: list[dict] = []
+        self._tmp: Path | None = None
+
+    def __enter__(self) -> "DatasetWriter":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent))
+        return self
+
+    def add(self, row: Mapping, frames: Mapping[str, Tensor]) -> None:
+        """One subject: its ``subjects.csv`` row and its frames (see the module docstring for names)."""
+        if self._tmp is None:
+            raise RuntimeError("DatasetWriter: use it as a context manager")
+        missing = [c for c in REQUIRED_COLUMNS if c not in row]
+        if missing:
+            raise ValueError(f"row: missing {', '.join(missing)}")
+        sid = str(row["subject"])
+        if not sid or "/" in sid or sid.startswith("."):
+            raise ValueError(f"subject: {sid!r} is not a usable folder name")
+        if any(r["subject"] == sid for r in self.rows):
+            raise ValueError(f"subject: duplicate id {sid!r}")
+        unknown = [k for k in frames if k not in FILE_NAMES]
+        if unknown:
+            raise ValueError(f"frames of {sid!r}: unknown name(s) {', '.join(unknown)}; expected {', '.join(FILE_NAMES)}")
+        folder = self._tmp / sid
+        folder.mkdir()
+        for name, t in frames.items():
+            if self.bits == "npy" and name not in ("regions", "mask"):
+                t = t.detach().cpu()
+                if t.dim() != 3 or not torch.isfinite(t).all():
+                    raise ValueError(f"{name}: expected finite (ch, H, W), got {tuple(t.shape)}")
+                np.save(folder / f"{name}.npy", t.double().numpy().transpose(1, 2, 0).squeeze(-1)
+                        if t.shape[0] == 1 else t.double().numpy().transpose(1, 2, 0))
+            else:
+                _write_array(folder / f"{name}.png", _encode(name, t, 16 if self.bits == "npy" else self.bits))
+        self.rows.append({**{k: v for k, v in row.items()}, "subject": sid})
+
+    def add_file(self, name: str, text: str) -> None:
+        """An extra text file at the dataset root (e.g. ``truth.csv``)."""
+        (self._tmp / name).write_text(text)
+
+    def __exit__(self, exc_type, exc, tb):
+        tmp, self._tmp = self._tmp, None
+        if exc_type is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+            return False
+        try:
+            import yaml
+
+            (tmp / "subjects.csv").write_text(_csv_text(self.rows))
+            (tmp / "dataset.yaml").write_text(yaml.safe_dump(self.meta, sort_keys=False))
+            if self.path.exists():
+                old = self.path.with_name(f".{self.path.name}.old")
+                shutil.rmtree(old, ignore_errors=True)
+                os.replace(self.path, old)
+                os.replace(tmp, self.path)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, self.path)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return False
+
+
+def write_dataset(path, subjects: Sequence[Mapping], frames: Mapping[str, Mapping[str, Tensor]], *,
+                  flash_direction=None, notes: str | None = None, bits: int | str = 16, overwrite: bool = False,
+                  files: Mapping[str, str] | None = None) -> Path:
+    """Write a dataset in the format above, atomically (the whole folder appears at once).
+
+    Args:
+        subjects: one row per subject (``subject, age, gender, skin_type, cosmetics`` and any extra columns).
+        frames: subject → frame name → tensor: images ``(ch, H, W)`` in [0, 1] for PNG, ``normals
+            (3, H, W)`` unit vectors, ``mask (1, H, W)``, ``regions (H, W)`` labels 0–4.
+        flash_direction: ``[x, y, z]`` towards the flash, written to ``dataset.yaml``.
+        bits: 8 or 16 (PNG) or ``"npy"`` (float arrays; mask and regions stay PNG).
+        files: extra text files at the root, name → content.
+    """
+    with DatasetWriter(path, flash_direction, notes, bits, overwrite) as w:
+        for row in subjects:
+            sid = str(row.get("subject", ""))
+            if sid not in frames:
+                raise ValueError(f"frames: no frames for subject {sid!r}")
+            w.add(row, frames[sid])
+        for name, text in (files or {}).items():
+            w.add_file(name, text)
+    return Path(path)

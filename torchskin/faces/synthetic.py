@@ -1,0 +1,271 @@
+"""A synthetic face cohort with a known answer (issue 11 §2): the thesis's Table 5.1 subjects,
+analytic (or Yale B02) faces, skin parameters per region and channel with a planted age effect,
+rendered on the light stage and written as a capture dataset with ``truth.csv`` beside it."""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from ..capture import LightStage, render_capture
+from ..capture.rig import GRADIENTS
+from ..capture.photometry import photometric_stereo
+from ..models import build_model
+from ..models.directions import Directions
+from .dataset import DatasetWriter
+from .face_shape import REGION_NAMES, FaceShape, render_face
+
+CHANNELS = ("R", "G", "B")
+
+# Table 5.1: age group × gender, and skin type × gender × cosmetics
+AGE_GROUPS = ((19, 29), (30, 39), (40, 49), (50, 65))
+TABLE_5_1_AGES = {"M": (9, 7, 1, 6), "F": (14, 6, 4, 1)}
+TABLE_5_1_SKIN = {  # skin type: (male, male with cream, female, female with make-up/cream)
+    2: (4, 0, 2, 3), 3: (9, 1, 3, 5), 4: (6, 0, 6, 6), 5: (2, 1, 0, 0)}
+
+# skin of the layered models per channel (R, G, B), shifted by skin type t (per type away from 3),
+# by region, and jittered per subject (±subject) and per region/channel (±local); every value
+# stays inside SPEC §9's fitting ranges (slope ≤ 2, β ∈ [0.01, 1], a ∈ [0, 1])
+LAYERED_SKIN = {
+    "slope": {"base": (0.30, 0.33, 0.36), "type": -0.01, "subject": 0.05, "local": 0.015, "clamp": (0.05, 1.9),
+              "region": {"forehead": 0.0, "left_cheek": 0.03, "right_cheek": 0.03, "nose": -0.05}},
+    "beta": {"base": (0.70, 0.60, 0.50), "type": -0.05, "subject": 0.08, "local": 0.02, "clamp": (0.05, 0.95),
+             "region": {"nose": -0.05}},
+    "absorption": {"base": (0.20, 0.35, 0.45), "type": 0.07, "subject": 0.08, "local": 0.02, "clamp": (0.02, 0.95),
+                   "region": {}},
+    "n": {"base": (1.38, 1.38, 1.38), "type": 0.0, "subject": 0.0, "local": 0.0, "clamp": (1.3, 1.5), "region": {}},
+}
+ROUGHNESS = ("slope", "roughness", "sigma_s")
+
+
+def skin_colour(skin_type: int) -> tuple[float, float, float]:
+    """Diffuse colour (R, G, B) of a Fitzpatrick skin type 1–6 (darker with the type)."""
+    t = skin_type - 1
+    return 0.80 - 0.08 * t, 0.62 - 0.09 * t, 0.52 - 0.08 * t
+
+
+def table_5_1_cohort(subjects: int | None = None, seed: int = 0) -> list[dict]:
+    """Rows ``subject, age, gender, skin_type, cosmetics`` with the counts of Table 5.1.
+
+    48 subjects (the default) reproduce both halves of the table exactly; another number draws
+    rows of it in turn (in a seeded order), so proportions stay close.
+
+    Example:
+        >>> rows = table_5_1_cohort()
+        >>> len(rows), sum(r["gender"] == "M" for r in rows), sum(r["cosmetics"] == "yes" for r in rows)
+        (48, 23, 16)
+    """
+    g = torch.Generator().manual_seed(seed)
+    template = []
+    for gender, counts in TABLE_5_1_AGES.items():
+        groups = [i for i, c in enumerate(counts) for _ in range(c)]
+        kinds = []
+        for skin, (m, mc, f, fc) in TABLE_5_1_SKIN.items():
+            plain, cream = (m, mc) if gender == "M" else (f, fc)
+            kinds += [(skin, "no")] * plain + [(skin, "yes")] * cream
+        order = torch.randperm(len(kinds), generator=g).tolist()
+        template += [(gender, groups[i], *kinds[order[i]]) for i in range(len(groups))]
+    n = len(template) if subjects is None else int(subjects)
+    if n < 1:
+        raise ValueError(f"subjects: expected at least 1, got {n}")
+    order = torch.randperm(len(template), generator=g).tolist() if n != len(template) else range(len(template))
+    picks = [template[order[i % len(template)]] for i in range(n)]
+    rows = []
+    for i, (gender, group, skin, cosmetics) in enumerate(picks):
+        lo, hi = AGE_GROUPS[group]
+        age = lo + int(torch.randint(0, hi - lo + 1, (), generator=g))
+        rows.append({"subject": f"S{i + 1:03d}", "age": age, "gender": gender, "skin_type": skin,
+                     "cosmetics": cosmetics})
+    return rows
+
+
+def _uniform(g: torch.Generator, half: float) -> float:
+    return (float(torch.rand((), generator=g, dtype=torch.float64)) * 2 - 1) * half
+
+
+def skin_parameters(model_name: str, row: Mapping, age_effect: Mapping[str, float], cosmetics_smoothing: float,
+                    g: torch.Generator) -> dict[str, Tensor]:
+    """Planted free parameters ``(regions, channels)`` of one subject.
+
+    The layered models use :data:`LAYERED_SKIN`; any other model draws each parameter in the
+    middle of its bounds. ``age_effect`` adds ``k`` per decade above 20 to a parameter;
+    cosmetics scale the roughness parameter by ``1 − cosmetics_smoothing``.
+    """
+    model = build_model(model_name)
+    age, skin = float(row["age"]), int(row["skin_type"])
+    out = {}
+    for spec in model.free_specs():
+        table = LAYERED_SKIN.get(spec.name) if model_name.startswith(("rh-", "absorptive-")) else None
+        if table is None:
+            span = spec.upper - spec.lower
+            table = {"base": (spec.lower + 0.4 * span,) * 3, "type": 0.0, "subject": 0.1 * span, "local": 0.02 * span,
+                     "clamp": (spec.lower + 0.05 * span, spec.upper - 0.05 * span), "region": {}}
+        shift = table["type"] * (skin - 3) + _uniform(g, table["subject"])
+        vals = torch.empty(len(REGION_NAMES), len(CHANNELS), dtype=torch.float64)
+        for r, region in enumerate(REGION_NAMES):
+            for c in range(len(CHANNELS)):
+                vals[r, c] = table["base"][c] + table["region"].get(region, 0.0) + shift + _uniform(g, table["local"])
+        vals = vals + age_effect.get(spec.name, 0.0) * (age - 20) / 10
+        if spec.name in ROUGHNESS and row["cosmetics"] == "yes":
+            vals = vals * (1 - cosmetics_smoothing)
+        lo, hi = table["clamp"]
+        out[spec.name] = vals.clamp(max(lo, spec.lower), min(hi, spec.upper))
+    return out
+
+
+def _yale_face(data_root, size: int) -> tuple[Tensor, Tensor, Tensor]:
+    """Normals, skin mask and an albedo pattern of Yale B02 by photometric stereo, resized to ``size`` rows."""
+    from ..data.photometric import load_yale
+
+    root = Path(data_root if data_root is not None else os.environ.get("TORCHSKIN_DATA", "")) / "yaleB02"
+    if not (root / "yaleB02_P00A+000E+00.pgm").is_file():
+        raise FileNotFoundError(f"face='yaleB02': no Yale B02 images in {root} (pass data_root= or set TORCHSKIN_DATA)")
+    ys = load_yale(root, torch.float64)
+    n, albedo, valid = photometric_stereo(ys.images[None], ys.lights, shadow=0.05, highlight=0.99)
+    H, W = n.shape[-2:]
+    out = (size, max(16, round(size * W / H)))
+    n = F.interpolate(n, size=out, mode="bilinear", align_corners=False)
+    n = n / torch.linalg.vector_norm(n, dim=1, keepdim=True).clamp_min(1e-12)
+    rho = F.interpolate(albedo, size=out, mode="bilinear", align_corners=False)[0, 0]
+    ok = F.interpolate(valid.double(), size=out, mode="bilinear", align_corners=False)[0, 0] > 0.99
+    rho = rho / rho[ok].quantile(0.9)
+    skin = ok & (rho > 0.55) & (n[0, 2] > 0.05)
+    return n[0] * ok, skin[None], rho.clamp(0, 1).expand(3, *out)
+
+
+def _truth_csv(records: Sequence[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, list(records[0]), lineterminator="\n")
+    w.writeheader()
+    w.writerows(records)
+    return buf.getvalue()
+
+
+def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *, model: str = "absorptive-exponential",
+                     age_effect: float | Mapping[str, float] = 0.02, cosmetics_smoothing: float = 0.15,
+                     face: str = "analytic", size: int = 112, seed: int = 0, read_noise: float = 0.0005,
+                     shot_noise: float = 0.00005, flash_falloff: float = 0.05, write_normals: bool = True,
+                     bits: int | str = 16, data_root=None, batch: int = 8, overwrite: bool = True,
+                     progress: bool | None = None) -> Path:
+    """Render a cohort and write it as a capture dataset (``out_dir``) with ``truth.csv``.
+
+    Args:
+        subjects: None or an int → the Table 5.1 cohort (48, or that many drawn from it);
+            or rows ``subject, age, gender, skin_type, cosmetics`` to render as given.
+        model: registry name of the skin model (its parameters are planted per region and channel).
+        age_effect: ``k`` → the roughness parameter (slope) rises by ``k`` per decade; a dict
+            gives ``{parameter: k}``; 0 gives a null cohort.
+        cosmetics_smoothing: roughness × (1 − this) for subjects with cosmetics.
+        face: ``"analytic"`` (the built-in face, varied per subject) or ``"yaleB02"`` (the real
+            Yale B02 normals by photometric stereo, found under ``data_root`` or ``TORCHSKIN_DATA``).
+        size: image height in pixels.
+        read_noise, shot_noise: camera noise σ² = read² + shot·I (flash-frame units).
+        flash_falloff: the flash's 1/(1 + k r²) fall-off.
+        write_normals: also store the true normal map (else curves use the gradient-frame normals,
+            biased by the 40-LED dome).
+        batch: subjects rendered together (memory ∝ batch × size²).
+
+    Returns:
+        ``out_dir``. The dataset's ``truth.csv`` holds, per subject × region × channel, the model,
+        every planted parameter and the skin colour; ``dataset.yaml`` the settings used.
+    """
+    if face not in ("analytic", "yaleB02"):
+        raise ValueError(f"face: expected 'analytic' or 'yaleB02', got {face!r}")
+    if not 0 <= cosmetics_smoothing < 1:
+        raise ValueError(f"cosmetics_smoothing: expected a value in [0, 1), got {cosmetics_smoothing}")
+    if isinstance(age_effect, (int, float)):
+        probe = build_model(model)
+        name = next((n for n in ROUGHNESS if n in probe.free_names()), None)
+        if name is None and age_effect:
+            raise ValueError(f"age_effect: model {model!r} has no roughness parameter; pass a dict")
+        age_effect = {name: float(age_effect)} if name else {}
+    rows = table_5_1_cohort(subjects, seed) if subjects is None or isinstance(subjects, int) else [dict(r) for r in subjects]
+    if not rows:
+        raise ValueError("subjects: no rows")
+    from tqdm.auto import tqdm
+
+    show = sys.stderr.isatty() if progress is None else progress
+    g = torch.Generator().manual_seed(seed)
+    stage = LightStage.dome(flash_offset=(0.0, 0.0))
+    yale = _yale_face(data_root, size) if face == "yaleB02" else None
+    if yale is not None:
+        from .regions import automatic_regions
+
+        yale_regions = automatic_regions(yale[2][:1] * yale[0][2:3].clamp_min(0), yale[0], yale[1], subject="yaleB02")
+    records = []
+    settings = {"synthetic": {"model": model, "age_effect": age_effect, "cosmetics_smoothing": cosmetics_smoothing,
+                              "face": face, "size": size, "seed": seed, "read_noise": read_noise,
+                              "shot_noise": shot_noise, "flash_falloff": flash_falloff, "leds": 40}}
+    with DatasetWriter(out_dir, stage.flash_direction.tolist(), "synthetic cohort (torchskin.faces.synthetic_cohort)",
+                       bits, overwrite, extra=settings) as writer, \
+            tqdm(total=len(rows), desc="render cohort", unit="subject", disable=not show) as bar:
+        for start in range(0, len(rows), batch):
+            chunk = rows[start:start + batch]
+            geos, params = [], []
+            for row in chunk:
+                if yale is None:
+                    geo = render_face(FaceShape().varied(g), size)
+                    geos.append((geo.normals, geo.head, geo.skin, geo.regions, geo.albedo))
+                else:
+                    geos.append((yale[0], yale[1], yale[1], yale_regions, yale[2]))
+                params.append(skin_parameters(model, row, age_effect, cosmetics_smoothing, g))
+            normals = torch.stack([x[0] for x in geos]).float()
+            head = torch.stack([x[1] for x in geos])
+            labels = torch.stack([x[3] for x in geos])
+            B = len(chunk)
+            labels = labels + torch.arange(B)[:, None, None] * (len(REGION_NAMES) + 1)
+            colours = torch.tensor([skin_colour(int(r["skin_type"])) for r in chunk], dtype=torch.float64)
+            frames = [dict() for _ in chunk]
+            models, peaks = [], []
+            d0 = Directions.from_angles(torch.zeros(1), torch.zeros(1), torch.full((1,), math.pi))
+            for c in range(len(CHANNELS)):
+                m = build_model(model, batch_shape=(B * (len(REGION_NAMES) + 1),), dtype=torch.float32)
+                values = {}
+                for k in params[0]:
+                    per = torch.stack([p[k][:, c] for p in params])            # (B, regions)
+                    per = torch.cat([per.mean(1, keepdim=True), per], 1)      # label 0 (other skin): the mean
+                    values[k] = per.reshape(-1)
+                m.set(**values)
+                models.append(m)
+                with torch.no_grad():  # the flash radiance peaks at θ = 0 (retro-reflection)
+                    peak = m.evaluate({k: v[:, None] for k, v in m.physical().items()}, d0)[:, 0]
+                peaks.append(peak.double().view(B, -1).amax(1) * colours[:, c])
+            # one exposure per subject: its brightest region and channel reaches 0.8 in the flash frame
+            exposure = 0.8 / torch.stack(peaks, 1).amax(1)
+            for c, m in enumerate(models):
+                albedo = torch.stack([x[4][c:c + 1] for x in geos]) * (colours[:, c] * exposure)[:, None, None, None]
+                cap = render_capture(stage, normals, albedo.float(), head, model=m, regions=labels, specular=None,
+                                     flash_falloff=flash_falloff, read_noise=read_noise, shot_noise=shot_noise,
+                                     seed=seed * 7919 + start * 3 + c)
+                for b in range(B):
+                    for name in GRADIENTS + ("flash_cross",):
+                        frames[b].setdefault(name, []).append(cap.images[name][b])
+            for b, row in enumerate(chunk):
+                out = {k: torch.cat(v) for k, v in frames[b].items()}
+                gain = 0.85 / float(out["C"].amax().clamp_min(1e-12))
+                for k in GRADIENTS:
+                    out[k] = (out[k] * gain).clamp(0, 1)
+                out["flash_cross"] = out["flash_cross"].clamp(0, 1)
+                out["mask"] = geos[b][2]
+                out["regions"] = geos[b][3]
+                if write_normals:
+                    out["normals"] = geos[b][0]
+                writer.add(row, out)
+                for r, region in enumerate(REGION_NAMES):
+                    for c, ch in enumerate(CHANNELS):
+                        rec = {"subject": row["subject"], "region": region, "channel": ch, "model": model,
+                               "age": row["age"], "skin_type": row["skin_type"], "cosmetics": row["cosmetics"]}
+                        rec.update({k: round(float(v[r, c]), 6) for k, v in params[b].items()})
+                        rec["colour"] = round(float(colours[b, c]), 6)
+                        records.append(rec)
+            bar.update(B)
+        writer.add_file("truth.csv", _truth_csv(records))
+    return Path(out_dir)
