@@ -24,7 +24,7 @@ REGION_LABELS = {name: i + 1 for i, name in enumerate(REGION_NAMES)}
 
 # ground-truth regions in face coordinates: (X range, Y range); the cheeks mirror each other
 REGION_BOXES = {
-    "forehead": ((-0.42, 0.42), (0.40, 0.66)),
+    "forehead": ((-0.42, 0.42), (0.33, 0.62)),
     "left_cheek": ((-0.66, -0.22), (-0.40, -0.02)),
     "right_cheek": ((0.22, 0.66), (-0.40, -0.02)),
     "nose": ((-0.11, 0.11), (-0.27, 0.08)),
@@ -41,6 +41,7 @@ class FaceShape:
         depth: ellipsoid depth c relative to a.
         nose_height, nose_tip: nose prominence and the Y of its tip.
         brow_height, brow_y: brow-ridge prominence and height.
+        forehead_height: the forehead's bulge (it turns the forehead towards the camera).
         cheek_height, chin_height: prominence of cheekbones and chin.
         socket_depth: depth of the eye sockets.
         hairline: Y above which hair covers the head.
@@ -54,6 +55,7 @@ class FaceShape:
     nose_height: float = 0.16
     nose_tip: float = -0.2
     brow_height: float = 0.05
+    forehead_height: float = 0.07
     brow_y: float = 0.28
     cheek_height: float = 0.05
     chin_height: float = 0.05
@@ -68,8 +70,9 @@ class FaceShape:
         tip = self.nose_tip
         out = [
             (0.6 * self.nose_height, 0.0, tip + 0.12, 0.055, 0.14),                    # nose ridge, rising to the tip
-            (0.55 * self.nose_height, 0.0, tip, 0.075, 0.06),                          # nose tip
+            (0.7 * self.nose_height, 0.0, tip, 0.075, 0.065),                          # nose tip
             (self.brow_height, 0.0, self.brow_y, 0.42, 0.055),                          # brow ridge
+            (self.forehead_height, 0.0, 0.56, 0.4, 0.16),                                # forehead bulge
             (-self.socket_depth, -0.33, 0.13, 0.13, 0.075),                             # eye sockets
             (-self.socket_depth, 0.33, 0.13, 0.13, 0.075),
             (self.cheek_height, -0.42, -0.12, 0.17, 0.14),                              # cheekbones

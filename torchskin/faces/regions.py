@@ -28,9 +28,9 @@ from .face_shape import REGION_BOXES, REGION_LABELS, REGION_NAMES
 # head half-width (medians over 30 varied FaceShape renders at 96 and 128 px, spreads 0.02, 0.015,
 # 0.007 and 0.06)
 TIP_Y = -0.181
-BROW_Y = 0.247
+BROW_Y = 0.262
 TIP_ROW_WIDTH = 0.972
-HAAR_WIDTH_PER_HALF_WIDTH = 2.26
+HAAR_WIDTH_PER_HALF_WIDTH = 2.25
 HEIGHT_PER_WIDTH = 4 / 3
 
 

@@ -8,6 +8,7 @@ import io
 import math
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -15,8 +16,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from ..align.motion import move_capture
 from ..capture import LightStage, render_capture
-from ..capture.rig import GRADIENTS
+from ..capture.rig import GRADIENTS, sensor_noise
+from ..capture.skin_colour import pigment_albedo
 from ..capture.photometry import photometric_stereo
 from ..models import build_model
 from ..models.directions import Directions
@@ -47,9 +50,15 @@ ROUGHNESS = ("slope", "roughness", "sigma_s")
 
 
 def skin_colour(skin_type: int) -> tuple[float, float, float]:
-    """Diffuse colour (R, G, B) of a Fitzpatrick skin type 1–6 (darker with the type)."""
-    t = skin_type - 1
-    return 0.80 - 0.08 * t, 0.62 - 0.09 * t, 0.52 - 0.08 * t
+    """Diffuse colour (R, G, B) of a Fitzpatrick skin type 1–6: the rig's melanin-like pigment
+    (:func:`~torchskin.capture.skin_colour.pigment_albedo`) at optical depth 0.25 per type above 1.
+
+    Example:
+        >>> [round(c, 3) for c in skin_colour(1)], skin_colour(5)[2] < skin_colour(2)[2]
+        ([0.8, 0.6, 0.5], True)
+    """
+    rgb = pigment_albedo(torch.full((1, 1, 1, 1), 0.25 * (int(skin_type) - 1), dtype=torch.float64))
+    return tuple(float(v) for v in rgb.flatten())
 
 
 def table_5_1_cohort(subjects: int | None = None, seed: int = 0) -> list[dict]:
@@ -151,8 +160,9 @@ def _truth_csv(records: Sequence[dict]) -> str:
 
 def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *, model: str = "absorptive-exponential",
                      age_effect: float | Mapping[str, float] = 0.02, cosmetics_smoothing: float = 0.15,
-                     face: str = "analytic", size: int = 112, seed: int = 0, read_noise: float = 0.0005,
-                     shot_noise: float = 0.00005, flash_falloff: float = 0.05, write_normals: bool = True,
+                     face: str = "analytic", size: int = 112, seed: int = 0, read_noise: float = 0.0002,
+                     shot_noise: float = 0.000002, flash_falloff: float = 0.02, motion: str | None = "rigid",
+                     motion_pixels: float = 1.0, write_normals: bool = True,
                      bits: int | str = 16, data_root=None, batch: int = 8, overwrite: bool = True,
                      progress: bool | None = None) -> Path:
     """Render a cohort and write it as a capture dataset (``out_dir``) with ``truth.csv``.
@@ -169,6 +179,10 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
         size: image height in pixels.
         read_noise, shot_noise: camera noise σ² = read² + shot·I (flash-frame units).
         flash_falloff: the flash's 1/(1 + k r²) fall-off.
+        motion, motion_pixels: ``"rigid"``/``"nonrigid"`` subject motion of up to this many pixels
+            between the gradient frames (:func:`torchskin.align.move_capture`; ``C`` is the
+            reference), or None. The flash frame stays registered to ``C`` and the normal map (as
+            if aligned already, the thesis's extrapolation), so the curves do not depend on it.
         write_normals: also store the true normal map (else curves use the gradient-frame normals,
             biased by the 40-LED dome).
         batch: subjects rendered together (memory ∝ batch × size²).
@@ -203,7 +217,8 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
     records = []
     settings = {"synthetic": {"model": model, "age_effect": age_effect, "cosmetics_smoothing": cosmetics_smoothing,
                               "face": face, "size": size, "seed": seed, "read_noise": read_noise,
-                              "shot_noise": shot_noise, "flash_falloff": flash_falloff, "leds": 40}}
+                              "shot_noise": shot_noise, "flash_falloff": flash_falloff,
+                              "motion": motion, "motion_pixels": motion_pixels if motion else 0.0, "leds": 40}}
     with DatasetWriter(out_dir, stage.flash_direction.tolist(), "synthetic cohort (torchskin.faces.synthetic_cohort)",
                        bits, overwrite, extra=settings) as writer, \
             tqdm(total=len(rows), desc="render cohort", unit="subject", disable=not show) as bar:
@@ -223,7 +238,6 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
             B = len(chunk)
             labels = labels + torch.arange(B)[:, None, None] * (len(REGION_NAMES) + 1)
             colours = torch.tensor([skin_colour(int(r["skin_type"])) for r in chunk], dtype=torch.float64)
-            frames = [dict() for _ in chunk]
             models, peaks = [], []
             d0 = Directions.from_angles(torch.zeros(1), torch.zeros(1), torch.full((1,), math.pi))
             for c in range(len(CHANNELS)):
@@ -240,16 +254,20 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
                 peaks.append(peak.double().view(B, -1).amax(1) * colours[:, c])
             # one exposure per subject: its brightest region and channel reaches 0.8 in the flash frame
             exposure = 0.8 / torch.stack(peaks, 1).amax(1)
+            caps = []
             for c, m in enumerate(models):
                 albedo = torch.stack([x[4][c:c + 1] for x in geos]) * (colours[:, c] * exposure)[:, None, None, None]
-                cap = render_capture(stage, normals, albedo.float(), head, model=m, regions=labels, specular=None,
-                                     flash_falloff=flash_falloff, read_noise=read_noise, shot_noise=shot_noise,
-                                     seed=seed * 7919 + start * 3 + c)
-                for b in range(B):
-                    for name in GRADIENTS + ("flash_cross",):
-                        frames[b].setdefault(name, []).append(cap.images[name][b])
+                caps.append(render_capture(stage, normals, albedo.float(), head, model=m, regions=labels,
+                                           specular=None, flash_falloff=flash_falloff))
+            # the channels are one colour frame: move them together, then add the sensor noise
+            cap = replace(caps[0], images={k: torch.cat([cp.images[k] for cp in caps], 1).double()
+                                           for k in GRADIENTS + ("flash_cross",)})
+            if motion is not None and motion_pixels > 0:
+                cap = move_capture(cap, motion, motion_pixels, seed=seed * 7919 + start,
+                                   frames=tuple(n for n in GRADIENTS if n != "C"))
+            noisy = sensor_noise(cap.images, read_noise, shot_noise, torch.Generator().manual_seed(seed * 7919 + start))
             for b, row in enumerate(chunk):
-                out = {k: torch.cat(v) for k, v in frames[b].items()}
+                out = {k: v[b] for k, v in noisy.items()}
                 gain = 0.85 / float(out["C"].amax().clamp_min(1e-12))
                 for k in GRADIENTS:
                     out[k] = (out[k] * gain).clamp(0, 1)
