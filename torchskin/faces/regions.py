@@ -74,7 +74,8 @@ def _grey_u8(flash: Tensor) -> np.ndarray:
 
 def detect_face_box(flash: Tensor, *, subject: str | None = None, file=None, min_fraction: float = 0.2,
                     cascade: str = "haarcascade_frontalface_default.xml") -> tuple[int, int, int, int]:
-    """The largest face the Haar cascade finds on a flash frame ``(ch, H, W)`` → ``(x, y, w, h)``.
+    """The largest face the Haar cascade finds on a flash frame ``(ch, H, W)`` → ``(x, y, w, h)``
+    in its pixels (the box may reach past the image's edges).
 
     Raises:
         FaceNotFoundError: when the cascade finds nothing (naming ``subject`` and ``file``).
@@ -88,11 +89,14 @@ def detect_face_box(flash: Tensor, *, subject: str | None = None, file=None, min
         raise FileNotFoundError(f"cascade: OpenCV could not load {path}")
     grey = _grey_u8(flash)
     side = max(24, int(min_fraction * min(grey.shape)))
-    boxes = detector.detectMultiScale(grey, scaleFactor=1.05, minNeighbors=3, minSize=(side, side))
+    # a margin (edge pixels repeated): the cascade misses faces cropped tightly, as Yale B's are
+    pad = int(0.25 * max(grey.shape))
+    padded = cv2.copyMakeBorder(grey, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
+    boxes = detector.detectMultiScale(padded, scaleFactor=1.05, minNeighbors=3, minSize=(side, side))
     if len(boxes) == 0:
         raise FaceNotFoundError(subject, file)
     x, y, w, h = max((tuple(int(v) for v in b) for b in boxes), key=lambda b: b[2] * b[3])
-    return x, y, w, h
+    return x - pad, y - pad, w, h
 
 
 def _smooth(img: Tensor, sigma: float) -> Tensor:

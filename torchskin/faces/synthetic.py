@@ -213,7 +213,8 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
     if yale is not None:
         from .regions import automatic_regions
 
-        yale_regions = automatic_regions(yale[2][:1] * yale[0][2:3].clamp_min(0), yale[0], yale[1], subject="yaleB02")
+        yale_regions = automatic_regions(yale[2][:1] * yale[0][2:3].clamp_min(0), yale[0], yale[1],
+                                         subject="yaleB02").labels
     records = []
     settings = {"synthetic": {"model": model, "age_effect": age_effect, "cosmetics_smoothing": cosmetics_smoothing,
                               "face": face, "size": size, "seed": seed, "read_noise": read_noise,
