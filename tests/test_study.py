@@ -1,0 +1,208 @@
+"""torchskin.study on curves rendered straight from a model (no images): fits, statistics, classification."""
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy import stats
+
+from study_cohort import CHANNELS, REGIONS, planted_curves
+from torchskin.measurements import Measurements
+from torchskin.study import (classification, fit_cohort, pearson, p_from_r, recovery, study_config)
+from torchskin.study import statistics as st
+from torchskin.study.fits import CohortFits
+
+
+@pytest.fixture(scope="module")
+def small():
+    data, names, ages, cov, truth = planted_curves(subjects=8, noise=0.001, seed=3)
+    fits = fit_cohort(data, names, REGIONS, CHANNELS, models=("rh-exponential", "absorptive-exponential", "oren-nayar",
+                                                               "jensen", "lambertian"), fixed={"n": 1.38})
+    return data, names, ages, cov, truth, fits
+
+
+def test_fit_cohort_shapes_records_and_nesting(small):
+    data, names, ages, cov, truth, fits = small
+    assert fits.models == ("rh-exponential", "absorptive-exponential", "oren-nayar", "jensen", "lambertian")
+    for res in fits.results.values():
+        assert tuple(res.batch_shape) == (8, 4, 3)
+        assert res.normalization == "scale"
+    recs = fits.records()
+    assert len(recs) == 8 * 4 * 3 * 5
+    assert list(recs[0])[:6] == ["subject", "region", "channel", "model", "delta_rms", "status"]
+    assert {"slope", "slope_stderr", "absorption", "absorption_stderr", "roughness_stderr"} <= set(recs[0])
+    lam = [r for r in recs if r["model"] == "lambertian"][0]
+    assert lam["slope"] == "" and lam["albedo_stderr"] != ""
+    # the absorptive model contains R–H (a = 0) and starts from its optimum: never worse
+    assert torch.all(fits.results["absorptive-exponential"].sse <= fits.results["rh-exponential"].sse * (1 + 1e-6) + 1e-12)
+    # s = s' and SPEC §9's ranges; n held at the planted value
+    ae = fits.results["absorptive-exponential"]
+    assert torch.equal(ae.params["slope"], ae.params["sub_slope"])
+    assert float(ae.params["slope"].max()) <= 2.0 and torch.all(ae.params["n"] == 1.38)
+    assert fits.fitted_parameters("jensen") == ("eta",)          # σ_s, σ_a only scale: held, and said so
+    assert any("sigma_s" in n for n in fits.results["jensen"].notes)
+
+
+def test_fit_cohort_two_stage_matches_direct_fit():
+    data, names, ages, cov, truth = planted_curves(subjects=3, noise=0.002, seed=5)
+    # per-curve angles (as a face's bin means are): the grid runs on shared angles, LM on the real ones
+    jitter = torch.linspace(-0.004, 0.004, 3 * 4, dtype=torch.float64).reshape(3, 4, 1, 1)
+    th = data.theta_i + jitter
+    own = Measurements(th, th, data.phi_s, data.radiance)
+    assert not own.shared_angles
+    two = fit_cohort(own, names, REGIONS, CHANNELS, models=("rh-exponential",), fixed={"n": 1.38})
+    from torchskin.fitting import fit
+
+    direct = fit("rh-exponential", own, normalization="scale", bounds={"slope": (0.01, 4.0), "beta": (0.01, 1.0)},
+                 fixed={"n": 1.38})
+    assert torch.all(two.results["rh-exponential"].sse <= direct.sse * (1 + 1e-4) + 1e-12)
+
+
+def test_fit_cohort_errors(small):
+    data, names, *_ = small
+    with pytest.raises(ValueError, match="batch shape"):
+        fit_cohort(data, names[:3], REGIONS, CHANNELS, models=("lambertian",))
+    with pytest.raises(KeyError, match="no study bounds"):
+        fit_cohort(data, names, REGIONS, CHANNELS, models=("beckmann-specular-x",))
+    with pytest.raises(TypeError, match="Measurements"):
+        fit_cohort(data.radiance, names, REGIONS, CHANNELS)
+
+
+def test_recovery_identifiable_and_not(small):
+    *_, truth, fits = small
+    rows = {r["parameter"]: r for r in recovery(fits, truth, "absorptive-exponential")}
+    assert rows["slope"]["identifiable"] and rows["slope"]["passed"]
+    assert rows["slope"]["median_relative_error"] <= 0.05
+    for p in ("beta", "absorption"):
+        assert rows[p]["identifiable"] and rows[p]["median_absolute_error"] <= 0.05
+    # noisy curves: the fit's own errors say β and a are not identified, and the check says so
+    data, names, ages, cov, truth2 = planted_curves(subjects=4, noise=0.05, seed=1)
+    noisy = fit_cohort(data, names, REGIONS, CHANNELS, models=("absorptive-exponential",), fixed={"n": 1.38})
+    rows = {r["parameter"]: r for r in recovery(noisy, truth2, "absorptive-exponential", identifiable_stderr=0.025)}
+    assert rows["absorption"]["identifiable"] is False and rows["absorption"]["passed"] is None
+    assert rows["absorption"]["median_stderr"] > 0.025
+    with pytest.raises(KeyError, match="no parameter"):
+        recovery(fits, truth, "rh-exponential", ("absorption",))
+    with pytest.raises(ValueError, match="no rows match"):
+        recovery(fits, [{"subject": "x", "region": "forehead", "channel": "R", "slope": 1}], "rh-exponential", ("slope",))
+
+
+def test_pearson_matches_scipy_and_handles_degenerate():
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=40), rng.normal(size=40)
+    y[3] = np.nan
+    r, p = pearson(x, y)
+    ok = np.isfinite(y)
+    ref = stats.pearsonr(x[ok], y[ok])
+    assert r == pytest.approx(ref[0]) and p == pytest.approx(ref[1])
+    assert all(math.isnan(v) for v in pearson([1, 2, 3], [5, 5, 5]))
+    assert all(math.isnan(v) for v in pearson([1, 2], [1, 2]))
+    with pytest.raises(ValueError, match="same size"):
+        pearson([1, 2, 3], [1, 2])
+    # the thesis's p read off r agrees with scipy's p on the same data
+    assert p_from_r(ref[0], int(ok.sum())) == pytest.approx(ref[1], rel=1e-6)
+
+
+def test_correlations_rows_and_categories(small):
+    data, names, ages, cov, truth, fits = small
+    rows = st.correlations(fits, ages, cov)
+    assert set(rows[0]) == set(st.COLUMNS)
+    values = {(r["category"], r["value"]) for r in rows}
+    assert {("all", "all"), ("gender", "M"), ("gender", "F"), ("section", "cheeks"), ("section", "nose"),
+            ("skin_type", "2"), ("cosmetics", "yes")} <= values
+    one = st.lookup(rows, "rh-exponential", "slope", "G")
+    v = fits.values("rh-exponential", "slope")[:, :, 1]
+    ref = stats.pearsonr(np.repeat(ages, 4), v.reshape(-1))
+    assert one["n"] == 32 and one["r"] == pytest.approx(ref[0]) and one["p"] == pytest.approx(ref[1])
+    cheeks = st.lookup(rows, "rh-exponential", "slope", "G", "section", "cheeks")
+    assert cheeks["n"] == 16
+    men = st.lookup(rows, "rh-exponential", "slope", "G", "gender", "M")
+    assert men["n"] == 4 * sum(g == "M" for g in cov["gender"])
+    # only the parameters a fit determined: no rows for the held σ_s of Jensen
+    assert not [r for r in rows if r["model"] == "jensen" and r["parameter"] == "sigma_s"]
+    with pytest.raises(ValueError, match="ages"):
+        st.correlations(fits, ages[:3], cov)
+    with pytest.raises(ValueError, match="categories"):
+        st.correlations(fits, ages, cov, categories=("weather",))
+    assert not [r for r in st.correlations(fits, ages, {}, ("gender",))]      # no covariate: no rows
+
+
+def test_age_groups():
+    assert classification.age_group([19, 29.5, 30, 39, 40, 49.9, 50, 80]).tolist() == [20, 20, 30, 30, 40, 40, 50, 50]
+    with pytest.raises(ValueError, match="finite"):
+        classification.age_group([20, float("nan")])
+
+
+def _fake_fits(X_subject, ages, seed=0):
+    """CohortFits whose 'slope' is a given per-subject value plus small per-region noise."""
+    from types import SimpleNamespace
+
+    S = len(ages)
+    rng = np.random.default_rng(seed)
+    v = torch.as_tensor(X_subject[:, None, None] + rng.normal(0, 0.01, (S, 4, 3)))
+    res = SimpleNamespace(params={"slope": v, "beta": torch.full((S, 4, 3), 0.5)}, free=("slope", "beta"),
+                          status=np.full((S, 4, 3), "ok"))
+    return CohortFits({"rh-exponential": res}, tuple(f"s{i}" for i in range(S)), REGIONS, CHANNELS)
+
+
+def test_feature_set_drops_constant_and_failed():
+    ages = np.array([22.0, 25, 31, 44, 52, 60])
+    fits = _fake_fits(np.arange(6.0), ages)
+    fs = classification.feature_set(fits, "rh-exponential", ("slope", "beta"), ages=ages)
+    assert fs.names == ("slope:R", "slope:G", "slope:B")       # β is the same everywhere: no information
+    assert fs.X.shape == (24, 3) and fs.groups.tolist() == np.repeat(np.arange(6), 4).tolist()
+    fits.results["rh-exponential"].status[2, 1, 0] = "interrupted"
+    fs = classification.feature_set(fits, "rh-exponential", ("slope",), regions=("forehead", "nose"), ages=ages)
+    assert fs.X.shape == (12, 3) and fs.label == "slope:R,slope:G,slope:B@forehead,nose"
+    fs = classification.feature_set(fits, "rh-exponential", ("slope",), ages=ages)
+    assert fs.X.shape == (23, 3)
+    with pytest.raises(ValueError, match="regions"):
+        classification.feature_set(fits, "rh-exponential", ages=ages, regions=("chin",))
+    with pytest.raises(ValueError, match="ages"):
+        classification.feature_set(fits, "rh-exponential")
+
+
+def test_permutations_shuffle_between_subjects():
+    """A separable effect gives the smallest possible p; the null it is tested against comes from
+    labels shuffled between subjects (sklearn's within-group shuffle would leave them unchanged)."""
+    ages = np.array([22.0] * 10 + [55.0] * 6)
+    fits = _fake_fits(np.r_[np.zeros(10), np.ones(6)], ages)
+    fs = classification.feature_set(fits, "rh-exponential", ages=ages)
+    res = classification.honest_classification(fs, (20, 50), folds=5, permutations=99, stop_after=None)
+    assert res["balanced_accuracy"].mean() == 1.0 and res["p_permutation"] == pytest.approx(0.01)
+    assert res["null"].mean() < 0.75 and res["folds"] == 5 and res["subjects"] == [10, 6]
+    assert np.allclose(res["baseline_balanced_accuracy"], 0.5)
+    assert res["baseline_accuracy"].mean() == pytest.approx(10 / 16, abs=0.05)
+    # too few subjects in a class: no task
+    assert classification.honest_classification(fs, (20, 30)) is None
+    # sequential stopping on a feature without information: stops early with a large p
+    flat = _fake_fits(np.zeros(16), ages, seed=1)
+    fs = classification.feature_set(flat, "rh-exponential", ages=ages)
+    res = classification.honest_classification(fs, (20, 50), permutations=199, stop_after=5)
+    assert res["p_permutation"] > 0.2 and len(res["null"]) < 199
+
+
+def test_thesis_protocol_and_regression_rows():
+    ages = np.array([22.0] * 10 + [33.0] * 6 + [55.0] * 6)
+    fits = _fake_fits(np.r_[np.zeros(10), np.full(6, 0.5), np.ones(6)], ages)
+    fs = classification.feature_set(fits, "rh-exponential", ("slope",), channels=("R",), ages=ages)
+    rows = classification.thesis_protocol(fs, pairs=((20, 30), (20, 50)), repeats=3)
+    assert [r["task"] for r in rows] == ["20v30", "20v50", "mean"]
+    assert all(r["value"] == 1.0 for r in rows)
+    assert rows[-1]["baseline"] < 1.0 and set(rows[0]) == {"protocol", "task", "metric", "value", "baseline",
+                                                           "p_permutation"}
+    reg = {r["metric"]: r for r in classification.age_regression(fs)}
+    assert set(reg) == {"mae_svr", "mae_ridge"}
+    assert reg["mae_ridge"]["value"] < reg["mae_ridge"]["baseline"]
+
+
+def test_study_config_validation():
+    cfg = study_config({"classification": {"permutations": 5}, "cohort": {"size": 40}, "models": ["lambertian"]})
+    assert cfg["classification"]["permutations"] == 5 and cfg["classification"]["folds"] == 5
+    assert cfg["cohort"] == {"subjects": 48, "seed": 0, "size": 40} and cfg["models"] == ["lambertian"]
+    with pytest.raises(ValueError, match="unknown section 'fitting'"):
+        study_config({"fitting": {}}, source="x.yaml")
+    with pytest.raises(ValueError, match="classification: unknown keys"):
+        study_config({"classification": {"perms": 3}})
+    with pytest.raises(ValueError, match="models"):
+        study_config({"models": []})

@@ -1,0 +1,133 @@
+"""The study's figures (thesis Figs 5.2–5.9), drawn on ``matplotlib.figure.Figure`` objects so
+that library code never chooses a backend; each is written atomically."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.colors import to_rgba
+from matplotlib.figure import Figure
+
+from ..io import save_figure
+from .fits import SHORT, CohortFits
+from .statistics import pearson
+
+REGION_COLOURS = {"forehead": "tab:blue", "left_cheek": "tab:orange", "right_cheek": "tab:green", "nose": "tab:red"}
+
+
+def delta_rms_histogram(fits: CohortFits, path) -> Path:
+    """Δ_RMS (eq 3.16 as printed) of every curve, one histogram per model (like Fig 5.2)."""
+    models = list(fits.models)
+    fig = Figure(figsize=(3.2 * len(models), 2.8))
+    axes = fig.subplots(1, len(models), squeeze=False)[0]
+    for ax, m in zip(axes, models):
+        res = fits.results[m]
+        d = res.delta_rms.detach().cpu().double().numpy()[res.status == "ok"]
+        d = d[np.isfinite(d)]
+        ax.hist(d, bins=30, color="tab:blue")
+        ax.set_title(f"{SHORT.get(m, m)}\nmedian {np.median(d):.3f}" if d.size else SHORT.get(m, m), fontsize=9)
+        ax.set_xlabel("Δ_RMS (eq 3.16)")
+    axes[0].set_ylabel("curves")
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=100)
+
+
+def subject_fits(fits: CohortFits, theta_deg: np.ndarray, subject: int, path, title: str = "") -> Path:
+    """One subject's normalized curves and every model's prediction, per region and channel (like Fig 5.3).
+
+    ``theta_deg``: the curves' angles, ``(subjects, regions, channels, K)``.
+    """
+    models = list(fits.models)
+    C = len(fits.channels)
+    fig = Figure(figsize=(3.4 * C, 2.3 * len(models)))
+    axes = fig.subplots(len(models), C, squeeze=False, sharex=True)
+    for i, m in enumerate(models):
+        res = fits.results[m]
+        for c, ch in enumerate(fits.channels):
+            ax = axes[i, c]
+            for r, region in enumerate(fits.regions):
+                ok = res.valid[subject, r, c].cpu().numpy()
+                th = np.asarray(theta_deg[subject, r, c], dtype=float)
+                col = REGION_COLOURS.get(region, None)
+                ax.plot(th[ok], res.data[subject, r, c].detach().cpu().numpy()[ok], ".", ms=3, color=col,
+                        label=region if i == 0 and c == 0 else None)
+                ax.plot(th[ok], res.prediction[subject, r, c].detach().cpu().numpy()[ok], "-", lw=1, color=col)
+            dr = float(res.delta_rms[subject, :, c].mean())
+            ax.set_title(f"{SHORT.get(m, m)} [{ch}]: mean Δ_RMS {dr:.3f}", fontsize=8)
+            if c == 0:
+                ax.set_ylabel("normalized L")
+    for c in range(C):
+        axes[-1, c].set_xlabel("θ (degrees)")
+    axes[0, 0].legend(fontsize=6)
+    fig.suptitle(title or f"subject {fits.subjects[subject]}: data (dots) and fits (lines)", fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=100)
+
+
+def parameter_age(fits: CohortFits, ages, model: str, path, parameters=None) -> Path:
+    """Every fitted parameter of ``model`` against age, per channel, with its regression line and r
+    (like Figs 5.4–5.9); one point per (subject, region)."""
+    names = list(parameters or fits.fitted_parameters(model))
+    C = len(fits.channels)
+    fig = Figure(figsize=(3.3 * C, 2.6 * max(1, len(names))))
+    axes = fig.subplots(max(1, len(names)), C, squeeze=False)
+    ages = np.asarray(ages, dtype=float)
+    x_all = np.repeat(ages[:, None], len(fits.regions), 1)
+    for i, p in enumerate(names):
+        v = fits.values(model, p)
+        for c, ch in enumerate(fits.channels):
+            ax = axes[i, c]
+            y = v[:, :, c]
+            ok = np.isfinite(y)
+            ax.plot(x_all[ok], y[ok], ".", ms=3, color="tab:blue")
+            r, pv = pearson(x_all, y)
+            if np.isfinite(r):
+                slope, icpt = np.polyfit(x_all[ok], y[ok], 1)
+                xs = np.array([x_all[ok].min(), x_all[ok].max()])
+                ax.plot(xs, slope * xs + icpt, "k:", lw=1.2)
+            mark = " *" if np.isfinite(pv) and pv < 0.05 else ""
+            ax.set_title(f"{p} [{ch}]: r = {r:.3f}{mark}", fontsize=9)
+            ax.set_xlabel("age")
+    fig.suptitle(f"{SHORT.get(model, model)}: parameters against age (* p < 0.05)", fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=100)
+
+
+def regions_on_face(image: np.ndarray, labels: np.ndarray, regions, path, title: str = "") -> Path:
+    """The region labels (1…len(regions)) drawn over a face image ``(H, W)`` or ``(H, W, 3)``."""
+    image = np.asarray(image, dtype=float)
+    labels = np.asarray(labels)
+    fig = Figure(figsize=(4, 4.4))
+    ax = fig.subplots()
+    scale = np.nanmax(image) if np.isfinite(image).any() and np.nanmax(image) > 0 else 1.0
+    ax.imshow(np.clip(image / scale, 0, 1), cmap="gray" if image.ndim == 2 else None)
+    overlay = np.zeros((*labels.shape, 4))
+    for i, region in enumerate(regions, start=1):
+        overlay[labels == i] = to_rgba(REGION_COLOURS.get(region, "tab:purple"), 0.45)
+        ys, xs = np.nonzero(labels == i)
+        if ys.size:
+            ax.text(xs.mean(), ys.mean(), region.replace("_", " "), ha="center", va="center", fontsize=7,
+                    color="white")
+    ax.imshow(overlay)
+    ax.axis("off")
+    ax.set_title(title or "regions", fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=100)
+
+
+def age_histogram(ages, genders, path) -> Path:
+    """The cohort's ages, stacked by gender, with the age-group edges of SPEC §9."""
+    ages = np.asarray(ages, dtype=float)
+    genders = np.asarray([str(g) for g in genders]) if genders is not None else np.full(ages.shape, "all")
+    fig = Figure(figsize=(5, 3))
+    ax = fig.subplots()
+    bins = np.arange(np.floor(ages.min() / 5) * 5, np.ceil(ages.max() / 5) * 5 + 5, 5)
+    kinds = sorted(set(genders))
+    ax.hist([ages[genders == k] for k in kinds], bins=bins, stacked=True, label=kinds)
+    for edge in (30, 40, 50):
+        ax.axvline(edge, color="k", lw=0.8, ls=":")
+    ax.set_xlabel("age (dotted: group edges 30, 40, 50)")
+    ax.set_ylabel("subjects")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=100)

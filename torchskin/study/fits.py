@@ -1,0 +1,238 @@
+"""Every model of the comparison fitted to a cohort's curves, one batched ``fit`` per model (SPEC §9).
+
+The thesis's chapter 5 set-up: ``scale`` normalization (its k_model, one free
+positive scale per curve), s = s′, and the ranges of §5.2 — new model
+s ∈ [0.01, 2], R–H s ∈ [0.01, 4], β ∈ [0.01, 1], a ∈ [0, 1], Oren–Nayar
+σ ∈ [0°, 180°]. The curves are a batch ``(subjects, regions, channels)``.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..fitting import FitResult, fit
+from ..measurements import Measurements
+from ..models import build_model
+
+STUDY_MODELS = ("absorptive-exponential", "absorptive-gaussian", "rh-exponential", "rh-gaussian", "oren-nayar",
+                "jensen", "lambertian")
+SHORT = {"absorptive-exponential": "New Exp", "absorptive-gaussian": "New Gauss", "rh-exponential": "R–H Exp",
+         "rh-gaussian": "R–H Gauss", "jensen": "BSSRDF (Jensen)", "oren-nayar": "Oren–Nayar", "lambertian": "Lambert"}
+# the parameter each model calls its roughness (thesis Tables 5.5-5.11)
+ROUGHNESS = {"oren-nayar": "roughness", "jensen": "sigma_s"}
+# SPEC §9 (thesis §5.2); parameters not named keep fitting's ch. 3 defaults
+STUDY_BOUNDS = {
+    "absorptive-exponential": {"slope": (0.01, 2.0), "beta": (0.01, 1.0), "absorption": (0.0, 1.0)},
+    "absorptive-gaussian": {"slope": (0.01, 2.0), "beta": (0.01, 1.0), "absorption": (0.0, 1.0)},
+    "rh-exponential": {"slope": (0.01, 4.0), "beta": (0.01, 1.0)},
+    "rh-gaussian": {"slope": (0.01, 4.0), "beta": (0.01, 1.0)},
+    "oren-nayar": {"roughness": (0.0, math.pi), "albedo": (0.0, 1.0)},
+    "jensen": {},
+    "lambertian": {},
+}
+
+
+def roughness_name(model: str) -> str:
+    """The roughness parameter of registry model ``model`` (``slope`` for the layered models)."""
+    return ROUGHNESS.get(model, "slope")
+
+
+@dataclass
+class CohortFits:
+    """One :class:`FitResult` per model, each with batch shape ``(subjects, regions, channels)``."""
+
+    results: dict[str, FitResult]
+    subjects: tuple[str, ...]
+    regions: tuple[str, ...]
+    channels: tuple[str, ...]
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def models(self) -> tuple[str, ...]:
+        return tuple(self.results)
+
+    def fitted_parameters(self, model: str) -> tuple[str, ...]:
+        """The parameters the fit of ``model`` determined (held and fixed ones left out)."""
+        return tuple(self.results[model].free)
+
+    def values(self, model: str, parameter: str) -> np.ndarray:
+        """``(subjects, regions, channels)`` float array; NaN where the fit's status is not ``ok``."""
+        res = self.results[model]
+        v = res.params[parameter].detach().cpu().double().numpy().copy()
+        v[res.status != "ok"] = np.nan
+        return v
+
+    def records(self) -> list[dict]:
+        """The rows of ``fits.csv``: ``subject, region, channel, model, delta_rms, status``, then every
+        parameter and its ``<param>_stderr`` (blank for a model without it)."""
+        names: list[str] = []
+        for res in self.results.values():
+            names += [n for n in res.params if n not in names]
+        rows = []
+        for model, res in self.results.items():
+            arrays = {n: res.params[n].detach().cpu().double().numpy() for n in res.params}
+            errors = {n: res.stderr[n].detach().cpu().double().numpy() for n in res.params}
+            dr = res.delta_rms.detach().cpu().double().numpy()
+            for s, r, c in np.ndindex(*res.batch_shape):
+                row = {"subject": self.subjects[s], "region": self.regions[r], "channel": self.channels[c],
+                       "model": model, "delta_rms": float(dr[s, r, c]), "status": str(res.status[s, r, c])}
+                for n in names:
+                    row[n] = float(arrays[n][s, r, c]) if n in arrays else ""
+                    row[f"{n}_stderr"] = float(errors[n][s, r, c]) if n in errors else ""
+                rows.append(row)
+        return rows
+
+
+def fit_cohort(measurements: Measurements, subjects, regions, channels, models=STUDY_MODELS, *,
+               method: str = "grid+gradient", bounds: dict | None = None, fixed: dict | None = None,
+               tie_slopes: bool = True, progress: bool = False, dtype: torch.dtype = torch.float64,
+               **fit_options) -> CohortFits:
+    """Fit every model of ``models`` to all curves at once, in the thesis's chapter 5 set-up.
+
+    Args:
+        measurements: curves with batch shape ``(len(subjects), len(regions), len(channels))``.
+        subjects, regions, channels: the names of the three batch axes.
+        models: registry names; R–H models are fitted before the absorptive ones, whose fits
+            also start from the R–H optimum with a = 0 (the absorptive model contains R–H).
+        bounds: ``{model: {parameter: (lo, hi)}}`` replacing :data:`STUDY_BOUNDS` entries.
+        fixed: ``{parameter: value}`` held in every model that has the parameter (e.g. ``{"n": 1.38}``).
+        fit_options: passed to :func:`torchskin.fitting.fit` (``grid``, ``starts``, ``max_iter``…).
+
+    Example:
+        >>> from torchskin.models import build_model
+        >>> th = torch.deg2rad(torch.arange(1.0, 71.0, 4.0, dtype=torch.float64))
+        >>> truth = build_model("rh-exponential", batch_shape=(2, 1, 1), slope=0.3, beta=0.6, dtype=torch.float64)
+        >>> data = Measurements(th, th, torch.full_like(th, math.pi), truth(th, th, math.pi).detach() * 5)
+        >>> fits = fit_cohort(data, ("a", "b"), ("forehead",), ("R",), models=("rh-exponential",),
+        ...                   fixed={"n": 1.37})
+        >>> round(float(fits.values("rh-exponential", "slope")[0, 0, 0]), 3)
+        0.3
+    """
+    if not isinstance(measurements, Measurements):
+        raise TypeError(f"measurements: expected Measurements, got {type(measurements).__name__}")
+    subjects, regions, channels = tuple(subjects), tuple(regions), tuple(channels)
+    shape = (len(subjects), len(regions), len(channels))
+    if tuple(measurements.batch_shape) != shape:
+        raise ValueError(f"measurements: expected batch shape (subjects, regions, channels) = {shape}, "
+                         f"got {tuple(measurements.batch_shape)}")
+    unknown = set(models) - set(STUDY_BOUNDS) - set(bounds or {})
+    if unknown:
+        raise KeyError(f"models: no study bounds for {sorted(unknown)}; give them in bounds")
+    fixed = dict(fixed or {})
+    results, seconds = {}, {}
+    order = sorted(models, key=lambda m: m.startswith("absorptive-"))
+    for name in order:
+        t = time.perf_counter()
+        params = build_model(name).parameter_names()
+        b = {**STUDY_BOUNDS.get(name, {}), **(bounds or {}).get(name, {})}
+        f = {k: v for k, v in fixed.items() if k in params}
+        b = {k: v for k, v in b.items() if k in params and k not in f}
+        options = dict(fit_options)
+        nested = "rh-" + name.split("-", 1)[1] if name.startswith("absorptive-") else None
+        if nested in results:
+            start = results[nested].params
+            options["init"] = {k: start[k].clamp(*b[k]) if k in b else start[k]
+                               for k in ("slope", "beta", "n") if k not in f}
+            options["init"]["absorption"] = 0.0
+        kw = dict(normalization="scale", bounds=b, fixed=f, tie_slopes=tie_slopes, progress=progress, dtype=dtype)
+        if measurements.shared_angles or method == "gradient":
+            results[name] = fit(name, measurements, method=method, **kw, **options)
+        else:
+            results[name] = _fit_two_stage(name, measurements, method, kw, options)
+        seconds[name] = time.perf_counter() - t
+    return CohortFits({m: results[m] for m in models}, subjects, regions, channels, seconds)
+
+
+def _shared(measurements: Measurements) -> Measurements:
+    """The same curves with every curve's angles replaced by their median over the batch."""
+    K = measurements.num_angles
+
+    def median(t):
+        return torch.broadcast_to(t, measurements.radiance.shape).reshape(-1, K).median(0).values
+
+    return Measurements(median(measurements.theta_i), median(measurements.theta_s), median(measurements.phi_s),
+                        measurements.radiance, measurements.weight)
+
+
+def _fit_two_stage(name: str, measurements: Measurements, method: str, kw: dict, options: dict) -> FitResult:
+    """Curves with their own angles (a face's bin-mean θ differs per region): the grid stage runs on
+    shared median angles, where the layered models' linear fast path applies (30× faster for the
+    absorptive model), then Levenberg–Marquardt refines every curve at its own angles from there."""
+    approx = fit(name, _shared(measurements), method=method, **kw, **options)
+    init = {k: approx.params[k] for k in approx.free}
+    refine = {k: v for k, v in options.items() if k in ("max_iter", "seed", "max_memory")}
+    # four seeded starts beside it: β and a have shallow valleys, and one start alone lands in a
+    # worse one for ~15 % of the curves (measured on the default cohort; four match the full grid)
+    return fit(name, measurements, method="gradient", starts=4, init=init, **kw, **refine)
+
+
+def read_truth(path) -> list[dict]:
+    """The rows of a cohort's ``truth.csv`` (``subject, region, channel`` and one column per parameter)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"truth: {path} not found")
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    missing = {"subject", "region", "channel"} - set(rows[0] if rows else {})
+    if missing:
+        raise ValueError(f"{path}: expected columns subject, region, channel; missing {sorted(missing)}")
+    return rows
+
+
+def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope", "beta", "absorption"),
+             relative_tolerance: dict | None = None, absolute_tolerance: dict | None = None,
+             identifiable_stderr: float = 0.05) -> list[dict]:
+    """How well ``model``'s fit recovers the planted parameters of ``truth`` (rows of ``truth.csv``).
+
+    A parameter counts as identifiable when the median of the fit's own standard errors is at
+    most ``identifiable_stderr``; only identifiable parameters are held to their tolerance
+    (default: 5 % median relative error for slope, 0.05 median absolute error for β and a).
+
+    Returns:
+        one dict per parameter: ``parameter, n, median_relative_error, median_absolute_error,
+        median_stderr, identifiable, tolerance, passed`` (``passed`` is None when not identifiable).
+    """
+    relative_tolerance = {"slope": 0.05, **(relative_tolerance or {})}
+    absolute_tolerance = {"beta": 0.05, "absorption": 0.05, **(absolute_tolerance or {})}
+    res = fits.results[model]
+    index = {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
+             for k, c in enumerate(fits.channels)}
+    out = []
+    for p in parameters:
+        if p not in res.params:
+            raise KeyError(f"parameters: {model} has no parameter {p!r}")
+        est, err, true = [], [], []
+        fitted = res.params[p].detach().cpu().double().numpy()
+        stderr = res.stderr[p].detach().cpu().double().numpy()
+        for row in truth:
+            key = (row["subject"], row["region"], row["channel"])
+            if key not in index or p not in row or row[p] == "":
+                continue
+            i = index[key]
+            if res.status[i] != "ok":
+                continue
+            est.append(fitted[i])
+            err.append(stderr[i])
+            true.append(float(row[p]))
+        if not true:
+            raise ValueError(f"truth: no rows match the fitted subjects/regions/channels for {p!r}")
+        est, err, true = map(np.asarray, (est, err, true))
+        abs_err = np.abs(est - true)
+        rel_err = abs_err / np.maximum(np.abs(true), 1e-12)
+        med_se = float(np.median(err))
+        identifiable = bool(med_se <= identifiable_stderr)
+        if p in relative_tolerance:
+            tol, achieved, kind = relative_tolerance[p], float(np.median(rel_err)), "relative"
+        else:
+            tol, achieved, kind = absolute_tolerance.get(p, 0.05), float(np.median(abs_err)), "absolute"
+        out.append({"parameter": p, "n": int(true.size), "median_relative_error": float(np.median(rel_err)),
+                    "median_absolute_error": float(np.median(abs_err)), "median_stderr": med_se,
+                    "identifiable": identifiable, "tolerance": tol, "tolerance_kind": kind,
+                    "passed": (achieved <= tol) if identifiable else None})
+    return out

@@ -1,0 +1,127 @@
+"""Parameter–age correlations: Pearson r and two-tailed p per model, parameter and channel, for the
+whole cohort and by category (thesis Tables 5.2–5.8).
+
+A sample is one (subject, region) curve of one channel, as in the thesis (48 subjects × 4
+regions = 192 samples). The regions of one subject are not independent, so p here treats
+them as if they were — as the thesis did; the classification's honest protocol does not.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy import stats
+
+from .fits import CohortFits
+
+CATEGORIES = ("all", "gender", "section", "skin_type", "cosmetics")
+SIGNIFICANCE = 0.05
+COLUMNS = ("model", "parameter", "channel", "category", "value", "n", "r", "p")
+
+
+def pearson(x, y) -> tuple[float, float]:
+    """Pearson r and its two-tailed p (:func:`scipy.stats.pearsonr`) over the pairs where both are finite.
+
+    NaN for both when fewer than 3 pairs remain or either side is constant.
+
+    Example:
+        >>> r, p = pearson([1, 2, 3, 4], [2.0, 4.1, 5.9, 8.2])
+        >>> round(r, 3), p < 0.01
+        (0.999, True)
+    """
+    x, y = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
+    if x.shape != y.shape:
+        raise ValueError(f"pearson: x and y must have the same size, got {x.size} and {y.size}")
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    if x.size < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return float("nan"), float("nan")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")          # near-constant input: r is still defined
+        r, p = stats.pearsonr(x, y)
+    return float(r), float(p)
+
+
+def _subsets(category: str, regions: tuple[str, ...], covariates: dict, n_subjects: int):
+    """(value, subject mask, region mask) for every value of ``category``."""
+    every_s, every_r = np.ones(n_subjects, bool), np.ones(len(regions), bool)
+    if category == "all":
+        return [("all", every_s, every_r)]
+    if category == "section":
+        out = [(r, every_s, np.array([q == r for q in regions])) for r in regions]
+        if "left_cheek" in regions and "right_cheek" in regions:
+            out.append(("cheeks", every_s, np.array([q in ("left_cheek", "right_cheek") for q in regions])))
+        return out
+    if category not in covariates:
+        return []
+    col = [str(v) for v in covariates[category]]
+    if len(col) != n_subjects:
+        raise ValueError(f"covariates[{category!r}]: expected {n_subjects} values (one per subject), got {len(col)}")
+    return [(v, np.array([c == v for c in col]), every_r) for v in sorted(set(col))]
+
+
+def correlations(fits: CohortFits, ages, covariates: dict | None = None, categories=CATEGORIES,
+                 parameters: dict | None = None) -> list[dict]:
+    """Pearson r of every fitted parameter with age, per model, channel and category value.
+
+    Args:
+        fits: the cohort's fits.
+        ages: one age per subject.
+        covariates: per-subject lists by name (``gender``, ``skin_type``, ``cosmetics``…);
+            a category whose covariate is absent is left out.
+        categories: any of :data:`CATEGORIES`; ``section`` splits by region (plus ``cheeks``,
+            both cheeks together, as Table 5.8).
+        parameters: ``{model: [names]}`` (default: every parameter each fit determined).
+
+    Returns:
+        rows with :data:`COLUMNS` (category ``all`` with value ``all`` for the whole cohort).
+    """
+    ages = np.asarray(ages, dtype=float).ravel()
+    n_subjects = len(fits.subjects)
+    if ages.size != n_subjects:
+        raise ValueError(f"ages: expected {n_subjects} values (one per subject), got {ages.size}")
+    bad = [c for c in categories if c not in CATEGORIES]
+    if bad:
+        raise ValueError(f"categories: unknown {bad}; expected some of {CATEGORIES}")
+    covariates = covariates or {}
+    age_grid = np.broadcast_to(ages[:, None], (n_subjects, len(fits.regions)))
+    rows = []
+    for model in fits.models:
+        names = (parameters or {}).get(model, fits.fitted_parameters(model))
+        for p in names:
+            values = fits.values(model, p)
+            for c, channel in enumerate(fits.channels):
+                v = values[:, :, c]
+                for category in categories:
+                    for value, s_mask, r_mask in _subsets(category, fits.regions, covariates, n_subjects):
+                        sel = s_mask[:, None] & r_mask[None, :]
+                        x, y = v[sel], age_grid[sel]
+                        r, pv = pearson(y, x)
+                        rows.append({"model": model, "parameter": p, "channel": channel, "category": category,
+                                     "value": value, "n": int(np.isfinite(x).sum()), "r": r, "p": pv})
+    return rows
+
+
+def lookup(rows: list[dict], model: str, parameter: str, channel: str, category: str = "all",
+           value: str = "all") -> dict | None:
+    """The row of :func:`correlations` for one cell of a table, or None."""
+    for row in rows:
+        if (row["model"], row["parameter"], row["channel"], row["category"], row["value"]) == \
+                (model, parameter, channel, category, value):
+            return row
+    return None
+
+
+def p_from_r(r: float, n: int) -> float:
+    """Two-tailed p of a Pearson r over n pairs (Student's t with n − 2 degrees of freedom).
+
+    Used to read a significance pattern off the thesis's tables, which print r only.
+
+    Example:
+        >>> round(p_from_r(0.2146, 192), 4)
+        0.0028
+    """
+    if n < 3 or not np.isfinite(r) or abs(r) >= 1:
+        return float("nan") if not np.isfinite(r) or n < 3 else 0.0
+    t = r * np.sqrt((n - 2) / (1 - r * r))
+    return float(2 * stats.t.sf(abs(t), n - 2))
