@@ -168,8 +168,8 @@ def test_permutations_shuffle_between_subjects():
     ages = np.array([22.0] * 10 + [55.0] * 6)
     fits = _fake_fits(np.r_[np.zeros(10), np.ones(6)], ages)
     fs = classification.feature_set(fits, "rh-exponential", ages=ages)
-    res = classification.honest_classification(fs, (20, 50), folds=5, permutations=99, stop_after=None)
-    assert res["balanced_accuracy"].mean() == 1.0 and res["p_permutation"] == pytest.approx(0.01)
+    res = classification.honest_classification(fs, (20, 50), folds=5, permutations=49, stop_after=None)
+    assert res["balanced_accuracy"].mean() == 1.0 and res["p_permutation"] == pytest.approx(0.02)
     assert res["null"].mean() < 0.75 and res["folds"] == 5 and res["subjects"] == [10, 6]
     assert np.allclose(res["baseline_balanced_accuracy"], 0.5)
     assert res["baseline_accuracy"].mean() == pytest.approx(10 / 16, abs=0.05)

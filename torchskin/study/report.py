@@ -128,26 +128,38 @@ def _recovery(study: Study) -> list[str]:
                    "tolerance", "verdict"], body), ""]
     planted_r = _planted_r(study, planted)
     if planted_r:
-        out += ["Slope–age correlation planted (truth) and recovered (fit), per channel: "
-                + "; ".join(f"{c}: {a:+.3f} → {b:+.3f}" for c, (a, b) in planted_r.items()) + ".", ""]
+        subject = planted_r.pop("subject")
+        out += ["Slope–age correlation planted (truth) and recovered (fit) over the same curves, per channel: "
+                + "; ".join(f"{c}: {a:+.3f} → {b:+.3f}" for c, (a, b) in planted_r.items())
+                + f"; per subject (its regions and channels averaged): {subject[0]:+.3f} → {subject[1]:+.3f}.", ""]
     return out
 
 
 def _planted_r(study: Study, model: str) -> dict:
+    """Planted and fitted r of the roughness with age: per channel over the fitted curves, and per subject."""
     if not study.truth or model not in study.fits.results:
         return {}
     p = roughness_name(model)
     if p not in study.truth[0]:
         return {}
     fits = study.fits
-    ages = dict(zip(fits.subjects, study.ages))
+    index = {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
+             for k, c in enumerate(fits.channels)}
+    fitted = fits.values(model, p)
+    planted = np.full(fitted.shape, np.nan)
+    for row in study.truth:
+        key = (row["subject"], row["region"], row["channel"])
+        if key in index:
+            planted[index[key]] = float(row[p])
+    planted[~np.isfinite(fitted)] = np.nan
+    ages = study.ages
     out = {}
-    for c in fits.channels:
-        rows = [r for r in study.truth if r["channel"] == c and r["subject"] in ages]
-        a = [ages[r["subject"]] for r in rows]
-        v = [float(r[p]) for r in rows]
-        row = statistics.lookup(study.correlations, model, p, c)
-        out[c] = (statistics.pearson(a, v)[0], row["r"] if row else float("nan"))
+    for k, c in enumerate(fits.channels):
+        a = np.repeat(ages, len(fits.regions))
+        out[c] = (statistics.pearson(a, planted[:, :, k].ravel())[0], statistics.pearson(a, fitted[:, :, k].ravel())[0])
+    with np.errstate(all="ignore"):
+        out["subject"] = (statistics.pearson(ages, np.nanmean(planted, axis=(1, 2)))[0],
+                          statistics.pearson(ages, np.nanmean(fitted, axis=(1, 2)))[0])
     return out
 
 
