@@ -181,7 +181,10 @@ def automatic_regions(flash: Tensor, normals: Tensor, mask: Tensor | None = None
     x, y, w, h = box
     notes = []
     sigma = max(0.8, 0.02 * w)
-    tip = _nose_tip(n, valid, box, sigma)
+    try:
+        tip = _nose_tip(n, valid, box, sigma)
+    except ValueError as exc:
+        raise FaceNotFoundError(subject, file, f"face box {box} found, but {exc}") from None
     half_w = w / HAAR_WIDTH_PER_HALF_WIDTH
     if mask is not None:
         cols = torch.nonzero(skin[0, tip[0]]).flatten()
