@@ -376,3 +376,23 @@ def test_yale_face_cohort(tmp_path):
     assert fc.measurements.batch_shape == (2, 4, 3) and bool(fc.usable.all())
     with pytest.raises(FileNotFoundError, match="yaleB02"):
         synthetic_cohort(tmp_path / "z", subjects=1, face="yaleB02", data_root=tmp_path, progress=False)
+
+
+def test_shared_bin_centres_and_off_axis_flash(cohort, tmp_path):
+    ds = load_dataset(cohort)
+    mean = extract_curves(ds, progress=False)
+    centre = extract_curves(ds, bin_angle="centre", progress=False)
+    m = centre.measurements
+    assert m.shared_angles and m.theta_i.shape == (35,)
+    torch.testing.assert_close(m.theta_i, torch.deg2rad(torch.arange(35, dtype=torch.float64) * 2 + 1))
+    torch.testing.assert_close(m.radiance, mean.measurements.radiance, equal_nan=True)
+    # the bin means lie inside their bins
+    t = mean.measurements.theta_i
+    lo, hi = torch.deg2rad(torch.arange(35, dtype=torch.float64) * 2), torch.deg2rad(torch.arange(35) * 2.0 + 2)
+    assert bool(((t >= lo - 1e-12) & (t <= hi + 1e-12)).all())
+    root = _copy(cohort, tmp_path, drop_regions=False)
+    (root / "dataset.yaml").write_text("flash_direction: [0.1, 0.0, 1.0]\n")
+    off = extract_curves(load_dataset(root), progress=False).measurements
+    assert not torch.equal(off.theta_i, off.theta_s)
+    with pytest.raises(ValueError, match="bin_angle"):
+        extract_curves(ds, mode="pixels", bin_angle="centre")

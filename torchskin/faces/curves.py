@@ -110,7 +110,7 @@ def _bin_region(theta: Tensor, values: Tensor, edges: Tensor, min_count: int):
 
 def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float = 2.0, max_angle_deg: float = 70.0,
                    mode: str = "bins", pixels: int = 1000, min_pixels: int = 20, min_bin_count: int = 3,
-                   weights: str = "counts", seed: int = 0, progress: bool | None = None,
+                   weights: str = "counts", bin_angle: str = "mean", seed: int = 0, progress: bool | None = None,
                    dtype=torch.float64) -> FaceCurves:
     """Radiance against θ per subject × region × channel.
 
@@ -123,6 +123,9 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
         min_bin_count: bins with fewer pixels are left empty.
         weights: ``"counts"`` (pixels per bin, scaled to mean 1 per curve), ``"stderr"``
             (1 / stderr², scaled likewise) or ``"none"`` (1 for every point with data).
+        bin_angle: a bin's angle — ``"mean"`` (the mean θ of its pixels, per curve: angles
+            ``(S, 4, 1, K)``) or ``"centre"`` (the bin centre, shared by every curve: angles ``(K,)``,
+            which a fit's grid search evaluates once for all curves; off by up to half a bin).
         progress: a progress bar over subjects (default: on a TTY).
 
     Subjects whose frames fail to load, whose face is not found, or whose flash frame has another
@@ -139,6 +142,10 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
         raise ValueError(f"max_angle_deg: expected a value in (0, 90], got {max_angle_deg}")
     if mode == "bins" and not 0 < bin_width_deg <= max_angle_deg:
         raise ValueError(f"bin_width_deg: expected a value in (0, max_angle_deg], got {bin_width_deg}")
+    if bin_angle not in ("mean", "centre"):
+        raise ValueError(f"bin_angle: expected 'mean' or 'centre', got {bin_angle!r}")
+    if mode == "pixels" and bin_angle != "mean":
+        raise ValueError("bin_angle: 'centre' needs mode='bins'")
     if mode == "pixels" and pixels < 1:
         raise ValueError(f"pixels: expected at least 1, got {pixels}")
     names = list(dataset.subjects) if subjects is None else [str(s) for s in subjects]
@@ -238,6 +245,14 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
     mean_w = w.sum(-1, keepdim=True) / (w > 0).sum(-1, keepdim=True).clamp_min(1)
     w = w / mean_w.clamp_min(1e-300)
     idx = [dataset.index(s) for s in kept]
+    if bin_angle == "centre" and retro:
+        th_i = th_s = (edges_rad[:-1] + edges_rad[1:]) / 2
+    elif bin_angle == "centre":
+        # θ_s shared too: each bin's mean angle to the camera over the curves that have the bin
+        filled = (counts > 0).unsqueeze(2).to(th_s.dtype)
+        th_i = (edges_rad[:-1] + edges_rad[1:]) / 2
+        n_filled = filled.sum((0, 1, 2))
+        th_s = torch.where(n_filled > 0, (th_s * filled).sum((0, 1, 2)) / n_filled.clamp_min(1), th_i)
     meas = Measurements(th_i.to(dtype), th_s.to(dtype), torch.full_like(th_i, math.pi).to(dtype), rad.to(dtype),
                         w.to(dtype))
     covariates = {k: [v[i] for i in idx] for k, v in dataset.covariates.items()}
