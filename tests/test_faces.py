@@ -396,3 +396,17 @@ def test_shared_bin_centres_and_off_axis_flash(cohort, tmp_path):
     assert not torch.equal(off.theta_i, off.theta_s)
     with pytest.raises(ValueError, match="bin_angle"):
         extract_curves(ds, mode="pixels", bin_angle="centre")
+
+
+def test_cohort_arguments_checked(tmp_path):
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "photo.png").write_bytes(b"x")
+    with pytest.raises(FileExistsError, match="not a synthetic cohort"):
+        synthetic_cohort(tmp_path / "mine", subjects=1, progress=False)
+    assert (tmp_path / "mine" / "photo.png").exists()
+    with pytest.raises(DatasetError, match="age 'old' is not a number"):
+        synthetic_cohort(tmp_path / "c", subjects=[_row("a", "old")], progress=False)
+    with pytest.raises(ValueError, match="face"):
+        synthetic_cohort(tmp_path / "c", subjects=1, face="bust", progress=False)
+    with pytest.raises(ValueError, match="roughness parameter"):
+        synthetic_cohort(tmp_path / "c", subjects=1, model="lambertian", progress=False)

@@ -184,7 +184,8 @@ def _parse_rows(path: Path) -> list[dict[str, str]]:
     return rows
 
 
-def _parse_row(row: Mapping[str, str], line: int, path: Path) -> dict:
+def parse_row(row: Mapping[str, str], line: int, path: Path) -> dict:
+    """One ``subjects.csv`` row (strings) → typed values, or a :class:`DatasetError` naming ``path`` and ``line``."""
     subject = row["subject"]
     where = f"line {line}"
 
@@ -342,7 +343,7 @@ def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch
     for line, row in enumerate(rows, 2):
         sid = row["subject"]
         try:
-            entry = _parse_row(row, line, csv_path)
+            entry = parse_row(row, line, csv_path)
             if sid not in folders:
                 raise DatasetError(f"line {line}: listed in subjects.csv but there is no folder {sid}/", sid, csv_path)
             found = _subject_files(root / sid, sid)

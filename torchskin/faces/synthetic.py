@@ -23,7 +23,7 @@ from ..capture.skin_colour import pigment_albedo
 from ..capture.photometry import photometric_stereo
 from ..models import build_model
 from ..models.directions import Directions
-from .dataset import DatasetWriter
+from .dataset import REQUIRED_COLUMNS, DatasetWriter, parse_row
 from .face_shape import REGION_NAMES, FaceShape, render_face
 
 CHANNELS = ("R", "G", "B")
@@ -150,6 +150,16 @@ def _yale_face(data_root, size: int) -> tuple[Tensor, Tensor, Tensor]:
     return n[0] * ok, skin[None], rho.clamp(0, 1).expand(3, *out)
 
 
+def _is_synthetic(folder: Path) -> bool:
+    import yaml
+
+    try:
+        meta = yaml.safe_load((folder / "dataset.yaml").read_text())
+    except (OSError, yaml.YAMLError):
+        return False
+    return isinstance(meta, dict) and "synthetic" in meta
+
+
 def _truth_csv(records: Sequence[dict]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, list(records[0]), lineterminator="\n")
@@ -185,7 +195,12 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
             if aligned already, the thesis's extrapolation), so the curves do not depend on it.
         write_normals: also store the true normal map (else curves use the gradient-frame normals,
             biased by the 40-LED dome).
+        bits: 16 or 8 (PNG) or ``"npy"`` (float frames).
+        data_root: the folder holding ``yaleB02/`` (default ``TORCHSKIN_DATA``).
         batch: subjects rendered together (memory ∝ batch × size²).
+        overwrite: replace ``out_dir`` when it holds an earlier synthetic cohort (a folder holding
+            anything else is never replaced).
+        progress: a progress bar (default: on a TTY).
 
     Returns:
         ``out_dir``. The dataset's ``truth.csv`` holds, per subject × region × channel, the model,
@@ -201,9 +216,17 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
         if name is None and age_effect:
             raise ValueError(f"age_effect: model {model!r} has no roughness parameter; pass a dict")
         age_effect = {name: float(age_effect)} if name else {}
+    target = Path(out_dir)
+    if target.is_dir() and any(target.iterdir()) and not _is_synthetic(target):
+        raise FileExistsError(f"{target}: exists and is not a synthetic cohort; refusing to replace it")
     rows = table_5_1_cohort(subjects, seed) if subjects is None or isinstance(subjects, int) else [dict(r) for r in subjects]
     if not rows:
         raise ValueError("subjects: no rows")
+    for i, row in enumerate(rows):
+        missing = [c for c in REQUIRED_COLUMNS if c not in row]
+        if missing:
+            raise ValueError(f"subjects[{i}]: missing {', '.join(missing)}")
+        rows[i] = {**row, **parse_row({k: str(v) for k, v in row.items()}, i + 1, Path("subjects"))}
     from tqdm.auto import tqdm
 
     show = sys.stderr.isatty() if progress is None else progress
@@ -220,7 +243,7 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
                               "face": face, "size": size, "seed": seed, "read_noise": read_noise,
                               "shot_noise": shot_noise, "flash_falloff": flash_falloff,
                               "motion": motion, "motion_pixels": motion_pixels if motion else 0.0, "leds": 40}}
-    with DatasetWriter(out_dir, stage.flash_direction.tolist(), "synthetic cohort (torchskin.faces.synthetic_cohort)",
+    with DatasetWriter(target, stage.flash_direction.tolist(), "synthetic cohort (torchskin.faces.synthetic_cohort)",
                        bits, overwrite, extra=settings) as writer, \
             tqdm(total=len(rows), desc="render cohort", unit="subject", disable=not show) as bar:
         for start in range(0, len(rows), batch):
@@ -287,4 +310,4 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
                         records.append(rec)
             bar.update(B)
         writer.add_file("truth.csv", _truth_csv(records))
-    return Path(out_dir)
+    return target
