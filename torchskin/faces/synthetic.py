@@ -25,6 +25,7 @@ from ..models import build_model
 from ..models.directions import Directions
 from .dataset import REQUIRED_COLUMNS, DatasetWriter, parse_row
 from .face_shape import REGION_NAMES, FaceShape, render_face
+from .regions import automatic_regions
 
 CHANNELS = ("R", "G", "B")
 
@@ -185,7 +186,9 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
             gives ``{parameter: k}``; 0 gives a null cohort.
         cosmetics_smoothing: roughness × (1 − this) for subjects with cosmetics.
         face: ``"analytic"`` (the built-in face, varied per subject) or ``"yaleB02"`` (the real
-            Yale B02 normals by photometric stereo, found under ``data_root`` or ``TORCHSKIN_DATA``).
+            Yale B02 normals by photometric stereo, found under ``data_root`` or ``TORCHSKIN_DATA``;
+            the same face for every subject, its stored regions the automatic ones of a Lambertian
+            rendering, so they are no independent truth).
         size: image height in pixels.
         read_noise, shot_noise: camera noise σ² = read² + shot·I (flash-frame units).
         flash_falloff: the flash's 1/(1 + k r²) fall-off.
@@ -234,8 +237,6 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
     stage = LightStage.dome(flash_offset=(0.0, 0.0))
     yale = _yale_face(data_root, size) if face == "yaleB02" else None
     if yale is not None:
-        from .regions import automatic_regions
-
         yale_regions = automatic_regions(yale[2][:1] * yale[0][2:3].clamp_min(0), yale[0], yale[1],
                                          subject="yaleB02").labels
     records = []
