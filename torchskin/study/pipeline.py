@@ -78,6 +78,7 @@ class Study:
     dataset: object = None              # torchskin.faces.FaceDataset, when the study loaded one
     source: str = ""
     seconds: dict[str, float] = field(default_factory=dict)
+    cpu_seconds: dict[str, float] = field(default_factory=dict)
     skipped: list = field(default_factory=list)
     face: tuple | None = None           # (image (H, W[, 3]), region labels (H, W), subject) for the regions figure
 
@@ -152,22 +153,25 @@ def analyse(curves, config: dict | None = None, truth=None, progress: bool = Fal
 
 
 class StageTimer:
-    """Times named stages and advances one progress bar over them."""
+    """Times named stages (wall clock in ``seconds``, this process's CPU time in ``cpu_seconds``) and
+    advances one progress bar over them."""
 
     def __init__(self, progress: bool, stages=STAGES):
         from tqdm.auto import tqdm
 
         self.seconds: dict[str, float] = {}
+        self.cpu_seconds: dict[str, float] = {}
         self.bar = tqdm(total=len(stages), desc="age study", unit="stage", disable=not progress, file=sys.stderr)
 
     @contextlib.contextmanager
     def __call__(self, name: str):
         self.bar.set_postfix_str(name)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         try:
             yield
         finally:
             self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t
+            self.cpu_seconds[name] = self.cpu_seconds.get(name, 0.0) + time.process_time() - c
         self.bar.update(1)
 
     def close(self):

@@ -314,6 +314,14 @@ def _conclusions(study: Study) -> list[str]:
     out.append(f"- **Fit quality.** {SHORT.get(best, best)} fits these curves best (median Δ_RMS {med[best]:.3f}); "
                "the ranking is in the fit-quality table. A better fit says the model can describe the curve, not "
                "that its parameters mean what their names say.")
+    pinned = [(m, p, float(res.at_bound[p].double().mean())) for m, res in fits.results.items() for p in res.free
+              if float(res.at_bound[p].double().mean()) >= 0.9]
+    if pinned:
+        out.append("- **Parameters at a bound.** " + "; ".join(f"{SHORT.get(m, m)} {p} in {100 * f:.0f} % of the fits"
+                                                             for m, p, f in pinned)
+                   + ". A parameter pinned at its bound carries no information about age (it is left out of the "
+                   "classification); Oren–Nayar's σ at 0 is its Lambert limit: curves that fall faster than "
+                   "cos θ, which roughness in that model can only flatten.")
     rough = [r for r in rows if r["category"] == "all" and r["parameter"] == roughness_name(r["model"])]
     sig = [r for r in rough if np.isfinite(r["p"]) and r["p"] < 0.05]
     pos = [r for r in sig if r["r"] > 0]

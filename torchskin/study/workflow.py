@@ -57,10 +57,10 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
         study.skipped += [f"{k.subject}" + (f" ({k.region})" if k.region else "") + f": {k.reason}"
                           for k in curves.skipped]
         study.face = _face(dataset, curves, figure_subject(study))
-        study.seconds = dict(timer.seconds)
+        study.seconds, study.cpu_seconds = dict(timer.seconds), dict(timer.cpu_seconds)
         with timer("report"):
             files = write_outputs(study, out)
-        study.seconds = dict(timer.seconds)
+        study.seconds, study.cpu_seconds = dict(timer.seconds), dict(timer.cpu_seconds)
     finally:
         timer.close()
     return study, files

@@ -1,0 +1,82 @@
+"""Where the time of ``torchskin age-study`` goes, on the default 48-subject synthetic cohort.
+
+Runs the whole study (render → load → curves → fits → statistics → classification → report) and
+prints each stage's seconds and share, each model's fit time, the thread count and the machine's
+load. Baseline, in the same process: the absorptive model fitted directly on the curves' own
+angles (one ``fit`` call, its grid on every curve's angles) against the study's two-stage fit.
+
+    PYTHONPATH=$PWD python experiments/bench_age_study.py [--threads 2] [--subjects 48] [--no-baseline]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import torch  # noqa: E402
+
+from torchskin.config import load_config  # noqa: E402
+from torchskin.fitting import fit  # noqa: E402
+from torchskin.study import STUDY_BOUNDS, fit_cohort, study_config  # noqa: E402
+from torchskin.study.workflow import age_study  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2, the budget's cores)")
+    ap.add_argument("--subjects", type=int, default=48, help="cohort size (default 48, Table 5.1)")
+    ap.add_argument("--config", default=str(REPO / "configs" / "age_study.yaml"), help="study config")
+    ap.add_argument("--out", default="out/bench_age_study", help="output folder (default out/bench_age_study)")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the direct-fit baseline (~1–2 min)")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    cfg = study_config(load_config(args.config), args.config)
+    cfg["cohort"]["subjects"] = args.subjects
+    print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}, load average: "
+          f"{', '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    t = time.perf_counter()
+    study, _ = age_study(cfg, None, args.out)
+    wall = time.perf_counter() - t
+    total = sum(study.seconds.values())
+    print(f"\n{len(study.fits.subjects)} subjects × {len(study.fits.regions)} regions × "
+          f"{len(study.fits.channels)} channels = {study.fits.results[study.fits.models[0]].delta_rms.numel()} curves, "
+          f"{len(study.fits.models)} models")
+    # on a shared machine wall time measures the other users too: CPU time is this process's own work
+    cpu_total = sum(study.cpu_seconds.values())
+    print(f"{'stage':16s} {'wall s':>8s} {'share':>6s} {'CPU s':>8s} {'share':>6s}")
+    names = {"cohort": "render (cohort)"}
+    for stage, s in study.seconds.items():
+        c = study.cpu_seconds.get(stage, float("nan"))
+        print(f"{names.get(stage, stage):16s} {s:8.1f} {100 * s / total:5.0f} % {c:8.1f} {100 * c / cpu_total:5.0f} %")
+    print(f"{'total':16s} {total:8.1f}        {cpu_total:8.1f}   (wall {wall:.1f} s; budget 180 s on 2 cores: "
+          f"{'within' if wall <= 180 else 'OVER'} by wall clock at this load, "
+          f"{'within' if cpu_total <= 180 else 'OVER'} by CPU time)")
+    print(f"load average after: {', '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    print("\nfits per model:")
+    for m, s in study.fits.seconds.items():
+        print(f"  {m:24s} {s:6.1f} s")
+    if not args.no_baseline:
+        curves = study.curves
+        name = "absorptive-exponential"
+        t = time.perf_counter()
+        fit_cohort(curves.measurements, curves.subjects, curves.regions, curves.channels, (name,),
+                   fixed=cfg["fit"]["fixed"])
+        two = time.perf_counter() - t
+        t = time.perf_counter()
+        fit(name, curves.measurements, normalization="scale", bounds=STUDY_BOUNDS[name], fixed=cfg["fit"]["fixed"])
+        direct = time.perf_counter() - t
+        print(f"\nbaseline ({name}, same curves, same process): direct fit {direct:.1f} s, "
+              f"study's two-stage fit {two:.1f} s, ratio {direct / two:.1f}×")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
