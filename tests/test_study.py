@@ -6,7 +6,7 @@ import pytest
 import torch
 from scipy import stats
 
-from study_cohort import CHANNELS, REGIONS, planted_curves
+from study_curves import CHANNELS, REGIONS, planted_curves
 from torchskin.measurements import Measurements
 from torchskin.study import (classification, fit_cohort, pearson, p_from_r, recovery, study_config)
 from torchskin.study import statistics as st

@@ -5,11 +5,11 @@ from .classification import (AGE_GROUPS, PAIRS, FeatureSet, age_group, age_regre
                              honest_classification, thesis_protocol)
 from .fits import STUDY_BOUNDS, STUDY_MODELS, CohortFits, fit_cohort, read_truth, recovery, roughness_name
 from .pipeline import DEFAULTS, Study, analyse, study_config
-from .report import report, write_outputs
+from .report import write_outputs
 from .statistics import CATEGORIES, correlations, p_from_r, pearson
 from .workflow import age_study
 
 __all__ = ["fit_cohort", "CohortFits", "STUDY_MODELS", "STUDY_BOUNDS", "recovery", "read_truth", "roughness_name",
            "pearson", "correlations", "p_from_r", "CATEGORIES", "age_group", "feature_set", "FeatureSet",
            "thesis_protocol", "honest_classification", "age_regression", "AGE_GROUPS", "PAIRS",
-           "study_config", "DEFAULTS", "analyse", "Study", "report", "write_outputs", "age_study"]
+           "study_config", "DEFAULTS", "analyse", "Study", "write_outputs", "age_study"]

@@ -154,7 +154,10 @@ def _shared(measurements: Measurements) -> Measurements:
     K = measurements.num_angles
 
     def median(t):
-        return torch.broadcast_to(t, measurements.radiance.shape).reshape(-1, K).median(0).values
+        if t.numel() <= K:                        # already one set of angles for every curve
+            return t.reshape(-1)
+        # a real copy: the median of a stride-0 (broadcast) view read uninitialized memory here
+        return torch.broadcast_to(t, measurements.radiance.shape).reshape(-1, K).clone().median(0).values
 
     return Measurements(median(measurements.theta_i), median(measurements.theta_s), median(measurements.phi_s),
                         measurements.radiance, measurements.weight)

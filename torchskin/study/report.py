@@ -48,10 +48,10 @@ def _table(header, body) -> str:
 
 
 def _r(r: float, p: float) -> str:
-    """r with its significance: **bold** and * when p < 0.05."""
+    """r with its significance: **bold** and a star when p < 0.05."""
     if not np.isfinite(r):
         return "–"
-    return f"**{r:+.3f}***" if np.isfinite(p) and p < statistics.SIGNIFICANCE else f"{r:+.3f}"
+    return f"**{r:+.3f}**\\*" if np.isfinite(p) and p < statistics.SIGNIFICANCE else f"{r:+.3f}"
 
 
 def _cohort(study: Study) -> list[str]:
@@ -185,7 +185,7 @@ def _correlations(study: Study) -> list[str]:
                 cells_th = ["–"] * len(ch)
             body.append([SHORT.get(m, m), p, n, *cells_ours, *cells_th])
     out = ["## Parameter–age correlation, all samples (Tables 5.2–5.4)", "",
-           "Pearson r over (subject, region) curves per channel, two-tailed p; **bold*** marks p < 0.05. The "
+           "Pearson r over (subject, region) curves per channel, two-tailed p; **bold**\\* marks p < 0.05. The "
            f"thesis prints r only: its p here is read off r with n = {n_all} (48 subjects × 4 regions).", "",
            _table(["model", "parameter", "n", *[f"{c} (ours)" for c in ch], *[f"{c} (thesis)" for c in ch]], body),
            ""]
