@@ -1,0 +1,175 @@
+import math
+
+import pytest
+import torch
+
+from torchskin.fitting import Measurements, fit
+from torchskin.layers import FitSettings, ScatteringFeatures, scattering_features, soft_angle_curves
+from torchskin.models import build_model
+
+PI = math.pi
+
+
+def _curves(batch, k=20, noise=0.0, seed=0, dtype=torch.float64, **truth):
+    g = torch.Generator().manual_seed(seed)
+    theta = torch.linspace(0.05, 1.2, k, dtype=dtype)
+    m = build_model("absorptive-exponential", batch_shape=batch, dtype=dtype)
+    m.set(**truth)
+    with torch.no_grad():
+        y = m(theta, theta, torch.full_like(theta, PI))
+    if noise:
+        y = y * (1 + noise * torch.randn(y.shape, generator=g, dtype=dtype))
+    return theta, y
+
+
+def test_shapes_names_and_dtypes():
+    layer = ScatteringFeatures(bounds={"slope": (0.01, 2.0)})
+    assert layer.names == ("slope", "beta", "n", "absorption")
+    for dtype in (torch.float32, torch.float64):
+        theta, y = _curves((2, 1, 3), k=12, dtype=dtype, slope=0.4, beta=0.6, absorption=0.2)
+        p = layer(y, theta)
+        assert p.shape == (2, 1, 3, 4) and p.dtype == dtype
+
+
+def test_recovers_planted_parameters_and_equals_the_fit():
+    slope = torch.tensor([[0.3], [0.6]], dtype=torch.float64)
+    theta, y = _curves((2, 1), slope=slope, beta=0.7, absorption=0.25, n=1.4)
+    settings = FitSettings(bounds={"slope": (0.01, 2.0)}, fixed={"n": 1.4})
+    p = scattering_features(y, theta, settings=settings)
+    torch.testing.assert_close(p[..., 0], slope, atol=1e-6, rtol=0)
+    torch.testing.assert_close(p[..., 1], torch.full_like(slope, 0.7), atol=1e-6, rtol=0)
+    res = fit("absorptive-exponential", Measurements(theta, theta, torch.full_like(theta, PI), y),
+              normalization="scale", method="gradient", starts=2, random_starts=0, max_iter=50,
+              bounds={"slope": (0.01, 2.0)}, fixed={"n": 1.4})
+    torch.testing.assert_close(p[..., 2], res.params["absorption"])
+
+
+def test_function_equals_module():
+    theta, y = _curves((3,), k=10, slope=0.5, beta=0.5, absorption=0.1)
+    layer = ScatteringFeatures("rh-exponential", ("slope", "sub_slope", "beta"), fixed={"n": 1.37})
+    settings = FitSettings("rh-exponential", fixed={"n": 1.37})
+    p = scattering_features(y, theta, settings=settings, parameters=("slope", "sub_slope", "beta"))
+    torch.testing.assert_close(layer(y, theta), p)
+    torch.testing.assert_close(p[:, 0], p[:, 1])          # sub_slope is tied to slope
+
+
+def test_gradcheck_against_re_solved_fits():
+    # radiance → parameters: finite differences re-run the whole fit; the analytic side is the IFT
+    slope = torch.tensor([0.3, 0.5], dtype=torch.float64)
+    theta, y = _curves((2,), k=12, noise=0.02, slope=slope, beta=torch.tensor([0.4, 0.7]), absorption=0.3)
+    settings = FitSettings(fixed={"n": 1.4}, starts=1, max_iter=200)
+    y = y.clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda r: scattering_features(r, theta, settings=settings), (y,),
+                                    eps=1e-4, atol=1e-3, rtol=1e-3)
+
+
+def test_gradient_through_the_angles_matches_finite_differences():
+    # the solver stops ~1e-7 from the exact optimum (its forward-difference Jacobian), and that
+    # offset moves with the angles: re-solved fits differ from the exact derivative by ~1 %
+    theta, y = _curves((1,), k=12, noise=0.02, slope=0.4, beta=0.6, absorption=0.2)
+    settings = FitSettings(fixed={"n": 1.4, "absorption": 0.2}, starts=1, max_iter=200)
+    t = theta.clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda a: scattering_features(y, a, settings=settings), (t,),
+                                    eps=1e-4, atol=2e-2, rtol=1e-2)
+
+
+def test_parameter_at_a_bound_gets_zero_gradient():
+    # curve 0: absorption driven onto its upper bound by the noise; curve 1 inside
+    theta, y = _curves((2,), k=12, noise=0.02, slope=torch.tensor([0.3, 0.5]), beta=torch.tensor([0.4, 0.7]),
+                       absorption=0.3)
+    settings = FitSettings(fixed={"n": 1.4}, starts=1, max_iter=200)
+    y = y.clone().requires_grad_(True)
+    p = scattering_features(y, theta, settings=settings)
+    assert float(p[0, 2].detach()) == pytest.approx(1.0)
+    (gy0,) = torch.autograd.grad(p[0, 2], y, retain_graph=True)
+    (gy1,) = torch.autograd.grad(p[1, 2], y, retain_graph=True)
+    (gs0,) = torch.autograd.grad(p[0, 0], y)
+    assert float(gy0.abs().max()) == 0.0
+    assert float(gy1.abs().max()) > 0.1 and float(gs0[0].abs().max()) > 0.1
+
+
+def test_fixed_parameter_is_a_constant_column():
+    theta, y = _curves((2,), k=10, slope=0.4, beta=0.6, absorption=0.2)
+    y = y.clone().requires_grad_(True)
+    layer = ScatteringFeatures(parameters=("slope", "n"), fixed={"n": 1.4, "absorption": 0.2})
+    p = layer(y, theta)
+    assert torch.equal(p[:, 1], torch.full((2,), 1.4, dtype=torch.float64))
+    p[:, 0].sum().backward()
+    assert torch.isfinite(y.grad).all() and float(y.grad.abs().max()) > 0
+
+
+def test_valid_mask_drops_points():
+    theta, y = _curves((1,), k=16, slope=0.4, beta=0.6, absorption=0.2)
+    corrupted = y.clone()
+    corrupted[0, 3] = 50.0
+    valid = torch.ones_like(y, dtype=torch.bool)
+    valid[0, 3] = False
+    settings = FitSettings(fixed={"n": 1.37})
+    clean = scattering_features(y, theta, settings=settings)
+    masked = scattering_features(corrupted, theta, valid=valid, settings=settings)
+    torch.testing.assert_close(masked, clean, atol=1e-6, rtol=0)
+    assert (scattering_features(corrupted, theta, settings=settings) - clean).abs().max() > 1e-3
+
+
+def test_errors_name_the_argument():
+    theta, y = _curves((2,), k=10, slope=0.4)
+    layer = ScatteringFeatures()
+    with pytest.raises(ValueError, match="radiance"):
+        layer(y[0], theta)
+    with pytest.raises(TypeError, match="valid"):
+        layer(y, theta, valid=torch.ones_like(y))
+    with pytest.raises(ValueError, match="theta_i"):
+        layer(y, torch.linspace(0, 1, 7, dtype=torch.float64))
+    with pytest.raises(ValueError, match="parameters"):
+        ScatteringFeatures(parameters=("roughness",))
+    with pytest.raises(ValueError, match="bounds"):
+        ScatteringFeatures(bounds={"slope": (2.0, 1.0)})
+
+
+def _sphere(size=48, dtype=torch.float64):
+    """Normals of a camera-facing hemisphere filling the image (zero outside)."""
+    ax = torch.linspace(-1, 1, size, dtype=dtype)
+    y, x = torch.meshgrid(-ax, ax, indexing="ij")
+    r2 = x * x + y * y
+    inside = r2 < 0.999
+    z = torch.sqrt((1 - r2).clamp_min(0))
+    n = torch.stack([x, y, z]) * inside
+    return n.unsqueeze(0), inside
+
+
+def test_soft_curves_values_and_masks():
+    n, inside = _sphere()
+    flash = torch.ones(1, 3, 48, 48, dtype=torch.float64) * torch.tensor([1.0, 2.0, 3.0]).view(1, 3, 1, 1)
+    masks = torch.stack([inside, inside & (torch.arange(48) < 24).view(1, -1)]).unsqueeze(0)
+    c = soft_angle_curves(flash, n, masks, bins=7)
+    assert c.radiance.shape == (1, 2, 3, 7) and c.valid.all()
+    torch.testing.assert_close(c.radiance[0, 0, :, 0], torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64))
+    assert float(c.count[0, 1].sum()) < float(c.count[0, 0].sum())
+    with pytest.raises(ValueError, match="normals"):
+        soft_angle_curves(flash, n[:, :2], masks)
+    with pytest.raises(ValueError, match="region_masks"):
+        soft_angle_curves(flash, n, masks[..., :10])
+
+
+def test_soft_curves_are_differentiable_in_normals_and_image():
+    n, inside = _sphere(12)
+    flash = (n[:, 2:3] + 0.1).expand(1, 2, 12, 12).clone().requires_grad_(True)
+    masks = inside.view(1, 1, 12, 12).to(torch.float64)
+    normals = (n + 0.05 * inside).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda f, nn_: soft_angle_curves(f, nn_, masks, bins=4, max_angle=80.0,
+                                                                      min_count=0.0).radiance, (flash, normals))
+
+
+def test_from_images_recovers_a_rendered_sphere():
+    n, inside = _sphere(64)
+    cos = n[0, 2].clamp(0, 1)
+    theta = torch.acos(cos)
+    truth = build_model("absorptive-exponential", dtype=torch.float64, slope=0.45, beta=0.6, absorption=0.2)
+    with torch.no_grad():
+        img = truth(theta.reshape(-1), theta.reshape(-1), torch.full((64 * 64,), PI, dtype=torch.float64))
+    flash = (img.reshape(1, 1, 64, 64) * inside).expand(1, 3, 64, 64)
+    masks = inside.view(1, 1, 64, 64)
+    layer = ScatteringFeatures(fixed={"n": 1.37, "absorption": 0.2}, bounds={"slope": (0.01, 2.0)})
+    p = layer.from_images(flash, n, masks, bins=35, width=0.5)
+    assert p.shape == (1, 1, 3, 2)
+    assert float((p[..., 0] - 0.45).abs().max()) < 0.03 and float((p[..., 1] - 0.6).abs().max()) < 0.05

@@ -1,0 +1,6 @@
+"""Reusable layers: physics parameters of radiance curves as a differentiable torch module."""
+from .scattering_features import FitSettings, ScatteringFeatures, output_names, scattering_features
+from .soft_curves import SoftCurves, soft_angle_curves
+
+__all__ = ["ScatteringFeatures", "scattering_features", "FitSettings", "output_names",
+           "soft_angle_curves", "SoftCurves"]

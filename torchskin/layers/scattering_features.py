@@ -1,0 +1,269 @@
+"""Per-curve physics parameters as a differentiable layer: a batched fit in the forward pass,
+the implicit function theorem in the backward pass.
+
+The forward pass solves θ*(y) = argmin_θ L(θ, y) for every curve with the fitting
+engine (:func:`torchskin.fitting.fit`, bounded Levenberg–Marquardt). At the optimum
+∂L/∂θ = 0, so differentiating that identity gives
+
+    dθ*/dy = −H⁻¹ ∂²L/∂θ∂y,     H = ∂²L/∂θ²  (the true Hessian, from autograd),
+
+and a vector–Jacobian product needs one P×P solve per curve and one double
+backward through L — no unrolling of the solver's iterations. A parameter that
+rests on a bound of the fit (``FitResult.at_bound``) is held there by the bound,
+not by ∂L/∂θ = 0: it gets zero gradient and the others are differentiated with
+it held (the active set of the bounded problem). Fixed parameters, parameters a
+normalization cannot see, and curves with too few points also get zero gradient.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor, nn
+from torch.autograd.function import once_differentiable
+
+from .._checks import as_tensor
+from ..fitting import fit
+from ..fitting.objective import Objective
+from ..fitting.space import SearchSpace
+from ..measurements import Measurements
+from ..models.registry import build_model
+from .soft_curves import soft_angle_curves
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """What the inner solve fits and how (everything :func:`torchskin.fitting.fit` takes)."""
+
+    model: str = "absorptive-exponential"
+    normalization: str = "scale"
+    method: str = "gradient"
+    bounds: dict = field(default_factory=dict)
+    fixed: dict = field(default_factory=dict)
+    starts: int = 2
+    max_iter: int = 50
+    tie_slopes: bool = True
+    seed: int = 0
+
+    def model_kwargs(self) -> dict:
+        """Constructor options of the model (``tie_slopes`` for the layered models)."""
+        return {"tie_slopes": self.tie_slopes} if hasattr(build_model(self.model), "tie_slopes") else {}
+
+    def probe(self):
+        return build_model(self.model, **self.model_kwargs())
+
+    def space(self, like: Tensor | None = None) -> SearchSpace:
+        return SearchSpace.build(self.probe(), self.normalization, self.bounds or None, self.fixed or None, like=like)
+
+    def solve(self, data: Measurements):
+        return fit(self.model, data, normalization=self.normalization, method=self.method,
+                   bounds=self.bounds or None, fixed=self.fixed or None, starts=self.starts,
+                   max_iter=self.max_iter, seed=self.seed, tie_slopes=self.tie_slopes,
+                   random_starts=0, dtype=torch.float64)
+
+
+def _measurements(radiance, theta_i, theta_s, phi_s, weight) -> Measurements:
+    return Measurements(theta_i, theta_s, phi_s, radiance, weight)
+
+
+class _ImplicitFit(torch.autograd.Function):
+    """radiance, angles → fitted free parameters ``(*batch, P)`` (``space.names`` order) and bound flags."""
+
+    @staticmethod
+    def forward(ctx, settings: FitSettings, radiance, theta_i, theta_s, phi_s, weight):
+        dtype = radiance.dtype
+        args = [t.detach().to(torch.float64) for t in (radiance, theta_i, theta_s, phi_s)]
+        w = None if weight is None else weight.detach().to(torch.float64)
+        res = settings.solve(_measurements(*args, w))
+        names = res.free
+        batch = res.batch_shape
+        if names:
+            values = torch.stack([res.params[n] for n in names], -1)
+            held = torch.stack([res.at_bound[n] for n in names], -1)
+        else:
+            values = radiance.new_zeros(*batch, 0, dtype=torch.float64)
+            held = torch.zeros(*batch, 0, dtype=torch.bool, device=radiance.device)
+        held = held | (res.num_points < len(names) + 1).unsqueeze(-1)
+        ctx.settings, ctx.names = settings, names
+        ctx.save_for_backward(radiance, theta_i, theta_s, phi_s, weight, values, held)
+        ctx.mark_non_differentiable(held)
+        return values.to(dtype), held
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_values, _grad_held):
+        radiance, theta_i, theta_s, phi_s, weight, values, held = ctx.saved_tensors
+        names, settings = ctx.names, ctx.settings
+        wants = ctx.needs_input_grad[1:5]
+        if not names or not any(wants):
+            return (None,) * 6
+        P = len(names)
+        C = values[..., 0].numel()
+        inputs = [t.detach().to(torch.float64).requires_grad_(w) for t, w in zip((radiance, theta_i, theta_s, phi_s), wants)]
+        with torch.enable_grad():
+            data = _measurements(*inputs, None if weight is None else weight.detach().to(torch.float64))
+            model = build_model(settings.model, batch_shape=data.batch_shape, dtype=torch.float64,
+                                device=radiance.device, **settings.model_kwargs())
+            space = settings.space(like=inputs[0])
+            obj = Objective(model, data, space, settings.normalization, torch.float64)
+            theta = values.detach().reshape(C, P).clone().requires_grad_(True)
+            loss = obj.loss({n: theta[:, j:j + 1] for j, n in enumerate(names)}).sum()
+            g = torch.autograd.grad(loss, theta, create_graph=True)[0]                  # (C, P)
+            # the curves are independent, so row j of every curve's Hessian comes from one backward
+            H = torch.stack([torch.autograd.grad(g[:, j].sum(), theta, retain_graph=True)[0] for j in range(P)], 1)
+            free = (~held.reshape(C, P)).to(torch.float64)
+            H = H * free[:, :, None] * free[:, None, :] + torch.diag_embed(1.0 - free)
+            v = grad_values.reshape(C, P).to(torch.float64) * free
+            u = _solve(H, v) * free                                                   # H⁻¹ v on the free set
+            need = [t for t in inputs if t.requires_grad]
+            grads = torch.autograd.grad(g, need, grad_outputs=-u, allow_unused=True)
+        it = iter(grads)
+        out = []
+        for t, w in zip((radiance, theta_i, theta_s, phi_s), wants):
+            gr = next(it) if w else None
+            out.append(None if gr is None else gr.to(t.dtype))
+        return (None, *out, None)
+
+
+def _solve(H: Tensor, v: Tensor) -> Tensor:
+    """H⁻¹ v per curve; a singular H (a direction the data do not determine) by its pseudo-inverse."""
+    sol, info = torch.linalg.solve_ex(H, v.unsqueeze(-1))
+    bad = (info != 0) | ~torch.isfinite(sol).all(-1).all(-1)
+    if bool(bad.any()):
+        sol = sol.clone()
+        sol[bad] = torch.linalg.pinv(H[bad], hermitian=True) @ v[bad].unsqueeze(-1)
+    return sol.squeeze(-1)
+
+
+def _retro(theta_i: Tensor, theta_s, phi_s, like: Tensor):
+    theta_i = as_tensor(theta_i, "theta_i", like=like)
+    theta_s = theta_i if theta_s is None else as_tensor(theta_s, "theta_s", like=like)
+    phi_s = torch.full_like(theta_i, math.pi) if phi_s is None else as_tensor(phi_s, "phi_s", like=like)
+    return theta_i, theta_s, phi_s
+
+
+def scattering_features(radiance: Tensor, theta_i, theta_s=None, phi_s=None, valid: Tensor | None = None, *,
+                        settings: FitSettings | None = None, parameters: tuple[str, ...] | None = None) -> Tensor:
+    """Fitted physics parameters of every curve, differentiable in the radiance (and angles).
+
+    Args:
+        radiance: ``(*batch, K)`` curves, e.g. ``(B, R, C, K)`` subjects × regions × channels × bins.
+        theta_i, theta_s, phi_s: Beckmann-frame angles broadcastable to ``radiance``; with
+            ``theta_s``/``phi_s`` left out, the flash-beside-camera case θ_s = θ_i, φ_s = π (SPEC §1).
+        valid: optional bool mask broadcastable to ``radiance`` (False points are ignored).
+        settings: the inner fit (:class:`FitSettings`; default the absorptive Exponential model,
+            ``"scale"`` normalization).
+        parameters: output columns (default every fitted parameter, in the model's order);
+            a derived parameter (a tied ``sub_slope``) repeats its source, a fixed one is constant.
+
+    Returns:
+        ``(*batch, P)`` in the radiance's dtype. Gradients: see the module docstring (zero
+        for parameters at a bound).
+
+    Example:
+        >>> theta = torch.linspace(0.0, 1.2, 20, dtype=torch.float64)
+        >>> truth = build_model("oren-nayar", roughness=0.5, dtype=torch.float64)
+        >>> y = truth(theta, theta, torch.full_like(theta, math.pi)).detach().expand(2, 20).clone()
+        >>> p = scattering_features(y, theta, settings=FitSettings("oren-nayar", normalization="scale"))
+        >>> p.shape, round(float(p[0, 0]), 4)
+        (torch.Size([2, 2]), 0.5)
+    """
+    settings = settings or FitSettings()
+    if not isinstance(radiance, Tensor) or not radiance.is_floating_point():
+        raise TypeError("radiance: expected a floating-point tensor of shape (*batch, K)")
+    if radiance.dim() < 2:
+        raise ValueError(f"radiance: expected shape (*batch, K) with at least one batch dim, got {tuple(radiance.shape)}")
+    theta_i, theta_s, phi_s = _retro(theta_i, theta_s, phi_s, radiance)
+    weight = None
+    if valid is not None:
+        if not isinstance(valid, Tensor) or valid.dtype != torch.bool:
+            raise TypeError("valid: expected a bool tensor broadcastable to radiance")
+        try:
+            weight = torch.broadcast_to(valid, radiance.shape).to(radiance.dtype)
+        except RuntimeError as exc:
+            raise ValueError(f"valid: shape {tuple(valid.shape)} does not broadcast to radiance "
+                             f"{tuple(radiance.shape)}") from exc
+    # validate (shapes, ranges, NaN angles) before entering the autograd function
+    _measurements(radiance.detach(), theta_i.detach(), theta_s.detach(), phi_s.detach(), weight)
+    values, _ = _ImplicitFit.apply(settings, radiance, theta_i, theta_s, phi_s, weight)
+    return select_parameters(values, settings, parameters)
+
+
+def output_names(settings: FitSettings, parameters=None) -> tuple[str, ...]:
+    """The columns :func:`scattering_features` returns for ``parameters`` (checked against the model)."""
+    space = settings.space()
+    if parameters is None:
+        return space.names
+    probe = settings.probe()
+    known = set(space.names) | set(space.fixed) | set(probe.derived())
+    unknown = [p for p in parameters if p not in known]
+    if unknown:
+        raise ValueError(f"parameters: {unknown} are not parameters of {settings.model}; "
+                         f"expected some of {sorted(known)}")
+    return tuple(parameters)
+
+
+def select_parameters(values: Tensor, settings: FitSettings, parameters=None) -> Tensor:
+    """The fitted columns ``(*batch, P_fit)`` rearranged into ``parameters`` (see :func:`output_names`)."""
+    space = settings.space(like=values)
+    names = output_names(settings, parameters)
+    if names == space.names:
+        return values
+    derived = settings.probe().derived()
+    cols = []
+    for n in names:
+        source = derived.get(n, n)
+        if source in space.names:
+            cols.append(values[..., space.names.index(source)])
+        else:
+            v = torch.as_tensor(space.fixed[source], dtype=values.dtype, device=values.device)
+            cols.append(torch.broadcast_to(v, values.shape[:-1]))
+    return torch.stack(cols, -1)
+
+
+class ScatteringFeatures(nn.Module):
+    """:func:`scattering_features` as a module: curves ``(B, R, C, K)`` → parameters ``(B, R, C, P)``.
+
+    Args:
+        model: registry name of the scattering model fitted to every curve.
+        parameters: output columns (default every fitted parameter); :attr:`names` lists them.
+        normalization, method, bounds, fixed, starts, max_iter, tie_slopes, seed: as in
+            :func:`torchskin.fitting.fit` (defaults: ``"scale"`` normalization — SPEC §9 —,
+            multi-start Levenberg–Marquardt from 2 seeded starts).
+
+    The inner solve has data-dependent control flow (active sets, early stopping),
+    so it runs eagerly: under ``torch.compile`` it is excluded from the graph
+    (``torch.compiler.disable``) and the layers around it compile.
+
+    Example:
+        >>> layer = ScatteringFeatures("absorptive-exponential", bounds={"slope": (0.01, 2.0)})
+        >>> layer.names
+        ('slope', 'beta', 'n', 'absorption')
+    """
+
+    def __init__(self, model: str = "absorptive-exponential", parameters: tuple[str, ...] | None = None, *,
+                 normalization: str = "scale", method: str = "gradient", bounds: dict | None = None,
+                 fixed: dict | None = None, starts: int = 2, max_iter: int = 50, tie_slopes: bool = True,
+                 seed: int = 0):
+        super().__init__()
+        self.settings = FitSettings(model, normalization, method, dict(bounds or {}), dict(fixed or {}),
+                                    starts, max_iter, tie_slopes, seed)
+        self.settings.space()                     # fail early on unknown names or bad bounds
+        self.parameters_out = None if parameters is None else tuple(parameters)
+        self.names = output_names(self.settings, self.parameters_out)
+
+    @torch.compiler.disable
+    def forward(self, radiance: Tensor, theta_i, theta_s=None, phi_s=None, valid: Tensor | None = None) -> Tensor:
+        return scattering_features(radiance, theta_i, theta_s, phi_s, valid, settings=self.settings,
+                                   parameters=self.parameters_out)
+
+    def from_images(self, flash: Tensor, normals: Tensor, region_masks: Tensor, **binning) -> Tensor:
+        """Parameters ``(B, R, C, P)`` straight from images, through :func:`soft_angle_curves`
+        (differentiable in the flash image, the normals and soft region masks)."""
+        curves = soft_angle_curves(flash, normals, region_masks, **binning)
+        return self(curves.radiance, curves.theta, valid=curves.valid)
+
+    def extra_repr(self) -> str:
+        s = self.settings
+        return f"model={s.model!r}, names={self.names}, normalization={s.normalization!r}, method={s.method!r}"
