@@ -173,3 +173,63 @@ def test_from_images_recovers_a_rendered_sphere():
     p = layer.from_images(flash, n, masks, bins=35, width=0.5)
     assert p.shape == (1, 1, 3, 2)
     assert float((p[..., 0] - 0.45).abs().max()) < 0.03 and float((p[..., 1] - 0.6).abs().max()) < 0.05
+
+
+# ---- the scikit-learn transformer ------------------------------------------------------------
+from sklearn.model_selection import cross_val_score  # noqa: E402
+from sklearn.pipeline import make_pipeline  # noqa: E402
+from sklearn.preprocessing import StandardScaler  # noqa: E402
+from sklearn.svm import SVC  # noqa: E402
+from sklearn.utils.estimator_checks import parametrize_with_checks  # noqa: E402
+
+from torchskin.layers import ScatteringParameterTransformer, curve_matrix  # noqa: E402
+
+# Skipped: fit() learns nothing that iterates; ``max_iter`` caps the inner solve of each transform.
+SKIPPED_CHECKS = {"check_transformer_n_iter": "fit() does not iterate: max_iter bounds each transform's inner solve"}
+
+
+@parametrize_with_checks([ScatteringParameterTransformer("oren-nayar")],
+                         expected_failed_checks=lambda est: SKIPPED_CHECKS)
+def test_sklearn_estimator_checks(estimator, check):
+    check(estimator)
+
+
+def _cohort(n=24, seed=0):
+    """Two groups whose slope differs; curves (n, 2 curves, K) flattened; labels."""
+    g = torch.Generator().manual_seed(seed)
+    labels = torch.arange(n) % 2
+    slope = (0.3 + 0.25 * labels + 0.03 * torch.randn(n, generator=g)).view(n, 1).expand(n, 2)
+    beta = 0.4 + 0.4 * torch.rand(n, 2, generator=g)
+    theta, y = _curves((n, 2), k=14, noise=0.01, seed=seed, slope=slope.double(), beta=beta.double(), absorption=0.2)
+    m = Measurements(theta, theta, torch.full_like(theta, PI), y)
+    return m, labels.numpy()
+
+
+def test_transformer_in_a_pipeline_with_svc():
+    m, labels = _cohort()
+    X, theta = curve_matrix(m)
+    assert X.shape == (24, 28)
+    tr = ScatteringParameterTransformer(theta=theta, parameters=("slope", "beta"), fixed={"n": 1.37},
+                                        curve_names=["forehead_R", "nose_R"])
+    pipe = make_pipeline(tr, StandardScaler(), SVC(kernel="linear"))
+    scores = cross_val_score(pipe, X, labels, cv=3)
+    assert scores.mean() >= 0.9
+    feats = tr.fit(X).transform(X)
+    assert feats.shape == (24, 4)
+    assert tr.get_feature_names_out().tolist() == ["forehead_R_slope", "forehead_R_beta", "nose_R_slope", "nose_R_beta"]
+    # each row is its own fit: the features of a subset are the same rows
+    np_rows = tr.transform(X[5:9])
+    assert abs(np_rows - feats[5:9]).max() < 1e-9
+
+
+def test_transformer_errors():
+    m, _ = _cohort(4)
+    X, theta = curve_matrix(m)
+    with pytest.raises(ValueError, match="multiple of K"):
+        ScatteringParameterTransformer(theta=theta[:5]).fit(X)
+    with pytest.raises(ValueError, match="curve_names"):
+        ScatteringParameterTransformer(theta=theta, curve_names=["a"]).fit(X)
+    with pytest.raises(ValueError, match="theta"):
+        ScatteringParameterTransformer(theta=[3.0]).fit(X)
+    with pytest.raises(TypeError, match="measurements"):
+        curve_matrix(X)

@@ -41,7 +41,7 @@ class FitSettings:
     method: str = "gradient"
     bounds: dict = field(default_factory=dict)
     fixed: dict = field(default_factory=dict)
-    starts: int = 2
+    starts: int = 1
     max_iter: int = 50
     tie_slopes: bool = True
     seed: int = 0
@@ -230,7 +230,7 @@ class ScatteringFeatures(nn.Module):
         parameters: output columns (default every fitted parameter); :attr:`names` lists them.
         normalization, method, bounds, fixed, starts, max_iter, tie_slopes, seed: as in
             :func:`torchskin.fitting.fit` (defaults: ``"scale"`` normalization — SPEC §9 —,
-            multi-start Levenberg–Marquardt from 2 seeded starts).
+            Levenberg–Marquardt from the model's defaults, so a curve's result does not depend on the rest of the batch).
 
     The inner solve has data-dependent control flow (active sets, early stopping),
     so it runs eagerly: under ``torch.compile`` it is excluded from the graph
@@ -244,7 +244,7 @@ class ScatteringFeatures(nn.Module):
 
     def __init__(self, model: str = "absorptive-exponential", parameters: tuple[str, ...] | None = None, *,
                  normalization: str = "scale", method: str = "gradient", bounds: dict | None = None,
-                 fixed: dict | None = None, starts: int = 2, max_iter: int = 50, tie_slopes: bool = True,
+                 fixed: dict | None = None, starts: int = 1, max_iter: int = 50, tie_slopes: bool = True,
                  seed: int = 0):
         super().__init__()
         self.settings = FitSettings(model, normalization, method, dict(bounds or {}), dict(fixed or {}),
