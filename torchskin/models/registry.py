@@ -8,6 +8,7 @@ from .jensen import JensenDiffuse
 from .lambertian import Lambertian
 from .oren_nayar import OrenNayar
 from .ragheb_hancock import AbsorptiveRaghebHancock, RaghebHancock
+from .specular import BeckmannSpecular
 
 _REGISTRY: dict[str, Callable[..., ScatteringModel]] = {}
 
@@ -57,5 +58,6 @@ for _name, _factory in {
     "rh-exponential": _layered(RaghebHancock, "exponential"),
     "absorptive-gaussian": _layered(AbsorptiveRaghebHancock, "gaussian"),
     "absorptive-exponential": _layered(AbsorptiveRaghebHancock, "exponential"),
+    "beckmann-specular": BeckmannSpecular,
 }.items():
     register_model(_name, _factory)
