@@ -24,7 +24,8 @@ COMMANDS = [
 ]
 
 # measured (README, "Threads"): on a shared 2-core machine one intra-op thread ran the
-# CUReT comparison 2–6× faster than two
+# CUReT comparison's fits 2–50× faster than two (2.0 vs 4.5 s beside one busy process,
+# 8.7 vs 440 s at load average 14)
 DEFAULT_THREADS = 1
 EXIT_BAD_INPUT = 2
 
@@ -63,7 +64,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("common options")
     group.add_argument("--quiet", action="store_true",
                        help="no progress bars (they are shown by default only when stderr is a terminal)")
-    group.add_argument("--threads", type=_positive_int, default=DEFAULT_THREADS,
+    group.add_argument("--threads", type=_positive_int, default=DEFAULT_THREADS, metavar="N",
                        help="torch intra-op threads; more than 1 is slower on a loaded 2-core machine")
 
 
@@ -99,6 +100,8 @@ class _Signals:
 
     def _terminate(self, signum, frame):
         self.received = signum
+        # a second SIGTERM must not break into the clean-up the first one started
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         raise KeyboardInterrupt
 
     def __enter__(self):
@@ -113,12 +116,13 @@ class _Signals:
 
 def main(argv=None) -> int:
     """Run one command; exit status 0 on success, 2 for bad input, 128 + signal when interrupted."""
-    args = build_parser().parse_args(argv)
-    prefix = f"torchskin {args.command}"
+    prefix = "torchskin"
     # the figures are written to files: no display needed (a user's MPLBACKEND still wins)
     os.environ.setdefault("MPLBACKEND", "Agg")
     with _Signals() as signals:
         try:
+            args = build_parser().parse_args(argv)
+            prefix = f"torchskin {args.command}"
             import torch
 
             torch.set_num_threads(args.threads)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import csv
 import io
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,7 +62,11 @@ class ComparisonConfig:
             raw["out"] = str(out)
         for key in ("models", "table_samples", "extra_samples", "figure_samples", "sphere_samples"):
             if key in raw:
+                if not isinstance(raw[key], list):
+                    raise ConfigError(f"{path}: {key}: expected a list, got {raw[key]!r}")
                 raw[key] = tuple(raw[key])
+        if not isinstance(raw.get("fit_options", {}), dict):
+            raise ConfigError(f"{path}: fit_options: expected a mapping of fit() options, got {raw['fit_options']!r}")
         return cls(**raw)
 
 
@@ -85,12 +90,17 @@ class Comparison:
 def fit_or_stop(model, data, **options) -> FitResult:
     """:func:`torchskin.fitting.fit`, except that an interrupted fit raises ``KeyboardInterrupt``.
 
-    ``fit`` returns after a Ctrl-C with the unfinished curves flagged; a long
-    command must stop instead, so that no table is written from them.
+    ``fit`` returns after a Ctrl-C with the unfinished curves flagged (and warns);
+    a long command must stop instead, so that no table is written from them, and
+    say so once: the fit's own warnings are dropped then, and passed on otherwise.
     """
-    result = fit(model, data, **options)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = fit(model, data, **options)
     if result.interrupted or bool(np.any(np.asarray(result.status) == "interrupted")):
         raise KeyboardInterrupt
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return result
 
 
