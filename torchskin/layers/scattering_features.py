@@ -196,7 +196,7 @@ def output_names(settings: FitSettings, parameters=None) -> tuple[str, ...]:
     if parameters is None:
         return space.names
     probe = settings.probe()
-    known = set(space.names) | set(space.fixed) | set(probe.derived())
+    known = set(space.names) | set(space.fixed) | set(probe.tied())
     unknown = [p for p in parameters if p not in known]
     if unknown:
         raise ValueError(f"parameters: {unknown} are not parameters of {settings.model}; "
@@ -210,7 +210,7 @@ def select_parameters(values: Tensor, settings: FitSettings, parameters=None) ->
     names = output_names(settings, parameters)
     if names == space.names:
         return values
-    derived = settings.probe().derived()
+    derived = settings.probe().tied()
     cols = []
     for n in names:
         source = derived.get(n, n)
