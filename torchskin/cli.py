@@ -21,6 +21,7 @@ COMMANDS = [
     "torchskin.commands.plot_model",
     "torchskin.commands.fit_brdf",
     "torchskin.commands.compare_curet",
+    "torchskin.commands.sweep",
 ]
 
 # measured (README, "Threads"): on a shared 2-core machine one intra-op thread ran the

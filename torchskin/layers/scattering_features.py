@@ -57,10 +57,15 @@ class FitSettings:
         return SearchSpace.build(self.probe(), self.normalization, self.bounds or None, self.fixed or None, like=like)
 
     def solve(self, data: Measurements):
-        return fit(self.model, data, normalization=self.normalization, method=self.method,
-                   bounds=self.bounds or None, fixed=self.fixed or None, starts=self.starts,
-                   max_iter=self.max_iter, seed=self.seed, tie_slopes=self.tie_slopes,
-                   random_starts=0, dtype=torch.float64)
+        """The fit of every curve; a Ctrl-C (or SIGTERM) inside it is raised again, not returned
+        as half-finished parameters."""
+        res = fit(self.model, data, normalization=self.normalization, method=self.method,
+                  bounds=self.bounds or None, fixed=self.fixed or None, starts=self.starts,
+                  max_iter=self.max_iter, seed=self.seed, tie_slopes=self.tie_slopes,
+                  random_starts=0, dtype=torch.float64)
+        if res.interrupted:
+            raise KeyboardInterrupt
+        return res
 
 
 def _measurements(radiance, theta_i, theta_s, phi_s, weight) -> Measurements:

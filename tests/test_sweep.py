@@ -1,0 +1,126 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from torchskin.sweep import SweepConfig, expand_grid, run_sweep
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _config(tmp_path, trials_per_seed=1, curves=16, **extra) -> Path:
+    cfg = {"trial": "fit-recovery", "out": "out",
+           "base": {"model": "rh-exponential", "curves": curves, "bins": 12, "noise": 0.01, "fixed": {"n": 1.37}},
+           "grid": {"noise": [0.005, 0.02][:2], "seed": list(range(trials_per_seed))}, **extra}
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def _results(out: Path) -> dict:
+    return {p.parent.name: p for p in sorted(out.glob("trials/*/result.json"))}
+
+
+def test_grid_expands_dotted_keys_in_order():
+    trials = expand_grid({"a": 1, "opt": {"lr": 0.1}}, {"opt.lr": [0.1, 0.2], "seed": [0, 1, 2]})
+    assert len(trials) == 6 and len({t.id for t in trials}) == 6
+    assert trials[1].config == {"a": 1, "opt": {"lr": 0.1}, "seed": 1}
+    assert trials[5].config["opt"]["lr"] == 0.2
+    with pytest.raises(ValueError, match="grid"):
+        expand_grid({}, {"a": []})
+    with pytest.raises(ValueError, match="goes through"):
+        expand_grid({"a": 1}, {"a.b": [1]})
+
+
+def test_sweep_writes_each_trial_and_the_tables(tmp_path):
+    cfg = SweepConfig.from_yaml(_config(tmp_path, 2))
+    assert cfg.out == tmp_path / "out"
+    records = run_sweep(cfg)
+    assert len(records) == 4 and len(_results(cfg.out)) == 4
+    rec = json.loads(next(iter(_results(cfg.out).values())).read_text())
+    assert set(rec) == {"id", "overrides", "config", "metrics", "seconds"}
+    assert rec["metrics"]["slope_abs_error"] < 0.05
+    csv_lines = (cfg.out / "results.csv").read_text().splitlines()
+    assert len(csv_lines) == 5 and csv_lines[0].startswith("trial,noise,seed,")
+    md = (cfg.out / "results.md").read_text().splitlines()
+    assert md[0].startswith("| noise | seed |") and len(md) == 6
+    # a second run finds everything done and changes nothing
+    before = {k: p.stat().st_mtime_ns for k, p in _results(cfg.out).items()}
+    assert len(run_sweep(cfg)) == 4
+    assert before == {k: p.stat().st_mtime_ns for k, p in _results(cfg.out).items()}
+
+
+def test_sweep_config_errors(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("trial: nope\ngrid: {seed: [0]}\n")
+    with pytest.raises(ValueError, match="trial"):
+        SweepConfig.from_yaml(bad)
+    bad.write_text("trial: fit-recovery\n")
+    with pytest.raises(ValueError, match="grid"):
+        SweepConfig.from_yaml(bad)
+    bad.write_text("trial: fit-recovery\nbase: {colour: red}\ngrid: {seed: [0]}\n")
+    with pytest.raises(ValueError, match="colour"):
+        run_sweep(SweepConfig.from_yaml(bad))
+
+
+def _start(config: Path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    return subprocess.Popen([sys.executable, "-m", "torchskin.cli", "sweep", "--quiet", "--config", str(config)],
+                            env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def _wait_for_results(out: Path, proc: subprocess.Popen, n: int = 1, timeout: float = 120.0) -> None:
+    end = time.monotonic() + timeout
+    while len(_results(out)) < n:
+        if proc.poll() is not None:
+            pytest.fail(f"sweep ended early: {proc.stderr.read().decode()[-500:]}")
+        if time.monotonic() > end:
+            proc.kill()
+            pytest.fail("no trial finished in time")
+        time.sleep(0.02)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_killed_sweep_resumes_without_losing_or_redoing_trials(tmp_path, sig):
+    config = _config(tmp_path, trials_per_seed=4, curves=192)           # 8 trials
+    out = tmp_path / "out"
+    proc = _start(config)
+    _wait_for_results(out, proc)
+    proc.send_signal(sig)
+    rc = proc.wait(60)
+    done = _results(out)
+    assert 1 <= len(done) <= 8
+    if sig == signal.SIGTERM:
+        assert rc == 128 + signal.SIGTERM
+        assert not [p for p in out.rglob(".*") if p.is_file()], "temporary files left behind"
+    else:
+        assert rc == -signal.SIGKILL
+    stamps = {k: (p.stat().st_mtime_ns, p.read_text()) for k, p in done.items()}
+    records = run_sweep(SweepConfig.from_yaml(config))
+    assert len(records) == 8 and len(_results(out)) == 8
+    for k, (mtime, text) in stamps.items():        # finished before the kill: kept, not redone
+        p = out / "trials" / k / "result.json"
+        assert p.stat().st_mtime_ns == mtime and p.read_text() == text
+    assert len((out / "results.csv").read_text().splitlines()) == 9
+
+
+def test_ray_backend_runs_the_same_trials(tmp_path):
+    pytest.importorskip("ray", reason="ray is not installed (pip install 'torchskin[distributed]')")
+    import ray
+
+    config = _config(tmp_path, 1)
+    local = run_sweep(SweepConfig.from_yaml(config, out=tmp_path / "local"))
+    try:
+        remote = run_sweep(SweepConfig.from_yaml(config, out=tmp_path / "ray"), backend="ray", num_cpus=2)
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+    assert [r["id"] for r in remote] == [r["id"] for r in local]
+    for a, b in zip(local, remote):
+        assert a["metrics"] == pytest.approx(b["metrics"], rel=1e-9)

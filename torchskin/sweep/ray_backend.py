@@ -1,0 +1,49 @@
+"""The same trials as tasks on a Ray cluster (``pip install torchskin[distributed]``).
+
+Workers only compute (``run_trial``); the driver writes each result atomically as it
+arrives, so the output folder need not be shared with the workers, and Ray does the
+scheduling (one CPU per trial by default, ``ray.num_cpus_per_trial`` in the config).
+"""
+from __future__ import annotations
+
+import time
+
+from .grid import Trial
+from .store import save_result
+from .trials import run_trial
+
+
+def _remote_trial(kind: str, config: dict) -> tuple[dict, float]:
+    t = time.perf_counter()
+    metrics = run_trial(kind, config)
+    return metrics, time.perf_counter() - t
+
+
+def run_on_ray(cfg, todo: list[Trial], bar, address: str | None = None, num_cpus: int | None = None) -> None:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError("backend 'ray' needs Ray: pip install 'torchskin[distributed]'") from exc
+    started = not ray.is_initialized()
+    if started:
+        # address None starts a local instance; "auto" or "ray://host:10001" joins a cluster
+        ray.init(address=address, num_cpus=num_cpus if address is None else None, include_dashboard=False,
+                 log_to_driver=False)
+    pending: dict = {}
+    try:
+        task = ray.remote(num_cpus=float(cfg.ray.get("num_cpus_per_trial", 1)))(_remote_trial)
+        pending = {task.remote(cfg.trial, t.config): t for t in todo}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            trial = pending.pop(ready[0])
+            metrics, seconds = ray.get(ready[0])
+            save_result(cfg.out, trial, metrics, seconds)
+            bar.set_postfix_str(trial.id[:40])
+            bar.update(1)
+    except KeyboardInterrupt:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()

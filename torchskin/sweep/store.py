@@ -1,0 +1,56 @@
+"""Where a sweep keeps its results: one atomically written JSON per finished trial, and the tables."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+
+from ..io import write_text
+from .grid import Trial
+
+RESULT = "result.json"
+
+
+def result_path(out: Path, trial: Trial) -> Path:
+    return Path(out) / "trials" / trial.id / RESULT
+
+
+def is_done(out: Path, trial: Trial) -> bool:
+    return result_path(out, trial).is_file()
+
+
+def save_result(out: Path, trial: Trial, metrics: dict, seconds: float) -> Path:
+    """Write a finished trial (overrides, full config, metrics) in one atomic rename."""
+    record = {"id": trial.id, "overrides": trial.overrides, "config": trial.config, "metrics": metrics,
+              "seconds": round(seconds, 3)}
+    return write_text(result_path(out, trial), json.dumps(record, indent=1, sort_keys=True, default=float) + "\n")
+
+
+def load_result(out: Path, trial: Trial) -> dict:
+    return json.loads(result_path(out, trial).read_text())
+
+
+def _cell(v) -> str:
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.4g}"
+    return str(v)
+
+
+def write_tables(out: Path, records: list[dict]) -> tuple[Path, Path]:
+    """``results.csv`` (every override and metric) and ``results.md`` (the same as a Markdown table)."""
+    keys = list(dict.fromkeys(k for r in records for k in r["overrides"]))
+    metrics = list(dict.fromkeys(k for r in records for k in r["metrics"]))
+    header = ["trial"] + keys + metrics + ["seconds"]
+    rows = [[r["id"]] + [r["overrides"].get(k, "") for k in keys] + [r["metrics"].get(m, "") for m in metrics]
+            + [r["seconds"]] for r in records]
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(header)
+    writer.writerows(rows)
+    csv_path = write_text(Path(out) / "results.csv", buf.getvalue())
+    md = ["| " + " | ".join(header[1:]) + " |", "|" + "---|" * (len(header) - 1)]
+    md += ["| " + " | ".join(_cell(v) for v in row[1:]) + " |" for row in rows]
+    md_path = write_text(Path(out) / "results.md", "\n".join(md) + "\n")
+    return csv_path, md_path

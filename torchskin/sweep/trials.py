@@ -1,0 +1,67 @@
+"""What one trial of a sweep does, by kind: ``fit-recovery`` (the fitting engine on planted curves)
+and ``joint`` (joint physics + age training, :mod:`torchskin.training`)."""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import torch
+
+from ..layers import FitSettings
+from ..measurements import Measurements
+from ..models.registry import build_model
+
+
+def fit_recovery(config: dict) -> dict:
+    """Plant parameters in ``curves`` retro-reflection curves, add noise, fit, report the errors.
+
+    Config keys: ``model``, ``normalization`` (``"scale"``), ``method`` (``"gradient"``),
+    ``curves`` (64), ``bins`` (35 over 0–70°), ``noise`` (relative σ, 0.01), ``seed`` (0),
+    ``bounds``/``fixed`` (as for :func:`torchskin.fitting.fit`).
+    Metrics: median absolute error of every fitted parameter, mean Δ_RMS, fraction at a bound.
+    """
+    known = {"model", "normalization", "method", "curves", "bins", "noise", "seed", "bounds", "fixed", "max_iter"}
+    unknown = set(config) - known
+    if unknown:
+        raise ValueError(f"fit-recovery: unknown config keys {sorted(unknown)}; expected some of {sorted(known)}")
+    settings = FitSettings(config.get("model", "absorptive-exponential"), config.get("normalization", "scale"),
+                           config.get("method", "gradient"), dict(config.get("bounds") or {}),
+                           dict(config.get("fixed") or {}), max_iter=int(config.get("max_iter", 50)))
+    n, bins, noise = int(config.get("curves", 64)), int(config.get("bins", 35)), float(config.get("noise", 0.01))
+    g = torch.Generator().manual_seed(int(config.get("seed", 0)))
+    space = settings.space()
+    truth = build_model(settings.model, batch_shape=(n,), dtype=torch.float64, **settings.model_kwargs())
+    planted = {}
+    for name in space.names:
+        lo, hi = space.bounds[name]
+        planted[name] = lo + (0.2 + 0.6 * torch.rand(n, generator=g, dtype=torch.float64)) * (hi - lo)
+    truth.set(**planted, **{k: v for k, v in space.fixed.items()})
+    theta = (torch.arange(bins, dtype=torch.float64) + 0.5) * math.radians(70.0) / bins
+    phi = torch.full_like(theta, math.pi)
+    with torch.no_grad():
+        y = truth(theta, theta, phi)
+    y = y * (1 + noise * torch.randn(y.shape, generator=g, dtype=torch.float64))
+    res = settings.solve(Measurements(theta, theta, phi, y))
+    metrics = {f"{k}_abs_error": float((res.params[k] - v).abs().median()) for k, v in planted.items()}
+    metrics["delta_rms"] = float(res.delta_rms.mean())
+    metrics["at_bound"] = float(torch.stack([res.at_bound[k] for k in planted]).float().mean()) if planted else 0.0
+    return metrics
+
+
+def joint(config: dict) -> dict:
+    """Train :class:`~torchskin.training.JointAgeModule` from a joint config (as ``configs/joint.yaml``)."""
+    from ..training.run import fit_and_test
+
+    return fit_and_test(config)
+
+
+TRIALS: dict[str, Callable[[dict], dict]] = {"fit-recovery": fit_recovery, "joint": joint}
+
+
+def run_trial(kind: str, config: dict) -> dict:
+    """The metrics (a flat dict of numbers) of one trial of ``kind``."""
+    try:
+        fn = TRIALS[kind]
+    except KeyError:
+        raise ValueError(f"trial: expected one of {sorted(TRIALS)}, got {kind!r}") from None
+    return fn(config)
