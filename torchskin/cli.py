@@ -22,6 +22,7 @@ COMMANDS = [
     "torchskin.commands.fit_brdf",
     "torchskin.commands.compare_curet",
     "torchskin.commands.sweep",
+    "torchskin.commands.train",
 ]
 
 # measured (README, "Threads"): on a shared 2-core machine one intra-op thread ran the

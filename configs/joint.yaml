@@ -1,0 +1,38 @@
+# torchskin train --config configs/joint.yaml   (LightningCLI: any key can be overridden, e.g.
+#   --model.lam 0.5 --trainer.max_epochs 10; --print_config shows the resolved config)
+seed_everything: 0
+trainer:
+  accelerator: auto          # CPU here; a GPU when there is one
+  devices: 1                 # DDP: --trainer.devices 4 --trainer.strategy ddp (see the README)
+  max_epochs: 30
+  deterministic: true
+  default_root_dir: out/joint  # (relative to the working folder) checkpoints in lightning_logs/version_*/checkpoints
+  log_every_n_steps: 1
+model:
+  model: absorptive-exponential
+  features: [slope, beta, absorption]
+  head: linear               # linear | mlp | ordinal
+  hidden: 16
+  age_loss: ce               # ce (SPEC §9 age groups) | mse (age in years)
+  lam: 0.1                   # λ: rendering loss + λ · age loss
+  normalization: scale
+  bounds: null               # null: SPEC §9's ranges
+  fixed: null                # null: n = 1.37
+  init_fit: true
+  fit_method: gradient
+  lr: 0.05
+  physics_lr: 0.01
+  weight_decay: 0.001
+data:
+  dataset: null              # a capture dataset folder; null renders the synthetic cohort
+  cohort_dir: out/cohort     # rendered once, then reused (relative to the working folder)
+  subjects: 48
+  age_effect: 0.02           # slope rises by this per decade; 0 is a null cohort
+  size: 64
+  cohort_seed: 0
+  regions: null              # null: forehead, left_cheek, right_cheek, nose
+  channels: null             # null: R, G, B
+  fractions: [0.6, 0.2, 0.2]
+  seed: 0
+  batch_size: 16
+  num_workers: 0

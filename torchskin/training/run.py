@@ -1,0 +1,36 @@
+"""Train and test a joint model from a config dict (the layout of ``configs/joint.yaml``), without the CLI."""
+from __future__ import annotations
+
+import copy
+
+import pytorch_lightning as pl
+
+from .data import FaceCurvesDataModule
+from .module import JointAgeModule
+
+TRAINER_DEFAULTS = {"max_epochs": 30, "accelerator": "auto", "devices": 1, "logger": False,
+                    "enable_checkpointing": False, "enable_progress_bar": False, "enable_model_summary": False,
+                    "deterministic": True}
+
+
+def fit_and_test(config: dict) -> dict:
+    """``{"seed_everything", "trainer", "model", "data"}`` → the val/test metrics of the trained module.
+
+    Sections as in LightningCLI configs: ``model`` and ``data`` are the keyword arguments
+    of :class:`JointAgeModule` and :class:`FaceCurvesDataModule`, ``trainer`` of
+    ``pytorch_lightning.Trainer`` (defaults: no logger or checkpoints, 30 epochs).
+    """
+    config = copy.deepcopy(config)
+    unknown = set(config) - {"seed_everything", "trainer", "model", "data", "ckpt_path"}
+    if unknown:
+        raise ValueError(f"joint config: unknown sections {sorted(unknown)}; expected seed_everything, trainer, "
+                         f"model, data")
+    pl.seed_everything(int(config.get("seed_everything", 0)), workers=True, verbose=False)
+    dm = FaceCurvesDataModule(**(config.get("data") or {}))
+    module = JointAgeModule(**(config.get("model") or {}))
+    trainer = pl.Trainer(**{**TRAINER_DEFAULTS, **(config.get("trainer") or {})})
+    trainer.fit(module, dm)
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val_")}
+    for row in trainer.test(module, dm, verbose=False):
+        metrics.update({k: float(v) for k, v in row.items()})
+    return dict(sorted(metrics.items()))

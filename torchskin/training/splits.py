@@ -1,0 +1,46 @@
+"""Age groups (SPEC §9) and subject-level, age-stratified train/val/test splits."""
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+AGE_GROUPS = (20, 30, 40, 50)    # < 30 → 20, 30–39 → 30, 40–49 → 40, ≥ 50 → 50
+
+
+def age_group_index(ages: Tensor) -> Tensor:
+    """Class index 0–3 of each age: < 30, 30–39, 40–49, ≥ 50 (SPEC §9).
+
+    Example:
+        >>> age_group_index(torch.tensor([22.0, 30.0, 49.9, 71.0]))
+        tensor([0, 1, 2, 3])
+    """
+    edges = torch.tensor([30.0, 40.0, 50.0], dtype=ages.dtype, device=ages.device)
+    return torch.bucketize(ages, edges, right=True)
+
+
+def stratified_split(ages: Tensor, fractions=(0.6, 0.2, 0.2), seed: int = 0) -> tuple[Tensor, Tensor, Tensor]:
+    """Subject indices of train / val / test: every age group split in ``fractions`` (seeded).
+
+    One subject is one row (all its regions and channels go together), so no subject is
+    on two sides. Within each group the subjects are shuffled and dealt out by cumulative
+    rounding, so every side gets its share of each group (as far as the counts allow).
+
+    Example:
+        >>> tr, va, te = stratified_split(torch.tensor([25.0] * 5 + [55.0] * 5), seed=0)
+        >>> len(tr), len(va), len(te), len(set(tr.tolist()) & set(te.tolist()))
+        (6, 2, 2, 0)
+    """
+    if len(fractions) != 3 or any(f < 0 for f in fractions) or abs(sum(fractions) - 1) > 1e-6:
+        raise ValueError(f"fractions: expected three non-negative numbers summing to 1, got {fractions}")
+    groups = age_group_index(ages)
+    g = torch.Generator().manual_seed(seed)
+    sides: list[list[int]] = [[], [], []]
+    for k in range(len(AGE_GROUPS)):
+        members = torch.nonzero(groups == k).flatten()
+        members = members[torch.randperm(members.numel(), generator=g)].tolist()
+        n = len(members)
+        cuts = [round(n * fractions[0]), round(n * (fractions[0] + fractions[1]))]
+        sides[0] += members[:cuts[0]]
+        sides[1] += members[cuts[0]:cuts[1]]
+        sides[2] += members[cuts[1]:]
+    return tuple(torch.tensor(sorted(s), dtype=torch.long) for s in sides)
