@@ -14,15 +14,16 @@ model:
   head: linear               # linear | mlp | ordinal
   hidden: 16
   age_loss: ce               # ce (SPEC §9 age groups) | mse (age in years)
-  lam: 0.1                   # λ: rendering loss + λ · age loss
+  lam: 0.001                 # λ: rendering loss + λ · age loss
   normalization: scale
   bounds: null               # null: SPEC §9's ranges
   fixed: null                # null: n = 1.37
   init_fit: true
   fit_method: gradient
   lr: 0.05
-  physics_lr: 0.01
-  weight_decay: 0.001
+  physics_lr: 0.001
+  weight_decay: 0.5           # on the head
+  balanced: true             # inverse-frequency weights of the age groups
 data:
   dataset: null              # a capture dataset folder; null renders the synthetic cohort
   cohort_dir: out/cohort     # rendered once, then reused (relative to the working folder)

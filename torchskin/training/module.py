@@ -36,20 +36,26 @@ class JointAgeModule(pl.LightningModule):
         features: physics parameters the head sees (standardised over the training subjects).
         head: ``"linear"``, ``"mlp"`` (one hidden layer of ``hidden``) or ``"ordinal"``.
         age_loss: ``"ce"`` (cross-entropy over the SPEC §9 age groups) or ``"mse"`` (on age).
-        lam: λ, the weight of the age loss beside the rendering loss.
+        lam: λ, the weight of the age loss beside the rendering loss (whose scale is the
+            squared normalized residual, ~1e-4 per curve for skin; a large λ bends the
+            training subjects' physics away from what held-out subjects get).
         normalization: of the rendering loss and the initial fit (``"scale"``, SPEC §9).
         bounds: fit ranges of the initial fit (default SPEC §9's); fixed: values held fixed
             (default n = 1.37, which the flash curves barely constrain).
         init_fit: start the physics at the batched ``fit`` (else at the model's defaults).
         fit_method: method of that fit.
-        lr, physics_lr, weight_decay: Adam's settings for the head and for the physics.
+        lr, physics_lr, weight_decay: Adam's settings for the head and for the physics (the
+            weight decay, on the head only, is what keeps a 36-feature head on ~30 subjects from
+            memorising them).
+        balanced: weight the age groups by inverse frequency among the training subjects
+            (as ``class_weight="balanced"`` in scikit-learn), so that the minority groups count.
     """
 
     def __init__(self, model: str = "absorptive-exponential", features: list[str] = ("slope", "beta", "absorption"),
-                 head: str = "linear", hidden: int = 16, age_loss: str = "ce", lam: float = 0.1,
+                 head: str = "linear", hidden: int = 16, age_loss: str = "ce", lam: float = 1e-3,
                  normalization: str = "scale", bounds: dict | None = None, fixed: dict | None = None,
-                 init_fit: bool = True, fit_method: str = "gradient", lr: float = 0.05, physics_lr: float = 0.01,
-                 weight_decay: float = 1e-3):
+                 init_fit: bool = True, fit_method: str = "gradient", lr: float = 0.05, physics_lr: float = 1e-3,
+                 weight_decay: float = 0.5, balanced: bool = True):
         super().__init__()
         if age_loss not in AGE_LOSSES:
             raise ValueError(f"age_loss: expected one of {AGE_LOSSES}, got {age_loss!r}")
@@ -111,6 +117,10 @@ class JointAgeModule(pl.LightningModule):
         centres = torch.tensor([float(ages[groups == k].mean()) if bool((groups == k).any()) else g + 5.0
                                 for k, g in enumerate(AGE_GROUPS)], dtype=torch.float64)
         self.register_buffer("group_ages", centres)
+        counts = torch.bincount(groups, minlength=len(AGE_GROUPS)).to(torch.float64)
+        weights = torch.where(counts > 0, counts.sum() / (counts.clamp_min(1) * (counts > 0).sum()),
+                              torch.zeros_like(counts)) if hp.balanced else torch.ones_like(counts)
+        self.register_buffer("class_weight", weights)
         self.register_buffer("age_mean", ages.mean())
         self.register_buffer("age_std", ages.std().clamp_min(1.0))
         outputs = len(AGE_GROUPS) if hp.age_loss == "ce" else 1
@@ -146,7 +156,7 @@ class JointAgeModule(pl.LightningModule):
         if self.hparams.age_loss == "mse":
             return nn.functional.mse_loss(out[:, 0], (batch["age"] - self.age_mean) / self.age_std)
         logp, _ = self._age_outputs(out)
-        return nn.functional.nll_loss(logp, batch["group"])
+        return nn.functional.nll_loss(logp, batch["group"], weight=self.class_weight)
 
     # ---- Lightning hooks ----------------------------------------------------------------------------
     def training_step(self, batch, batch_idx):
@@ -183,7 +193,7 @@ class JointAgeModule(pl.LightningModule):
         bal = balanced_accuracy_score(group.cpu().numpy(), pred.cpu().numpy())
         self.log_dict({f"{stage}_balanced_accuracy": float(bal),
                        f"{stage}_mae": float((age_hat - age).abs().mean()),
-                       f"{stage}_delta_rms": float(dr.mean())})
+                       f"{stage}_delta_rms": float(dr.mean())}, sync_dist=True)
 
     def on_validation_epoch_end(self) -> None:
         self._epoch_metrics("val")

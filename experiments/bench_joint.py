@@ -1,0 +1,90 @@
+"""Joint physics + age training against the scikit-learn pipeline, on a planted and a null cohort.
+
+    python experiments/bench_joint.py [--subjects 48] [--splits 5] [--epochs 30] [--threads 1] [--out out/bench_joint]
+
+Both cohorts are the synthetic Table 5.1 cohort (``synthetic_cohort``): ``planted`` with
+slope rising 0.05 per decade, ``null`` with no age effect. For each of ``--splits``
+seeded subject-level, age-stratified splits (60/20/20), the same test subjects are
+classified into the SPEC §9 age groups by
+  - sklearn: StandardScaler + SVC(linear, class_weight="balanced") on the fitted slope, β,
+    absorption of every region × channel (the rendering fit the joint module starts from),
+  - joint:   JointAgeModule (its defaults: linear head, λ = 1e-3, 30 epochs), whose held-out physics is
+    that same rendering fit.
+Balanced accuracy (chance = 1/number of groups present) is printed per cohort, mean ± sd over
+splits, with the wall time; the baseline runs in the same process.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytorch_lightning as pl
+import torch
+from sklearn.metrics import balanced_accuracy_score
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import StandardScaler
+from sklearn.svm import SVC
+
+from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
+from torchskin.training import FaceCurvesDataModule, JointAgeModule
+from torchskin.training.run import TRAINER_DEFAULTS
+
+
+def one_split(curves, seed: int, epochs: int, **module_options) -> tuple[float, float, float, float]:
+    dm = FaceCurvesDataModule(seed=seed)
+    dm.load_curves(curves)
+    pl.seed_everything(seed, verbose=False)
+    module = JointAgeModule(**module_options)
+    t = time.perf_counter()
+    module.build(dm.tensors, dm.train_index, len(dm.regions), len(dm.channels))
+    with torch.no_grad():
+        X = module._raw_features(torch.arange(dm.tensors["radiance"].shape[0])).numpy()
+    y = dm.tensors["group"].numpy()
+    tr, te = dm.train_index.numpy(), dm.test_index.numpy()
+    svc = make_pipeline(StandardScaler(), SVC(kernel="linear", class_weight="balanced")).fit(X[tr], y[tr])
+    sk = balanced_accuracy_score(y[te], svc.predict(X[te]))
+    t_sk = time.perf_counter() - t
+    t = time.perf_counter()
+    trainer = pl.Trainer(**{**TRAINER_DEFAULTS, "max_epochs": epochs})
+    module.physics = None                 # let setup() build it exactly as in training
+    trainer.fit(module, dm)
+    joint = balanced_accuracy_score(y[te], module.predict_groups(dm.test_index).numpy())
+    return sk, joint, t_sk, time.perf_counter() - t
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--subjects", type=int, default=48, help="cohort size (default 48, Table 5.1)")
+    parser.add_argument("--splits", type=int, default=5, help="seeded splits (default 5)")
+    parser.add_argument("--epochs", type=int, default=30, help="joint training epochs (default 30)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--size", type=int, default=64, help="image height of the rendered cohort (default 64)")
+    parser.add_argument("--out", default="out/bench_joint", help="where the cohorts are rendered (default out/bench_joint)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    warnings.filterwarnings("ignore", message=".*(does not have many workers|y_pred contains classes|LeafSpec).*")
+    logging.getLogger("pytorch_lightning").setLevel(logging.WARNING)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {args.subjects} subjects, "
+          f"{args.splits} splits")
+    print(f"{'cohort':8s} {'sklearn SVC':>16s} {'joint':>16s} {'render':>8s} {'sklearn s':>10s} {'joint s':>8s}")
+    for name, effect in (("planted", 0.05), ("null", 0.0)):
+        t = time.perf_counter()
+        folder = Path(args.out) / name
+        if not (folder / "subjects.csv").is_file():
+            synthetic_cohort(folder, subjects=args.subjects, age_effect=effect, size=args.size, progress=False)
+        curves = extract_curves(load_dataset(folder), progress=False)
+        t_render = time.perf_counter() - t
+        rows = [one_split(curves, seed, args.epochs) for seed in range(args.splits)]
+        sk, joint, t_sk, t_joint = (np.array(c) for c in zip(*rows))
+        print(f"{name:8s} {sk.mean():8.3f} ± {sk.std():5.3f} {joint.mean():8.3f} ± {joint.std():5.3f} "
+              f"{t_render:7.1f}s {t_sk.mean():9.2f}s {t_joint.mean():7.2f}s")
+    print("chance (4 groups, balanced accuracy) = 0.25")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
