@@ -21,6 +21,7 @@ COMMANDS = [
     "torchskin.commands.plot_model",
     "torchskin.commands.fit_brdf",
     "torchskin.commands.compare_curet",
+    "torchskin.commands.age_study",
     "torchskin.commands.sweep",
     "torchskin.commands.train",
 ]
