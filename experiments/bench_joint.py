@@ -6,7 +6,8 @@ Both cohorts are the synthetic Table 5.1 cohort (``synthetic_cohort``): ``plante
 slope rising 0.05 per decade, ``null`` with no age effect. For each of ``--splits``
 seeded subject-level, age-stratified splits (60/20/20), the same test subjects are
 classified into the SPEC §9 age groups by
-  - sklearn: StandardScaler + SVC(linear, class_weight="balanced") on the fitted slope, β,
+  - sklearn: the face study's pipeline (``torchskin.study.classification.svm``: StandardScaler +
+    linear SVC, class_weight="balanced") on the fitted slope, β,
     absorption of every region × channel (the rendering fit the joint module starts from),
   - joint:   JointAgeModule (its defaults: linear head, λ = 1e-3, 30 epochs), whose held-out physics is
     that same rendering fit.
@@ -25,11 +26,9 @@ import numpy as np
 import pytorch_lightning as pl
 import torch
 from sklearn.metrics import balanced_accuracy_score
-from sklearn.pipeline import make_pipeline
-from sklearn.preprocessing import StandardScaler
-from sklearn.svm import SVC
 
 from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
+from torchskin.study.classification import svm
 from torchskin.training import FaceCurvesDataModule, JointAgeModule
 from torchskin.training.run import TRAINER_DEFAULTS
 
@@ -45,7 +44,7 @@ def one_split(curves, seed: int, epochs: int, **module_options) -> tuple[float, 
         X = module._raw_features(torch.arange(dm.tensors["radiance"].shape[0])).numpy()
     y = dm.tensors["group"].numpy()
     tr, te = dm.train_index.numpy(), dm.test_index.numpy()
-    svc = make_pipeline(StandardScaler(), SVC(kernel="linear", class_weight="balanced")).fit(X[tr], y[tr])
+    svc = svm(class_weight="balanced", seed=seed).fit(X[tr], y[tr])
     sk = balanced_accuracy_score(y[te], svc.predict(X[te]))
     t_sk = time.perf_counter() - t
     t = time.perf_counter()

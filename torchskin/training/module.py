@@ -21,7 +21,7 @@ from ..fitting.metrics import delta_rms
 from ..measurements import Measurements
 from ..models.registry import build_model
 from .heads import HEADS, build_head, ordinal_to_log_probs
-from .splits import AGE_GROUPS
+from .splits import AGE_GROUPS, age_group_index
 
 AGE_LOSSES = ("ce", "mse")
 # SPEC §9's fit ranges for the face study
@@ -141,8 +141,7 @@ class JointAgeModule(pl.LightningModule):
         hp = self.hparams
         if hp.age_loss == "mse":
             age = out[:, 0] * self.age_std + self.age_mean
-            groups = torch.bucketize(age, torch.tensor([30.0, 40.0, 50.0], dtype=age.dtype, device=age.device),
-                                     right=True)
+            groups = age_group_index(age.detach())
             return nn.functional.one_hot(groups, len(AGE_GROUPS)).to(age.dtype).log(), age
         logp = ordinal_to_log_probs(out) if hp.head == "ordinal" else torch.log_softmax(out, -1)
         return logp, logp.exp() @ self.group_ages

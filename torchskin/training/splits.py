@@ -4,18 +4,18 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-AGE_GROUPS = (20, 30, 40, 50)    # < 30 → 20, 30–39 → 30, 40–49 → 40, ≥ 50 → 50
+from ..study.classification import AGE_GROUPS, age_group
 
 
 def age_group_index(ages: Tensor) -> Tensor:
-    """Class index 0–3 of each age: < 30, 30–39, 40–49, ≥ 50 (SPEC §9).
+    """Class index 0–3 of each age's SPEC §9 group (:func:`torchskin.study.classification.age_group`).
 
     Example:
         >>> age_group_index(torch.tensor([22.0, 30.0, 49.9, 71.0]))
         tensor([0, 1, 2, 3])
     """
-    edges = torch.tensor([30.0, 40.0, 50.0], dtype=ages.dtype, device=ages.device)
-    return torch.bucketize(ages, edges, right=True)
+    groups = torch.as_tensor(age_group(ages.detach().cpu().numpy()) // 10 - 2, dtype=torch.long)
+    return groups.to(ages.device)
 
 
 def stratified_split(ages: Tensor, fractions=(0.6, 0.2, 0.2), seed: int = 0) -> tuple[Tensor, Tensor, Tensor]:
