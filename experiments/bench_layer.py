@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
 
@@ -61,24 +62,30 @@ def main(argv=None) -> int:
     def baseline():
         layer.settings.solve(data)
 
+    parts: list[tuple[float, float]] = []
+
     def layer_fwd_bwd():
         yy = y.clone().requires_grad_(True)
-        layer(yy, theta).sum().backward()
-
-    def layer_fwd():
-        with torch.no_grad():
-            layer(y, theta)
+        t = time.perf_counter()
+        out = layer(yy, theta)
+        t1 = time.perf_counter()
+        out.sum().backward()
+        parts.append((t1 - t, time.perf_counter() - t1))
 
     first = time.perf_counter()
     layer_fwd_bwd()
     print(f"first call (allocator and kernel warm-up) {time.perf_counter() - first:.2f} s")
+    parts.clear()
     t_fit = timed(baseline, args.repeats)
-    t_fwd = timed(layer_fwd, args.repeats)
     t_all = timed(layer_fwd_bwd, args.repeats)
+    t_fwd = statistics.median(p[0] for p in parts)
+    t_bwd = statistics.median(p[1] for p in parts)
     print(f"baseline fit() alone        {t_fit:7.3f} s")
     print(f"layer forward               {t_fwd:7.3f} s   ({t_fwd / t_fit:.2f}× the fit)")
-    print(f"layer forward + backward    {t_all:7.3f} s   ({t_all / t_fit:.2f}× the fit; backward "
-          f"{t_all - t_fwd:.3f} s)")
+    print(f"layer backward (IFT)        {t_bwd:7.3f} s   ({t_bwd / t_fit:.2f}× the fit)")
+    print(f"layer forward + backward    {t_all:7.3f} s   ({t_all / t_fit:.2f}× the fit)")
+    if hasattr(os, "getloadavg"):
+        print(f"load average {os.getloadavg()[0]:.1f} (a shared machine: compare the ratios)")
 
     if args.compile:
         head = torch.nn.Sequential(torch.nn.Flatten(1), torch.nn.Linear(4 * 3 * len(layer.names), 16),
