@@ -124,3 +124,18 @@ def test_ray_backend_runs_the_same_trials(tmp_path):
     assert [r["id"] for r in remote] == [r["id"] for r in local]
     for a, b in zip(local, remote):
         assert a["metrics"] == pytest.approx(b["metrics"], rel=1e-9)
+
+
+def test_joint_trials_render_the_cohort_once_and_train(tmp_path):
+    cfg = {"trial": "joint", "out": "out",
+           "base": {"seed_everything": 0, "trainer": {"max_epochs": 1},
+                    "data": {"cohort_dir": str(tmp_path / "cohort"), "subjects": 12, "size": 48,
+                             "age_effect": 0.05, "fractions": [0.5, 0.25, 0.25], "batch_size": 4}},
+           "grid": {"model.lam": [0.0, 0.01], "data.channels": [["G"]]}}
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    records = run_sweep(SweepConfig.from_yaml(path))
+    assert len(records) == 2 and (tmp_path / "cohort" / "subjects.csv").is_file()
+    for r in records:
+        assert 0 <= r["metrics"]["test_balanced_accuracy"] <= 1 and r["metrics"]["val_delta_rms"] >= 0
+    assert "lam" in (tmp_path / "out" / "results.md").read_text()
