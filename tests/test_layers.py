@@ -188,7 +188,7 @@ from torchskin.layers import ScatteringParameterTransformer, curve_matrix  # noq
 SKIPPED_CHECKS = {"check_transformer_n_iter": "fit() does not iterate: max_iter bounds each transform's inner solve"}
 
 
-@parametrize_with_checks([ScatteringParameterTransformer("oren-nayar")],
+@parametrize_with_checks([ScatteringParameterTransformer("oren-nayar", max_iter=10)],
                          expected_failed_checks=lambda est: SKIPPED_CHECKS)
 def test_sklearn_estimator_checks(estimator, check):
     check(estimator)
