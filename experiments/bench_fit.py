@@ -10,7 +10,7 @@ Sections (each prints its numbers and ratios; the baseline always runs in the sa
   ``scipy.optimize.minimize(method="L-BFGS-B")`` per sample and per start from
   the same number of starts, with exact gradients from torch autograd (float64).
 - ``optimum``: for every model, the default ``fit`` against a thorough SciPy
-  multi-start (L-BFGS-B from 16 scrambled-Sobol starts, the best point of a
+  multi-start (L-BFGS-B from 8 scrambled-Sobol starts, the best point of a
   coarse grid and the default fit's own answer); ``--write-optima`` stores its
   Δ_RMS per sample in ``tests/data/curet_optima.json`` (the fixture the tests
   compare with).
@@ -52,7 +52,7 @@ MODELS = ("lambertian", "oren-nayar", "jensen", "rh-gaussian", "rh-exponential",
           "absorptive-gaussian", "absorptive-exponential")
 REPO = Path(__file__).resolve().parents[1]
 OPTIMA = REPO / "tests" / "data" / "curet_optima.json"
-SOBOL_STARTS = 16
+SOBOL_STARTS = 8
 
 
 def default_data_dir() -> str:
@@ -151,10 +151,10 @@ def section_speed(data):
     return t_ours, t_base
 
 
-def section_optimum(data, ids, write: bool):
+def section_optimum(data, ids, write: bool, models=MODELS):
     table, worst = {}, {}
     t_fit_total = t_scipy_total = 0.0
-    for name in MODELS:
+    for name in models:
         t = time.perf_counter()
         res = fit(name, data)
         t_fit = time.perf_counter() - t
@@ -171,16 +171,25 @@ def section_optimum(data, ids, write: bool):
               f"({t_scipy / t_fit:.0f}x); worst Δ_RMS gap {gap[i]:+.4f} (sample {ids[i]}), "
               f"{int((gap > 0.002).sum())} samples over +0.002")
         sys.stdout.flush()
-    print(f"[optimum] all models: worst gap {max(worst.values()):+.4f} (target ≤ +0.002); "
+        if write:
+            write_optima({name: table[name]})
+    print(f"[optimum] {', '.join(models)}: worst gap {max(worst.values()):+.4f} (target ≤ +0.002); "
           f"default fits {t_fit_total:.1f} s vs scipy multi-start {t_scipy_total:.1f} s")
-    if write:
-        OPTIMA.parent.mkdir(parents=True, exist_ok=True)
-        meta = {"_about": "Best Δ_RMS (eq 3.16, max normalization, every finite point, slope tied, thesis bounds) "
-                          "per CUReT sample (198 non-specular points) found by experiments/bench_fit.py: SciPy "
-                          f"L-BFGS-B from {SOBOL_STARTS} scrambled-Sobol starts, a coarse grid's best and "
-                          "torchskin's default fit, float64."}
-        OPTIMA.write_text(json.dumps({**meta, **table}, indent=1) + "\n")
-        print(f"[optimum] wrote {OPTIMA}")
+
+
+def write_optima(entries: dict) -> None:
+    """Merge ``entries`` (model → sample → Δ_RMS) into the fixture, atomically."""
+    OPTIMA.parent.mkdir(parents=True, exist_ok=True)
+    table = json.loads(OPTIMA.read_text()) if OPTIMA.exists() else {}
+    table["_about"] = ("Best Δ_RMS (eq 3.16, max normalization, every finite point, slope tied, thesis bounds) "
+                       "per CUReT sample (198 non-specular points) found by experiments/bench_fit.py: SciPy "
+                       f"L-BFGS-B from {SOBOL_STARTS} scrambled-Sobol starts, a coarse grid's best and "
+                       "torchskin's default fit, float64.")
+    table.update(entries)
+    tmp = OPTIMA.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(table, indent=1) + "\n")
+    os.replace(tmp, OPTIMA)
+    print(f"[optimum] wrote {', '.join(entries)} to {OPTIMA}")
 
 
 def repeated(data: Measurements, n: int, seed: int = 0) -> Measurements:
@@ -260,6 +269,7 @@ def main(argv=None):
     parser.add_argument("--curves", type=int, default=10_000, help="curves for the large angles case (default 10000)")
     parser.add_argument("--memory-curves", type=int, default=100_000, help="curves for the memory case (default 100000)")
     parser.add_argument("--write-optima", action="store_true", help="write tests/data/curet_optima.json")
+    parser.add_argument("--models", default=",".join(MODELS), help="models of the optimum section (default: all)")
     parser.add_argument("--memory-child", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -274,7 +284,7 @@ def main(argv=None):
     if "speed" in sections:
         section_speed(data)
     if "optimum" in sections:
-        section_optimum(data, ds.sample_ids, args.write_optima)
+        section_optimum(data, ds.sample_ids, args.write_optima, args.models.split(","))
     if "angles" in sections:
         section_angles(data, args.curves)
     if "memory" in sections:

@@ -10,7 +10,7 @@ from ..measurements import Measurements
 from ..models.base import ScatteringModel
 from ..models.registry import build_model
 from .grid import grid_search, shared_fixed
-from .levenberg_marquardt import levenberg_marquardt, to_x, to_z
+from .levenberg_marquardt import levenberg_marquardt, polish, to_x, to_z
 from .metrics import chi2_per_dof, delta_rms, rmse
 from .objective import Objective
 from .result import FitResult
@@ -22,12 +22,16 @@ DTYPES = (torch.float32, torch.float64)
 # bytes held per (curve, start, stencil point, measurement) by the LM and the standard errors:
 # the layered model's intermediates, measured on the absorptive model (see experiments/bench_fit.py)
 _WORK_PER_VALUE = 40
+POOL = 8   # "grid+gradient" picks its starts among the POOL × starts best grid points (see _diverse)
 
 
 def _build(model, batch_shape, tie_slopes: bool, dtype, device) -> ScatteringModel:
     if isinstance(model, ScatteringModel):
-        name, tie_slopes = model.registry_name, getattr(model, "tie_slopes", True)
-    elif isinstance(model, str):
+        # the instance's options (correlation, tied slopes, bound map…); its bounds and frozen
+        # elements are read by fit itself
+        config = {k: v for k, v in model.config().items() if k not in ("batch_shape", "bounds", "frozen")}
+        return build_model(batch_shape=batch_shape, dtype=dtype, device=device, **config)
+    if isinstance(model, str):
         name = model
     else:
         raise TypeError(f"model: expected a registry name or a ScatteringModel, got {type(model).__name__}")
@@ -56,15 +60,17 @@ def _check_arguments(method, data, starts, random_starts, max_iter, max_memory, 
 
 
 def fit(model, data: Measurements, normalization: str = "max", method: str = "grid+gradient", *,
-        bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 4,
+        bounds: dict | None = None, fixed: dict | None = None, grid: dict | None = None, starts: int = 6,
         random_starts: int = 2, init: dict | None = None, max_iter: int = 30, max_memory: float = 256e6,
         seed: int = 0, tie_slopes: bool = True, progress: bool = False,
         dtype: torch.dtype = torch.float64) -> FitResult:
     """Fit ``model`` to every curve of ``data``, in chunks of curves that fit ``max_memory``.
 
     Args:
-        model: registry name (``"absorptive-exponential"``…) or a model instance
-            (its configuration is used; a new model of the data's batch shape is fitted).
+        model: registry name (``"absorptive-exponential"``…) or a model instance: a new
+            model of the data's batch shape and the instance's ``config()`` is fitted, within
+            the instance's narrowed ``fit_bounds()`` (the default for ``bounds``), holding its
+            ``frozen()`` elements at their current values.
         data: :class:`Measurements`, radiance ``(*batch, K)``; every finite point
             with non-zero weight is fitted, zero and negative radiance included.
         normalization: ``"max"`` (each curve and prediction over its own max, thesis ch. 3),
@@ -107,6 +113,7 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
     device = data.radiance.device
     batch = data.batch_shape
     fitted_model = _build(model, batch, tie_slopes, dtype, device)
+    bounds, fixed, frozen = _instance_settings(model, batch, bounds, fixed, dtype, device)
     space = SearchSpace.build(fitted_model, normalization, bounds, fixed, like=data.radiance.to(dtype))
     for k, v in space.fixed.items():
         if not _broadcasts(v.shape, batch) or torch.broadcast_shapes(v.shape, batch) != batch:
@@ -114,6 +121,7 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
                              f"{tuple(batch)}")
     obj = Objective(fitted_model, data, space, normalization, dtype)
     names, P = space.names, len(space.names)
+    held_values = _hold_frozen(obj, frozen)
     uses_grid = method != "gradient" and P > 0
     if uses_grid and obj.shared:
         shared_fixed(obj)                                   # refuse per-curve fixed values up front
@@ -131,6 +139,8 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
     z0 = z0.to(device)
     if init is not None and method != "grid":
         z0 = torch.cat([z0, _init_start(obj, fitted_model, init)], 1)
+    if held_values is not None and z0.shape[1]:
+        z0 = torch.where(obj.held.unsqueeze(1), held_values.unsqueeze(1), z0)
     keep = 1 if method == "grid" else starts
     n_starts = z0.shape[1] + (keep if uses_grid and method != "grid" else 0)
     per_curve = _WORK_PER_VALUE * obj.D.element_size() * obj.K * max(1, n_starts * (1 + P), 2 * P + 1)
@@ -147,7 +157,8 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
                 part = slice(start, min(obj.C, start + chunk))
                 sub = obj.subset(part)
                 values, found, stopped = _fit_chunk(sub, method, axes, keep, z0[part], max_iter, max_memory,
-                                                    progress and not many)
+                                                    progress and not many,
+                                                    None if held_values is None else held_values[part])
                 out.store(part, sub, values, found, stopped)
                 bar.update(sub.C)
                 if stopped:
@@ -167,7 +178,58 @@ def _broadcasts(shape, batch) -> bool:
         return False
 
 
-def _fit_chunk(obj: Objective, method, axes, keep, z_extra, max_iter, max_memory, progress):
+def _instance_settings(model, batch, bounds, fixed, dtype, device):
+    """A model instance's narrowed bounds (defaults for ``bounds``) and frozen elements.
+
+    Parameters frozen in every element become ``fixed`` at their current values
+    (unless ``fixed`` names them); the partly frozen are returned as masks, held
+    per curve by the fit.
+    """
+    if not isinstance(model, ScatteringModel):
+        return bounds, fixed, {}
+    own = {k: b for k, b in model.fit_bounds().items() if b != (model.spec(k).lower, model.spec(k).upper)}
+    bounds = {**own, **(bounds or {})}
+    fixed = dict(fixed or {})
+    values = {k: v.detach().to(dtype=dtype, device=device) for k, v in model.physical().items()}
+    partly = {}
+    for name, mask in model.frozen().items():
+        if not bool(mask.any()) or name in fixed:
+            continue
+        try:
+            mask = torch.broadcast_to(mask.to(device), batch)
+            value = torch.broadcast_to(values[name], batch)
+        except RuntimeError:
+            raise ValueError(f"model: frozen {name!r} has batch shape {tuple(mask.shape)}, which does not "
+                             f"broadcast to the data's {tuple(batch)}") from None
+        if bool(mask.all()):
+            fixed[name] = value
+        else:
+            partly[name] = (mask, value)
+    return bounds, fixed, partly
+
+
+def _hold_frozen(obj: Objective, frozen: dict):
+    """Mark the partly frozen elements held in ``obj``; their values in the unit box ``(C, P)`` (or None)."""
+    if not frozen:
+        return None
+    names = obj.space.names
+    z = torch.zeros((obj.C, len(names)), dtype=obj.dtype, device=obj.device)
+    for name, (mask, value) in frozen.items():
+        if name not in names:
+            continue
+        j = names.index(name)
+        lo, hi = obj.space.bounds[name]
+        v = value.reshape(obj.C)
+        m = mask.reshape(obj.C)
+        if bool(((v < lo) | (v > hi))[m].any()):
+            raise ValueError(f"model: frozen {name} values lie outside the fit bounds ({lo}, {hi}); "
+                             f"pass wider bounds={{{name!r}: ...}}")
+        obj.held[:, j] = m
+        z[:, j] = (v - lo) / (hi - lo)
+    return z
+
+
+def _fit_chunk(obj: Objective, method, axes, keep, z_extra, max_iter, max_memory, progress, held_values=None):
     """Fit the curves of ``obj``; returns physical values ``(C, P)``, which curves were reached, interrupted."""
     P = len(obj.space.names)
     if P == 0:
@@ -178,13 +240,47 @@ def _fit_chunk(obj: Objective, method, axes, keep, z_extra, max_iter, max_memory
     if method == "gradient":
         z0 = z_extra
     else:
-        top, interrupted = grid_search(obj, axes, keep=keep, max_memory=max_memory, progress=progress)
+        pool = keep if method == "grid" else keep * POOL
+        top, interrupted = grid_search(obj, axes, keep=pool, max_memory=max_memory, progress=progress)
         found = top.found
         if method == "grid" or interrupted:
-            return top.values[:, 0], found, interrupted
-        z0 = torch.cat([to_z(obj, top.values), z_extra], 1)
+            values = top.values[:, 0]
+            if held_values is not None:
+                x = to_x(obj, held_values)
+                values = torch.where(obj.held, torch.stack([x[n] for n in obj.space.names], -1), values)
+            return values, found, interrupted
+        z0 = _diverse(to_z(obj, top.values), keep)
+        if held_values is not None:
+            z0 = torch.where(obj.held.unsqueeze(1), held_values.unsqueeze(1), z0)
+        z0 = torch.cat([z0, z_extra], 1)
     z, sse, stopped = levenberg_marquardt(obj, z0, max_iter=max_iter, progress=progress)
-    return _best(obj, z, sse), found, interrupted or stopped
+    idx = torch.nan_to_num(sse, nan=torch.inf).argmin(1)
+    rows = torch.arange(z.shape[0], device=z.device)
+    zb, sb = z[rows, idx], sse[rows, idx]
+    if not stopped:
+        zb, sb, stopped = polish(obj, zb, sb, max_iter=max_iter, progress=progress)
+    x = to_x(obj, zb)
+    return torch.stack([x[n] for n in obj.space.names], -1), found, interrupted or stopped
+
+
+def _diverse(z: torch.Tensor, keep: int, spacing: float = 0.1) -> torch.Tensor:
+    """``keep`` of the ranked grid points ``z`` ``(C, N, P)``, greedily at least ``spacing`` apart (max norm
+    in the unit box) where the pool allows: the best points of a grid are often neighbours in one basin."""
+    C, N, P = z.shape
+    far = (z.unsqueeze(2) - z.unsqueeze(1)).abs().amax(-1) >= spacing           # (C, N, N)
+    rank = torch.arange(N, device=z.device).expand(C, N)
+    available = torch.ones((C, N), dtype=torch.bool, device=z.device)
+    taken = torch.zeros((C, N), dtype=torch.bool, device=z.device)
+    rows = torch.arange(C, device=z.device)
+    chosen = []
+    for _ in range(min(keep, N)):
+        # the best available point, else the best not yet taken
+        pick = torch.where(available & ~taken, rank, N).amin(1)
+        pick = torch.where(pick < N, pick, torch.where(~taken, rank, N).amin(1))
+        chosen.append(pick)
+        taken[rows, pick] = True
+        available &= far[rows, pick]
+    return z[rows.unsqueeze(1), torch.stack(chosen, 1)]
 
 
 def _init_start(obj: Objective, model: ScatteringModel, init: dict):
@@ -200,13 +296,6 @@ def _init_start(obj: Objective, model: ScatteringModel, init: dict):
         except RuntimeError as exc:
             raise ValueError(f"init[{n!r}]: shape {tuple(v.shape)} does not broadcast to {tuple(batch)}") from exc
     return to_z(obj, torch.stack(cols, -1)).unsqueeze(1)
-
-
-def _best(obj: Objective, z, sse):
-    idx = torch.nan_to_num(sse, nan=torch.inf).argmin(1)
-    best = z[torch.arange(z.shape[0], device=z.device), idx]
-    x = to_x(obj, best)
-    return torch.stack([x[n] for n in obj.space.names], -1)
 
 
 class _Collected:
