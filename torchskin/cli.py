@@ -23,6 +23,8 @@ COMMANDS = [
     "torchskin.commands.compare_curet",
     "torchskin.commands.align",
     "torchskin.commands.age_study",
+    "torchskin.commands.sweep",
+    "torchskin.commands.train",
 ]
 
 # measured (README, "Threads"): on a shared 2-core machine one intra-op thread ran the
