@@ -262,6 +262,7 @@ def test_no_free_parameter_fits_with_every_method(method):
     ps = torch.full_like(ti, math.pi)
     m = build_model("lambertian", albedo=0.5, dtype=torch.float64)
     data = Measurements(ti, ti, ps, m(ti, ti, ps).detach().expand(3, -1))
-    res = fit("lambertian", data, normalization="scale", method=method)
+    res = fit("lambertian", data, normalization="scale", method=method,
+              init=None if method == "grid" else {"albedo": 0.5})
     assert (res.status == "ok").all()
     assert torch.allclose(res.delta_rms, torch.zeros(3, dtype=torch.float64))

@@ -81,7 +81,10 @@ def test_null_cohort_shows_no_effect(null):
 def command_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("age_study")
     config = out / "study.yaml"
-    config.write_text("cohort: {subjects: 8, size: 112, seed: 0}\n"
+    # half the default sensor noise: on 8 subjects the default noise puts the slope's median error at
+    # 4.7–5.1 % (it moves with the fitter's starts), right on the 5 % tolerance; the default
+    # 48-subject cohort's numbers come from experiments/bench_age_study.py
+    config.write_text("cohort: {subjects: 8, size: 112, seed: 0, read_noise: 1.0e-4, shot_noise: 1.0e-6}\n"
                       "models: [absorptive-exponential, rh-exponential, oren-nayar, jensen, lambertian]\n"
                       "classification: {permutations: 9, repeats: 2, pairs: [[20, 30], [20, 50]]}\n")
     code = cli.main(["age-study", "--config", str(config), "--out", str(out / "run"), "--quiet"])

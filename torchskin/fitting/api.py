@@ -288,6 +288,8 @@ def _init_start(obj: Objective, model: ScatteringModel, init: dict):
     if unknown:
         raise KeyError(f"init: {sorted(unknown)} are not parameters of {model.registry_name}")
     batch = model.batch_shape
+    if not obj.space.names:
+        return torch.zeros((obj.C, 1, 0), dtype=obj.dtype, device=obj.device)
     cols = []
     for n in obj.space.names:
         v = torch.as_tensor(init.get(n, model.spec(n).default), dtype=obj.dtype, device=obj.device)
