@@ -181,3 +181,14 @@ def test_align_command_writes_frames_flows_and_report(tmp_path):
         load_capture(src)
     wheel = flow_colour_wheel(torch.stack([torch.ones(4, 4), torch.zeros(4, 4)]))
     assert wheel.shape == (3, 4, 4) and float(wheel[0].min()) == 1.0
+
+
+def test_align_command_checks_the_output_folder_before_the_work(tmp_path, capsys):
+    from torchskin.cli import main
+
+    blocker = tmp_path / "out"
+    blocker.write_text("a file, not a folder")
+    # the capture folder does not even exist: the output is refused first, in one line, exit 2
+    assert main(["align", "--capture", str(tmp_path / "missing"), "--out", str(blocker)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "out" in err[0]

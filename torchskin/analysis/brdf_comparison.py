@@ -15,14 +15,13 @@ from tqdm.auto import tqdm
 from ..config import ConfigError, data_dir, load_config, resolve_path
 from ..data import curet
 from ..fitting import FitResult, fit
+from ..models import MODEL_LABELS, THESIS_MODELS
 from ..io import save_figure, write_text
 from . import thesis_tables
 from .render import render_sphere_retro
 
-MODELS = ("absorptive-exponential", "absorptive-gaussian", "rh-exponential", "rh-gaussian", "jensen",
-          "oren-nayar", "lambertian")
-SHORT = {"absorptive-exponential": "New Exp", "absorptive-gaussian": "New Gauss", "rh-exponential": "R–H Exp",
-         "rh-gaussian": "R–H Gauss", "jensen": "Jensen", "oren-nayar": "Oren–Nayar", "lambertian": "Lambert"}
+MODELS = THESIS_MODELS
+SHORT = MODEL_LABELS
 
 
 @dataclass

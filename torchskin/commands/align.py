@@ -104,8 +104,9 @@ def _save_npy(path: Path, array: np.ndarray) -> None:
 def run(args) -> int:
     from torchskin.align.pipeline import align_capture
     from torchskin.data.images import write_png
-    from torchskin.io import write_text
+    from torchskin.io import prepare_output_dir, write_text
 
+    out = prepare_output_dir(args.out)          # a bad output folder fails before the work
     frames = load_capture(args.capture)
     mask = None
     if args.mask:
@@ -113,7 +114,6 @@ def run(args) -> int:
         mask = (m.mean(0, keepdim=True) > 0.5).unsqueeze(0)
     res = align_capture(frames, mask=mask, flash="skip" if args.no_flash else "render", method=args.method,
                         joint_steps=args.joint_steps, progress=args.progress)
-    out = Path(args.out)
     top = max(float(res.images["C"].max()), 1e-12)
     for name, img in res.images.items():
         write_png(out / f"{name}.png", img[0] / top, bits=16)

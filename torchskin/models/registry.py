@@ -61,3 +61,11 @@ for _name, _factory in {
     "beckmann-specular": BeckmannSpecular,
 }.items():
     register_model(_name, _factory)
+
+# the seven models the thesis compares (ch. 3 and ch. 5), in its order, with the short labels
+# its tables use; the CUReT comparison and the age study both report under these
+THESIS_MODELS = ("absorptive-exponential", "absorptive-gaussian", "rh-exponential", "rh-gaussian", "jensen",
+                 "oren-nayar", "lambertian")
+MODEL_LABELS = {"absorptive-exponential": "New Exp", "absorptive-gaussian": "New Gauss",
+                "rh-exponential": "R–H Exp", "rh-gaussian": "R–H Gauss", "jensen": "Jensen",
+                "oren-nayar": "Oren–Nayar", "lambertian": "Lambert", "beckmann-specular": "Beckmann specular"}

@@ -18,12 +18,12 @@ import torch
 
 from ..fitting import FitResult, fit
 from ..measurements import Measurements
-from ..models import build_model
+from ..models import MODEL_LABELS, build_model
 
+# the thesis's ch. 5 order (Oren–Nayar before Jensen, as its tables list them)
 STUDY_MODELS = ("absorptive-exponential", "absorptive-gaussian", "rh-exponential", "rh-gaussian", "oren-nayar",
                 "jensen", "lambertian")
-SHORT = {"absorptive-exponential": "New Exp", "absorptive-gaussian": "New Gauss", "rh-exponential": "R–H Exp",
-         "rh-gaussian": "R–H Gauss", "jensen": "BSSRDF (Jensen)", "oren-nayar": "Oren–Nayar", "lambertian": "Lambert"}
+SHORT = MODEL_LABELS
 # the parameter each model calls its roughness (thesis Tables 5.5-5.11)
 ROUGHNESS = {"oren-nayar": "roughness", "jensen": "sigma_s"}
 # SPEC §9 (thesis §5.2); parameters not named keep fitting's ch. 3 defaults
