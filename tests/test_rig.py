@@ -134,3 +134,98 @@ def test_chart_stays_still_and_pigment_albedo():
     assert torch.equal(moved.images["X"][..., chart], cap.images["X"][..., chart])
     with pytest.raises(ValueError, match="pigment"):
         pigment_albedo(-torch.ones(1, 1, 2, 2))
+
+
+# ---- render_capture through the models' indexed evaluation ---------------------------------
+
+def _region_scene(size=12):
+    n, mask = sphere_normals(size, dtype=torch.float64)
+    n, mask = torch.stack([n, n.flip(-1)]), torch.stack([mask, mask.flip(-1)])[:, None]
+    alb = torch.rand(2, 3, size, size, generator=torch.Generator().manual_seed(0), dtype=torch.float64) * mask
+    regions = (torch.arange(size)[None, :, None] * 3 // size).expand(2, size, size).contiguous()  # 0, 1, 2
+    model = build_model("absorptive-gaussian", batch_shape=(4,), dtype=torch.float64)  # region 3 unused
+    model.set(slope=torch.tensor([0.2, 0.4, 0.6, 0.8], dtype=torch.float64),
+              absorption=torch.tensor([0.1, 0.3, 0.5, 0.2], dtype=torch.float64),
+              beta=torch.tensor([0.3, 0.5, 0.7, 0.4], dtype=torch.float64))
+    return n, mask, alb, regions, model
+
+
+def test_render_capture_per_region_per_pixel_and_global_agree():
+    n, mask, alb, regions, model = _region_scene()
+    stage = LightStage.dome()
+    by_region = render_capture(stage, n, alb, mask, model=model, regions=regions, flash_falloff=0.2)
+    graph = render_capture(stage, n, alb, mask, model=model, regions=regions, flash_falloff=0.2,
+                           differentiable=True)
+    # the same parameters per pixel (batch shape (B, H, W)) and, for one region, globally
+    per_pixel = build_model("absorptive-gaussian", batch_shape=(2, 12, 12), dtype=torch.float64)
+    per_pixel.set(**{k: v.detach()[regions] for k, v in model.physical().items() if k != "sub_slope"})
+    pixels = render_capture(stage, n, alb, mask, model=per_pixel, flash_falloff=0.2)
+    one = build_model("absorptive-gaussian", dtype=torch.float64)
+    one.set(**{k: v.detach()[1] for k, v in model.physical().items() if k != "sub_slope"})
+    single = render_capture(stage, n, alb, mask, model=one, regions=None, flash_falloff=0.2)
+    in_one = (regions == 1)[:, None].expand_as(alb) & mask.expand_as(alb)
+    for name in by_region.images:
+        assert not by_region.images[name].requires_grad and graph.images[name].requires_grad
+        assert torch.equal(graph.images[name].detach(), by_region.images[name])
+        assert torch.equal(pixels.images[name], by_region.images[name])
+        torch.testing.assert_close(single.images[name][in_one], by_region.images[name][in_one], rtol=0, atol=1e-12)
+        assert float(by_region.images[name].abs().max()) > 0
+    with pytest.raises(ValueError, match="regions"):
+        render_capture(stage, n, alb, mask, model=model, regions=regions + 2)
+    with pytest.raises(ValueError, match="regions"):
+        render_capture(stage, n, alb, mask, model=model, regions=regions[:1])
+    with pytest.raises(ValueError, match="batch_shape"):
+        render_capture(stage, n, alb, mask, model=build_model("lambertian", batch_shape=(3, 2)))
+
+
+def test_render_capture_differentiable_in_the_model_parameters():
+    n, mask, alb, regions, model = _region_scene()
+    stage = LightStage.dome(count=12, subdivisions=1)
+    cap = render_capture(stage, n, alb, mask, model=model, regions=regions, differentiable=True)
+    sum(img.sum() for img in cap.images.values()).backward()
+    for name, raw in model.named_parameters():
+        assert raw.grad is not None and torch.isfinite(raw.grad).all(), name
+        assert bool((raw.grad[:3].abs() > 1e-8).all()), (name, raw.grad)     # regions present
+        assert float(raw.grad[3]) == 0.0, name                                 # region absent
+    # the gradient is the right one: a central difference on one raw parameter
+    raw = model.raw_slope
+    analytic = float(raw.grad[1])
+    h = 1e-6
+    with torch.no_grad():
+        values = []
+        for step in (h, -h):
+            raw[1] += step
+            c = render_capture(stage, n, alb, mask, model=model, regions=regions)
+            values.append(float(sum(img.sum() for img in c.images.values())))
+            raw[1] -= step
+    assert analytic == pytest.approx((values[0] - values[1]) / (2 * h), rel=1e-5)
+    # per pixel (B, H, W) and global () models, and a specular model passed in, get gradients too
+    per_pixel = build_model("lambertian", batch_shape=(2, 12, 12), albedo=0.5, dtype=torch.float64)
+    shiny = build_model("beckmann-specular", dtype=torch.float64)
+    cap = render_capture(stage, n, alb, mask, model=per_pixel, specular=shiny, differentiable=True)
+    cap.images["flash_co"].sum().backward()
+    g = per_pixel.raw_albedo.grad
+    assert bool((g[mask[:, 0]] != 0).all()) and float(g[~mask[:, 0]].abs().max()) == 0.0
+    assert all(p.grad is not None and float(p.grad.abs()) > 0 for p in shiny.parameters())
+    # off by default: no graph to the parameters
+    plain = build_model("lambertian", albedo=0.5, dtype=torch.float64)
+    assert not render_capture(stage, n, alb, mask, model=plain).images["X"].requires_grad
+
+
+def test_shading_chunks_checkpointed_give_the_same_values_and_gradients():
+    from torchskin.capture.rig import _pixel_params, _shading
+    n, mask, _, regions, model = _region_scene(8)
+    normals = n.permute(0, 2, 3, 1)[mask[:, 0]]
+    leds = LightStage.dome(count=12, subdivisions=1).led_directions
+    view = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
+    results = []
+    for chunk in (1 << 22, 7 * 12):                     # one chunk; chunks of 7 pixels
+        model.zero_grad()
+        L = _shading(model, _pixel_params(model, regions, mask), normals, leds, view, chunk=chunk)
+        L.sum().backward()
+        results.append((L.detach(), [p.grad.clone() for p in model.parameters()]))
+    assert results[0][0].shape == (normals.shape[0], 12) and float(results[0][0].max()) > 0
+    # equal up to rounding: the vectorised maths rounds by chunk length
+    torch.testing.assert_close(results[0][0], results[1][0], rtol=1e-12, atol=1e-14)
+    for a, b in zip(results[0][1], results[1][1]):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-14)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
+from torch.utils.checkpoint import checkpoint
 
 from .._checks import check_finite, check_shape
 from ..geometry import beckmann_angles
@@ -97,37 +98,64 @@ class Capture:
 
 
 def _pixel_params(model: ScatteringModel, regions: Tensor | None, mask: Tensor) -> dict[str, Tensor]:
-    """Physical parameters per masked pixel ``(P,)``."""
-    phys = {k: v.detach() for k, v in model.physical().items()}
+    """Physical parameters per masked pixel ``(P,)`` through the model's indexed evaluation
+    (:meth:`~torchskin.models.base.ScatteringModel.physical` with ``index``), so the autograd
+    graph to the model's raw parameters is kept and only the pixels' elements are mapped:
+    batch shape ``()`` is expanded, ``(R,)`` is indexed by the region labels present and
+    gathered to their pixels, and ``(B, H, W)`` by the mask."""
     bs = tuple(model.batch_shape)
+    on = mask[:, 0]
     if bs == ():
-        return {k: v.expand(int(mask.sum())) for k, v in phys.items()}
+        count = int(on.sum())
+        return {k: v.expand(count) for k, v in model.physical().items()}
     if regions is not None:
         if len(bs) != 1:
             raise ValueError(f"model: with a region map, batch_shape must be (regions,), got {bs}")
+        if tuple(regions.shape) != tuple(on.shape) or regions.dtype.is_floating_point or regions.dtype == torch.bool:
+            raise ValueError(f"regions: expected integer labels of shape {tuple(on.shape)} (B, H, W), "
+                             f"got {regions.dtype} {tuple(regions.shape)}")
         if int(regions.max()) >= bs[0] or int(regions.min()) < 0:
             raise ValueError(f"regions: labels must lie in [0, {bs[0]}) for the model's batch_shape")
-        return {k: v[regions[mask[:, 0]]] for k, v in phys.items()}
-    if bs == tuple(mask[:, 0].shape):
-        return {k: v[mask[:, 0]] for k, v in phys.items()}
+        # map each region present once (not once per pixel), then gather it to its pixels
+        used, which = torch.unique(regions[on].long(), return_inverse=True)
+        return {k: v[which] for k, v in model.physical(index=used).items()}
+    if bs == tuple(on.shape):
+        return model.physical(index=on)
     raise ValueError(f"model: batch_shape {bs} is neither (), (regions,) with a region map, nor (B, H, W)")
 
 
 def _shading(model, params, normals: Tensor, lights: Tensor, view: Tensor, chunk: int = 1 << 22) -> Tensor:
-    """Model radiance ``(P, N)`` for per-pixel normals ``(P, 3)`` and light directions ``(N, 3)``."""
-    P, N = normals.shape[0], lights.shape[0]
-    out = torch.zeros(P, N, dtype=normals.dtype, device=normals.device)
+    """Model radiance ``(P, N)`` for per-pixel normals ``(P, 3)`` and light directions ``(N, 3)``.
+
+    Evaluated in chunks of about ``chunk`` pixel-light pairs. When a graph is being built (a
+    parameter or the normals require a gradient) each chunk is checkpointed
+    (:func:`torch.utils.checkpoint.checkpoint`): only its inputs and its ``(p, N)`` output are
+    kept, and backward recomputes it, so memory stays bounded by the chunk, not by ``P · N``
+    times the model's intermediates."""
+    N = lights.shape[0]
     step = max(1, chunk // max(N, 1))
-    for s in range(0, P, step):
-        n = normals[s:s + step, None, :]
+    half = math.pi / 2
+
+    def block(n: Tensor, *values: Tensor) -> Tensor:
+        n = n[:, None, :]
         lit = (n * lights[None]).sum(-1) > 1e-6
         ti, ts, ps = beckmann_angles(n, lights[None], view.expand_as(n))
-        half = math.pi / 2
-        p = {k: v[s:s + step, None].to(normals.dtype) for k, v in params.items()}
+        p = {k: v[:, None].to(normals.dtype) for k, v in zip(params, values)}
         d = Directions.from_angles(ti.clamp(0, half), ts.clamp(0, half), ps, check=False)
         L = model.evaluate(p, d)
-        out[s:s + step] = torch.where(lit, L, torch.zeros_like(L))
-    return out
+        return torch.where(lit, L, torch.zeros_like(L))
+
+    graph = torch.is_grad_enabled() and (normals.requires_grad or any(v.requires_grad for v in params.values()))
+    parts = []
+    for s in range(0, normals.shape[0], step):
+        args = (normals[s:s + step], *(v[s:s + step] for v in params.values()))
+        if graph:
+            parts.append(checkpoint(block, *args, use_reentrant=False))
+        else:
+            parts.append(block(*args))
+    if not parts:
+        return torch.zeros(0, N, dtype=normals.dtype, device=normals.device)
+    return torch.cat(parts)
 
 
 def flash_falloff_map(height: int, width: int, falloff, dtype=torch.float64, device=None) -> Tensor:
@@ -191,7 +219,7 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
                    specular: ScatteringModel | str | None = "beckmann-specular",
                    flash_transform: tuple[Tensor, Tensor] | None = None, flash_falloff: float = 0.0,
                    read_noise: float = 0.0, shot_noise: float = 0.0, seed: int = 0,
-                   checker: str | None = None) -> Capture:
+                   checker: str | None = None, differentiable: bool = False) -> Capture:
     """Render a static light-stage capture of ``B`` subjects.
 
     Motion is not rendered here: :func:`torchskin.align.move_capture` moves a capture and
@@ -218,6 +246,16 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
             a flat matte card facing the camera, lit by every pattern and by the flash (with its
             fall-off and colour transform); it must not overlap the mask. Its patch labels
             ``(H, W)`` are ``truth["checker"]``, its reflectances ``truth["checker_reflectance"]``.
+        differentiable: keep the autograd graph from the images to the raw parameters of
+            ``model`` (and of a ``specular`` model passed in), through the models' indexed
+            evaluation (``model.physical(index=...)``: per region, per pixel, or global), so
+            ``render_capture(...).images[name].sum().backward()`` fills their ``.grad`` —
+            only the elements that some masked pixel uses get a non-zero one. Off by default:
+            the model's parameters are then evaluated under :func:`torch.no_grad` and the images
+            carry no graph to them (as for data generation; the values are the same either way).
+            When on, the shading is checkpointed per chunk, so memory stays bounded.
+            Gradients with respect to ``normals``, ``albedo`` or a tensor ``flash_falloff``
+            flow either way.
 
     Returns:
         :class:`Capture` with zero flows.
@@ -242,7 +280,9 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     closed_form = model is None and stage.ideal_lambertian
     if model is None:
         model, regions = Lambertian(albedo=1.0, dtype=dtype), None
-    params = _pixel_params(model, regions, mask)
+    with torch.set_grad_enabled(differentiable and torch.is_grad_enabled()):
+        params = _pixel_params(model, regions, mask)
+        spec_params = None if specular is None else _pixel_params(specular, None, mask)
     if closed_form:
         # the full-sphere integrals of SPEC §7: X = ρ/2 (1 + 2 n_x / 3), X̂ = ρ/2 (1 − 2 n_x / 3), C = ρ
         for name in GRADIENTS:
@@ -265,7 +305,7 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     diffuse[mask[:, 0]] = _shading(model, params, n_pix, flash[None], view)[:, 0]
     spec = torch.zeros(B, H, W, dtype=dtype)
     if specular is not None:
-        spec[mask[:, 0]] = _shading(specular, _pixel_params(specular, None, mask), n_pix, flash[None], view)[:, 0]
+        spec[mask[:, 0]] = _shading(specular, spec_params, n_pix, flash[None], view)[:, 0]
     falloff = flash_falloff_map(H, W, flash_falloff, dtype)
     cross = albedo * diffuse.unsqueeze(1)
     co = cross + spec.unsqueeze(1) * mask
