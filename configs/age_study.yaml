@@ -9,6 +9,7 @@ cohort:                  # torchskin.faces.synthetic_cohort options
 curves:                  # torchskin.faces.extract_curves options
   bin_width_deg: 2.0
   max_angle_deg: 70.0    # the thesis drops θ > 70°
+  align: auto            # align frames onto C (torchskin.align) when normals come from the gradient frames; true/false
 models: [absorptive-exponential, absorptive-gaussian, rh-exponential, rh-gaussian, oren-nayar, jensen, lambertian]
 fit:
   method: grid+gradient

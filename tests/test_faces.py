@@ -297,7 +297,8 @@ def test_pixels_mode_and_gradient_normals(tmp_path):
                             progress=False)
     ds = load_dataset(root)
     assert ds.load(0).normals is None
-    fc = extract_curves(ds, mode="pixels", pixels=50, progress=False)
+    # the frames are still (motion=None): alignment is left out here to keep the test fast
+    fc = extract_curves(ds, mode="pixels", pixels=50, align=False, progress=False)
     m = fc.measurements
     assert m.radiance.shape == (2, 4, 3, 50) and fc.bin_edges_deg is None
     # a region with fewer pixels than asked keeps them all; the rest of its curve is padding of zero weight
@@ -410,3 +411,39 @@ def test_cohort_arguments_checked(tmp_path):
         synthetic_cohort(tmp_path / "c", subjects=1, face="bust", progress=False)
     with pytest.raises(ValueError, match="roughness parameter"):
         synthetic_cohort(tmp_path / "c", subjects=1, model="lambertian", progress=False)
+
+
+def test_unstored_normals_are_aligned_first(tmp_path):
+    from torchskin.capture import angular_error
+    from torchskin.faces import align_subject, subject_normals
+
+    # the gradient frames moved by up to 3 px; the true normal map is read, then removed from the dataset
+    root = synthetic_cohort(tmp_path / "d", subjects=1, size=64, seed=1, motion_pixels=3.0, progress=False)
+    ds = load_dataset(root)
+    truth = ds.load(0).normals
+    (root / ds.subjects[0] / "normals.png").unlink()
+    ds = load_dataset(root)
+    frames = ds.load(0)
+    assert frames.normals is None
+    raw_n, raw_v = subject_normals(frames)
+    # the normals alone: the flash step skipped (fast); complements come back gain-scaled
+    al_n, al_v = subject_normals(align_subject(frames, flash="skip"))
+    keep = (raw_v & al_v & (truth[2:3] > 0))[None]
+    err_raw = angular_error(raw_n[None], truth[None], keep).mean()
+    err_al = angular_error(al_n[None], truth[None], keep).mean()
+    assert err_al < err_raw - 2, (float(err_raw), float(err_al))
+    # the default ("auto") aligns here, flash frame included, and the curves come out
+    fc = extract_curves(ds, progress=False)
+    assert fc.subjects == ds.subjects and bool(fc.usable.any())
+    assert not [s for s in fc.skipped if s.region is None]
+    unaligned = extract_curves(ds, align=False, progress=False)
+    assert not torch.equal(fc.counts, unaligned.counts)
+    # a frame align_capture flags as failed is never used: the subject becomes a named skip
+    # (here the flow alone, without its global start, cannot meet any E_align threshold)
+    with pytest.raises(ValueError, match="no subject gave curves.*alignment failed for X"):
+        extract_curves(ds, align_options={"flash": "skip", "global_motion": None, "refine": 0, "max_error": 0.0},
+                       progress=False)
+    with pytest.raises(ValueError, match="align"):
+        extract_curves(ds, align="sometimes")
+    with pytest.raises(ValueError, match="mask"):
+        extract_curves(ds, align_options={"mask": None}, progress=False)

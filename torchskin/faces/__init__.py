@@ -1,6 +1,6 @@
 """The face study's data side (thesis ch. 5, issue 11 §1–3): the capture dataset format, a
 synthetic cohort with a known answer, face regions and per-region radiance curves."""
-from .curves import FaceCurves, Skip, extract_curves, subject_normals
+from .curves import FaceCurves, Skip, align_subject, extract_curves, subject_normals
 from .dataset import DatasetError, DatasetWriter, FaceDataset, SubjectFrames, load_dataset, write_dataset
 from .face_shape import REGION_BOXES, REGION_LABELS, REGION_NAMES, FaceGeometry, FaceShape, render_face
 from .regions import FaceNotFoundError, FaceRegions, automatic_regions, detect_face_box, face_regions, region_iou
@@ -8,5 +8,6 @@ from .synthetic import CHANNELS, synthetic_cohort, table_5_1_cohort
 
 __all__ = ["load_dataset", "write_dataset", "DatasetWriter", "FaceDataset", "SubjectFrames", "DatasetError",
            "synthetic_cohort", "table_5_1_cohort", "extract_curves", "FaceCurves", "Skip", "subject_normals",
-           "face_regions", "automatic_regions", "detect_face_box", "region_iou", "FaceRegions", "FaceNotFoundError",
-           "FaceShape", "FaceGeometry", "render_face", "REGION_NAMES", "REGION_LABELS", "REGION_BOXES", "CHANNELS"]
+           "align_subject", "face_regions", "automatic_regions", "detect_face_box", "region_iou", "FaceRegions",
+           "FaceNotFoundError", "FaceShape", "FaceGeometry", "render_face", "REGION_NAMES", "REGION_LABELS",
+           "REGION_BOXES", "CHANNELS"]

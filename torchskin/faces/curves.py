@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Mapping
 
 import torch
 from torch import Tensor
 
+from ..align.pipeline import FLASH, INTERPOLATION, PAIRS, align_capture
+from ..align.warp import warp
 from ..capture.photometry import spherical_gradient_normals
 from ..capture.rig import GRADIENTS
 from ..measurements import Measurements
@@ -89,6 +92,53 @@ def subject_normals(frames: SubjectFrames) -> tuple[Tensor, Tensor]:
     return n[0], valid[0] & (n[0, 2:3] > 0)
 
 
+def align_subject(frames: SubjectFrames, **options) -> SubjectFrames:
+    """The subject's frames aligned onto ``C`` by :func:`torchskin.align.align_capture` (SPEC §8).
+
+    Gradient frames are replaced by their aligned versions, each complement scaled by its gain g
+    so that :func:`subject_normals` gives align_capture's normals. Flash frames (unless
+    ``flash="skip"``) are resampled along their flows but keep their own photometry: align_capture
+    returns them colour-corrected into the LEDs' colour space, and the curves are the flash's radiance.
+
+    Args:
+        frames: one subject's capture with RGB gradient frames (and flash frames of the same size).
+        **options: for :func:`~torchskin.align.align_capture` (``flash``, ``joint_steps``,
+            ``max_error``, ``method``, ...); ``mask`` is the subject's mask, ``progress`` off.
+
+    Raises:
+        DatasetError: frames align_capture refuses (e.g. grey) or flags as failed, named with E_align.
+    """
+    for key in ("images", "mask", "progress"):
+        if key in options:
+            raise ValueError(f"align options: {key!r} is set by align_subject")
+    im = frames.images
+    missing = [g for g in GRADIENTS if g not in im]
+    if missing:
+        raise DatasetError(f"alignment needs the gradient frame(s) {', '.join(missing)}", frames.subject)
+    names = list(GRADIENTS) + ([f for f in FLASH if f in im] if options.get("flash", "render") != "skip" else [])
+    dtype = torch.promote_types(im["C"].dtype, torch.float32)
+    batch = {n: im[n][None].to(dtype) for n in names}
+    mask = None if frames.mask is None else frames.mask[None]
+    try:
+        res = align_capture(batch, mask, progress=False, **options)
+    except ValueError as exc:
+        raise DatasetError(f"alignment failed: {exc}", frames.subject) from None
+    bad = [n for n in res.failed if bool(res.failed[n].any())]
+    if bad:
+        detail = ", ".join(f"{n} (E_align {float(res.before[n].e_align[0]):.3f} → "
+                           f"{float(res.after[n].e_align[0]):.3f})" for n in bad)
+        raise DatasetError(f"alignment failed for {detail}; align=False takes the frames as registered",
+                           frames.subject)
+    images = dict(im)
+    for g, c in PAIRS:
+        images[g] = res.images[g][0].to(im[g].dtype)
+        images[c] = (res.gains[g][0] * res.images[c][0]).to(im[c].dtype)
+    for n in names:
+        if n in FLASH:
+            images[n] = warp(batch[n], res.flows[n], mode=INTERPOLATION)[0].to(im[n].dtype)
+    return replace(frames, images=images)
+
+
 def _bin_region(theta: Tensor, values: Tensor, edges: Tensor, min_count: int):
     """Bin means ``(C, K)``, stderr ``(C, K)``, mean θ ``(K,)`` and counts ``(K,)``."""
     K = edges.numel() - 1
@@ -110,7 +160,8 @@ def _bin_region(theta: Tensor, values: Tensor, edges: Tensor, min_count: int):
 
 def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float = 2.0, max_angle_deg: float = 70.0,
                    mode: str = "bins", pixels: int = 1000, min_pixels: int = 20, min_bin_count: int = 3,
-                   weights: str = "counts", bin_angle: str = "mean", seed: int = 0, progress: bool | None = None,
+                   weights: str = "counts", bin_angle: str = "mean", align: str | bool = "auto",
+                   align_options: Mapping | None = None, seed: int = 0, progress: bool | None = None,
                    dtype=torch.float64) -> FaceCurves:
     """Radiance against θ per subject × region × channel.
 
@@ -126,10 +177,16 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
         bin_angle: a bin's angle — ``"mean"`` (the mean θ of its pixels, per curve: angles
             ``(S, 4, 1, K)``) or ``"centre"`` (the bin centre, shared by every curve: angles ``(K,)``,
             which a fit's grid search evaluates once for all curves; off by up to half a bin).
+        align: align each subject's frames onto ``C`` first (:func:`align_subject`) — ``"auto"``
+            (default): when its normals must be computed from the gradient frames (no stored normal
+            map), ``True``: always (stored normals are kept, the flash frame is still aligned),
+            ``False``: never (frames taken as registered). Alignment costs seconds per subject.
+        align_options: options for :func:`torchskin.align.align_capture` (e.g. ``{"flash": "skip"}``).
         progress: a progress bar over subjects (default: on a TTY).
 
-    Subjects whose frames fail to load, whose face is not found, or whose flash frame has another
-    channel count than the first subject's are left out and listed in ``skipped``.
+    Subjects whose frames fail to load or to align (a frame align_capture flags as failed is never
+    used), whose face is not found, or whose flash frame has another channel count than the first
+    subject's are left out and listed in ``skipped``.
 
     Returns:
         :class:`FaceCurves`.
@@ -148,6 +205,12 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
         raise ValueError("bin_angle: 'centre' needs mode='bins'")
     if mode == "pixels" and pixels < 1:
         raise ValueError(f"pixels: expected at least 1, got {pixels}")
+    if align not in ("auto", True, False) or isinstance(align, int) and not isinstance(align, bool):
+        raise ValueError(f"align: expected 'auto', True or False, got {align!r}")
+    if align_options is not None and not isinstance(align_options, Mapping):
+        raise ValueError("align_options: expected a mapping of align_capture options, "
+                         f"got {type(align_options).__name__}")
+    align_options = dict(align_options or {})
     names = list(dataset.subjects) if subjects is None else [str(s) for s in subjects]
     for s in names:
         dataset.index(s)
@@ -171,6 +234,8 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
     for sid in tqdm(names, desc="curves", unit="subject", disable=not show):
         try:
             frames = dataset.load(sid)
+            if align is True or (align == "auto" and frames.normals is None):
+                frames = align_subject(frames, **align_options)
             normals, valid = subject_normals(frames)
             regions = face_regions(frames, normals)
         except (DatasetError, FaceNotFoundError) as exc:
