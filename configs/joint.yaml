@@ -6,7 +6,7 @@ trainer:
   devices: 1                 # DDP: --trainer.devices 4 --trainer.strategy ddp (see the README)
   max_epochs: 30
   deterministic: true
-  default_root_dir: out/joint  # (relative to the working folder) checkpoints in lightning_logs/version_*/checkpoints
+  default_root_dir: ../out/joint  # (relative to this file, as every path here) checkpoints in lightning_logs/version_*/checkpoints
   log_every_n_steps: 1
 model:
   model: absorptive-exponential
@@ -26,7 +26,7 @@ model:
   balanced: true             # inverse-frequency weights of the age groups
 data:
   dataset: null              # a capture dataset folder; null renders the synthetic cohort
-  cohort_dir: out/cohort     # rendered once, then reused (relative to the working folder)
+  cohort_dir: ../out/cohort  # rendered once, then reused
   subjects: 48
   age_effect: 0.02           # slope rises by this per decade; 0 is a null cohort
   size: 64

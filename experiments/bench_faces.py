@@ -1,6 +1,6 @@
 """Time and quality of the face study's data side on the default synthetic cohort.
 
-    python experiments/bench_faces.py [--subjects 48] [--size 112] [--threads 2]
+    python experiments/bench_faces.py [--subjects 48] [--size 112] [--threads 1]
 
 Renders the Table 5.1 cohort (``synthetic_cohort``; 40-LED dome, rigid motion of the gradient
 frames), loads it, and times ``extract_curves`` twice in the same process: with the stored
@@ -27,7 +27,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subjects", type=int, default=48, help="cohort size (default 48, Table 5.1)")
     ap.add_argument("--size", type=int, default=112, help="image height in pixels (default 112)")
-    ap.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1, as the CLI: see the README, Threads)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(f"threads: {torch.get_num_threads()}, subjects: {args.subjects}, size: {args.size} px")

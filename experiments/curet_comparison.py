@@ -12,6 +12,7 @@ with ``$TORCHSKIN_DATA`` defaulting to ``../shared/data`` beside the repository.
 """
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from pathlib import Path
@@ -22,12 +23,22 @@ from torchskin.config import DATA_VARIABLE
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def build_parser():
+    """The command's parser with ``--config`` optional, defaulting to this repository's configs/curet.yaml."""
+    parser = cli.build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    command = commands.choices["compare-curet"]
+    command.prog = "python experiments/curet_comparison.py"
+    config = command._option_string_actions["--config"]
+    config.required, config.default = False, str(ROOT / "configs" / "curet.yaml")
+    config.help = "YAML config (default: configs/curet.yaml of this repository)"
+    return parser
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not any(a == "--config" or a.startswith("--config=") for a in argv):
-        argv = ["--config", str(ROOT / "configs" / "curet.yaml"), *argv]
     os.environ.setdefault(DATA_VARIABLE, str(ROOT.parent / "shared" / "data"))
-    return cli.main(["compare-curet", *argv])
+    return cli.main(["compare-curet", *argv], parser=build_parser())
 
 
 if __name__ == "__main__":

@@ -67,6 +67,23 @@ def test_help_says_what_the_tool_does_and_every_option_has_help(capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["--version"])
     assert exc.value.code == 0 and __version__ in capsys.readouterr().out
+    description = " ".join(parser.description.split())
+    assert all(name in description for name in sub.choices), description
+
+
+@pytest.mark.parametrize("argv", [["fit-brdf", "--model", "nope"], ["fit-brdf", "--threads", "0"], []])
+def test_argument_errors_are_one_line_exit_2(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1 and err.startswith("torchskin"), err
+    assert "error:" in err and "usage" not in err
+
+
+def test_a_folder_as_config_is_named_a_directory(tmp_path, capsys):
+    assert cli.main(["compare-curet", "--config", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is a directory" in err and "no such file" not in err
 
 
 def test_threads_and_quiet_are_applied(tmp_path, monkeypatch, no_data_env):
@@ -162,6 +179,9 @@ def test_experiment_script_shares_the_command(tmp_path, capsys, no_data_env):
     assert (tmp_path / "o" / "report.md").is_file()
     assert script.main(["--config", str(cfg), "--data", str(tmp_path / "none")]) == 2
     assert "none" in capsys.readouterr().err
+    sub = next(a for a in script.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    usage = " ".join(sub.choices["compare-curet"].format_usage().split())
+    assert "[--config CONFIG]" in usage, usage                        # optional: it has a default
 
 
 # ---- output files -------------------------------------------------------------------
@@ -194,13 +214,15 @@ def test_output_folder_is_checked_before_the_work(tmp_path, monkeypatch, capsys)
     assert cli.main(["plot-model", "--out", str(tmp_path)]) == 2
     assert "is a folder" in capsys.readouterr().err
 
-    def refuse(path):
+    def refuse(path, *args):
         raise PermissionError(13, "Permission denied", str(path))
 
-    monkeypatch.setattr("torchskin.io._create_temporary", refuse)
+    monkeypatch.setattr("torchskin.io.os.open", refuse)
     assert cli.main(["compare-curet", "--config", str(cfg), "--data", str(data), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Permission denied" in err and "Traceback" not in err
+    # the error names the user's folder, not the write probe inside it
+    assert err.startswith(f"torchskin compare-curet: error: {tmp_path / 'o'}: ") and "probe" not in err, err
     with pytest.raises(FileExistsError):
         prepare_output_dir(blocker)
 

@@ -93,11 +93,14 @@ def test_killed_sweep_resumes_without_losing_or_redoing_trials(tmp_path, sig):
     proc = _start(config)
     _wait_for_results(out, proc)
     proc.send_signal(sig)
-    rc = proc.wait(60)
+    _, stderr = proc.communicate(timeout=60)
+    rc = proc.returncode
     done = _results(out)
     assert 1 <= len(done) <= 8
     if sig == signal.SIGTERM:
         assert rc == 128 + signal.SIGTERM
+        # one line, no warning (with its source line) from the interrupted fit before it
+        assert stderr.decode().strip().count("\n") == 0 and b"interrupted" in stderr, stderr
         assert not [p for p in out.rglob(".*") if p.is_file()], "temporary files left behind"
     else:
         assert rc == -signal.SIGKILL
@@ -124,6 +127,21 @@ def test_ray_backend_runs_the_same_trials(tmp_path):
     assert [r["id"] for r in remote] == [r["id"] for r in local]
     for a, b in zip(local, remote):
         assert a["metrics"] == pytest.approx(b["metrics"], rel=1e-9)
+
+
+def test_joint_base_paths_are_against_the_folder_of_their_file(tmp_path):
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "configs" / "joint.yaml").write_text("trainer: {default_root_dir: runs}\n"
+                                                     "data: {cohort_dir: ../cohort, dataset: null}\n")
+    (tmp_path / "sweeps").mkdir()
+    path = tmp_path / "sweeps" / "sweep.yaml"
+    path.write_text("trial: joint\nbase: ../configs/joint.yaml\ngrid: {model.lam: [0.0]}\n")
+    base = SweepConfig.from_yaml(path).base
+    assert Path(base["trainer"]["default_root_dir"]).resolve() == (tmp_path / "configs" / "runs").resolve()
+    assert Path(base["data"]["cohort_dir"]).resolve() == (tmp_path / "cohort").resolve()
+    assert base["data"]["dataset"] is None
+    path.write_text("trial: joint\nbase: {data: {cohort_dir: cohort}}\ngrid: {model.lam: [0.0]}\n")
+    assert SweepConfig.from_yaml(path).base["data"]["cohort_dir"] == str(tmp_path / "sweeps" / "cohort")
 
 
 def test_joint_trials_render_the_cohort_once_and_train(tmp_path):

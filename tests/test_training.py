@@ -138,4 +138,30 @@ def test_train_command_runs_lightning_cli(cohort, tmp_path):
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "test_balanced_accuracy" in out.stdout
+    assert "Tip" not in out.stderr and "tensorboardX" not in out.stderr and "Seed set" not in out.stderr, out.stderr
     assert list(tmp_path.glob("lightning_logs/version_0/checkpoints/*.ckpt"))
+
+
+def test_train_command_paths_help_and_config_errors(tmp_path):
+    env = {"PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
+
+    def train(*args):
+        return subprocess.run([sys.executable, "-m", "torchskin.cli", "train", *args], capture_output=True,
+                              text=True, env=env, cwd=tmp_path)
+
+    (tmp_path / "cfg").mkdir()
+    config = tmp_path / "cfg" / "joint.yaml"
+    config.write_text("trainer:\n  default_root_dir: runs\ndata:\n  cohort_dir: cohort\n")
+    printed = train("--config", str(config), "--print_config")
+    assert printed.returncode == 0, printed.stderr[-2000:]
+    # relative paths are against the config's folder, not the working folder
+    assert f"default_root_dir: {tmp_path / 'cfg' / 'runs'}" in printed.stdout
+    assert f"cohort_dir: {tmp_path / 'cfg' / 'cohort'}" in printed.stdout
+    assert train("--help").stdout.startswith("usage: torchskin train ")
+    config.write_text("model:\n  colour: red\n")
+    for args, words in [(["--config", "nope.yaml"], "no such file"), (["--config", str(tmp_path)], "directory"),
+                        (["--config", str(config)], "colour")]:
+        bad = train(*args)
+        assert bad.returncode == 2 and bad.stdout == "", bad.stderr
+        assert bad.stderr.startswith("torchskin train: error:") and bad.stderr.count("\n") == 1, bad.stderr
+        assert words in bad.stderr

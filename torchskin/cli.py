@@ -1,9 +1,8 @@
 """torchskin: measure skin and other layered materials through physics.
 
 Fits analytic light-scattering models (the Ragheb–Hancock layered model and its
-absorptive extension, Oren–Nayar, Jensen, Lambert) to measured reflectance, runs
-the thesis's CUReT comparison and draws its figures. Data sets are found with
---data or in $TORCHSKIN_DATA/<set> (e.g. $TORCHSKIN_DATA/curet).
+absorptive extension, Oren–Nayar, Jensen, Lambert) to measured reflectance. Data
+sets are found with --data or in $TORCHSKIN_DATA/<set> (e.g. $TORCHSKIN_DATA/curet).
 """
 from __future__ import annotations
 
@@ -53,6 +52,10 @@ class _Parser(argparse.ArgumentParser):
         kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
 
+    def error(self, message):
+        """One line (``prog: error: message``) and exit 2; ``--help`` shows the usage."""
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {' '.join(message.split())}\n")
+
 
 def _positive_int(text: str) -> int:
     try:
@@ -73,8 +76,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="torchskin", description=__doc__,
-                     epilog="Run 'torchskin COMMAND --help' for the options of a command.")
+    parser = _Parser(prog="torchskin", epilog="Run 'torchskin COMMAND --help' for the options of a command.")
     parser.add_argument("--version", action="version", version=f"torchskin {__version__}")
     sub = parser.add_subparsers(title="commands", dest="command", required=True, metavar="COMMAND",
                                 parser_class=_Parser)
@@ -83,6 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
         command = module.register(sub)
         _add_common(command)
         command.set_defaults(_run=module.run)
+    # the description names every registered command (each with its own help line below)
+    names = list(sub.choices)
+    parser.description = (f"{__doc__.strip()}\n\nCommands: {', '.join(names[:-1])} and {names[-1]}; "
+                           f"what each does is listed below.")
     return parser
 
 
@@ -118,14 +124,17 @@ class _Signals:
             signal.signal(signal.SIGTERM, self._previous)
 
 
-def main(argv=None) -> int:
-    """Run one command; exit status 0 on success, 2 for bad input, 128 + signal when interrupted."""
+def main(argv=None, parser: argparse.ArgumentParser | None = None) -> int:
+    """Run one command; exit status 0 on success, 2 for bad input, 128 + signal when interrupted.
+
+    ``parser`` (default :func:`build_parser`'s) lets a script change a command's defaults.
+    """
     prefix = "torchskin"
     # the figures are written to files: no display needed (a user's MPLBACKEND still wins)
     os.environ.setdefault("MPLBACKEND", "Agg")
     with _Signals() as signals:
         try:
-            args = build_parser().parse_args(argv)
+            args = (parser or build_parser()).parse_args(argv)
             prefix = f"torchskin {args.command}"
             import torch
 

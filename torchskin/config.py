@@ -22,6 +22,7 @@ def load_config(path: str | os.PathLike) -> dict:
 
     Raises:
         FileNotFoundError: no such file.
+        IsADirectoryError: ``path`` is a folder.
         ConfigError: a YAML syntax error (``file:line:column: message``), bytes that
             are not UTF-8 (with their offset), or a top level that is not a mapping.
 
@@ -40,6 +41,8 @@ def load_config(path: str | os.PathLike) -> dict:
     import yaml
 
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"config: {path} is a directory, not a YAML file")
     if not path.is_file():
         raise FileNotFoundError(f"config: no such file {path}")
     raw = path.read_bytes()

@@ -8,7 +8,9 @@ import secrets
 from pathlib import Path
 
 
-def _create_temporary(path: Path) -> Path:
+def _create_temporary(path: Path, name: Path | None = None) -> Path:
+    """A new empty file beside ``path``; an error names ``name`` (default ``path``), the user's
+    target, not the temporary file."""
     # not tempfile.mkstemp: it creates mode 0600 whatever the umask; os.open applies
     # the umask to 0666 as any ordinary new file gets, and O_EXCL keeps the name ours
     for _ in range(100):
@@ -18,6 +20,8 @@ def _create_temporary(path: Path) -> Path:
             return tmp
         except FileExistsError:
             continue
+        except OSError as exc:
+            raise type(exc)(exc.errno, exc.strerror, str(name or path)) from None
     raise FileExistsError(f"{path}: could not create a temporary file beside it")
 
 
@@ -80,7 +84,7 @@ def prepare_output_dir(path: str | os.PathLike) -> Path:
         raise FileExistsError(f"output folder: {path} exists and is not a folder")
     path.mkdir(parents=True, exist_ok=True)
     # a real probe: os.access says nothing about read-only mounts or ACLs
-    probe = _create_temporary(path / "write-probe")
+    probe = _create_temporary(path / "write-probe", name=path)
     os.unlink(probe)
     return path
 

@@ -3,13 +3,16 @@
 Every option of :class:`~torchskin.training.JointAgeModule` (``--model.*``),
 :class:`~torchskin.training.FaceCurvesDataModule` (``--data.*``) and Lightning's
 ``Trainer`` (``--trainer.*``) can be set in the YAML and overridden on the command
-line; ``--print_config`` prints the resolved config. All arguments after ``train``
-go to LightningCLI, whose ``--help`` lists them.
+line; ``--print_config`` prints the resolved config. Relative paths in a config file
+are taken against its folder, those on the command line against the working folder.
+All arguments after ``train`` go to LightningCLI, whose ``--help`` lists them.
 """
 from __future__ import annotations
 
 import argparse
+import logging
 import warnings
+from pathlib import Path
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -28,19 +31,63 @@ def register(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _resolved_configs(args: list[str]) -> list[str]:
+    """``args`` with each ``--config FILE`` read here (one-line errors naming the file) and passed
+    on as YAML text whose relative paths are resolved against FILE's folder."""
+    import yaml
+
+    from ..config import load_config
+    from ..training.run import resolve_config_paths
+
+    out, i = [], 0
+    while i < len(args):
+        arg = args[i]
+        name, eq, value = arg.partition("=")
+        if name in ("-c", "--config") and (eq or i + 1 < len(args)):
+            if not eq:
+                i, value = i + 1, args[i + 1]
+            path = Path(value)
+            out += ["--config", yaml.safe_dump(resolve_config_paths(load_config(path), path.parent), sort_keys=False)]
+        else:
+            out.append(arg)
+        i += 1
+    return out
+
+
 def run(args) -> int:
+    from jsonargparse import ArgumentError
     from pytorch_lightning.cli import LightningCLI
 
     from ..training import FaceCurvesDataModule, JointAgeModule
 
-    with warnings.catch_warnings():
-        # LightningCLI warns when sys.argv also holds arguments: here they are the dispatcher's
-        warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
-        cli = LightningCLI(JointAgeModule, FaceCurvesDataModule, args=list(args.lightning_args), run=False,
-                           save_config_kwargs={"overwrite": True},
-                           trainer_defaults={"accelerator": "auto", "deterministic": True,
-                                             "enable_progress_bar": bool(args.progress)})
-    cli.trainer.fit(cli.model, cli.datamodule)
-    for row in cli.trainer.test(cli.model, cli.datamodule, verbose=False):
-        print("  ".join(f"{k} {v:.4g}" for k, v in sorted(row.items())))
+    lightning_args = _resolved_configs(list(args.lightning_args))
+    # Lightning's INFO notices (accelerators found, "Seed set", "💡 Tip: …") are not this command's
+    # output; its warnings still come through the warnings module (two are filtered below)
+    notices = [logging.getLogger(n) for n in ("pytorch_lightning", "lightning_fabric", "lightning_utilities")]
+    levels = [log.level for log in notices]
+    for log in notices:
+        log.setLevel(logging.WARNING)
+    try:
+        with warnings.catch_warnings():
+            # LightningCLI warns when sys.argv also holds arguments: here they are the dispatcher's
+            warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
+            # Lightning's own notices, about its packaging and internals, not about this run
+            warnings.filterwarnings("ignore", message=".*`tensorboardX` has been removed as a dependency")
+            warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)` is deprecated")
+            try:
+                cli = LightningCLI(JointAgeModule, FaceCurvesDataModule, args=lightning_args, run=False,
+                                   parser_kwargs={"prog": "torchskin train", "exit_on_error": False},
+                                   save_config_kwargs={"overwrite": True},
+                                   trainer_defaults={"accelerator": "auto", "deterministic": True,
+                                                     "enable_model_summary": False,
+                                                     "enable_progress_bar": bool(args.progress)})
+            except ArgumentError as exc:
+                raise ValueError(str(exc)) from None
+            cli.trainer.fit(cli.model, cli.datamodule)
+            rows = cli.trainer.test(cli.model, cli.datamodule, verbose=False)
+        for row in rows:
+            print("  ".join(f"{k} {v:.4g}" for k, v in sorted(row.items())))
+    finally:
+        for log, level in zip(notices, levels):
+            log.setLevel(level)
     return 0

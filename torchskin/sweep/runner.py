@@ -32,7 +32,8 @@ class SweepConfig:
     @classmethod
     def from_yaml(cls, path, out=None) -> "SweepConfig":
         """Read a sweep config; ``base`` may be a mapping or a path to a YAML file (relative paths
-        against the config's folder, as ``out``)."""
+        against the config's folder, as ``out``; a ``joint`` base's own paths against the folder
+        of the file that holds them)."""
         path = Path(path)
         raw = load_config(path)
         unknown = set(raw) - {"trial", "base", "grid", "out", "ray"}
@@ -43,11 +44,17 @@ class SweepConfig:
                 raise ValueError(f"{path}: missing key {key!r}")
         if raw["trial"] not in TRIALS:
             raise ValueError(f"{path}: trial: expected one of {sorted(TRIALS)}, got {raw['trial']!r}")
-        base = raw.get("base") or {}
+        base, base_dir = raw.get("base") or {}, path.parent
         if isinstance(base, str):
-            base = load_config(resolve_path(base, path.parent))
+            base_file = resolve_path(base, path.parent)
+            base, base_dir = load_config(base_file), base_file.parent
         if not isinstance(base, dict):
             raise ValueError(f"{path}: base: expected a mapping or a YAML file name")
+        if raw["trial"] == "joint":
+            from ..training.run import resolve_config_paths
+
+            # as `torchskin train` reads it: relative paths against the folder of the file that holds them
+            base = resolve_config_paths(base, base_dir)
         target = out if out is not None else raw.get("out", "sweep_out")
         return cls(raw["trial"], base, raw["grid"], resolve_path(target, path.parent if out is None else "."),
                    dict(raw.get("ray") or {}))

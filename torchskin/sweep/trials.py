@@ -3,6 +3,7 @@ and ``joint`` (joint physics + age training, :mod:`torchskin.training`)."""
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Callable
 
 import torch
@@ -64,4 +65,11 @@ def run_trial(kind: str, config: dict) -> dict:
         fn = TRIALS[kind]
     except KeyError:
         raise ValueError(f"trial: expected one of {sorted(TRIALS)}, got {kind!r}") from None
-    return fn(config)
+    # a Ctrl-C/SIGTERM stops the sweep: the fit's own "interrupted" warning is dropped then
+    # (the command says so in one line), and passed on when the trial finishes
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        metrics = fn(config)
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return metrics

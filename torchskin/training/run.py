@@ -2,8 +2,11 @@
 from __future__ import annotations
 
 import copy
+import os
 
 import pytorch_lightning as pl
+
+from ..config import resolve_path
 
 from .data import FaceCurvesDataModule
 from .module import JointAgeModule
@@ -11,6 +14,27 @@ from .module import JointAgeModule
 TRAINER_DEFAULTS = {"max_epochs": 30, "accelerator": "auto", "devices": 1, "logger": False,
                     "enable_checkpointing": False, "enable_progress_bar": False, "enable_model_summary": False,
                     "deterministic": True}
+
+# the paths of a joint config, (section, key); a relative one is against the config file's folder
+PATH_KEYS = (("trainer", "default_root_dir"), ("data", "cohort_dir"), ("data", "dataset"))
+
+
+def resolve_config_paths(config: dict, base_dir: str | os.PathLike) -> dict:
+    """A copy of the joint ``config`` with its relative paths (:data:`PATH_KEYS`, ``ckpt_path``)
+    taken against ``base_dir``, as every config of the project (:func:`torchskin.config.resolve_path`).
+
+    Example:
+        >>> resolve_config_paths({"data": {"cohort_dir": "out/cohort", "dataset": None}}, "/runs/configs")
+        {'data': {'cohort_dir': '/runs/configs/out/cohort', 'dataset': None}}
+    """
+    config = copy.deepcopy(config)
+    if isinstance(config.get("ckpt_path"), str) and config["ckpt_path"] not in ("best", "last", "hpc", "registry"):
+        config["ckpt_path"] = str(resolve_path(config["ckpt_path"], base_dir))
+    for section, key in PATH_KEYS:
+        values = config.get(section)
+        if isinstance(values, dict) and isinstance(values.get(key), str):
+            values[key] = str(resolve_path(values[key], base_dir))
+    return config
 
 
 def fit_and_test(config: dict) -> dict:
