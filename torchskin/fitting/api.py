@@ -257,7 +257,8 @@ def _fit_chunk(obj: Objective, method, axes, keep, z_extra, max_iter, max_memory
     idx = torch.nan_to_num(sse, nan=torch.inf).argmin(1)
     rows = torch.arange(z.shape[0], device=z.device)
     zb, sb = z[rows, idx], sse[rows, idx]
-    if not stopped:
+    if not stopped and obj.normalization == "max":
+        # only the max-normalized loss has the kinks the polish steps across ("scale" and "none" are smooth)
         zb, sb, stopped = polish(obj, zb, sb, max_iter=max_iter, progress=progress)
     x = to_x(obj, zb)
     return torch.stack([x[n] for n in obj.space.names], -1), found, interrupted or stopped
