@@ -3,6 +3,7 @@ the flash frame with colour transform and fall-off, bad input, and the ``align``
 import numpy as np
 import pytest
 import torch
+from torchskin.align.colour import fit_colour_transform
 import torch.nn.functional as F
 
 from conftest import require_data
@@ -192,3 +193,22 @@ def test_align_command_checks_the_output_folder_before_the_work(tmp_path, capsys
     assert main(["align", "--capture", str(tmp_path / "missing"), "--out", str(blocker)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "out" in err[0]
+
+
+
+def test_one_colour_subject_without_checker_falls_back_to_channel_gains():
+    # a subject of one colour cannot determine the 12-coefficient colour transform of eqs 4.9–4.13:
+    # the flash step falls back to per-channel gains instead of aborting the whole alignment
+    from torchskin.align.pipeline import _subject_colour_transform
+
+    shade = torch.linspace(0.1, 0.9, 50, dtype=torch.float64)[:, None]
+    src = shade * torch.tensor([0.5, 0.5, 0.5], dtype=torch.float64)          # grey: rank 2 with the offset
+    dst = src * torch.tensor([1.2, 1.0, 0.8], dtype=torch.float64)
+    with pytest.raises(ValueError, match="degenerate"):
+        fit_colour_transform(src, dst)
+    T, c = _subject_colour_transform(src, dst)
+    assert torch.allclose(T, torch.diag(torch.tensor([1.2, 1.0, 0.8], dtype=torch.float64))) and bool((c == 0).all())
+    colours = torch.rand(50, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    full = colours @ M.T + B
+    for got, want in zip(_subject_colour_transform(colours, full), fit_colour_transform(colours, full)):
+        assert torch.allclose(got, want, atol=1e-12)                           # colours that span it: eq 4.10

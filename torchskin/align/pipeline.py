@@ -319,7 +319,8 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
                 # no checker: the colour transform from the aligned cross-polarized frame (no highlights),
                 # onto its reference; the co-polarized frame reuses it
                 sel = fmask[:, 0]
-                T, c = fit_colour_transform(moved.permute(0, 2, 3, 1)[sel], reference.permute(0, 2, 3, 1)[sel])
+                T, c = _subject_colour_transform(moved.permute(0, 2, 3, 1)[sel],
+                                                 reference.permute(0, 2, 3, 1)[sel])
                 fixed = True
             elif labels is not None and name == flash_names[0]:
                 # the flash lights the chart through its fall-off too: now that k is known, re-fit the
@@ -486,6 +487,20 @@ def align_pair(C: Tensor, X: Tensor, Xc: Tensor, mask: Tensor | None = None, met
         bar.close()
 
 
+def _subject_colour_transform(src: Tensor, dst: Tensor) -> tuple[Tensor, Tensor]:
+    """Colour transform fitted on the subject's own pixels (no checker): the full affine map of
+    eqs 4.9–4.13 when their colours span it, else per-channel gains — a subject of one colour
+    (grey skin, a grey sphere) cannot determine the 12 coefficients, and the gradient frames'
+    alignment must not be lost for it."""
+    try:
+        return fit_colour_transform(src, dst)
+    except ValueError as exc:
+        if "degenerate" not in str(exc):
+            raise
+    gains = (src * dst).sum(0) / (src * src).sum(0).clamp_min(torch.finfo(src.dtype).tiny)
+    return torch.diag(gains), torch.zeros_like(gains)
+
+
 def _colour_transform(checker, frames: dict, rendering: Tensor, mask: Tensor, C: Tensor):
     """``(T, c, fixed, labels, flash patches, LED patches)``: from the checker, or (not fixed) a first
     estimate from the unaligned pixels against the rendering, re-fitted once the frame is aligned."""
@@ -494,7 +509,7 @@ def _colour_transform(checker, frames: dict, rendering: Tensor, mask: Tensor, C:
         sel = mask[:, 0]
         src = frames[ref_name].permute(0, 2, 3, 1)[sel]
         dst = rendering.permute(0, 2, 3, 1)[sel]
-        T, c = fit_colour_transform(src, dst)
+        T, c = _subject_colour_transform(src, dst)
         return T, c, False, None, None, None
     labels = None
     if isinstance(checker, Tensor):
