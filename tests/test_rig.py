@@ -8,7 +8,7 @@ from torch.autograd import gradcheck
 from torchskin.align.motion import invert_flow, motion_flow, move_capture
 from torchskin.align.warp import warp
 from torchskin.analysis.render import sphere_normals
-from torchskin.capture import LightStage, render_capture
+from torchskin.capture import LightStage, flash_falloff_map, render_capture
 from torchskin.capture.sphere_points import fibonacci_sphere, icosphere
 from torchskin.capture.skin_colour import pigment_albedo
 from torchskin.models import BeckmannSpecular, Directions, beckmann_specular_radiance, build_model
@@ -120,6 +120,43 @@ def test_move_capture_flow_is_the_warp_convention():
         move_capture(still, frames=["W"])
     with pytest.raises(ValueError, match="magnitude"):
         move_capture(still, magnitude=(5.0, 2.0))
+
+
+def test_flash_falloff_stays_in_the_camera_frame_when_the_subject_moves():
+    """The flash sits on the camera: a moved flash frame is M (moved subject · rest fall-off) + b."""
+    n, mask = sphere_normals(48, dtype=torch.float64)
+    n, mask = n[None], mask[None, None]
+    albedo = torch.stack([_smooth_image()[0, 0] * 0.2 + 0.3] * 3)[None]
+    M = torch.tensor([[1.1, 0.05, 0.0], [0.0, 0.9, 0.1], [0.05, 0.0, 0.8]], dtype=torch.float64)
+    b = torch.tensor([0.01, 0.0, 0.02], dtype=torch.float64)
+    flat = render_capture(LightStage.ideal(), n, albedo, mask, specular=None, flash_transform=(M, b))
+    lit = render_capture(LightStage.ideal(), n, albedo, mask, specular=None, flash_transform=(M, b),
+                         flash_falloff=0.8)
+    moved_flat = move_capture(flat, "rigid", magnitude=6.0, seed=3)
+    moved_lit = move_capture(lit, "rigid", magnitude=6.0, seed=3)
+    fall = flash_falloff_map(48, 48, 0.8)
+    inner = warp((mask & (n[:, 2:3] > 0.5)).double(), invert_flow(moved_lit.flow["flash_cross"])) > 0.999
+    ratio = (moved_lit.images["flash_cross"] - b[:, None, None]) / (moved_flat.images["flash_cross"] - b[:, None, None])
+    torch.testing.assert_close(ratio[inner.expand_as(ratio)], fall.expand_as(ratio)[inner.expand_as(ratio)],
+                               rtol=1e-9, atol=0)
+    # the LED frames carry no fall-off
+    torch.testing.assert_close(moved_lit.images["X"], moved_flat.images["X"], rtol=0, atol=0)
+
+
+def test_flash_exposure_scales_the_flash_frames_only():
+    n, mask = sphere_normals(16, dtype=torch.float64)
+    n, mask = n[None], mask[None, None]
+    albedo = torch.full((1, 3, 16, 16), 0.4, dtype=torch.float64) * mask
+    one = render_capture(LightStage.dome(), n, albedo, mask, flash_falloff=0.3).images
+    pi = render_capture(LightStage.dome(), n, albedo, mask, flash_falloff=0.3, flash_exposure=math.pi).images
+    for name in one:
+        factor = math.pi if name.startswith("flash") else 1.0
+        torch.testing.assert_close(pi[name], factor * one[name], rtol=1e-14, atol=0)
+    # exposed like C (C = ρ under the full sphere): a pixel facing the near-axial flash reads about ρ
+    assert float(pi["flash_cross"][0, :, 8, 8].mean()) == pytest.approx(0.4, rel=0.01)
+    for bad in (0.0, -1.0, math.nan, "2"):
+        with pytest.raises(ValueError, match="flash_exposure: expected a finite number > 0"):
+            render_capture(LightStage.dome(), n, albedo, mask, flash_exposure=bad)
 
 
 def test_chart_stays_still_and_pigment_albedo():

@@ -10,7 +10,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from torchskin.align.warp import pixel_grid, warp
-from torchskin.capture.rig import Capture, sensor_noise
+from torchskin.capture.rig import Capture, flash_falloff_map, sensor_noise
 
 KINDS = ("rigid", "nonrigid")
 
@@ -81,6 +81,21 @@ def invert_flow(flow: Tensor, iterations: int = 40) -> Tensor:
     return g
 
 
+def _move_under_falloff(img: Tensor, inverse: Tensor, falloff, capture: Capture, chart: Tensor | None) -> Tensor:
+    """A flash frame ``img = M (I · fall) + b`` (b over the lit pixels, :func:`render_capture`) moved
+    to ``M (warp(I) · fall) + b``: the fall-off is a scalar per pixel, so it commutes with M."""
+    _, ch, H, W = img.shape
+    fall = flash_falloff_map(H, W, falloff, img.dtype, img.device)
+    transform = capture.truth.get("flash_transform")
+    offset = torch.zeros(ch, dtype=img.dtype, device=img.device) if transform is None else \
+        torch.as_tensor(transform[1], dtype=img.dtype, device=img.device)
+    lit = capture.mask.to(img.dtype)
+    if chart is not None:
+        lit = torch.maximum(lit, chart.to(img.dtype))
+    shift = offset[None, :, None, None]
+    return warp((img - shift * lit) / fall, inverse, mode="bicubic") * fall + shift * warp(lit, inverse, mode="bicubic")
+
+
 def move_capture(capture: Capture, kind: str = "rigid", magnitude: float | tuple[float, float] = 2.0,
                  seed: int = 0, frames=None, angle: float | None = None, read_noise: float = 0.0,
                  shot_noise: float = 0.0) -> Capture:
@@ -92,7 +107,9 @@ def move_capture(capture: Capture, kind: str = "rigid", magnitude: float | tuple
     right, 1 = y down). The mask stays in ``C``'s frame. Noise: render the capture without
     noise and give ``read_noise``/``shot_noise`` here, so the moved frames carry fresh noise
     (warping noise would smooth it). A rendered colour chart (``truth["checker"]``) stays where
-    it is: it stands on the rig, not on the subject.
+    it is: it stands on the rig, not on the subject. So does the flash's fall-off
+    (``truth["flash_falloff"]``): the flash sits on the camera, so a moved flash frame is the
+    subject moved under the rest fall-off map, not the lit frame moved with it.
 
     Args:
         capture: a :class:`~torchskin.capture.Capture` (e.g. from ``render_capture``); not modified.
@@ -129,6 +146,7 @@ def move_capture(capture: Capture, kind: str = "rigid", magnitude: float | tuple
     images, flows = dict(capture.images), {k: v.clone() for k, v in capture.flow.items()}
     labels = capture.truth.get("checker")
     chart = None if labels is None else (labels != -1)
+    falloff = capture.truth.get("flash_falloff", 0.0)
     for name in frames:
         img = capture.images[name]
         B, _, H, W = img.shape
@@ -141,7 +159,11 @@ def move_capture(capture: Capture, kind: str = "rigid", magnitude: float | tuple
             m = lo + (hi - lo) * float(torch.rand((), generator=g, dtype=torch.float64))
             flow = motion_flow(kind, m, B, H, W, g, img.dtype)
         flow = flow.to(img.device)
-        moved = warp(img, invert_flow(flow), mode="bicubic")
+        inverse = invert_flow(flow)
+        if name.startswith("flash") and (isinstance(falloff, Tensor) or falloff != 0):
+            moved = _move_under_falloff(img, inverse, falloff, capture, chart)
+        else:
+            moved = warp(img, inverse, mode="bicubic")
         if chart is not None:
             moved = torch.where(chart.to(img.device), img, moved)
         images[name], flows[name] = moved, flow

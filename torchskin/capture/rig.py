@@ -218,6 +218,7 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
                    model: ScatteringModel | None = None, regions: Tensor | None = None,
                    specular: ScatteringModel | str | None = "beckmann-specular",
                    flash_transform: tuple[Tensor, Tensor] | None = None, flash_falloff: float = 0.0,
+                   flash_exposure: float = 1.0,
                    read_noise: float = 0.0, shot_noise: float = 0.0, seed: int = 0,
                    checker: str | None = None, differentiable: bool = False) -> Capture:
     """Render a static light-stage capture of ``B`` subjects.
@@ -239,6 +240,10 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
         flash_transform: ``(M (3, 3), b (3,))``: flash images become M·I + b
             (the LED-to-flash colour difference; eq 4.9 recovers T = M⁻¹, c = −M⁻¹b).
         flash_falloff: flash intensity × 1/(1 + k r²) (:func:`flash_falloff_map`).
+        flash_exposure: the flash frames' exposure (flash power × shutter) relative to the LED
+            frames'. At 1 a white Lambertian surface facing the flash reads 1/π while it reads
+            1 in C (the flash is one light, C the whole sphere); π exposes the flash frame like
+            C, as a photographer would, and so at π times the signal over the read noise.
         read_noise, shot_noise: Gaussian noise σ² = read² + shot·I (:func:`sensor_noise`).
         seed: the noise.
         checker: a corner (``"top-left"``, ``"top-right"``, ``"bottom-left"``,
@@ -263,6 +268,8 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     check_shape(normals, "normals", ndim=4, last=(3, None, None))
     check_finite(normals, "normals")
     check_shape(albedo, "albedo", ndim=4)
+    if not (isinstance(flash_exposure, (int, float)) and math.isfinite(flash_exposure) and flash_exposure > 0):
+        raise ValueError(f"flash_exposure: expected a finite number > 0, got {flash_exposure!r}")
     B, _, H, W = normals.shape
     if albedo.shape[0] != B or albedo.shape[-2:] != (H, W):
         raise ValueError(f"albedo: expected (B={B}, ch, {H}, {W}), got {tuple(albedo.shape)}")
@@ -317,7 +324,7 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
         for name in GRADIENTS:
             images[name] = images[name] + card * card_shade[name]
         cross, co = cross + card * card_shade["flash"], co + card * card_shade["flash"]
-    cross, co = cross * falloff, co * falloff
+    cross, co = cross * (falloff * flash_exposure), co * (falloff * flash_exposure)
     lit = mask if labels is None else mask | (labels != -1)
     if flash_transform is not None:
         M, b = (torch.as_tensor(t, dtype=dtype) for t in flash_transform)
@@ -331,7 +338,8 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     truth = {"normals": normals, "albedo": albedo, "mask": mask, "led_directions": leds,
              "flash_direction": flash, "params": {k: v.detach() for k, v in model.physical().items()},
              "regions": regions, "specular": specular, "flash_transform": flash_transform,
-             "flash_falloff": flash_falloff, "read_noise": read_noise, "shot_noise": shot_noise,
+             "flash_falloff": flash_falloff, "flash_exposure": flash_exposure, "read_noise": read_noise,
+             "shot_noise": shot_noise,
              "seed": seed, "checker": labels, "checker_reflectance": None if labels is None else
              macbeth_reflectance(dtype)}
     return Capture(images, flows, mask, truth)

@@ -1,0 +1,110 @@
+"""Normals and albedo from spherical-gradient frames of a *known* light stage.
+
+The closed form of Ma et al. (:func:`~torchskin.capture.spherical_gradient_normals`) assumes
+continuous gradients over the whole sphere. A real dome has discrete LEDs over the
+camera-facing half only, so a tilted normal sees part of the sphere, its ratio X/C is not
+(1 + n_x)/2 and its normal comes out biased — about 9° over a face on the 40-LED dome, and C
+is no longer its albedo (a normal at 70° sees half the light). With the LED directions known,
+each frame of a Lambertian pixel is linear in b = ρ n once the set of LEDs that light it is
+fixed: I_P = Σ_{i lit} w_i^P Ω/π (l_i · b). So the gradients are inverted exactly by iterating
+that active set and a 7 × 3 least squares per pixel (photometric stereo with the seven patterns
+as its lights), started from the closed form.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from .._checks import check_finite, check_shape
+from .photometry import spherical_gradient_normals
+from .rig import GRADIENTS, LightStage
+
+
+def stage_gradient_normals(images: dict, stage: LightStage, mask: Tensor | None = None, iterations: int = 8,
+                           min_intensity: float = 1e-3) -> tuple[Tensor, Tensor, Tensor]:
+    """Lambertian normals and albedo from the seven gradient frames of ``stage``.
+
+    Args:
+        images: frames ``(B, ch, H, W)`` named ``X, Y, Z, Xc, Yc, Zc, C`` (others ignored), in the
+            rig's photometry: a white Lambertian pixel of normal n reads Σ_i w_i Ω max(0, n·l_i)/π
+            under a pattern of LED weights w (:meth:`LightStage.pattern`).
+        stage: the light stage that took them (LED directions and solid angle). For
+            :meth:`LightStage.ideal` (continuous gradients over the whole sphere) the closed form
+            is exact and is what runs.
+        mask: optional ``(B, 1, H, W)`` pixels to solve.
+        iterations: active-set rounds (each one linear solve per pixel); the rounds stop early
+            once no pixel's set of lit LEDs changes.
+        min_intensity: pixels whose C (summed over channels) is below this are invalid.
+
+    Returns:
+        ``normals (B, 3, H, W)`` (zero where invalid), ``albedo (B, ch, H, W)`` (ρ, the
+        Lambertian albedo: C of a pixel facing the camera under the full sphere) and
+        ``valid (B, 1, H, W)``.
+
+    Example:
+        >>> stage = LightStage.dome()
+        >>> n = torch.tensor([0.6, 0.0, 0.8], dtype=torch.float64).view(1, 3, 1, 1)
+        >>> from torchskin.capture.rig import render_capture
+        >>> cap = render_capture(stage, n, torch.full((1, 1, 1, 1), 0.5, dtype=torch.float64), specular=None)
+        >>> normals, albedo, valid = stage_gradient_normals(cap.images, stage)
+        >>> [round(v, 6) for v in normals.flatten().tolist()], round(float(albedo), 6)
+        ([0.6, 0.0, 0.8], 0.5)
+    """
+    if not isinstance(images, dict):
+        raise TypeError(f"images: expected a dict of frames by name, got {type(images).__name__}")
+    missing = [g for g in GRADIENTS if g not in images]
+    if missing:
+        raise ValueError(f"images: missing gradient frame(s) {missing}; expected {list(GRADIENTS)}")
+    if not isinstance(stage, LightStage):
+        raise TypeError(f"stage: expected a LightStage, got {type(stage).__name__}")
+    if iterations < 1:
+        raise ValueError(f"iterations: expected ≥ 1, got {iterations}")
+    frames = []
+    for g in GRADIENTS:
+        t = images[g]
+        check_shape(t, f"images[{g!r}]", ndim=4)
+        check_finite(t, f"images[{g!r}]")
+        if t.shape != images["C"].shape:
+            raise ValueError(f"images[{g!r}]: expected C's shape {tuple(images['C'].shape)}, got {tuple(t.shape)}")
+        frames.append(t)
+    if stage.ideal_lambertian:
+        # continuous full-sphere gradients: the closed form is exact
+        return spherical_gradient_normals(*frames[:6], C=images["C"], mask=mask, min_intensity=min_intensity)
+    C = images["C"]
+    dtype, dev = C.dtype, C.device
+    B, ch, H, W = C.shape
+    stack = torch.stack(frames, 1)                                         # (B, 7, ch, H, W)
+    n0, _, valid = spherical_gradient_normals(*frames, mask=mask, min_intensity=min_intensity)
+    leds = stage.led_directions.to(dtype=dtype, device=dev)               # (N, 3)
+    weights = torch.stack([stage.pattern(g).to(dtype=dtype, device=dev) for g in GRADIENTS]) \
+        * (stage.solid_angle / math.pi)                                    # (7, N)
+    sel = valid[:, 0]
+    grey = stack.sum(2).permute(0, 2, 3, 1)[sel]                           # (P, 7)
+    n = n0.permute(0, 2, 3, 1)[sel]                                        # (P, 3)
+    lit = (n @ leds.T) > 0                                                 # (P, N)
+    eye = 1e-12 * torch.eye(3, dtype=dtype, device=dev)
+    for _ in range(iterations):
+        # frame P of b = ρ n: Σ_{i lit} W_Pi l_i · b
+        design = torch.einsum("pn,kn,nd->pkd", lit.to(dtype), weights, leds)     # (P, 7, 3)
+        normal_eq = design.transpose(1, 2) @ design
+        b = torch.linalg.solve(normal_eq + eye, (design.transpose(1, 2) @ grey[..., None]))[..., 0]
+        n = b / torch.linalg.vector_norm(b, dim=1, keepdim=True).clamp_min(torch.finfo(dtype).tiny)
+        now = (n @ leds.T) > 0
+        if bool((now == lit).all()):
+            break
+        lit = now
+    shade = (lit.to(dtype) * (n @ leds.T)) @ weights.T                     # (P, 7): a white pixel's frames
+    per_channel = stack.permute(0, 3, 4, 1, 2)[sel]                        # (P, 7, ch)
+    rho = (per_channel * shade[..., None]).sum(1) / (shade * shade).sum(1, keepdim=True).clamp_min(
+        torch.finfo(dtype).tiny)
+    # a pixel no LED lights (all frames dark, or a normal facing away from the dome) has no normal
+    solved = (torch.linalg.vector_norm(b, dim=1) > 0) & lit.any(1) & torch.isfinite(rho).all(1)
+    n, rho = n * solved[:, None], rho * solved[:, None]
+    normals = torch.zeros(B, H, W, 3, dtype=dtype, device=dev)
+    albedo = torch.zeros(B, H, W, ch, dtype=dtype, device=dev)
+    normals[sel], albedo[sel] = n, rho
+    valid = valid.clone()
+    valid[sel[:, None]] = solved
+    return normals.permute(0, 3, 1, 2), albedo.permute(0, 3, 1, 2), valid
