@@ -122,6 +122,21 @@ def test_bad_input():
         optical_flow(a, a, "lucas-kanade")
     with pytest.raises(ValueError, match="unknown variational option"):
         optical_flow(a, a, smoothness=3)
+    with pytest.raises(ValueError, match="preset: expected one of"):
+        optical_flow(a, a, preset="medium")
+
+
+def test_relit_preset_is_its_options_and_options_override_it():
+    from torchskin.align.flow import VARIATIONAL_PRESETS
+
+    g = torch.Generator().manual_seed(3)
+    a = F.interpolate(torch.rand(1, 3, 12, 12, generator=g), size=(48, 48), mode="bicubic")
+    b = warp(a, torch.full((1, 2, 48, 48), 0.7)) * 1.1
+    relit = optical_flow(a, b, preset="relit")
+    assert torch.equal(relit, optical_flow(a, b, **VARIATIONAL_PRESETS["relit"]))
+    assert torch.equal(optical_flow(a, b, preset="relit", alpha=8.0),
+                       optical_flow(a, b, sigma=2.0, gamma=2.0))
+    assert torch.equal(optical_flow(a, b, preset="same-light"), optical_flow(a, b))
     with pytest.raises(ValueError, match="not understood by method 'deepflow'"):
         optical_flow(a, a, "deepflow", preset="fast")
     with pytest.raises(ValueError, match="either init or global_motion"):
@@ -166,9 +181,8 @@ def test_real_yale_frames_under_two_lights():
         known = known * (5.0 / known.norm(dim=1).amax())
         truth = _compose(own, known)
         reference = warp(a, known)
-        ours.append(float(endpoint_error(optical_flow(reference, b, sigma=2.0, gamma=2.0, alpha=3.0, warps=4,
-                                                      iterations=10, median=7), truth, face)))
+        ours.append(float(endpoint_error(optical_flow(reference, b, preset="relit"), truth, face)))
         dis.append(float(endpoint_error(optical_flow(reference, b, "dis"), truth, face)))
     mean_ours, mean_dis = sum(ours) / len(ours), sum(dis) / len(dis)
-    # measured: ours 0.49, DIS-medium 1.07 (DeepFlow 0.67)
+    # measured: ours 0.496 ("same-light" 1.15), DIS-medium 1.07 (DeepFlow 0.67)
     assert mean_ours < 0.5 and mean_ours < mean_dis

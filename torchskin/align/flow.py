@@ -253,6 +253,13 @@ def _resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
 VARIATIONAL_DEFAULTS = dict(alpha=8.0, gamma=0.5, eps=0.05, eps_smooth=0.2, edge=0.1, warps=2, outer=2,
                             iterations=2, omega=1.8, median=5, min_size=24, sigma=4.0, normalize=True,
                             interpolation="bilinear")
+# Frames under one lighting (the default) want contrast normalised over a wide window and a smooth
+# flow, which averages the noise away; frames under two different lights want shading removed at
+# a finer scale, gradient constancy weighted up and less smoothing. Measured (1 thread):
+# bench_align 512² rigid EPE 0.030 px same-light vs 0.060 relit; real Yale B02 pairs under two
+# lights ≤ 25° apart, 8 test pairs 1.15 px same-light vs 0.50 relit (all 98 such pairs 1.15 vs 0.54;
+# OpenCV DIS 1.07 / 1.11).
+VARIATIONAL_PRESETS = {"same-light": {}, "relit": dict(sigma=2.0, gamma=2.0, alpha=3.0)}
 
 
 def variational_flow(reference: Tensor, moving: Tensor, init: Tensor | None = None, mask: Tensor | None = None,
@@ -267,12 +274,20 @@ def variational_flow(reference: Tensor, moving: Tensor, init: Tensor | None = No
     ``interpolation`` of the warp inside the solver,
     ``median`` filter size (1: off), ``min_size`` coarsest level's short side, ``sigma`` and
     ``normalize``: local contrast normalisation of every level (removes smooth shading changes).
+    ``preset``: ``"same-light"`` (default: both frames under one lighting) or ``"relit"``
+    (frames under different lights, e.g. two photographs of a face lit from two directions:
+    ``sigma=2, gamma=2, alpha=3``); options given beside it override it.
     """
+    options = dict(options)
+    preset = options.pop("preset", "same-light")
+    if preset not in VARIATIONAL_PRESETS:
+        raise ValueError(f"preset: expected one of {sorted(VARIATIONAL_PRESETS)} for the variational method, "
+                         f"got {preset!r}")
     unknown = set(options) - set(VARIATIONAL_DEFAULTS)
     if unknown:
         raise ValueError(f"options: unknown variational option(s) {sorted(unknown)}; "
-                         f"expected some of {sorted(VARIATIONAL_DEFAULTS)}")
-    opt = {**VARIATIONAL_DEFAULTS, **options}
+                         f"expected some of {sorted(VARIATIONAL_DEFAULTS)} or preset")
+    opt = {**VARIATIONAL_DEFAULTS, **VARIATIONAL_PRESETS[preset], **options}
     B, _, H, W = reference.shape
     levels = 0
     while min(H, W) / 2 ** (levels + 1) >= opt["min_size"]:
@@ -336,7 +351,9 @@ def optical_flow(reference: Tensor, moving: Tensor, method: str = "variational",
     Args:
         reference: ``(B, ch, H, W)`` the frame to align to, finite, at least 8 × 8, not constant.
         moving: ``(B, ch, H, W)`` the frame that moved (same shape and dtype).
-        method: ``"variational"`` (ours, torch, any device and dtype) or an OpenCV backend
+        method: ``"variational"`` (ours, torch, any device and dtype; option
+            ``preset="same-light"|"relit"``, default same-light: see :func:`variational_flow`)
+            or an OpenCV backend
             ``"dis"`` (option ``preset="ultrafast"|"fast"|"medium"``, default medium),
             ``"deepflow"``, ``"tvl1"``, ``"farneback"`` (CPU, 8-bit grey internally).
         global_motion: ``None``, ``"similarity"`` or ``"homography"``: estimate one global
