@@ -80,13 +80,14 @@ def test_pair_without_motion_is_left_alone():
 
 @pytest.fixture(scope="module")
 def aligned_face(face):
+    """The 40-LED dome, its geometry given to align_capture (the flash rendering's normals invert it)."""
     n, mask, albedo = face
-    cap = render_capture(LightStage.ideal(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3,
-                         checker="top-left")
+    stage = LightStage.dome()
+    cap = render_capture(stage, n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3, checker="top-left")
     moved = move_capture(cap, "rigid", magnitude=(3.0, 8.0), seed=4, **NOISE)
     images = {k: v.clone() for k, v in moved.images.items()}
     res = align_capture(images, mask=mask, checker=cap.truth["checker"], joint_steps=100, progress=False,
-                        flash_direction=LightStage.ideal().flash_direction)
+                        flash_direction=stage.flash_direction, stage=stage)
     for k in images:                                                   # nothing modified in place
         assert torch.equal(images[k], moved.images[k])
     return cap, moved, res
@@ -99,23 +100,42 @@ def test_flash_alignment_with_colour_transform_and_falloff(aligned_face):
     for name in ("X", "Yc", "flash_cross", "flash_co"):
         epe = float(endpoint_error(res.flows[name], moved.flow[name], mask))
         assert epe < 1.0, (name, epe)
-    # at half resolution the flash's E_align is bounded by its rendering (noisy normals at dim, grazing
-    # pixels: 0.027 with no motion at all); measured 2.0× the gradient pairs' here, within 1.5× on the
-    # full-resolution face (experiments/alignment_tables.py)
+    # measured: flash_cross EPE 0.26 px, E_align 0.94× the gradient pairs'
+    assert float(endpoint_error(res.flows["flash_cross"], moved.flow["flash_cross"], mask)) < 0.4
     pair = sum(float(res.after[a].e_align) for a in "XYZ") / 3
-    assert float(res.after["flash_cross"].e_align) <= 2.5 * pair
+    assert float(res.after["flash_cross"].e_align) <= 1.5 * pair
     inner = ~(F.max_pool2d((~mask).double(), 5, 1, 2) > 0)
     assert float(res.alignment_errors(inner)["flash_cross"].e_align) < float(res.after["flash_cross"].e_align)
     torch.testing.assert_close(res.alignment_errors(mask)["X"].e_align, res.after["X"].e_align)
     assert float(res.before["flash_cross"].e_align) > 3 * float(res.after["flash_cross"].e_align)
-    assert float(res.flash_falloff["flash_cross"]) == pytest.approx(0.3, abs=0.08)
+    # read off the chart (measured 0.308)
+    assert float(res.flash_falloff["flash_cross"]) == pytest.approx(0.3, abs=0.03)
+    assert torch.equal(res.flash_falloff["flash_co"], res.flash_falloff["flash_cross"])
     T, c = res.colour_transform
     # the colour transform undoes the flash's colour matrix up to a scale (the fall-off varies over the chart)
     TM = T @ M
-    torch.testing.assert_close(TM / TM.diagonal().mean(), torch.eye(3, dtype=torch.float64), atol=0.05, rtol=0)
+    torch.testing.assert_close(TM / TM.diagonal().mean(), torch.eye(3, dtype=torch.float64), atol=0.02, rtol=0)
+    torch.testing.assert_close(c, -T @ B, atol=2e-3, rtol=0)
     assert not any(bool(f.any()) for f in res.failed.values())
     report = res.report()
     assert "flash_cross" in report and "fall-off" in report
+
+
+def test_chart_gives_the_falloff_and_the_colour_transform():
+    """Noise-free chart patches M (fall_k · LED colour) + b: k to the search's step, T = M⁻¹, c = −M⁻¹ b."""
+    from torchskin.align.pipeline import _chart_falloff
+    from torchskin.capture.colour_chart import patch_means
+
+    n, mask, albedo = _sphere_subject(24, 40)
+    cap = render_capture(LightStage.dome(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.45,
+                         checker="top-left")
+    labels = cap.truth["checker"]
+    flash, led = patch_means(cap.images["flash_cross"], labels)[0], patch_means(cap.images["C"], labels)[0]
+    k, T, c = _chart_falloff(flash, led, labels, *n.shape[-2:])
+    assert k == pytest.approx(0.45, abs=0.003)
+    TM = T @ M
+    torch.testing.assert_close(TM / TM.diagonal().mean(), torch.eye(3, dtype=torch.float64), atol=1e-3, rtol=0)
+    torch.testing.assert_close(c, -T @ B, atol=1e-4, rtol=0)
 
 
 def test_flash_without_checker_estimates_the_colour_transform():
@@ -158,7 +178,8 @@ def test_bad_input_named_errors():
 # ---- the command ---------------------------------------------------------------------------
 
 def test_align_command_writes_frames_flows_and_report(tmp_path):
-    from torchskin.commands.align import flow_colour_wheel, load_capture, main
+    from torchskin.cli import main
+    from torchskin.commands.align import flow_colour_wheel, load_capture, load_stage
 
     n, mask, albedo = _sphere_subject(40, 12)
     cap = render_capture(LightStage.ideal(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3)
@@ -170,7 +191,10 @@ def test_align_command_writes_frames_flows_and_report(tmp_path):
             np.save(src / f"{name}.npy", img[0].permute(1, 2, 0).numpy())
     assert set(load_capture(src)) == set(moved.images) - {"flash_co"}
     out = tmp_path / "out"
-    assert main(["align", "--capture", str(src), "--out", str(out), "--joint-steps", "40", "--no-progress"]) in (0, 1)
+    leds = tmp_path / "leds.txt"
+    np.savetxt(leds, LightStage.dome().led_directions.numpy() * 2.0)          # lengths are normalised
+    assert main(["align", "--capture", str(src), "--out", str(out), "--joint-steps", "40", "--quiet",
+                 "--stage", str(leds)]) in (0, 1)
     for name in ("X", "flash_cross", "C"):
         assert (out / f"{name}.png").stat().st_size > 0 and (out / f"{name}.npy").exists()
     flow = np.load(out / "flow_X.npy")
@@ -180,6 +204,13 @@ def test_align_command_writes_frames_flows_and_report(tmp_path):
     (src / "Zc.npy").unlink()
     with pytest.raises(FileNotFoundError, match="Zc"):
         load_capture(src)
+    torch.testing.assert_close(load_stage(str(leds)).led_directions, LightStage.dome().led_directions)
+    assert load_stage("none") is None and load_stage("dome").led_directions.shape == (40, 3)
+    with pytest.raises(FileNotFoundError, match="--stage"):
+        load_stage("geodesic")
+    (tmp_path / "bad.txt").write_text("1 0\n0 1\n")
+    with pytest.raises(ValueError, match=r"--stage: .*shape \(N ≥ 3, 3\)"):
+        load_stage(str(tmp_path / "bad.txt"))
     wheel = flow_colour_wheel(torch.stack([torch.ones(4, 4), torch.zeros(4, 4)]))
     assert wheel.shape == (3, 4, 4) and float(wheel[0].min()) == 1.0
 

@@ -5,14 +5,18 @@ illumination-invariant images (eq 4.7) of C and X̂; then C − g·X̂ (g a leas
 complement, so a brighter or dimmer complement frame does not read as misalignment) is in X's
 photometry and X is aligned to it directly.
 
-Flash frames (where the thesis failed): a colour transform (eq 4.9, from a colour checker when
-one is given, else estimated from the frame itself), the specular-invariant projection
-(eq 4.16) and a rendering of the flash view from the normals of the aligned gradients give a
-target; then — beyond the thesis — one optimisation (Adam) moves the flow, the global scale and
-the flash fall-off k of 1/(1 + k r²) (:func:`torchskin.capture.flash_falloff_map`) together,
-through the differentiable warp, starting from :func:`~torchskin.align.optical_flow`. The
-attenuation that defeated the thesis is modelled instead of ignored. Without a checker the
-colour transform is first estimated from the unaligned frame and re-fitted on the aligned one.
+Flash frames (where the thesis failed): a colour transform (eq 4.9) and a rendering of the flash
+view from the normals and albedo of the aligned gradients (inverted through the stage's LEDs when
+its geometry is given, :func:`~torchskin.capture.stage_normals.stage_gradient_normals`) give a
+target; then — beyond the thesis — one optimisation (Adam) moves the flow and the global scale
+(and the flash fall-off k of 1/(1 + k r²), :func:`torchskin.capture.flash_falloff_map`, unless a
+colour chart has measured it) together, through the differentiable warp, starting from
+:func:`~torchskin.align.optical_flow`. The attenuation that defeated the thesis is modelled
+instead of ignored. The cross-polarized frame is compared in all three channels; the
+co-polarized one, whose highlights the rendering lacks, in the specular-invariant UV plane
+(eq 4.16). A chart gives the colour transform and the fall-off together (its patches stand
+still, far from the image centre); without one the colour transform is first estimated from
+the unaligned frame and re-fitted on the aligned one.
 """
 from __future__ import annotations
 
@@ -30,7 +34,8 @@ from torchskin.align.metrics import AlignmentError, alignment_error
 from torchskin.align.warp import check_image, warp
 from torchskin.capture.colour_chart import patch_means
 from torchskin.capture.photometry import render_diffuse, spherical_gradient_normals
-from torchskin.capture.rig import flash_falloff_map
+from torchskin.capture.rig import LightStage, flash_falloff_map
+from torchskin.capture.stage_normals import stage_gradient_normals
 
 PAIRS = (("X", "Xc"), ("Y", "Yc"), ("Z", "Zc"))
 REQUIRED = ("X", "Y", "Z", "Xc", "Yc", "Zc", "C")
@@ -99,13 +104,20 @@ class AlignedCapture:
         return out
 
     def report(self, item: int = 0) -> str:
-        """A Markdown table of E_align (μ and σ of eq 4.18) before/after per frame for batch ``item``."""
+        """A Markdown table of E_align (μ and σ of eq 4.18) before/after for batch ``item``: one row per
+        gradient pair (a gradient and its complement share the pair's E_align) and per flash frame."""
         lines = ["| frame | E_align before (μ ± σ) | E_align after (μ ± σ) | aligned |",
                  "|---|---|---|---|"]
+        complements = {c: g for g, c in PAIRS}
         for name, after in self.after.items():
+            if name in complements:
+                continue
             b = self.before[name]
-            ok = "**failed**" if bool(self.failed[name][item]) else "yes"
-            lines.append(f"| {name} | {float(b.e_align[item]):.4f} ± {float(b.e_align_std[item]):.4f} | "
+            pair = name + "c" if name + "c" in self.after else None
+            bad = bool(self.failed[name][item]) or (pair is not None and bool(self.failed[pair][item]))
+            label = f"{name}, {pair} (pair)" if pair else name
+            ok = "**failed**" if bad else "yes"
+            lines.append(f"| {label} | {float(b.e_align[item]):.4f} ± {float(b.e_align_std[item]):.4f} | "
                          f"{float(after.e_align[item]):.4f} ± {float(after.e_align_std[item]):.4f} | {ok} |")
         notes = []
         for name in self.flash_scale:
@@ -195,8 +207,8 @@ def _scale_falloff(moving: Tensor, target: Tensor, mask: Tensor, grid: Tensor) -
 
 
 def _joint_flash(frame: Tensor, rendering: Tensor, mask: Tensor, flow0: Tensor, T: Tensor, c: Tensor,
-                 scale: Tensor, k: Tensor, source: Tensor, steps: int, lr: float, smoothness: float, grid: int,
-                 bar) -> tuple[Tensor, Tensor, Tensor]:
+                 scale: Tensor, k: Tensor, project, steps: int, lr: float, smoothness: float, grid: int,
+                 bar, fit_falloff: bool = True) -> tuple[Tensor, Tensor, Tensor]:
     """Flow, scale and fall-off refined together by Adam on the specular-invariant residual
     ``UV(T warp(frame) + c) − s · warp(fall) · UV(rendering)``; the flow correction lives on a coarse
     grid (one node per ``grid`` pixels, bicubic) so that it stays smooth. The colour transform is
@@ -206,14 +218,16 @@ def _joint_flash(frame: Tensor, rendering: Tensor, mask: Tensor, flow0: Tensor, 
     gh, gw = max(2, H // grid + 1), max(2, W // grid + 1)
     delta = torch.zeros(B, 2, gh, gw, dtype=dtype, device=dev, requires_grad=True)
     log_s = scale.log().detach().clone().requires_grad_(True)
-    raw_k = torch.log(torch.expm1(k.clamp_min(1e-4))).detach().clone().requires_grad_(True)
-    opt = torch.optim.Adam([{"params": [delta], "lr": lr}, {"params": [log_s, raw_k], "lr": 0.01}])
-    target_uv = specular_invariant(rendering, source)
+    raw_k = torch.log(torch.expm1(k.clamp_min(1e-4))).detach().clone().requires_grad_(fit_falloff)
+    opt = torch.optim.Adam([{"params": [delta], "lr": lr},
+                            {"params": [log_s, raw_k] if fit_falloff else [log_s], "lr": 0.01}])
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(steps, 1))
+    target_uv = project(rendering)
     m = mask.to(dtype)
     level = (target_uv.abs().sum(1, keepdim=True) * m).flatten(1).sum(1) / m.flatten(1).sum(1)
     level = level[:, None, None, None].clamp_min(1e-12)
     ones = torch.ones(B, 1, H, W, dtype=dtype, device=dev)
-    frame_uv = specular_invariant(apply_colour_transform(frame, T, c), source)
+    frame_uv = project(apply_colour_transform(frame, T, c))
     for _ in range(steps):
         opt.zero_grad()
         flow = flow0 + F.interpolate(delta, size=(H, W), mode="bicubic", align_corners=True)
@@ -228,16 +242,18 @@ def _joint_flash(frame: Tensor, rendering: Tensor, mask: Tensor, flow0: Tensor, 
         smooth = (dx ** 2).flatten(1).mean(1) + (dy ** 2).flatten(1).mean(1)
         (data + smoothness * smooth).sum().backward()
         opt.step()
+        sched.step()
         bar.update(1)
     with torch.no_grad():
         flow = flow0 + F.interpolate(delta, size=(H, W), mode="bicubic", align_corners=True)
-    return flow.detach(), log_s.exp().detach(), F.softplus(raw_k).detach()
+    return flow.detach(), log_s.exp().detach(), (F.softplus(raw_k).detach() if fit_falloff else k)
 
 
 def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render", checker=None,
                   method: str = "variational", global_motion: str | None = "rotation-search", refine: int = 1,
                   flash_direction=(0.0, 0.0, 1.0), source_colour=(1.0, 1.0, 1.0), joint_steps: int = 150,
-                  max_error: float = 0.5, progress: bool | None = None, **flow_options) -> AlignedCapture:
+                  max_error: float = 0.5, stage: LightStage | None = None, progress: bool | None = None,
+                  **flow_options) -> AlignedCapture:
     """Align every frame of a light-stage capture onto its constant frame ``C``.
 
     Args:
@@ -247,10 +263,13 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
             its maximum).
         flash: ``"render"`` (align the flash frames to a rendering of the flash view) or
             ``"skip"`` (leave them out).
-        checker: a colour checker for the flash's colour transform: patch labels ``(H, W)``
-            (long, −1 off the chart; e.g. ``capture.truth["checker"]``), or a pair of patch
-            colours ``(flash (N, 3), led (N, 3))``; None: the transform is estimated from the
-            flash frame and the rendering (and refined with the flow).
+        checker: a colour checker for the flash's colour transform and fall-off: patch labels
+            ``(H, W)`` (long, −1 off the chart; e.g. ``capture.truth["checker"]``; the fall-off is
+            read off the chart, see ``flash_falloff``), or a pair of patch colours
+            ``(flash (N, 3), led (N, 3))`` (the transform only); None: the transform is estimated
+            from the flash frame and the rendering (and refined with the flow), the fall-off
+            fitted with the flow — a subject alone confuses part of the fall-off with the
+            transform (k 0.21–0.23 for a true 0.3 on the Yale face).
         method, **flow_options: for :func:`~torchskin.align.optical_flow`.
         global_motion, refine: how each complement's flow starts and how many alternation
             rounds follow (see :func:`align_pair`); the flash starts from rest in C's frame.
@@ -259,6 +278,11 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
             (the SUV source; white LEDs: (1, 1, 1)).
         joint_steps: Adam steps of the joint flash optimisation (0: flow only).
         max_error: E_align above which a frame is flagged as failed.
+        stage: the light stage that took the frames. Its LED directions invert the aligned
+            gradients exactly (:func:`~torchskin.capture.stage_normals.stage_gradient_normals`)
+            for the normals and albedo of the flash rendering; None: the closed form of Ma et al.
+            (:func:`~torchskin.capture.spherical_gradient_normals`), which assumes gradients over
+            the whole sphere and is biased on a dome (about 6° over a face on the 40-LED dome).
         progress: a progress bar (default: on a terminal).
 
     Returns:
@@ -286,9 +310,11 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
                 out_images[name], flows[name] = al, fl
                 before[name], after[name] = pair.before, pair.after
                 failed[name] = _flag(pair.before, pair.after, fl, max_error)
-        normals, albedo, valid = spherical_gradient_normals(
-            out_images["X"], out_images["Y"], out_images["Z"],
-            *(gains[g][:, None, None, None] * out_images[c] for g, c in PAIRS), C=C, mask=mask)
+        balanced = {**out_images, **{c: gains[g][:, None, None, None] * out_images[c] for g, c in PAIRS}}
+        if stage is None:
+            normals, albedo, valid = spherical_gradient_normals(*(balanced[n] for n in REQUIRED[:6]), C=C, mask=mask)
+        else:
+            normals, albedo, valid = stage_gradient_normals(balanced, stage, mask=mask)
         result = AlignedCapture(out_images, flows, before, after, failed, mask, gains, normals=normals,
                                 albedo=albedo, valid=valid)
         if not flash_names:
@@ -299,18 +325,24 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
         result.source_colour = source
         fmask = mask & valid & (rendering.mean(1, keepdim=True) > 0)
         T, c, fixed, labels, src_patches, dst_patches = _colour_transform(checker, frames, rendering, fmask, C)
-        grid = torch.linspace(0, 2, 21).tolist()
+        chart_k = None
+        if labels is not None:
+            chart_k, T, c = _chart_falloff(src_patches, dst_patches, labels, H, W)
+        grid = torch.linspace(0, 2, 21).tolist() if chart_k is None else [chart_k]
         for name in flash_names:
             frame = frames[name]
             corrected = apply_colour_transform(frame, T, c)
+            # the cross-polarized frame has no highlights: all three channels carry the shading; the
+            # co-polarized one is compared in the specular-invariant UV plane (eq 4.16)
+            project = (lambda img: img) if name == "flash_cross" else (lambda img: specular_invariant(img, source))
             scale, k = _scale_falloff(_uv_norm(corrected, source), _uv_norm(rendering, source), fmask,
                                       torch.tensor(grid))
             fall = torch.stack([flash_falloff_map(H, W, kk, C.dtype, C.device)[0] for kk in k])
-            ref_uv = scale[:, None, None, None] * fall * specular_invariant(rendering, source)
-            flow0 = optical_flow(ref_uv, specular_invariant(corrected, source), mask=fmask, **opts)
+            ref_uv = scale[:, None, None, None] * fall * project(rendering)
+            flow0 = optical_flow(ref_uv, project(corrected), mask=fmask, **opts)
             bar.update(1)
-            flow, scale, k = _joint_flash(frame, rendering, fmask, flow0, T, c, scale, k, source, joint_steps,
-                                          0.05, 1.0, 8, bar)
+            flow, scale, k = _joint_flash(frame, rendering, fmask, flow0, T, c, scale, k, project, joint_steps,
+                                          0.05, 1.0, 8, bar, fit_falloff=chart_k is None)
             fall = torch.stack([flash_falloff_map(H, W, kk, C.dtype, C.device)[0] for kk in k])
             s4 = scale[:, None, None, None]
             reference = s4 * warp(fall, flow) * rendering
@@ -322,16 +354,6 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
                 T, c = _subject_colour_transform(moved.permute(0, 2, 3, 1)[sel],
                                                  reference.permute(0, 2, 3, 1)[sel])
                 fixed = True
-            elif labels is not None and name == flash_names[0]:
-                # the flash lights the chart through its fall-off too: now that k is known, re-fit the
-                # transform onto fall-off × LED patch colours, and the scale with it
-                T, c = fit_colour_transform(src_patches, patch_means(fall, labels)[0] * dst_patches)
-                corrected = apply_colour_transform(moved, T, c)
-                model = warp(fall, flow) * rendering
-                m = fmask.to(C.dtype)
-                scale = (corrected * model * m).flatten(1).sum(1) / (model * model * m).flatten(1).sum(1)
-                s4 = scale[:, None, None, None]
-                reference = s4 * model
             aligned = apply_colour_transform(moved, T, c)
             unaligned = apply_colour_transform(frame, T, c)
             reference_before = s4 * fall * rendering
@@ -499,6 +521,27 @@ def _subject_colour_transform(src: Tensor, dst: Tensor) -> tuple[Tensor, Tensor]
             raise
     gains = (src * dst).sum(0) / (src * src).sum(0).clamp_min(torch.finfo(src.dtype).tiny)
     return torch.diag(gains), torch.zeros_like(gains)
+
+
+def _chart_falloff(flash: Tensor, led: Tensor, labels: Tensor, H: int, W: int) -> tuple[float, Tensor, Tensor]:
+    """The flash's fall-off k read off the colour chart, with the colour transform: the chart stands
+    still and flat, so its patches under the flash are ``M (fall_k(patch) · LED colour) + b`` with one
+    k for all 24 of them. k is searched on a grid (then a finer one), (M, b) fitted by least squares
+    for each (residual in flash units, so no k is favoured by shrinking its targets);
+    ``T = M⁻¹, c = −M⁻¹ b``. The chart reaches further from the image centre than the subject, where
+    the fall-off differs most, and its reflectances do not move; the subject's shading alone
+    confuses a gentle fall-off with small errors of the rendering."""
+    def residual(k: float):
+        fall = patch_means(flash_falloff_map(H, W, k, led.dtype, led.device), labels)[0]     # (N, 1)
+        lit = fall * led
+        M, b = fit_colour_transform(lit, flash)
+        return float(((lit @ M.T + b - flash) ** 2).sum()), M, b
+
+    best = min(torch.linspace(0, 2, 41).tolist(), key=lambda k: residual(k)[0])
+    best = min(torch.linspace(max(0.0, best - 0.05), best + 0.05, 51).tolist(), key=lambda k: residual(k)[0])
+    _, M, b = residual(best)
+    T = torch.linalg.inv(M)
+    return best, T, -T @ b
 
 
 def _colour_transform(checker, frames: dict, rendering: Tensor, mask: Tensor, C: Tensor):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import math
 from pathlib import Path
 
 import numpy as np
@@ -32,9 +33,40 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-flash", action="store_true", help="align only the gradient frames (default: off)")
     p.add_argument("--joint-steps", type=int, default=150,
                    help="steps of the joint flash optimisation (default %(default)s)")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar (default: on a terminal)")
+    p.add_argument("--stage", default="none",
+                   help="the light stage's LEDs, to invert the gradients exactly for the flash rendering: "
+                        "'dome' (the thesis's 40-LED dome), 'ideal' (continuous full-sphere gradients), or a "
+                        ".npy/.txt file of LED directions (N, 3) in the camera frame (x right, y up, z to the "
+                        "camera); 'none': the closed form of Ma et al. (default %(default)s)")
     return p
+
+
+def load_stage(spec: str):
+    """The :class:`~torchskin.capture.LightStage` named by ``--stage`` (None for ``"none"``)."""
+    from torchskin.capture import LightStage
+
+    if spec == "none":
+        return None
+    if spec == "dome":
+        return LightStage.dome()
+    if spec == "ideal":
+        return LightStage.ideal()
+    path = Path(spec)
+    if not path.is_file():
+        raise FileNotFoundError(f"--stage: expected 'none', 'dome', 'ideal' or a file of LED directions, got {spec!r}")
+    try:
+        dirs = np.load(path) if path.suffix.lower() == ".npy" else np.loadtxt(path, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--stage: {path} is not a readable array of LED directions ({exc})") from None
+    dirs = torch.as_tensor(np.asarray(dirs, dtype=np.float64))
+    if dirs.dim() != 2 or dirs.shape[1] != 3 or dirs.shape[0] < 3 or not bool(torch.isfinite(dirs).all()):
+        raise ValueError(f"--stage: {path}: expected finite LED directions of shape (N ≥ 3, 3), "
+                         f"got {tuple(dirs.shape)}")
+    norms = torch.linalg.vector_norm(dirs, dim=1, keepdim=True)
+    if bool((norms < 1e-9).any()):
+        raise ValueError(f"--stage: {path}: a zero-length LED direction")
+    # each LED stands for an equal share of the half sphere; the scale cancels in the flash's fitted scale
+    return LightStage(dirs / norms, 2 * math.pi / dirs.shape[0])
 
 
 def _read_frame(path: Path) -> torch.Tensor:
@@ -108,12 +140,13 @@ def run(args) -> int:
 
     out = prepare_output_dir(args.out)          # a bad output folder fails before the work
     frames = load_capture(args.capture)
+    stage = load_stage(args.stage)
     mask = None
     if args.mask:
         m = _read_frame(Path(args.mask))
         mask = (m.mean(0, keepdim=True) > 0.5).unsqueeze(0)
     res = align_capture(frames, mask=mask, flash="skip" if args.no_flash else "render", method=args.method,
-                        joint_steps=args.joint_steps, progress=args.progress)
+                        joint_steps=args.joint_steps, stage=stage, progress=args.progress)
     top = max(float(res.images["C"].max()), 1e-12)
     for name, img in res.images.items():
         write_png(out / f"{name}.png", img[0] / top, bits=16)
@@ -132,16 +165,3 @@ def run(args) -> int:
     print(res.report(), end="")
     print(f"wrote {len(res.images)} frames, {len(res.flows) - 1} flows and {out / 'report.md'}")
     return 1 if failed else 0
-
-
-def main(argv=None) -> int:
-    """Run the command on its own (``python -m torchskin.commands.align``)."""
-    parser = argparse.ArgumentParser(prog="torchskin")
-    sub = parser.add_subparsers(dest="command", required=True)
-    register(sub)
-    args = parser.parse_args(argv)
-    return run(args)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
