@@ -13,11 +13,13 @@ face, from a smooth random pigment map for the objects) and sensor noise.
   but C; `align_capture` with and without the rendered colour checker; EPE against the ground
   truth over the face mask and E_align before/after.
 
-Run: ``PYTHONPATH=$PWD python experiments/alignment_tables.py [--data DIR] [--out DIR] [--quick]``
+Run: ``python experiments/alignment_tables.py [--data DIR] [--out DIR] [--figure PNG] [--quick]``
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 import os
 import sys
 import time
@@ -54,6 +56,10 @@ THESIS_BRIGHTNESS = {
     ("2", "Z"): (0.0340, 0.0351, 0.0433, 0.0455, 0.0436, 0.0426, 0.0486),
 }
 READ_NOISE, SHOT_NOISE = 0.002, 5e-5
+# camera pixels of the tables' captures integrate 2 × 2 samples: point-sampled silhouettes and
+# creases alias, and resampling an aliased frame twice (the rotation, then the alignment) costs
+# the DiLiGenT buddha's X pair E_align 0.028 with the true flow at 8° (0.014 integrated)
+SUPERSAMPLE = 2
 FLASH_M = ((1.10, 0.06, 0.00), (0.02, 0.95, 0.03), (0.04, 0.00, 0.82))
 FLASH_B = (0.01, 0.00, 0.02)
 
@@ -68,8 +74,9 @@ def face_sample(root: Path, pad: int = 32, dtype=torch.float64):
     return n * mask, mask, pigment_albedo(pigment) * mask
 
 
-def object_sample(folder: Path, stride: int = 2, seed: int = 0, dtype=torch.float64):
-    """A DiLiGenT shape's normals and mask with a smooth random skin albedo."""
+def object_sample(folder: Path, stride: int = 1, seed: int = 0, dtype=torch.float64):
+    """A DiLiGenT shape's normals and mask (every ``stride``-th pixel; 1: the native 612 × 512) with a
+    smooth random skin albedo."""
     normals, mask = load_diligent_normals(folder, dtype)
     normals, mask = normals[None, :, ::stride, ::stride], mask[None, :, ::stride, ::stride].bool()
     H, W = normals.shape[-2:]
@@ -94,7 +101,7 @@ def samples(data: Path, quick: bool, objects: int = 3):
     for i, name in enumerate(("bear", "buddha", "cat")[:1 if quick else objects]):
         folder = data / "diligent_normals" / name
         if (folder / "normal_map.png").exists():
-            objs.append((f"DiLiGenT {name}", *object_sample(folder, stride=4, seed=i)))
+            objs.append((f"DiLiGenT {name}", *object_sample(folder, stride=2 if quick else 1, seed=i)))
         else:
             print(f"note: {folder} not found, skipped", file=sys.stderr)
     if objs:
@@ -108,15 +115,34 @@ def inner_mask(mask, width: int = 2):
     return ~(F.max_pool2d((~mask).to(torch.float64), 2 * width + 1, 1, width) > 0)
 
 
+def camera_capture(stage, normals, mask, albedo, supersample: int = SUPERSAMPLE):
+    """A static capture seen by a camera whose pixels integrate over their area: rendered on a grid
+    ``supersample`` times finer (normals and albedo bilinearly upsampled, the mask by nearest
+    neighbour) and averaged back, so silhouettes and creases are band-limited as in a photograph.
+    The mask is the pixels the subject covers by more than half."""
+    if supersample == 1:
+        return render_capture(stage, normals, albedo, mask, specular=None)
+    f = supersample
+    up_mask = F.interpolate(mask.to(normals.dtype), scale_factor=f, mode="nearest") > 0.5
+    up = F.interpolate(normals, scale_factor=f, mode="bilinear", align_corners=False)
+    up = up / torch.linalg.vector_norm(up, dim=1, keepdim=True).clamp_min(1e-12) * up_mask
+    up_albedo = F.interpolate(albedo, scale_factor=f, mode="bilinear", align_corners=False) * up_mask
+    fine = render_capture(stage, up, up_albedo, up_mask, specular=None)
+    cover = F.avg_pool2d(up_mask.to(normals.dtype), f)
+    images = {k: F.avg_pool2d(v, f) for k, v in fine.images.items()}
+    flows = {k: torch.zeros(v.shape[0], 2, *cover.shape[-2:], dtype=normals.dtype) for k, v in fine.flow.items()}
+    return dataclasses.replace(fine, images=images, flow=flows, mask=cover > 0.5)
+
+
 def _pair_errors(cap, axis: str, angle: float, brightness: float, seed: int):
-    """(μ, σ) of E_align over the inner mask, μ over the full mask, μ before alignment (full mask)."""
+    """(μ, σ) of E_align over the mask, μ over the inner mask, μ before alignment."""
     moved = move_capture(cap, "rigid", angle=angle, frames=[axis + "c"], read_noise=READ_NOISE,
                          shot_noise=SHOT_NOISE, seed=seed)
     im = moved.images
     pair = align_pair(im["C"], im[axis], brightness * im[axis + "c"], mask=cap.mask)
     inner = alignment_error(pair.aligned, im["C"] - pair.gain[:, None, None, None] * pair.complement,
                             inner_mask(cap.mask))
-    return (float(inner.e_align[0]), float(inner.e_align_std[0]), float(pair.after.e_align[0]),
+    return (float(pair.after.e_align[0]), float(pair.after.e_align_std[0]), float(inner.e_align[0]),
             float(pair.before.e_align[0]))
 
 
@@ -130,21 +156,24 @@ def gradient_tables(shapes: dict, angles=ANGLES, brightness=BRIGHTNESS, stage=No
     total = sum(len(v) for v in shapes.values()) * 3 * len(cols)
     with tqdm(total=total, desc="tables", disable=not progress) as bar:
         for sample, items in shapes.items():
+            caps = [camera_capture(stage, n, mask, albedo) for _, n, mask, albedo in items]
             for axis in "XYZ":
                 row = {}
                 for kind, angle, b in cols:
                     vals = []
-                    for j, (_, n, mask, albedo) in enumerate(items):
-                        cap = render_capture(stage, n, albedo, mask, specular=None)
+                    for j, cap in enumerate(caps):
                         vals.append(_pair_errors(cap, axis, angle, b, seed=j))
                         bar.update(1)
-                    row[(kind, angle if kind == "rot" else b)] = tuple(sum(v[i] for v in vals) / len(vals)
-                                                                       for i in range(4))
+                    mean = tuple(sum(v[i] for v in vals) / len(vals) for i in range(4))
+                    # the worst shape's μ: every shape must beat the thesis, not just their mean
+                    row[(kind, angle if kind == "rot" else b)] = mean + (max(v[0] for v in vals),)
                 results[(sample, axis)] = row
     return results
 
 
-def markdown_tables(results: dict, angles=ANGLES, brightness=BRIGHTNESS) -> tuple[str, bool]:
+def markdown_tables(results: dict, angles=ANGLES, brightness=BRIGHTNESS, shapes=None) -> tuple[str, bool]:
+    """The tables side by side with the thesis's, and whether every shape's μ is ≤ the thesis's at every column."""
+    results_shapes = shapes or {}
     ok = True
     parts = []
     for kind, cols, thesis, title in (
@@ -158,48 +187,55 @@ def markdown_tables(results: dict, angles=ANGLES, brightness=BRIGHTNESS) -> tupl
             full = dict(zip(ANGLES if kind == "rot" else BRIGHTNESS, thesis[(sample, axis)]))
             ours = [row[(kind, c)] for c in cols]
             th = [full[c] for c in cols]
-            ok &= all(o[0] <= t for o, t in zip(ours, th))
-            lines.append(f"| {sample} | {axis} − {axis}̂ | ours μ (inner mask) | " + " | ".join(f"{o[0]:.4f}" for o in ours) + " |")
-            lines.append("| | | ours σ (inner mask) | " + " | ".join(f"{o[1]:.4f}" for o in ours) + " |")
+            ok &= all(o[4] <= t for o, t in zip(ours, th))
+            lines.append(f"| {sample} | {axis} − {axis}̂ | ours μ | " + " | ".join(f"{o[0]:.4f}" for o in ours) + " |")
+            lines.append("| | | ours σ | " + " | ".join(f"{o[1]:.4f}" for o in ours) + " |")
             lines.append("| | | thesis μ | " + " | ".join(f"{t:.4f}" for t in th) + " |")
-            lines.append("| | | ours μ, full mask | " + " | ".join(f"{o[2]:.4f}" for o in ours) + " |")
-            lines.append("| | | before μ, full mask | " + " | ".join(f"{o[3]:.4f}" for o in ours) + " |")
+            if len(results_shapes.get(sample, ())) > 1:
+                lines.append("| | | ours μ, worst shape | " + " | ".join(f"{o[4]:.4f}" for o in ours) + " |")
+            lines.append("| | | ours μ, inner mask | " + " | ".join(f"{o[2]:.4f}" for o in ours) + " |")
+            lines.append("| | | before alignment μ | " + " | ".join(f"{o[3]:.4f}" for o in ours) + " |")
         parts.append("\n".join(lines))
     return "\n\n".join(parts) + "\n", ok
 
 
-def flash_experiment(name, n, mask, albedo, stage, checker: bool, seed: int = 0, progress=False):
+def flash_experiment(name, n, mask, albedo, stage, checker: bool, exposure: float = math.pi, seed: int = 0,
+                     progress=False):
     """Align a moved capture with flash colour transform and fall-off 0.3; EPE and E_align per frame."""
     M, b = torch.tensor(FLASH_M, dtype=n.dtype), torch.tensor(FLASH_B, dtype=n.dtype)
     cap = render_capture(stage, n, albedo, mask, flash_transform=(M, b), flash_falloff=0.3,
-                         checker="top-left" if checker else None)
+                         flash_exposure=exposure, checker="top-left" if checker else None)
     moved = move_capture(cap, "rigid", magnitude=(3.0, 8.0), seed=seed, read_noise=READ_NOISE,
                          shot_noise=SHOT_NOISE)
     t0 = time.perf_counter()
     res = align_capture(moved.images, mask=mask, checker=cap.truth["checker"] if checker else None,
-                        flash_direction=stage.flash_direction, progress=progress)
+                        flash_direction=stage.flash_direction, stage=stage, progress=progress)
     seconds = time.perf_counter() - t0
     epe = {k: float(endpoint_error(res.flows[k], moved.flow[k], mask)[0]) for k in res.flows if k != "C"}
     pair = sum(float(res.after[a].e_align[0]) for a in "XYZ") / 3
     inner = res.alignment_errors(inner_mask(mask))
     pair_inner = sum(float(inner[a].e_align[0]) for a in "XYZ") / 3
-    return {"name": name, "result": res, "moved": moved, "still": cap, "epe": epe, "pair_e_align": pair,
+    return {"name": name, "exposure": exposure, "result": res, "moved": moved, "still": cap, "epe": epe,
+            "pair_e_align": pair,
             "inner": inner, "pair_inner": pair_inner, "seconds": seconds}
 
 
 def flash_markdown(runs) -> tuple[str, bool]:
     ok = True
-    lines = ["| shape | stage | checker | frame | EPE (px) | E_align before | E_align after | "
+    lines = ["| shape | stage | flash exposure | checker | frame | EPE (px) | E_align before | E_align after | "
              "after / gradient pairs' | inner mask: after, / pairs' | fall-off k (true 0.3) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for stage_name, checker, r in runs:
         res = r["result"]
         for f in ("flash_cross", "flash_co"):
             ratio = float(res.after[f].e_align[0]) / max(r["pair_e_align"], 1e-12)
-            if f == "flash_cross":
+            # the criterion: the cross-polarized frame everywhere; the co-polarized one, compared in the
+            # UV plane (a third of the signal), when exposed like C
+            if f == "flash_cross" or r["exposure"] == math.pi:
                 ok &= r["epe"][f] < 1.0 and ratio <= 1.5
             inner = float(r["inner"][f].e_align[0])
-            lines.append(f"| {r['name']} | {stage_name} | {'yes' if checker else 'no'} | {f} | {r['epe'][f]:.3f} | "
+            expo = "π (like C)" if r["exposure"] == math.pi else f"{r['exposure']:g}"
+            lines.append(f"| {r['name']} | {stage_name} | {expo} | {'yes' if checker else 'no'} | {f} | {r['epe'][f]:.3f} | "
                          f"{float(res.before[f].e_align[0]):.4f} | {float(res.after[f].e_align[0]):.4f} | "
                          f"{ratio:.2f} | {inner:.4f}, {inner / max(r['pair_inner'], 1e-12):.2f} | "
                          f"{float(res.flash_falloff[f][0]):.3f} |")
@@ -243,9 +279,10 @@ def main(argv=None) -> int:
                                                                                 / ".." / "shared" / "data")),
                         help="the shared data folder (default $TORCHSKIN_DATA or ../shared/data)")
     parser.add_argument("--out", default="experiments/out/alignment", help="output folder (default %(default)s)")
-    parser.add_argument("--figure", default="docs/alignment_fig_4_14.png",
-                        help="the Fig 4.14-like figure (default %(default)s)")
-    parser.add_argument("--quick", action="store_true", help="one DiLiGenT shape, fewer columns")
+    parser.add_argument("--figure", default=None,
+                        help="the Fig 4.14-like figure (default OUT/alignment_fig_4_14.png; the README's is "
+                             "docs/alignment_fig_4_14.png)")
+    parser.add_argument("--quick", action="store_true", help="one DiLiGenT shape at half resolution, fewer columns")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default %(default)s)")
     parser.add_argument("--objects", type=int, default=3, choices=(1, 2, 3),
                         help="DiLiGenT shapes in sample 2: bear[, buddha[, cat]] (default %(default)s)")
@@ -260,16 +297,17 @@ def main(argv=None) -> int:
     out = Path(args.out)
     report = ["# Alignment: Tables 4.9/4.10 and the flash frame", "",
               f"Rig: 40-LED dome, sensor noise read {READ_NOISE}, shot {SHOT_NOISE}; torch threads "
-              f"{torch.get_num_threads()}. E_align (eq 4.18, threshold 15 %) over the subject's mask less its "
-              "outermost 2 pixels (the inner mask: there a resampled frame mixes in the black background, "
-              "which no flow can undo); the full-mask μ is shown beside it.", ""]
+              f"{torch.get_num_threads()}. E_align (eq 4.18, threshold 15 %) over the subject's mask, as the thesis; "
+              "beside it over the inner mask (the mask less its outermost 2 pixels, where a resampled frame mixes "
+              "in the black background, which no flow can undo). DiLiGenT shapes at their native resolution; "
+              f"each camera pixel integrates {SUPERSAMPLE} × {SUPERSAMPLE} rendered samples.", ""]
     ok_all = True
     if not args.skip_tables:
         angles = ANGLES[::2] if args.quick else ANGLES
         bright = BRIGHTNESS[::3] if args.quick else BRIGHTNESS
         t0 = time.perf_counter()
         results = gradient_tables(shapes, angles, bright)
-        text, ok = markdown_tables(results, angles, bright)
+        text, ok = markdown_tables(results, angles, bright, shapes)
         ok_all &= ok
         report += ["Sample 1: " + ", ".join(s[0] for s in shapes.get("1", [])) + "; sample 2: " +
                    ", ".join(s[0] for s in shapes.get("2", [])) + f" (mean). {time.perf_counter() - t0:.0f} s.", "",
@@ -280,17 +318,26 @@ def main(argv=None) -> int:
     runs = []
     face = shapes.get("1", shapes.get("2"))[0]
     for stage_name, stage in (("dome", LightStage.dome()), ("ideal", LightStage.ideal())):
-        for checker in (True, False):
-            runs.append((stage_name, checker, flash_experiment(face[0], *face[1:], stage, checker)))
+        for exposure in (math.pi, 1.0):
+            for checker in (True, False):
+                runs.append((stage_name, checker, flash_experiment(face[0], *face[1:], stage, checker, exposure)))
     text, ok = flash_markdown(runs)
     ok_all &= ok
-    report += ["### Flash frame (colour transform, fall-off 0.3, 3–8 px rigid motion)", "", text,
+    text += f"\nCriterion met: **{'yes' if ok else 'no'}**\n"
+    report += ["### Flash frame (colour transform, fall-off 0.3, 3–8 px rigid motion)", "",
+               "`align_capture(..., stage=stage)`: the flash rendering's normals and albedo invert the stage's "
+               "known LEDs (`stage_gradient_normals`); with a checker, the fall-off is read off the chart. "
+               "Flash exposure 1 is the rig's default (a surface facing the flash reads 1/π of C); π exposes "
+               "the flash frame like C. The criterion (EPE < 1 px, E_align ≤ 1.5× the gradient pairs') is "
+               "checked for flash_cross in every row and for flash_co (compared in the UV plane, which keeps "
+               "about a third of the signal) at exposure π.", "", text,
                "", "Per-frame report of the dome run with a checker:", "", runs[0][2]["result"].report(),
                f"align_capture took {runs[0][2]['seconds']:.1f} s ({tuple(face[1].shape[-2:])} pixels)."]
     print(text)
-    figure_4_14(runs[0][2], Path(args.figure))
+    figure = Path(args.figure) if args.figure else out / "alignment_fig_4_14.png"
+    figure_4_14(runs[0][2], figure)
     write_text(out / "alignment_flash.md", "\n".join(report) + "\n")
-    print(f"wrote {out} (alignment_tables.md, alignment_flash.md) and {args.figure}")
+    print(f"wrote {out} (alignment_tables.md, alignment_flash.md) and {figure}")
     return 0 if ok_all else 1
 
 
