@@ -209,10 +209,11 @@ def _scale_falloff(moving: Tensor, target: Tensor, mask: Tensor, grid: Tensor) -
 def _joint_flash(frame: Tensor, rendering: Tensor, mask: Tensor, flow0: Tensor, T: Tensor, c: Tensor,
                  scale: Tensor, k: Tensor, project, steps: int, lr: float, smoothness: float, grid: int,
                  bar, fit_falloff: bool = True) -> tuple[Tensor, Tensor, Tensor]:
-    """Flow, scale and fall-off refined together by Adam on the specular-invariant residual
-    ``UV(T warp(frame) + c) − s · warp(fall) · UV(rendering)``; the flow correction lives on a coarse
-    grid (one node per ``grid`` pixels, bicubic) so that it stays smooth. The colour transform is
-    held: U and V see only two of its three output directions."""
+    """Flow, scale (and, with ``fit_falloff``, the fall-off) refined together by Adam on the residual
+    ``P(T warp(frame) + c) − s · warp(fall) · P(rendering)``, P = ``project`` (the identity for the
+    cross-polarized frame, the specular-invariant UV projection for the co-polarized one); the flow
+    correction lives on a coarse grid (one node per ``grid`` pixels, bicubic) so that it stays
+    smooth. The colour transform is held (from the chart, or re-fitted on the aligned frame after)."""
     B, _, H, W = frame.shape
     dtype, dev = frame.dtype, frame.device
     gh, gw = max(2, H // grid + 1), max(2, W // grid + 1)
@@ -221,6 +222,7 @@ def _joint_flash(frame: Tensor, rendering: Tensor, mask: Tensor, flow0: Tensor, 
     raw_k = torch.log(torch.expm1(k.clamp_min(1e-4))).detach().clone().requires_grad_(fit_falloff)
     opt = torch.optim.Adam([{"params": [delta], "lr": lr},
                             {"params": [log_s, raw_k] if fit_falloff else [log_s], "lr": 0.01}])
+    # the steps anneal to zero so the last iterate does not dither by ±lr (measured: EPE unchanged to 1e-3)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(steps, 1))
     target_uv = project(rendering)
     m = mask.to(dtype)
