@@ -175,6 +175,17 @@ def test_bad_input_named_errors():
         align_capture(im, mask=torch.ones(1, 1, 5, 5, dtype=torch.bool))
 
 
+def test_stage_checked_first_and_a_batch_with_one_chart_refused():
+    n, mask, albedo = _sphere_subject(24, 24)
+    cap = render_capture(LightStage.dome(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3,
+                         checker="top-left")
+    with pytest.raises(TypeError, match="stage: expected a LightStage or None, got str"):
+        align_capture(cap.images, mask=mask, stage="dome")
+    two = {k: torch.cat([v, v]) for k, v in cap.images.items()}
+    with pytest.raises(ValueError, match="checker: chart labels give one colour transform .* batch of 2"):
+        align_capture(two, mask=mask, checker=cap.truth["checker"])
+
+
 # ---- the command ---------------------------------------------------------------------------
 
 def test_align_command_writes_frames_flows_and_report(tmp_path):
@@ -194,7 +205,7 @@ def test_align_command_writes_frames_flows_and_report(tmp_path):
     leds = tmp_path / "leds.txt"
     np.savetxt(leds, LightStage.dome().led_directions.numpy() * 2.0)          # lengths are normalised
     assert main(["align", "--capture", str(src), "--out", str(out), "--joint-steps", "40", "--quiet",
-                 "--stage", str(leds)]) in (0, 1)
+                 "--stage", str(leds)]) == 0
     for name in ("X", "flash_cross", "C"):
         assert (out / f"{name}.png").stat().st_size > 0 and (out / f"{name}.npy").exists()
     flow = np.load(out / "flow_X.npy")
@@ -211,6 +222,14 @@ def test_align_command_writes_frames_flows_and_report(tmp_path):
     (tmp_path / "bad.txt").write_text("1 0\n0 1\n")
     with pytest.raises(ValueError, match=r"--stage: .*shape \(N ≥ 3, 3\)"):
         load_stage(str(tmp_path / "bad.txt"))
+    (tmp_path / "nan.txt").write_text("1 0 0\n0 1 0\nnan 0 1\n")
+    with pytest.raises(ValueError, match=r"--stage: .*NaN or infinite .*row\(s\) \[2\]"):
+        load_stage(str(tmp_path / "nan.txt"))
+    # a bad option fails before any output is written
+    assert main(["align", "--capture", str(src), "--out", str(tmp_path / "never"), "--stage", "geodesic"]) == 2
+    assert main(["align", "--capture", str(src), "--out", str(tmp_path / "never"),
+                 "--flash-direction", "0", "0", "0"]) == 2
+    assert not (tmp_path / "never").exists()
     wheel = flow_colour_wheel(torch.stack([torch.ones(4, 4), torch.zeros(4, 4)]))
     assert wheel.shape == (3, 4, 4) and float(wheel[0].min()) == 1.0
 

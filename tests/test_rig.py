@@ -154,7 +154,13 @@ def test_flash_exposure_scales_the_flash_frames_only():
         torch.testing.assert_close(pi[name], factor * one[name], rtol=1e-14, atol=0)
     # exposed like C (C = ρ under the full sphere): a pixel facing the near-axial flash reads about ρ
     assert float(pi["flash_cross"][0, :, 8, 8].mean()) == pytest.approx(0.4, rel=0.01)
-    for bad in (0.0, -1.0, math.nan, "2"):
+    import numpy as np
+
+    for good in (np.float32(math.pi), torch.tensor(math.pi), 3):
+        assert torch.allclose(render_capture(LightStage.dome(), n, albedo, mask, flash_falloff=0.3,
+                                             flash_exposure=good).images["flash_cross"],
+                              float(good) * one["flash_cross"], rtol=1e-6, atol=0)
+    for bad in (0.0, -1.0, math.nan, math.inf, "2", True, None):
         with pytest.raises(ValueError, match="flash_exposure: expected a finite number > 0"):
             render_capture(LightStage.dome(), n, albedo, mask, flash_exposure=bad)
 

@@ -267,11 +267,13 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
             ``"skip"`` (leave them out).
         checker: a colour checker for the flash's colour transform and fall-off: patch labels
             ``(H, W)`` (long, −1 off the chart; e.g. ``capture.truth["checker"]``; the fall-off is
-            read off the chart, see ``flash_falloff``), or a pair of patch colours
-            ``(flash (N, 3), led (N, 3))`` (the transform only); None: the transform is estimated
-            from the flash frame and the rendering (and refined with the flow), the fall-off
-            fitted with the flow — a subject alone confuses part of the fall-off with the
-            transform (k 0.21–0.23 for a true 0.3 on the Yale face).
+            read off the chart into :attr:`AlignedCapture.flash_falloff`; one capture per call),
+            or a pair of patch colours ``(flash (N, 3), led (N, 3))`` (the transform only); None:
+            the transform is estimated from the flash frame and the rendering (and refined with
+            the flow), the fall-off fitted with the flow — a subject alone confuses part of the
+            fall-off with the transform (flash_cross: k 0.22–0.23 for a true 0.3 on the Yale face,
+            near 0 on a small sphere). Without labels the batch shares one colour transform (one
+            camera and flash).
         method, **flow_options: for :func:`~torchskin.align.optical_flow`.
         global_motion, refine: how each complement's flow starts and how many alternation
             rounds follow (see :func:`align_pair`); the flash starts from rest in C's frame.
@@ -295,6 +297,12 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
             NaN pixels, all-black frames, a bad mask or checker.
     """
     frames, mask = _check_images(images, mask, flash)
+    if stage is not None and not isinstance(stage, LightStage):
+        raise TypeError(f"stage: expected a LightStage or None, got {type(stage).__name__}")
+    if isinstance(checker, Tensor) and frames["C"].shape[0] > 1 and flash == "render":
+        # one chart gives one colour transform and fall-off; the batch items' flashes may differ
+        raise ValueError(f"checker: chart labels give one colour transform and fall-off per capture; align a "
+                         f"batch of {frames['C'].shape[0]} captures with a chart one capture at a time")
     C = frames["C"]
     B, _, H, W = C.shape
     flash_names = [n for n in FLASH if n in frames] if flash == "render" else []

@@ -268,8 +268,13 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     check_shape(normals, "normals", ndim=4, last=(3, None, None))
     check_finite(normals, "normals")
     check_shape(albedo, "albedo", ndim=4)
-    if not (isinstance(flash_exposure, (int, float)) and math.isfinite(flash_exposure) and flash_exposure > 0):
+    try:
+        exposure = float(flash_exposure) if not isinstance(flash_exposure, (bool, str)) else math.nan
+    except (TypeError, ValueError):
+        exposure = math.nan
+    if not (math.isfinite(exposure) and exposure > 0):
         raise ValueError(f"flash_exposure: expected a finite number > 0, got {flash_exposure!r}")
+    flash_exposure = exposure
     B, _, H, W = normals.shape
     if albedo.shape[0] != B or albedo.shape[-2:] != (H, W):
         raise ValueError(f"albedo: expected (B={B}, ch, {H}, {W}), got {tuple(albedo.shape)}")

@@ -3,8 +3,8 @@
 The closed form of Ma et al. (:func:`~torchskin.capture.spherical_gradient_normals`) assumes
 continuous gradients over the whole sphere. A real dome has discrete LEDs over the
 camera-facing half only, so a tilted normal sees part of the sphere, its ratio X/C is not
-(1 + n_x)/2 and its normal comes out biased — about 9° over a face on the 40-LED dome, and C
-is no longer its albedo (a normal at 70° sees half the light). With the LED directions known,
+(1 + n_x)/2 and its normal comes out biased — about 6° over a face and 10° over a sphere on
+the 40-LED dome — and C is no longer its albedo (a normal at 70° sees half the light). With the LED directions known,
 each frame of a Lambertian pixel is linear in b = ρ n once the set of LEDs that light it is
 fixed: I_P = Σ_{i lit} w_i^P Ω/π (l_i · b). So the gradients are inverted exactly by iterating
 that active set and a 7 × 3 least squares per pixel (photometric stereo with the seven patterns

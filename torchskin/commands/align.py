@@ -33,6 +33,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-flash", action="store_true", help="align only the gradient frames (default: off)")
     p.add_argument("--joint-steps", type=int, default=150,
                    help="steps of the joint flash optimisation (default %(default)s)")
+    p.add_argument("--flash-direction", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+                   help="direction towards the flash, camera frame (default: the stage's for dome/ideal, "
+                        "else 0 0 1, along the view)")
     p.add_argument("--stage", default="none",
                    help="the light stage's LEDs, to invert the gradients exactly for the flash rendering: "
                         "'dome' (the thesis's 40-LED dome), 'ideal' (continuous full-sphere gradients), or a "
@@ -59,9 +62,11 @@ def load_stage(spec: str):
     except (OSError, ValueError) as exc:
         raise ValueError(f"--stage: {path} is not a readable array of LED directions ({exc})") from None
     dirs = torch.as_tensor(np.asarray(dirs, dtype=np.float64))
-    if dirs.dim() != 2 or dirs.shape[1] != 3 or dirs.shape[0] < 3 or not bool(torch.isfinite(dirs).all()):
-        raise ValueError(f"--stage: {path}: expected finite LED directions of shape (N ≥ 3, 3), "
-                         f"got {tuple(dirs.shape)}")
+    if dirs.dim() != 2 or dirs.shape[1] != 3 or dirs.shape[0] < 3:
+        raise ValueError(f"--stage: {path}: expected LED directions of shape (N ≥ 3, 3), got {tuple(dirs.shape)}")
+    if not bool(torch.isfinite(dirs).all()):
+        raise ValueError(f"--stage: {path}: NaN or infinite LED direction(s) in row(s) "
+                         f"{torch.nonzero(~torch.isfinite(dirs).all(1)).flatten().tolist()}")
     norms = torch.linalg.vector_norm(dirs, dim=1, keepdim=True)
     if bool((norms < 1e-9).any()):
         raise ValueError(f"--stage: {path}: a zero-length LED direction")
@@ -138,15 +143,24 @@ def run(args) -> int:
     from torchskin.data.images import write_png
     from torchskin.io import prepare_output_dir, write_text
 
+    stage = load_stage(args.stage)
+    if args.flash_direction is not None:
+        flash_direction = tuple(args.flash_direction)
+        if not all(math.isfinite(v) for v in flash_direction) or not any(flash_direction):
+            raise ValueError(f"--flash-direction: expected three finite numbers, not all zero, got {flash_direction}")
+    elif args.stage in ("dome", "ideal"):
+        flash_direction = tuple(stage.flash_direction.tolist())
+    else:
+        flash_direction = (0.0, 0.0, 1.0)
     out = prepare_output_dir(args.out)          # a bad output folder fails before the work
     frames = load_capture(args.capture)
-    stage = load_stage(args.stage)
     mask = None
     if args.mask:
         m = _read_frame(Path(args.mask))
         mask = (m.mean(0, keepdim=True) > 0.5).unsqueeze(0)
     res = align_capture(frames, mask=mask, flash="skip" if args.no_flash else "render", method=args.method,
-                        joint_steps=args.joint_steps, stage=stage, progress=args.progress)
+                        joint_steps=args.joint_steps, stage=stage, flash_direction=flash_direction,
+                        progress=args.progress)
     top = max(float(res.images["C"].max()), 1e-12)
     for name, img in res.images.items():
         write_png(out / f"{name}.png", img[0] / top, bits=16)
