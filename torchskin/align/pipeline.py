@@ -334,10 +334,7 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
         source = torch.as_tensor(source_colour, dtype=C.dtype, device=C.device)
         result.source_colour = source
         fmask = mask & valid & (rendering.mean(1, keepdim=True) > 0)
-        T, c, fixed, labels, src_patches, dst_patches = _colour_transform(checker, frames, rendering, fmask, C)
-        chart_k = None
-        if labels is not None:
-            chart_k, T, c = _chart_falloff(src_patches, dst_patches, labels, H, W)
+        T, c, fixed, chart_k = _colour_transform(checker, frames, rendering, fmask, C)
         grid = torch.linspace(0, 2, 21).tolist() if chart_k is None else [chart_k]
         for name in flash_names:
             frame = frames[name]
@@ -555,27 +552,26 @@ def _chart_falloff(flash: Tensor, led: Tensor, labels: Tensor, H: int, W: int) -
 
 
 def _colour_transform(checker, frames: dict, rendering: Tensor, mask: Tensor, C: Tensor):
-    """``(T, c, fixed, labels, flash patches, LED patches)``: from the checker, or (not fixed) a first
-    estimate from the unaligned pixels against the rendering, re-fitted once the frame is aligned."""
+    """``(T, c, fixed, chart fall-off k or None)``: from chart labels (with the fall-off, see
+    :func:`_chart_falloff`), from a pair of patch colours, or (not fixed) a first estimate from the
+    unaligned pixels against the rendering, re-fitted once the frame is aligned."""
     ref_name = "flash_cross" if "flash_cross" in frames else "flash_co"
     if checker is None:
         sel = mask[:, 0]
         src = frames[ref_name].permute(0, 2, 3, 1)[sel]
         dst = rendering.permute(0, 2, 3, 1)[sel]
         T, c = _subject_colour_transform(src, dst)
-        return T, c, False, None, None, None
-    labels = None
+        return T, c, False, None
     if isinstance(checker, Tensor):
         if checker.shape != C.shape[-2:]:
             raise ValueError(f"checker: expected patch labels of shape {tuple(C.shape[-2:])}, "
                              f"got {tuple(checker.shape)}")
-        labels = checker
-        src = patch_means(frames[ref_name], checker)[0]
-        dst = patch_means(C, checker)[0]
-    else:
-        try:
-            src, dst = (torch.as_tensor(t, dtype=C.dtype, device=C.device) for t in checker)
-        except (TypeError, ValueError) as exc:
-            raise ValueError("checker: expected patch labels (H, W) or a pair (flash (N, 3), led (N, 3))") from exc
+        k, T, c = _chart_falloff(patch_means(frames[ref_name], checker)[0], patch_means(C, checker)[0], checker,
+                                 *C.shape[-2:])
+        return T, c, True, k
+    try:
+        src, dst = (torch.as_tensor(t, dtype=C.dtype, device=C.device) for t in checker)
+    except (TypeError, ValueError) as exc:
+        raise ValueError("checker: expected patch labels (H, W) or a pair (flash (N, 3), led (N, 3))") from exc
     T, c = fit_colour_transform(src, dst)
-    return T, c, True, labels, src, dst
+    return T, c, True, None

@@ -269,12 +269,11 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     check_finite(normals, "normals")
     check_shape(albedo, "albedo", ndim=4)
     try:
-        exposure = float(flash_exposure) if not isinstance(flash_exposure, (bool, str)) else math.nan
+        exposure = float(flash_exposure)
     except (TypeError, ValueError):
         exposure = math.nan
-    if not (math.isfinite(exposure) and exposure > 0):
+    if isinstance(flash_exposure, (bool, str)) or not (math.isfinite(exposure) and exposure > 0):
         raise ValueError(f"flash_exposure: expected a finite number > 0, got {flash_exposure!r}")
-    flash_exposure = exposure
     B, _, H, W = normals.shape
     if albedo.shape[0] != B or albedo.shape[-2:] != (H, W):
         raise ValueError(f"albedo: expected (B={B}, ch, {H}, {W}), got {tuple(albedo.shape)}")
@@ -329,7 +328,7 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
         for name in GRADIENTS:
             images[name] = images[name] + card * card_shade[name]
         cross, co = cross + card * card_shade["flash"], co + card * card_shade["flash"]
-    cross, co = cross * (falloff * flash_exposure), co * (falloff * flash_exposure)
+    cross, co = cross * (falloff * exposure), co * (falloff * exposure)
     lit = mask if labels is None else mask | (labels != -1)
     if flash_transform is not None:
         M, b = (torch.as_tensor(t, dtype=dtype) for t in flash_transform)
@@ -343,7 +342,7 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     truth = {"normals": normals, "albedo": albedo, "mask": mask, "led_directions": leds,
              "flash_direction": flash, "params": {k: v.detach() for k, v in model.physical().items()},
              "regions": regions, "specular": specular, "flash_transform": flash_transform,
-             "flash_falloff": flash_falloff, "flash_exposure": flash_exposure, "read_noise": read_noise,
+             "flash_falloff": flash_falloff, "flash_exposure": exposure, "read_noise": read_noise,
              "shot_noise": shot_noise,
              "seed": seed, "checker": labels, "checker_reflectance": None if labels is None else
              macbeth_reflectance(dtype)}
