@@ -15,7 +15,7 @@ fit:
   method: grid+gradient
   fixed: null            # null: each model's study_fixed (n = 1.37); the thesis fits s, β, a and k_model only
   tie_slopes: true       # s = s'
-  bounds: {}             # {model: {parameter: [lo, hi]}} over SPEC §9's ranges
+  bounds: {}             # {model: {parameter: [lo, hi]}} over the study's ranges (conventions: Faces and age)
 statistics:
   categories: [all, gender, section, skin_type, cosmetics]
 classification:

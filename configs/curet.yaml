@@ -1,6 +1,6 @@
 # The thesis's chapter 3 comparison on CUReT: `torchskin compare-curet --config configs/curet.yaml`
 # (or experiments/curet_comparison.py). Relative paths are taken against this file's folder.
-# data: ../../shared/data/curet   # a CUReT folder (table.txt + abrdf.dat or r/g/bbrdf.dat);
+# data: /path/to/curet           # a CUReT folder (table.txt + abrdf.dat or r/g/bbrdf.dat);
 #                                 # without it (and without --data): $TORCHSKIN_DATA/curet
 out: ../out/curet_comparison
 normalization: max                # thesis ch. 3: data and prediction over their own maxima

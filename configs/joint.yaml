@@ -13,10 +13,10 @@ model:
   features: [slope, beta, absorption]
   head: linear               # linear | mlp | ordinal
   hidden: 16
-  age_loss: ce               # ce (SPEC §9 age groups) | mse (age in years)
+  age_loss: ce               # ce (the study's age groups) | mse (age in years)
   lam: 0.001                 # λ: rendering loss + λ · age loss
   normalization: scale
-  bounds: null               # null: SPEC §9's ranges
+  bounds: null               # null: the study's ranges (conventions: Faces and age)
   fixed: null                # null: the model's study_fixed (n = 1.37)
   init_fit: true
   fit_method: gradient

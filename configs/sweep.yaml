@@ -8,7 +8,7 @@ base:
   normalization: scale
   method: gradient
   curves: 64                 # curves with planted parameters per trial
-  bins: 35                   # 0–70° in 2° bins (SPEC §9)
+  bins: 35                   # 0–70° in 2° bins (conventions: Faces and age)
   noise: 0.01                # relative noise σ
   seed: 0
   bounds: {slope: [0.01, 2.0]}

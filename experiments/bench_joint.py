@@ -5,7 +5,7 @@
 Both cohorts are the synthetic Table 5.1 cohort (``synthetic_cohort``): ``planted`` with
 slope rising 0.05 per decade, ``null`` with no age effect. For each of ``--splits``
 seeded subject-level, age-stratified splits (60/20/20), the same test subjects are
-classified into the SPEC §9 age groups by
+classified into the study's age groups (conventions: Faces and age) by
   - sklearn: the face study's pipeline (``torchskin.studies.age.classification.svm``: StandardScaler +
     linear SVC, class_weight="balanced") on the fitted slope, β,
     absorption of every region × channel (the rendering fit the joint module starts from),

@@ -71,11 +71,11 @@ def test_real_curet_loads():
     m = ds.measurements(exclude_specular=True)
     assert m.radiance.shape == (61, 1, 198)
     assert 0 < int((m.radiance <= 0).sum()) < 100      # a few non-positive values...
-    assert bool(m.valid.all())                         # ...kept as measurements (SPEC §5)
+    assert bool(m.valid.all())                         # ...kept as measurements (conventions: Fit metrics)
 
 
 def test_real_curet_sanity_anchor():
-    """SPEC §5: the new Exponential model gives Δ_RMS ≈ 0.46 for Felt and ≈ 0.21 for Sponge."""
+    """The new Exponential model gives Δ_RMS ≈ 0.46 for Felt and ≈ 0.21 for Sponge (conventions: Fit metrics)."""
     root = require_data("curet", "abrdf.dat").parent
     ds = curet.load(root)
     res = fit("absorptive-exponential", ds.measurements(samples=[1, 21]), normalization="max")

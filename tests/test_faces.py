@@ -26,7 +26,7 @@ def test_table_5_1_counts():
     for gender, counts in TABLE_5_1_AGES.items():
         got = [sum(r["gender"] == gender and lo <= r["age"] <= (hi or OLDEST_AGE) for r in rows) for lo, hi in AGE_RANGES]
         assert tuple(got) == counts
-        # every drawn age lands in its group under the study's mapping (SPEC §9)
+        # every drawn age lands in its group under the study's mapping (conventions: Faces and age)
         labels = age_group([r["age"] for r in rows if r["gender"] == gender]).tolist()
         assert tuple(labels.count(a) for a in AGE_GROUPS) == counts
     for skin, (m, mc, f, fc) in TABLE_5_1_SKIN.items():
@@ -48,7 +48,7 @@ def test_cohort_layout_and_truth(cohort):
     truth = list(csv.DictReader(open(cohort / "truth.csv")))
     assert len(truth) == 5 * 4 * 3
     assert {"slope", "beta", "absorption", "n", "model", "region", "channel"} <= set(truth[0])
-    # planted parameters sit inside SPEC §9's fitting ranges
+    # planted parameters sit inside the study's fitting ranges (conventions: Faces and age)
     assert all(0.01 <= float(t["slope"]) <= 2 and 0.01 <= float(t["beta"]) <= 1 and 0 <= float(t["absorption"]) <= 1
                for t in truth)
 

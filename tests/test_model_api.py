@@ -382,7 +382,7 @@ def test_torch_save_load_of_a_fused_model():
 
 
 def test_study_attributes_are_the_thesis_set_up():
-    """Each model declares what it means to the face study (thesis §5.2, SPEC §9), within its bounds."""
+    """Each model declares what it means to the face study (thesis §5.2, conventions: Faces and age), within its bounds."""
     assert [roughness_name(m) for m in ALL if m != "lambertian"] == [
         "roughness", "sigma_s", "slope", "slope", "slope", "slope"]
     with pytest.raises(ValueError, match="'lambertian' has no roughness"):

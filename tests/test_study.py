@@ -37,7 +37,7 @@ def test_fit_cohort_shapes_records_and_nesting(small):
     assert lam["slope"] == "" and lam["albedo_stderr"] != ""
     # the absorptive model contains R–H (a = 0) and starts from its optimum: never worse
     assert torch.all(fits.results["absorptive-exponential"].sse <= fits.results["rh-exponential"].sse * (1 + 1e-6) + 1e-12)
-    # s = s' and SPEC §9's ranges; n held at the model's study value, which the curves were rendered with
+    # s = s' and the study's ranges (conventions: Faces and age); n held at the model's study value, which the curves were rendered with
     ae = fits.results["absorptive-exponential"]
     assert torch.equal(ae.params["slope"], ae.params["sub_slope"])
     assert float(ae.params["slope"].max()) <= 2.0 and torch.all(ae.params["n"] == 1.37)
@@ -136,7 +136,7 @@ def test_age_groups():
 
 
 def test_study_settings_read_the_model():
-    """The study's ranges and held values are the model's own (SPEC §9), updated by what is passed."""
+    """The study's ranges and held values are the model's own (conventions: Faces and age), updated by what is passed."""
     for name in ("absorptive-gaussian", "rh-exponential", "oren-nayar", "jensen", "lambertian"):
         model = build_model(name)
         bounds, fixed = study_settings(name)

@@ -251,7 +251,7 @@ def test_a_regressing_head_predicts_ages(cohort, tmp_path):
                  "--out", str(tmp_path / "p")]) == 0
     rows = list(csv.DictReader((tmp_path / "p" / "predictions.csv").open()))
     assert list(rows[0])[-1] == "predicted_age"
-    for r in rows:      # the group is the predicted age's (SPEC §9)
+    for r in rows:      # the group is the predicted age's (conventions: Faces and age)
         age = float(r["predicted_age"])
         assert int(r["age_group"]) == int(age_group_index(torch.tensor([age]))[0]) * 10 + 20, r
         assert float(r[f"p_{r['age_group']}"]) == 1.0

@@ -16,7 +16,7 @@ class Measurements:
 
     Invalid points — NaN/Inf radiance and zero weight — are kept but masked
     (:attr:`valid`), never passed to a fit. Zero and negative radiance are
-    valid: noisy measurements of dark directions (SPEC §5).
+    valid: noisy measurements of dark directions (conventions: Fit metrics).
 
     Args:
         theta_i, theta_s, phi_s: Beckmann-frame angles (radians), broadcastable

@@ -1,4 +1,4 @@
-"""Alignment of a capture (thesis §4.5, SPEC §8): warping, illumination-invariant images,
+"""Alignment of a capture (thesis §4.5, conventions: Alignment): warping, illumination-invariant images,
 color transform, SUV projection, optical flow and alignment error; gradient pairs
 (:mod:`~torchskin.align.pairs`), the flash step (:mod:`~torchskin.align.flash`), the chart
 (:mod:`~torchskin.align.chart`), the result (:mod:`~torchskin.align.result`) and the whole

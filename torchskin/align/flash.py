@@ -1,4 +1,4 @@
-"""The flash step of the alignment (beyond the thesis, SPEC §8): a flash frame aligned onto a rendering
+"""The flash step of the alignment (beyond the thesis, conventions: Alignment): a flash frame aligned onto a rendering
 of the flash view from the normals and albedo of the aligned gradients.
 
 A least-squares scale and fall-off k of 1/(1 + k r²) (:func:`torchskin.capture.flash_falloff_map`)

@@ -1,4 +1,4 @@
-"""The frames of a light-stage capture as alignment sees them (SPEC §8): their names, the checks at the
+"""The frames of a light-stage capture as alignment sees them (conventions: Alignment): their names, the checks at the
 door, the resampling, the failure criterion and the progress bar shared by the pair and flash steps."""
 from __future__ import annotations
 

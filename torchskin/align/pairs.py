@@ -1,4 +1,4 @@
-"""Gradient pairs aligned onto the constant frame C (thesis §4.5, SPEC §8): each complement X̂ onto C
+"""Gradient pairs aligned onto the constant frame C (thesis §4.5, conventions: Alignment): each complement X̂ onto C
 through the illumination-invariant images (eq 4.7) of C and X̂, from a global start (a rotation search or
 a feature-based similarity); then C − g·X̂ (g a least-squares gain of the complement, so a brighter or
 dimmer complement frame does not read as misalignment) is in X's photometry and X is aligned to it
@@ -165,7 +165,7 @@ def align_pair_frames(C, X, Xc, mask, inv_C, global_motion, opts, bar, refine: i
 
 def align_pair(C: Tensor, X: Tensor, Xc: Tensor, mask: Tensor | None = None, method: str = "variational",
                global_motion: str | None = "rotation-search", refine: int = 1, **flow_options) -> PairAlignment:
-    """Align one gradient pair to ``C`` (SPEC §8): X̂ → C through the illumination-invariant images
+    """Align one gradient pair to ``C`` (conventions: Alignment): X̂ → C through the illumination-invariant images
     (eq 4.7), then X → C − g X̂ (g the least-squares complement gain, C ≈ X + g X̂).
 
     Args:

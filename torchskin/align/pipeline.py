@@ -1,4 +1,4 @@
-"""The alignment of a whole light-stage capture onto its constant frame C (thesis §4.5, SPEC §8):
+"""The alignment of a whole light-stage capture onto its constant frame C (thesis §4.5, conventions: Alignment):
 the gradient pairs (:mod:`~torchskin.align.pairs`), the normals and albedo they give, and the flash
 frames (:mod:`~torchskin.align.flash`, with the color transform of :mod:`~torchskin.align.chart`).
 

@@ -1,4 +1,4 @@
-"""Fitting the mixed DOP model (thesis eq 4.5, SPEC §6) to measured DOP curves, all curves at once."""
+"""Fitting the mixed DOP model (thesis eq 4.5, conventions: Polarization) to measured DOP curves, all curves at once."""
 from __future__ import annotations
 
 from typing import NamedTuple

@@ -1,4 +1,4 @@
-"""Normals and albedo from photometric captures: spherical gradients (Ma et al. 2007, SPEC §7)
+"""Normals and albedo from photometric captures: spherical gradients (Ma et al. 2007, conventions: Spherical gradient illumination)
 and classic least-squares photometric stereo (Woodham 1980)."""
 from __future__ import annotations
 

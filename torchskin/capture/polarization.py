@@ -1,4 +1,4 @@
-"""Polarization imaging (thesis ch. 4, SPEC §6): the measured DOP of a co/cross pair, Stokes
+"""Polarization imaging (thesis ch. 4, conventions: Polarization): the measured DOP of a co/cross pair, Stokes
 parameters, and the polarization sensor's 2×2 mosaic.
 
 The DOP models against angle are in :mod:`torchskin.optics.dop`, their fit in
@@ -51,7 +51,7 @@ class Stokes(NamedTuple):
 
 
 def stokes(i0, i45, i90, i135) -> Stokes:
-    """Linear Stokes vector from images behind polarizers at 0°, 45°, 90° and 135° (SPEC §6)."""
+    """Linear Stokes vector from images behind polarizers at 0°, 45°, 90° and 135° (conventions: Polarization)."""
     i0 = check_finite(as_tensor(i0, "i0"), "i0")
     rest = [check_finite(as_tensor(v, n, like=i0), n) for n, v in (("i45", i45), ("i90", i90), ("i135", i135))]
     i45, i90, i135 = rest

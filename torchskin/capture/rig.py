@@ -1,6 +1,6 @@
 """Rendering a capture on the synthetic light stage (:mod:`~torchskin.capture.stage`): the spherical-gradient
 frames, the cross- and co-polarized flash frames with their fall-off and color transform, an optional color
-chart, and sensor noise (thesis ch. 4, SPEC §7).
+chart, and sensor noise (thesis ch. 4, conventions: Spherical gradient illumination).
 
 Intensities are normalized so that the cross-polarized images carry the full
 diffuse radiance and the co-polarized flash image adds the specular lobe to it.
@@ -95,7 +95,7 @@ def _per_item(values: Tensor) -> Tensor:
 
 
 def _closed_form_shade(name: str, normal_axis: Tensor) -> Tensor:
-    """The full-sphere integrals of SPEC §7 for a white Lambertian surface: X = (1 + 2 n_x / 3)/2,
+    """The full-sphere integrals (conventions: Spherical gradient illumination) for a white Lambertian surface: X = (1 + 2 n_x / 3)/2,
     X̂ = (1 − 2 n_x / 3)/2, C = 1, ``normal_axis`` the normal's component along the pattern's axis."""
     if name == "C":
         return torch.ones_like(normal_axis)

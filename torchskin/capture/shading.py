@@ -1,4 +1,4 @@
-"""A scattering model's shading of the masked pixels of a capture under a set of lights (SPEC §7):
+"""A scattering model's shading of the masked pixels of a capture under a set of lights (conventions: Spherical gradient illumination):
 per-pixel parameters through the model's indexed evaluation, and the radiance per pixel and light,
 evaluated in bounded chunks."""
 from __future__ import annotations

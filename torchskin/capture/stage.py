@@ -1,4 +1,4 @@
-"""The light stage's hardware (thesis ch. 4, SPEC §7): an LED dome with spherical-gradient patterns and a
+"""The light stage's hardware (thesis ch. 4, conventions: Spherical gradient illumination): an LED dome with spherical-gradient patterns and a
 flash beside the camera, with its 1/(1 + k r²) fall-off. Batched and device-movable, like PyTorch3D's
 ``TensorProperties``: one stage for a whole batch, or per batch item its own LED directions, flash
 offset and fall-off.
@@ -189,7 +189,7 @@ class LightStage:
         return flash_falloff_map(height, width, self.flash_falloff, dtype, device)
 
     def pattern(self, name: str) -> Tensor:
-        """Weights ``(*batch_shape, N)`` of the LEDs for a gradient pattern (SPEC §7)."""
+        """Weights ``(*batch_shape, N)`` of the LEDs for a gradient pattern (conventions: Spherical gradient illumination)."""
         w = self.led_directions
         table = {"X": (1 + w[..., 0]) / 2, "Y": (1 + w[..., 1]) / 2, "Z": (1 + w[..., 2]) / 2,
                  "Xc": (1 - w[..., 0]) / 2, "Yc": (1 - w[..., 1]) / 2, "Zc": (1 - w[..., 2]) / 2,

@@ -3,7 +3,7 @@
 The checkpoint brings the head, the feature normalization and the fit settings; the new
 subjects' physics are fitted to their own curves with those settings (they are not in the
 checkpoint), then the trained head, frozen, predicts. ``predictions.csv`` (written
-atomically into ``--out``) has one row per subject: ``subject``, ``age_group`` (SPEC §9:
+atomically into ``--out``) has one row per subject: ``subject``, ``age_group`` (conventions: Faces and age:
 20, 30, 40 or 50), ``p_20`` … ``p_50`` (the group probabilities) and, where the head
 regresses age (``age_loss: mse``), ``predicted_age``.
 """

@@ -81,7 +81,7 @@ def load(root, dtype: torch.dtype = torch.float64) -> CuretDataset:
     """Load a CUReT folder; per-channel files are used when all three exist, else ``abrdf.dat``.
 
     Example (needs the data):
-        >>> ds = load("../shared/data/curet")            # doctest: +SKIP
+        >>> ds = load("data/curet")                 # doctest: +SKIP
         >>> ds.names[39], ds.measurements().radiance.shape   # doctest: +SKIP
         ('Human Skin', torch.Size([61, 1, 198]))
     """

@@ -1,4 +1,4 @@
-"""The face study's data side (thesis ch. 5, SPEC §9): the capture dataset format, a synthetic
+"""The face study's data side (thesis ch. 5, conventions: Faces and age): the capture dataset format, a synthetic
 cohort with a known answer, face regions, per-region radiance curves and the age groups."""
 from .age_groups import AGE_GROUPS, AGE_RANGES, age_group
 from .curves import FaceCurves, Skip, align_subject, extract_curves, subject_normals

@@ -1,5 +1,5 @@
 """The age groups of the face study: thesis Table 5.1 (19–29, 30–39, 40–49, 50 and over), named
-as the thesis pairs them in §5.6 (20 v 30, …) and as SPEC §9 maps ages (< 30 → 20, 30–39 → 30,
+as the thesis pairs them in §5.6 (20 v 30, …) and as the study maps ages (conventions: Faces and age: < 30 → 20, 30–39 → 30,
 40–49 → 40, ≥ 50 → 50)."""
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ AGE_RANGES = ((19, 29), (30, 39), (40, 49), (50, None))
 
 
 def age_group(ages) -> np.ndarray:
-    """The group of each age (SPEC §9): < 30 → 20, 30–39 → 30, 40–49 → 40, ≥ 50 → 50.
+    """The group of each age (conventions: Faces and age): < 30 → 20, 30–39 → 30, 40–49 → 40, ≥ 50 → 50.
 
     Args:
         ages: finite numbers, any shape (array-like).

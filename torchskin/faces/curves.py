@@ -1,8 +1,8 @@
-"""Radiance curves of face regions (SPEC §9, thesis §5.2): per subject × region × channel, the
+"""Radiance curves of face regions (conventions: Faces and age, thesis §5.2): per subject × region × channel, the
 flash frame's radiance against θ, the angle between the normal and the flash/view direction,
 0–70° only, averaged in angle bins (or the thesis's sampled pixels), as :class:`Measurements`.
 
-The flash sits beside the camera, the retro-reflection case of SPEC §1: θ_i = θ_s = θ and
+The flash sits beside the camera, the retro-reflection case (conventions: Angles and frames): θ_i = θ_s = θ and
 φ_s = π. When ``dataset.yaml`` puts the flash off the camera axis, θ_i is the angle to the flash
 (the binning angle), θ_s the bin's mean angle to the camera, and φ_s stays π (a small offset).
 """
@@ -82,7 +82,7 @@ class FaceCurves:
 
 def subject_normals(frames: SubjectFrames) -> tuple[Tensor, Tensor]:
     """Normals ``(3, H, W)`` and their validity ``(1, H, W)``: the normal map when the subject has
-    one, else the spherical-gradient normals of its seven frames (SPEC §7, complement form)."""
+    one, else the spherical-gradient normals of its seven frames (conventions: Spherical gradient illumination, complement form)."""
     if frames.normals is not None:
         n = frames.normals
         valid = (torch.linalg.vector_norm(n, dim=0, keepdim=True) > 0.5) & (n[2:3] > 0)
@@ -96,7 +96,7 @@ def subject_normals(frames: SubjectFrames) -> tuple[Tensor, Tensor]:
 
 
 def align_subject(frames: SubjectFrames, **options) -> SubjectFrames:
-    """The subject's frames aligned onto ``C`` by :func:`torchskin.align.align_capture` (SPEC §8).
+    """The subject's frames aligned onto ``C`` by :func:`torchskin.align.align_capture` (conventions: Alignment).
 
     Gradient frames are replaced by their aligned versions, each complement scaled by its gain g
     so that :func:`subject_normals` gives align_capture's normals. Flash frames (unless

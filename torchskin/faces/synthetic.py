@@ -39,7 +39,7 @@ OLDEST_AGE = 65
 _HELD_N = RaghebHancock.study_fixed["n"]
 # skin of the layered models per channel (R, G, B), shifted by skin type t (per type away from 3),
 # by region, and jittered per subject (±subject) and per region/channel (±local); every value
-# stays inside SPEC §9's fitting ranges (slope ≤ 2, β ∈ [0.01, 1], a ∈ [0, 1]); n is the value
+# stays inside the study's fitting ranges (conventions: Faces and age: slope ≤ 2, β ∈ [0.01, 1], a ∈ [0, 1]); n is the value
 # the study holds (study_fixed)
 LAYERED_SKIN = {
     "slope": {"base": (0.30, 0.33, 0.36), "type": -0.01, "subject": 0.05, "local": 0.015, "clamp": (0.05, 1.9),

@@ -128,7 +128,7 @@ def regions_on_face(image: np.ndarray, labels: np.ndarray, regions, path, title:
 
 
 def age_histogram(ages, genders, path) -> Path:
-    """The cohort's ages, stacked by gender, with the age-group edges of SPEC §9."""
+    """The cohort's ages, stacked by gender, with the age-group edges of the study (conventions: Faces and age)."""
     ages = np.asarray(ages, dtype=float)
     genders = np.asarray([str(g) for g in genders]) if genders is not None else np.full(ages.shape, "all")
     fig = Figure(figsize=(5, 3))

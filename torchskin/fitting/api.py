@@ -1,4 +1,4 @@
-"""``fit``: inverse rendering of a batch of radiance curves (SPEC §5)."""
+"""``fit``: inverse rendering of a batch of radiance curves (conventions: Fit metrics)."""
 from __future__ import annotations
 
 import warnings

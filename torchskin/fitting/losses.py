@@ -1,4 +1,4 @@
-"""The loss every fit and training step minimizes: normalized, masked, weighted residuals (SPEC §5).
+"""The loss every fit and training step minimizes: normalized, masked, weighted residuals (conventions: Fit metrics).
 
 A curve's measurements ``data (..., K)`` are compared with a model's
 ``prediction (..., K)`` after one of three normalizations:

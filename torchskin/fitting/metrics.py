@@ -1,4 +1,4 @@
-"""Goodness-of-fit metrics of the thesis (SPEC §5), masked and batched over curves."""
+"""Goodness-of-fit metrics of the thesis (conventions: Fit metrics), masked and batched over curves."""
 from __future__ import annotations
 
 import torch

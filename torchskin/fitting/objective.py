@@ -1,4 +1,4 @@
-"""Residuals of a batch of curves under a model and a normalization mode (SPEC §5)."""
+"""Residuals of a batch of curves under a model and a normalization mode (conventions: Fit metrics)."""
 from __future__ import annotations
 
 import copy

@@ -8,7 +8,7 @@ from torch import Tensor
 
 from ..models.base import ScatteringModel
 
-# Chapter 3's ranges (SPEC §5) for the layered models; the rest from the models' own bounds.
+# Chapter 3's ranges (conventions: Fit metrics) for the layered models; the rest from the models' own bounds.
 THESIS_BOUNDS = {
     "slope": (0.12, 4.1), "sub_slope": (0.12, 4.1), "beta": (0.01, 1.0), "n": (1.3, 1.5),
     "absorption": (0.0, 1.0), "sigma_s": (0.01, 1.0), "sigma_a": (0.01, 1.0), "eta": (1.3, 1.5),

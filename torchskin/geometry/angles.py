@@ -1,4 +1,4 @@
-"""Angles in the Beckmann tangent-plane frame (SPEC §1).
+"""Angles in the Beckmann tangent-plane frame (conventions: Angles and frames).
 
 The source sits at azimuth π; the viewer at zenith θ_s and azimuth φ_s, with
 φ_s = 0 the forward (specular) plane and φ_s = π retro-reflection.

@@ -55,7 +55,7 @@ class ScatteringModel(nn.Module, ABC):
     registry_name: ClassVar[str] = ""
     # parameters that enter only through the coefficients of a basis (see linear_basis)
     linear_parameters: ClassVar[tuple[str, ...]] = ()
-    # What the model means to the face study (thesis ch. 5, SPEC §9), the one place every consumer
+    # What the model means to the face study (thesis ch. 5, conventions: Faces and age), the one place every consumer
     # reads it from (read-only: copy before changing): the parameter the study calls the model's
     # roughness (None: it has none), the ranges the study's fits search (the others keep the fit's
     # defaults) and the values the study holds.

@@ -1,4 +1,4 @@
-"""Jensen et al.'s dipole BSSRDF approximation as a multiple-scattering BRDF (SPEC §4)."""
+"""Jensen et al.'s dipole BSSRDF approximation as a multiple-scattering BRDF (conventions: The comparison models)."""
 from __future__ import annotations
 
 import math

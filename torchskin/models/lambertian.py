@@ -1,4 +1,4 @@
-"""Lambert's law, the baseline every other model must beat (SPEC §4)."""
+"""Lambert's law, the baseline every other model must beat (conventions: The comparison models)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""Oren–Nayar rough diffuse reflection with inter-reflection (1994), SPEC §4."""
+"""Oren–Nayar rough diffuse reflection with inter-reflection (1994), conventions: The comparison models."""
 from __future__ import annotations
 
 import math
@@ -25,7 +25,7 @@ def _oren_nayar(d: Directions, roughness: Tensor, albedo: Tensor) -> Tensor:
     s2 = roughness * roughness
     alpha = torch.maximum(d.theta_i, d.theta_s)
     beta = torch.minimum(d.theta_i, d.theta_s)
-    c = -d.cos_phi                       # cos(φ_r − φ_i), 0 = retro side (SPEC §1)
+    c = -d.cos_phi                       # cos(φ_r − φ_i), 0 = retro side (conventions: Angles and frames)
     c1 = 1.0 - 0.5 * s2 / (s2 + 0.33)
     k2 = 0.45 * s2 / (s2 + 0.09)
     c2 = torch.where(c >= 0, k2 * torch.sin(alpha), k2 * (torch.sin(alpha) - (2.0 * beta / math.pi) ** 3))

@@ -92,7 +92,7 @@ def to_free(x: Tensor, lower, upper, bound_map: str = "sigmoid") -> Tensor:
 def parameter_table(specs, study: Mapping[str, str] | None = None) -> str:
     """The specs as a reStructuredText table (name, bounds, default, unit, meaning, smoothness).
 
-    ``study`` adds a column ``face study``: per name, the range or held value of SPEC §9's fits
+    ``study`` adds a column ``face study``: per name, the range or held value of the study's fits (conventions: Faces and age)
     (``fit default`` for a name it leaves out).
 
     Example:

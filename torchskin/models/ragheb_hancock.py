@@ -1,4 +1,4 @@
-"""Ragheb–Hancock layered rough-surface model and the thesis's absorptive extension (SPEC §3).
+"""Ragheb–Hancock layered rough-surface model and the thesis's absorptive extension (conventions: The layered models).
 
 L_o = β L^sb + (1 − β) L^sf, with Beckmann–Kirchhoff surface scattering (Vernold–
 Harvey geometry) from both the surface and the refracted subsurface boundary.
@@ -40,7 +40,7 @@ def _check_correlation(correlation: str) -> str:
 def surface_lobe(cos_i, sin_i, cos_s, sin_s, cos_phi, slope, correlation: str) -> Tensor:
     """K(s)/v_z² · F(q/s²), the surface term of eq 3.2/3.3 without its cos θ_i factor.
 
-    q = (v_x² + v_y²)/v_z² with v_z = −(cos θ_i + cos θ_s) (SPEC §3's sign), so the
+    q = (v_x² + v_y²)/v_z² with v_z = −(cos θ_i + cos θ_s) (the sign in the conventions: The layered models), so the
     lobe is finite at the specular direction; a tiny floor on v_z² keeps the
     doubly grazing corner finite.
     """
@@ -88,7 +88,7 @@ def _layered(d: Directions, slope, sub_slope, beta, n, absorption, correlation: 
     t = layered_terms(d, slope, sub_slope, n, correlation)
     sub = t.subsurface
     if absorption is not None:
-        # T_in, T_out each lose the absorbed fraction a cos²θ (eq 3.10–3.13, SPEC §3)
+        # T_in, T_out each lose the absorbed fraction a cos²θ (eq 3.10–3.13, conventions: The layered models)
         sub = sub * (1.0 - absorption * t.cos2_i) * (1.0 - absorption * t.cos2_s)
     return beta * sub + (1.0 - beta) * t.surface
 

@@ -1,4 +1,4 @@
-"""Plain-NumPy implementations of the model equations, written straight from SPEC.md.
+"""Plain-NumPy implementations of the model equations, written straight from the equations of the conventions page.
 
 They are the independent check for the torch models (tests compare the two) and
 the baseline of ``experiments/bench_models.py``. They use the textbook angle form

@@ -1,4 +1,4 @@
-"""Degree of polarization of specular, diffuse and mixed reflection against angle (SPEC §6)."""
+"""Degree of polarization of specular, diffuse and mixed reflection against angle (conventions: Polarization)."""
 from __future__ import annotations
 
 import torch
@@ -76,7 +76,7 @@ def mixed_dop_from_angle(cos_t: Tensor, sin_t: Tensor, n: Tensor, diffuse_fracti
 
 
 def mixed_dop(theta, n, diffuse_fraction) -> Tensor:
-    """Zhang–Hancock mixture (eq 4.5 as SPEC §6 restates it): ρ = |L_s ρ_s − L_d ρ_d|, L_s = 1 − L_d.
+    """Zhang–Hancock mixture (eq 4.5 as restated in the conventions: Polarization): ρ = |L_s ρ_s − L_d ρ_d|, L_s = 1 − L_d.
 
     The specular part is polarized perpendicular to the plane of incidence and the
     diffuse part parallel to it, so their Stokes vectors subtract. ρ_s at L_d = 0,

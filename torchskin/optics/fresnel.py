@@ -1,4 +1,4 @@
-"""Fresnel reflection and Snell refraction for a smooth dielectric boundary (SPEC §2).
+"""Fresnel reflection and Snell refraction for a smooth dielectric boundary (conventions: Fresnel and Snell).
 
 Everything is computed from the amplitude form with cosines, so normal incidence
 (where the sin/tan form of thesis eq 3.7 is 0/0) and grazing incidence are exact,

@@ -39,7 +39,7 @@ class FaceCurvesDataModule(pl.LightningDataModule):
         subjects, age_effect, size, cohort_seed: the synthetic cohort's settings
             (:func:`torchskin.faces.synthetic_cohort`; ``age_effect`` 0 is a null cohort).
         regions, channels: names to keep (default all).
-        fractions: train / val / test shares, stratified by SPEC §9 age group, per subject; training,
+        fractions: train / val / test shares, stratified by the study's age group, per subject; training,
             validating and testing need at least one subject on each side.
         seed: of the split and of the batch order. One process shuffles with a generator of this
             seed whose state travels in checkpoints (a resumed run sees the batches an uninterrupted

@@ -44,7 +44,7 @@ STAGES = ("val", "test")
 def stage_metrics() -> nn.ModuleDict:
     """The epoch metrics of one stage (torchmetrics: pooled over batches and, under DDP, over ranks).
 
-    ``balanced_accuracy`` is the macro-averaged recall over the SPEC §9 groups (torchmetrics'
+    ``balanced_accuracy`` is the macro-averaged recall over the study's age groups (conventions: Faces and age; torchmetrics'
     ``MulticlassAccuracy(average="macro")``): a group neither present nor predicted is left out,
     one predicted but absent counts with recall 0. ``mae`` is in years; ``delta_rms`` the mean
     Δ_RMS per curve, ``render_loss`` the mean rendering loss per subject.
@@ -67,12 +67,12 @@ class JointAgeModule(pl.LightningModule):
         model: registry name of the scattering model (default the absorptive Exponential).
         features: physics parameters the head sees (standardized over the training subjects).
         head: ``"linear"``, ``"mlp"`` (one hidden layer of ``hidden``) or ``"ordinal"``.
-        age_loss: ``"ce"`` (cross-entropy over the SPEC §9 age groups) or ``"mse"`` (on age).
+        age_loss: ``"ce"`` (cross-entropy over the study's age groups) or ``"mse"`` (on age).
         lam: λ, the weight of the age loss beside the rendering loss (whose scale is the
             squared normalized residual, ~1e-4 per curve for skin; a large λ bends the
             training subjects' physics away from what held-out subjects get).
-        normalization: of the rendering loss and the physics fits (``"scale"``, SPEC §9).
-        bounds: fit ranges of the physics fits (default the model's ``study_bounds``, SPEC §9's);
+        normalization: of the rendering loss and the physics fits (``"scale"``, conventions: Faces and age).
+        bounds: fit ranges of the physics fits (default the model's ``study_bounds``, conventions: Faces and age);
             fixed: values held fixed (default the model's ``study_fixed``: n = 1.37 in the layered
             models, which the flash curves barely constrain).
         init_fit: start the physics at the batched ``fit`` (else at the model's defaults).
@@ -287,7 +287,7 @@ class JointAgeModule(pl.LightningModule):
         curves with :meth:`fit_settings` (not kept, and not in the checkpoint), the head is as trained.
 
         Returns:
-            ``index (B,)``, ``group (B,)`` (0–3, SPEC §9), ``probabilities (B, 4)`` and ``age (B,)``
+            ``index (B,)``, ``group (B,)`` (0–3, conventions: Faces and age), ``probabilities (B, 4)`` and ``age (B,)``
             (the head's regressed age with ``age_loss="mse"``, else the groups' mean training ages
             weighted by the probabilities).
         """
@@ -303,7 +303,7 @@ class JointAgeModule(pl.LightningModule):
             {"params": list(self.head.parameters()), "lr": hp.lr, "weight_decay": hp.lam * hp.weight_decay}])
 
     def predict_groups(self, index: Tensor) -> Tensor:
-        """SPEC §9 group index (0–3) of subjects ``index``."""
+        """Age-group index (0–3, conventions: Faces and age) of subjects ``index``."""
         with torch.no_grad():
             logp, _ = self.age_outputs(self(index))
         return logp.argmax(-1)

@@ -1,4 +1,4 @@
-"""Age-group class indices (SPEC §9) and subject-level, age-stratified train/val/test splits."""
+"""Age-group class indices (conventions: Faces and age) and subject-level, age-stratified train/val/test splits."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,7 +9,7 @@ from ..faces.age_groups import AGE_GROUPS, age_group
 
 
 def age_group_index(ages: Tensor) -> Tensor:
-    """Class index 0–3 of each age's SPEC §9 group: its place in
+    """Class index 0–3 of each age's group (conventions: Faces and age): its place in
     :data:`~torchskin.faces.age_groups.AGE_GROUPS` (:func:`torchskin.faces.age_group`).
 
     Example:

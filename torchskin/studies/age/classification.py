@@ -1,4 +1,4 @@
-"""Age from fitted parameters: the thesis's classification protocol and an honest one (SPEC §9).
+"""Age from fitted parameters: the thesis's classification protocol and an honest one (conventions: Faces and age).
 
 (a) The thesis's (§5.6, Tables 5.9–5.15): samples are (subject, region) curves, age groups are
     paired (20 v 30 … 40 v 50), an SVM is trained on a random 90 % and scored by plain accuracy

@@ -1,4 +1,4 @@
-"""Every model of the comparison fitted to a cohort's curves, one batched ``fit`` per model (SPEC §9).
+"""Every model of the comparison fitted to a cohort's curves, one batched ``fit`` per model (conventions: Faces and age).
 
 The thesis's chapter 5 set-up: ``scale`` normalization (its k_model, one free
 positive scale per curve), s = s′, and the ranges of §5.2 — new model

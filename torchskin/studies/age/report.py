@@ -86,7 +86,7 @@ def _cohort(study: Study) -> list[str]:
             body.append([s, *cells, sum(cells)])
         out += [_table(["skin type", "M", "M with cream", "F", "F with make-up/cream", "total"], body), ""]
     out += [f"{len(ages)} subjects, ages {ages.min():.0f}–{ages.max():.0f} (median {np.median(ages):.0f}). "
-            "Age groups as SPEC §9: < 30 → 20, 30–39 → 30, 40–49 → 40, ≥ 50 → 50.", ""]
+            "Age groups: < 30 → 20, 30–39 → 30, 40–49 → 40, ≥ 50 → 50.", ""]
     saturated = dict(getattr(study.curves, "saturated", {}) or {})
     if sum(saturated.values()):
         worst = max(saturated, key=saturated.get)
@@ -440,7 +440,7 @@ def report(study: Study) -> str:
              f"Data: `{study.source}` — {len(fits.subjects)} subjects × {len(fits.regions)} regions "
              f"({', '.join(fits.regions)}) × {len(fits.channels)} channels; {m.num_angles} points per curve, "
              f"θ {th.min():.0f}–{th.max():.0f}°.", "",
-             f"Set-up (thesis §5.2, SPEC §9): `scale` normalization (the thesis's k_model: one free positive scale "
+             f"Set-up (thesis §5.2; torchskin docs, Conventions › Faces and age): `scale` normalization (the thesis's k_model: one free positive scale "
              f"per curve, solved in closed form and not bounded to [0, 1], which only means something for "
              f"calibrated data); s = s′ ({'tied' if cfg['fit']['tie_slopes'] else 'free'}); {bounds}; fixed "
              f"{fixed}; torchskin `{cfg['fit']['method']}` (a coarse grid, then bounded "
