@@ -16,7 +16,6 @@ splits, with the wall time; the baseline runs in the same process.
 """
 from __future__ import annotations
 
-import argparse
 import logging
 import time
 import warnings
@@ -27,6 +26,7 @@ import pytorch_lightning as pl
 import torch
 from sklearn.metrics import balanced_accuracy_score
 
+from bench_options import experiment_parser
 from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
 from torchskin.studies.age.classification import svm
 from torchskin.training import FaceCurvesDataModule, JointAgeModule
@@ -56,13 +56,9 @@ def one_split(curves, seed: int, epochs: int, **module_options) -> tuple[float, 
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--subjects", type=int, default=48, help="cohort size (default 48, Table 5.1)")
-    parser.add_argument("--splits", type=int, default=5, help="seeded splits (default 5)")
-    parser.add_argument("--epochs", type=int, default=30, help="joint training epochs (default 30)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    parser.add_argument("--size", type=int, default=64, help="image height of the rendered cohort (default 64)")
-    parser.add_argument("--out", default="out/bench_joint", help="where the cohorts are rendered (default out/bench_joint)")
+    parser = experiment_parser(__doc__, subjects=(48, "cohort size, Table 5.1's"), splits=(5, "seeded splits"),
+                               epochs=(30, "joint training epochs"), size=(64, "image height of the rendered cohort"),
+                               out=("out/bench_joint", "where the cohorts are rendered"))
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     warnings.filterwarnings("ignore", message=".*(does not have many workers|y_pred contains classes|LeafSpec).*")

@@ -12,7 +12,6 @@ the layer's implicit-function backward. Subjects are split 70/30, age-stratified
 """
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import torch
 from sklearn.metrics import balanced_accuracy_score
 from torch import nn
 
+from bench_options import experiment_parser
 from torchskin.faces import REGION_LABELS, REGION_NAMES, load_dataset, subject_normals, synthetic_cohort
 from torchskin.layers import ScatteringFeatures
 from torchskin.training import stratified_split
@@ -56,11 +56,8 @@ def load_faces(folder: Path):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--subjects", type=int, default=32, help="cohort size (default 32)")
-    parser.add_argument("--epochs", type=int, default=30, help="full-batch training steps (default 30)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    parser.add_argument("--out", default="out/face_age_example", help="cohort folder (default out/face_age_example)")
+    parser = experiment_parser(__doc__, subjects=(32, "cohort size"), epochs=(30, "full-batch training steps"),
+                               out=("out/face_age_example", "cohort folder"))
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)

@@ -76,19 +76,17 @@ class Objective:
     def predict(self, x: dict[str, Tensor]) -> Tensor:
         return self.model.evaluate(self.params(x), self.dirs)
 
-    def _normalize(self, pred: Tensor, extra: int) -> Tensor:
+    def _against_data(self, op, pred: Tensor, extra: int) -> Tensor:
+        """``op`` (``losses.normalize`` or ``losses.residuals``) of ``pred`` with ``extra`` dims after the curves."""
         shape = (self.C,) + (1,) * extra + (self.K,)
-        return losses.normalize(pred, self.D.reshape(shape), self.valid.reshape(shape), self.W.reshape(shape),
-                                self.normalization)
+        return op(pred, self.D.reshape(shape), self.valid.reshape(shape), self.W.reshape(shape), self.normalization)
 
     def fitted(self, x: dict[str, Tensor]) -> Tensor:
         """Normalized predictions ``(C, S, K)``."""
-        return self._normalize(self.predict(x), 1)
+        return self._against_data(losses.normalize, self.predict(x), 1)
 
     def _residuals(self, pred: Tensor, extra: int) -> Tensor:
-        shape = (self.C,) + (1,) * extra + (self.K,)
-        return losses.residuals(pred, self.D.reshape(shape), self.valid.reshape(shape), self.W.reshape(shape),
-                                self.normalization)
+        return self._against_data(losses.residuals, pred, extra)
 
     def residuals(self, x: dict[str, Tensor]) -> Tensor:
         """Weighted residuals ``(C, S, K)``, zero at invalid points."""
