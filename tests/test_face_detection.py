@@ -4,7 +4,8 @@ import sys
 import pytest
 import torch
 
-from conftest import data_root
+from conftest import require_data
+from torchskin.data.images import read_image
 from torchskin.faces import (FaceNotFoundError, FaceShape, automatic_regions, detect_face, detect_face_box,
                              detect_faces, landmark_detector_available, region_iou, render_face, resolve_detector)
 
@@ -18,15 +19,9 @@ def _flash(shape: FaceShape, size: int):
 
 
 def _portraits(step: int):
-    folder = data_root() / "fairface_sample"
-    files = sorted(folder.glob("*.jpg"))[::step]
-    if not files:
-        pytest.skip(f"real data not found: {folder}/fairface_*.jpg (set TORCHSKIN_DATA)")
-    import cv2
-
-    for f in files:
-        v = torch.from_numpy(cv2.imread(str(f))[..., ::-1].copy()).permute(2, 0, 1).double() / 255
-        yield torch.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)     # sRGB → linear
+    folder = require_data("fairface_sample", "fairface_0001.jpg").parent
+    for f in sorted(folder.glob("fairface_*.jpg"))[::step]:
+        yield read_image(f, dtype=torch.float64)             # 8-bit JPEG: sRGB decoded to linear
 
 
 def _portrait_face(box, H, W):
