@@ -415,10 +415,19 @@ def test_align_command_swaps_its_output_in_whole(tmp_path, capsys):
     args = ["align", "--capture", str(src), "--out", str(out), "--quiet", "--method", "dis", "--joint-steps", "10"]
     assert main(args) == 0
     assert (out / "flow_flash_cross.npy").exists() and "cap\\xe9" in (out / "report.md").read_text(encoding="utf-8")
-    assert main(args) == 2 and "--overwrite" in capsys.readouterr().err        # a previous output is kept
-    assert main(args + ["--no-flash", "--overwrite"]) == 0
+    # a previous alignment is replaced whole: none of its flash frames and flows stay
+    assert main(args + ["--no-flash"]) == 0
     assert not list(out.glob("*flash*")) and (out / "flow_X.npy").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["cap\udce9", "out\udce9"])     # nothing left beside
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "report.md").write_text("mine")                 # not an alignment: it has no C.npy
+    capsys.readouterr()
+    assert main(args[:3] + ["--out", str(notes)] + args[5:]) == 2
+    err = capsys.readouterr().err
+    print(err)
+    assert "holds other files than a previous output" in err and "--overwrite" in err
+    assert [p.name for p in notes.iterdir()] == ["report.md"] and (notes / "report.md").read_text() == "mine"
 
 
 def test_align_command_refuses_and_reports(tmp_path, capsys):

@@ -84,13 +84,15 @@ def test_a_signal_at_any_stage_exits_128_plus_and_leaves_nothing(cohort, config,
     previous = tmp_path / "run"
     previous.mkdir()
     (previous / "report.md").write_text("previous run")
+    (previous / "config.yaml").write_text("previous config")          # a previous study's: replaced without --overwrite
     data = [] if STAGES[stage][1] == "synthetic_cohort" else ["--data", str(cohort)]
     assert cli.main(["age-study", "--config", str(config), "--out", str(tmp_path / "new"), "--quiet", *data]) == code
     assert "interrupted" in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
     assert cli.main(["age-study", "--config", str(config), "--out", str(previous), "--quiet", *data]) == code
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "study.yaml"]
-    assert [p.name for p in previous.iterdir()] == ["report.md"] and (previous / "report.md").read_text() == "previous run"
+    assert sorted(p.name for p in previous.iterdir()) == ["config.yaml", "report.md"]
+    assert (previous / "report.md").read_text() == "previous run"
 
 
 def test_staged_output_swaps_whole_cleans_leftovers_and_follows_the_umask(tmp_path):
@@ -127,6 +129,38 @@ def test_staged_output_refuses_a_foreign_folder_unless_overwrite(tmp_path):
     with staged_output(tmp_path, overwrite=True) as tmp:
         (tmp / "report.md").write_text("new")
     assert [p.name for p in tmp_path.iterdir()] == ["report.md"]
+
+
+def test_staged_output_policy_previous_output_foreign_folder_and_failures(tmp_path):
+    owned = ("report.md", "config.yaml")
+    out = tmp_path / "a" / "b" / "run"
+    with pytest.raises(KeyboardInterrupt):
+        with staged_output(out, owned) as tmp:
+            (tmp / "report.md").write_text("half")
+            raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []                     # the parents it made are gone again
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "report.md").write_text("mine")                    # one owned name of two: not a previous output
+    with pytest.raises(FileExistsError, match="holds other files than a previous output"):
+        with staged_output(out, owned):
+            pytest.fail("entered a folder that is not a previous output")
+    (out / "config.yaml").write_text("old")
+    (out / "extra.png").write_text("old")
+    with pytest.raises(RuntimeError):
+        with staged_output(out, owned) as tmp:
+            (tmp / "report.md").write_text("new")
+            raise RuntimeError("the run failed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "extra.png", "report.md"]
+    assert (out / "report.md").read_text() == "mine"
+    with staged_output(out, owned) as tmp:                     # a previous output: replaced whole
+        (tmp / "report.md").write_text("new")
+    assert [p.name for p in out.iterdir()] == ["report.md"] and (out / "report.md").read_text() == "new"
+    (tmp_path / "file").write_text("")
+    with pytest.raises(FileExistsError, match="is not a folder"):
+        with staged_output(tmp_path / "file", owned, overwrite=True):
+            pass
 
 
 def test_rerun_reuses_the_finished_cohort(config, tmp_path, capsys):

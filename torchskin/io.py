@@ -166,16 +166,32 @@ def _clean_leftovers(final: Path) -> None:
             shutil.rmtree(old, ignore_errors=True) if old.is_dir() else old.unlink()
 
 
+def _is_previous_output(folder: Path, owned) -> bool:
+    """Whether ``folder`` may be replaced without ``overwrite``: empty, or holding every name in ``owned``."""
+    return not any(folder.iterdir()) or all((folder / name).exists() for name in owned)
+
+
 @contextlib.contextmanager
 def staged_output(out: str | os.PathLike, owned=("report.md",), overwrite: bool = False):
-    """Yield a fresh folder beside ``out``; when the block finishes it replaces ``out`` whole.
+    """Yield a fresh folder beside ``out`` to write a run's output into; when the block finishes
+    it replaces ``out`` whole. Every command that writes an output folder goes through it.
 
-    A reader sees either the previous output or the new one, never a mix: on any exception —
-    ``KeyboardInterrupt`` included — the fresh folder is removed and ``out`` is left as it was,
-    and no new empty folder remains. ``out`` is replaced when it is empty or holds a previous
-    output (one of the ``owned`` names); a folder holding anything else is refused unless
-    ``overwrite``. A symlinked ``out`` keeps its link: its target is replaced. Leftovers of a
-    killed run are removed first.
+    The policy, checked at entry, before the work:
+
+    - ``out`` missing or empty: it is created when the block finishes (with any missing parents).
+    - ``out`` holds a previous output of the command, i.e. every name in ``owned`` (the files the
+      command always writes): it is replaced whole, so nothing of the previous run survives
+      (its files the new run does not write included). The previous folder is moved aside for
+      the instant of the swap, then removed.
+    - ``out`` holds anything else: refused unless ``overwrite``, which replaces it as above.
+    - ``out`` is a file: refused, ``overwrite`` or not. A symlinked ``out`` keeps its link: its
+      target is replaced.
+
+    A reader sees the previous output or the new one, never a mix: on any exception —
+    ``KeyboardInterrupt`` included — the fresh folder is removed, ``out`` is left as it was, and
+    no new folder remains (missing parents created for it are removed again). The folders a
+    killed run (SIGKILL) left beside ``out`` (``.<name>.new-*``, ``.<name>.old-*``) are removed
+    at entry.
 
     Raises:
         FileExistsError: ``out`` exists and is not a folder, or holds something other than a
@@ -197,11 +213,11 @@ def staged_output(out: str | os.PathLike, owned=("report.md",), overwrite: bool 
     final = Path(out).expanduser()
     final = final.resolve() if final.is_symlink() else final
     if final.exists() and not final.is_dir():
-        raise FileExistsError(f"output folder: {final} exists and is not a folder")
-    if final.is_dir() and not overwrite and any(final.iterdir()) and \
-            not any((final / n).exists() for n in owned):
-        raise FileExistsError(f"output folder: {final} holds other files than a previous output; "
-                              "choose another folder or pass --overwrite to replace it")
+        raise FileExistsError(f"output folder: {shown_path(final)} exists and is not a folder")
+    if final.is_dir() and not overwrite and not _is_previous_output(final, owned):
+        raise FileExistsError(f"output folder: {shown_path(final)} holds other files than a previous output "
+                              f"(which has {', '.join(owned)}); choose another folder or pass --overwrite "
+                              "to replace it")
     created = _missing_ancestor(final)
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
@@ -265,47 +281,3 @@ def shown_path(path: str | os.PathLike) -> str:
         'caf\\\\xe9'
     """
     return os.fsencode(path).decode("utf-8", "backslashreplace")
-
-
-@contextlib.contextmanager
-def output_folder(path: str | os.PathLike, overwrite: bool = False):
-    """Yield a fresh hidden folder beside ``path`` to write a run's output into; when the block ends
-    cleanly it replaces ``path`` whole, so a reader sees the previous output or the new one, never
-    a mix. Checked at entry, before the work: a non-empty ``path`` is refused unless ``overwrite``
-    (then the previous output is moved aside and removed once the new one is in place). On any
-    exception the new folder is removed and ``path`` is left as it was.
-
-    Raises:
-        FileExistsError: ``path`` is a file, or a non-empty folder without ``overwrite``.
-
-    Example:
-        >>> import tempfile, pathlib
-        >>> out = pathlib.Path(tempfile.mkdtemp()) / "run"
-        >>> with output_folder(out) as tmp:
-        ...     _ = (tmp / "a.txt").write_text("new")
-        >>> sorted(p.name for p in out.iterdir())
-        ['a.txt']
-    """
-    import shutil
-
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise FileExistsError(f"output folder: {shown_path(path)} exists and is not a folder")
-    if path.is_dir() and any(path.iterdir()) and not overwrite:
-        raise FileExistsError(f"output folder: {shown_path(path)} holds a previous output; pass --overwrite to "
-                              "replace it (it is replaced whole once the new run finishes)")
-    prepare_output_dir(path.parent)
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.new")
-    tmp.mkdir()
-    try:
-        yield tmp
-        if path.is_dir():
-            old = path.with_name(f".{path.name}.{secrets.token_hex(4)}.old")
-            os.replace(path, old)
-            os.replace(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)

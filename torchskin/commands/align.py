@@ -7,10 +7,12 @@ and writes into ``--out``: the aligned frames (16-bit PNG and ``.npy``), the flo
 (``.npy`` in pixels, warp convention, and a color-wheel PNG: hue = direction, brightness =
 length, OpenCV's HSV coding) and ``report.md`` (E_align before/after per frame, pattern gains,
 failures). The run writes into a fresh folder beside ``--out`` and swaps it in whole when it
-finishes: a reader sees the previous output or the new one, never a mix (an interrupted run
-leaves the previous one). A non-empty ``--out`` is refused unless ``--overwrite``. A
-``checker.yaml`` beside the frames gives the color chart (:mod:`torchskin.align.checker_file`).
-Exit 1 when a frame is not aligned or a gradient pair does not add up to C.
+finishes (:func:`torchskin.io.staged_output`): a reader sees the previous output or the new one,
+never a mix, and an interrupted run leaves the previous one. A previous alignment's output (with
+``report.md`` and ``C.npy``) is replaced; a folder holding anything else is refused unless
+``--overwrite``. A ``checker.yaml`` beside the frames gives the color chart
+(:mod:`torchskin.align.checker_file`). Exit 1 when a frame is not aligned or a gradient pair
+does not add up to C.
 """
 from __future__ import annotations
 
@@ -21,6 +23,9 @@ from pathlib import Path
 
 from torchskin.errors import InputError
 
+# what every alignment writes: a folder holding them is a previous output, replaced without --overwrite
+OWNED = ("report.md", "C.npy")
+
 
 def register(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("align", help="align a light-stage capture (gradients and flash) onto its C frame",
@@ -28,16 +33,16 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--capture", required=True, help="folder with the frames X, Y, Z, Xc, Yc, Zc, C, flash_cross "
                                                     "[, flash_co] as .png/.tif/.jpg/.npy or RAW, and an optional "
                                                     "checker.yaml (required)")
-    p.add_argument("--out", required=True, help="output folder (required; created if missing; one holding a previous "
-                                                "output is refused unless --overwrite)")
+    p.add_argument("--out", required=True, help="output folder (required; created if missing; a previous alignment's "
+                                                "output is replaced, a folder of other files refused unless "
+                                                "--overwrite)")
     p.add_argument("--mask", default=None, help="mask image of the subject in C's frame (default: C above 5 %% "
                                                 "of its maximum)")
     p.add_argument("--method", default="variational", choices=("variational", "dis", "deepflow", "tvl1", "farneback"),
                    help="optical flow method (default %(default)s)")
     p.add_argument("--no-flash", action="store_true", help="align only the gradient frames (default: off)")
     p.add_argument("--overwrite", action="store_true",
-                   help="replace a previous output in --out (default: refused); the run writes into a fresh "
-                        "folder beside --out and swaps it in whole when it finishes")
+                   help="replace --out even when it holds files other than a previous alignment's output")
     p.add_argument("--joint-steps", type=int, default=150,
                    help="steps of the joint flash optimization (default %(default)s)")
     p.add_argument("--flash-direction", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
@@ -95,13 +100,14 @@ def run(args) -> int:
     from torchskin.align.checker_file import read_checker_file
     from torchskin.capture.files import load_capture, load_stage
     from torchskin.data.images import read_image
-    from torchskin.io import output_folder, shown_path
+    from torchskin.io import shown_path, staged_output
 
     if args.joint_steps < 0:
         raise InputError(f"--joint-steps: expected 0 or more steps, got {args.joint_steps}")
     stage = load_stage(args.stage)
     flash_direction = _flash_direction(args, stage)
-    with output_folder(args.out, args.overwrite) as folder:     # a bad output folder fails before the work
+    # a bad output folder fails before the work
+    with staged_output(args.out, owned=OWNED, overwrite=args.overwrite) as folder:
         frames = load_capture(args.capture)
         if not args.no_flash and "flash_cross" not in frames:
             raise FileNotFoundError(f"capture: {shown_path(args.capture)} has no flash_cross frame; give --no-flash "

@@ -5,13 +5,20 @@ import argparse
 import time
 from pathlib import Path
 
+# what every comparison writes: a folder holding them is a previous output, replaced without --overwrite
+OWNED = ("report.md", "curet_fits.csv")
+
 
 def register(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "compare-curet", help="the thesis's chapter 3 comparison on CUReT (CSV, report, figures)",
         description="Fit every model of the config to every CUReT sample and write a CSV of all fits, a Markdown "
                     "report with Tables 3.2–3.4 beside the thesis's values, and Figures 3.12–3.14. Relative "
-                    "paths in the config are taken against the config file's folder.")
+                    "paths in the config are taken against the config file's folder; the whole config is "
+                    "checked before any work.\n\nThe outputs are written into a fresh folder beside --out that "
+                    "replaces it whole when the run finishes; an interrupted run (exit 130 on Ctrl-C, 143 on "
+                    "SIGTERM) leaves the previous output as it was. A previous comparison's output is "
+                    "replaced; a folder holding anything else is refused unless --overwrite.")
     p.add_argument("--config", required=True, help="YAML config, e.g. configs/curet.yaml")
     p.add_argument("--data", metavar="DIR", help="CUReT folder; default the config's 'data', else $TORCHSKIN_DATA/curet")
     p.add_argument("--out", metavar="DIR", help="output folder; default the config's 'out', else out/curet_comparison")
@@ -29,7 +36,7 @@ def run(args) -> int:
     cfg = brdf_comparison.ComparisonConfig.from_yaml(args.config, data=args.data, out=args.out)
     t = time.perf_counter()
     # written beside --out and swapped in whole: an interrupted run leaves the previous output as it was
-    with staged_output(cfg.out, owned=("report.md", "curet_fits.csv"), overwrite=args.overwrite) as staging:
+    with staged_output(cfg.out, owned=OWNED, overwrite=args.overwrite) as staging:
         cmp = brdf_comparison.run(cfg, progress=args.progress)
         cmp.config = dataclasses.replace(cfg, out=str(staging))
         files = brdf_comparison.write_outputs(cmp)

@@ -15,6 +15,9 @@ from .fits import no_data_skips
 from .pipeline import StageTimer, Study, analyze, config_text, study_config
 from .report import figure_subject, write_outputs
 
+# what every study writes: a folder holding them is a previous output, replaced without ``overwrite``
+OWNED = ("report.md", "config.yaml")
+
 
 def _face(dataset, curves, subject: int):
     """(flash image (H, W, 3), region labels (H, W), subject id) of one subject, for the regions figure."""
@@ -74,9 +77,10 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
 
     The outputs are written into a fresh folder beside ``out`` that replaces ``out`` whole when the
     study finishes (:func:`~torchskin.io.staged_output`): an interrupted or failed study leaves the
-    previous output as it was, and nothing new. Subjects that cannot be used (bad files, no face
-    found, too few pixels in a region, curves without signal) are skipped and listed in the
-    report; the study goes on without them.
+    previous output as it was, and nothing new. A previous study's output (:data:`OWNED`) is
+    replaced; a folder holding anything else is refused unless ``overwrite``. Subjects that cannot
+    be used (bad files, no face found, too few pixels in a region, curves without signal) are
+    skipped and listed in the report; the study goes on without them.
 
     Returns:
         the :class:`~torchskin.studies.age.pipeline.Study` and ``{output name: path}`` (paths in ``out``).
@@ -87,7 +91,7 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
     final = Path(out)
     timer = StageTimer(progress)
     try:
-        with staged_output(final, owned=("report.md", "config.yaml"), overwrite=overwrite) as staging:
+        with staged_output(final, owned=OWNED, overwrite=overwrite) as staging:
             with timer("cohort"):
                 if data is None:
                     data = _cohort(cfg, final, staging)
