@@ -90,7 +90,8 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys):
     cfg = _tiny_config(tmp_path / "cfg", models=("lambertian", "lambert"))
     assert cli.main(["compare-curet", "--config", str(cfg), "--data", str(data)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "models: unknown ['lambert']" in err and "Traceback" not in err, err
+    assert err.count("\n") == 1 and "models: unknown 'lambert'; did you mean 'lambertian'?" in err, err
+    assert "Traceback" not in err
 
 
 @pytest.mark.parametrize("error", [RuntimeError, ValueError, KeyError])
@@ -191,10 +192,64 @@ def test_cli_yaml_and_unknown_key_errors_exit_2(tmp_path, capsys):
     assert err.count("\n") == 1 and "bad.yaml:2" in err
     p.write_text("modles: [lambertian]\n")
     assert cli.main(["compare-curet", "--config", str(p), "--data", str(tmp_path)]) == 2
-    assert "unknown keys ['modles']" in capsys.readouterr().err
+    assert "unknown key 'modles'; did you mean 'models'? valid keys: data, out," in capsys.readouterr().err
     p.write_text("models: lambertian\n")
     assert cli.main(["compare-curet", "--config", str(p), "--data", str(tmp_path)]) == 2
-    assert "models: expected a list" in capsys.readouterr().err
+    assert "models: expected a list of str, got 'lambertian'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("line, message", [
+    ("normalisation: max", "unknown key 'normalisation'; did you mean 'normalization'?"),
+    ("normalization: maximum", "normalization: unknown 'maximum'; did you mean 'max'?"),
+    ("tie_slopes: 1", "tie_slopes: expected bool, got 1"),
+    ("table_samples: [2]", "table_samples: unknown 2; expected one of [1, 3, 7,"),
+    ("extra_samples: [62]", "extra_samples: expected a value in [1, 61], got 62"),
+    ("figure_samples: [1, '3']", "figure_samples: expected a list of int, got [1, '3']"),
+    ("out: null", "out: expected str, got None"),
+    ("models: []", "models: expected at least one registry name"),
+    ("fit_options: {strats: 2}", "fit_options: unknown key 'strats'; did you mean 'starts'?"),
+    ("fit_options: {method: fast}", "fit_options.method: unknown 'fast'; expected one of"),
+    ("fit_options: {max_iter: 0}", "fit_options.max_iter: expected a value ≥ 1, got 0"),
+    ("fit_options: {max_memory: 256e6}", "fit_options.max_memory: expected float, got '256e6'"),
+])
+def test_compare_curet_config_is_checked_whole_before_anything_is_created(tmp_path, monkeypatch, capsys, line,
+                                                                          message):
+    data = _tiny_curet(tmp_path / "curet")
+    cfg = _tiny_config(tmp_path / "cfg")
+    key = line.split(":")[0] + ":"
+    cfg.write_text("".join(k for k in cfg.read_text().splitlines(True) if not k.startswith(key)) + line + "\n")
+    monkeypatch.setattr(brdf_comparison, "fit", lambda *a, **k: pytest.fail("fitted with a bad config"))
+    out = tmp_path / "new" / "o"
+    assert cli.main(["compare-curet", "--config", str(cfg), "--data", str(data), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    print(err)
+    assert err.count("\n") == 1 and message in err and "Traceback" not in err
+    assert not (tmp_path / "new").exists()
+
+
+def test_fit_options_schema_mirrors_fit():
+    import dataclasses
+    import inspect
+
+    from torchskin.fitting import fit
+
+    accepted = inspect.signature(fit).parameters
+    for f in dataclasses.fields(brdf_comparison.FitOptions):
+        assert f.name in accepted and f.default == accepted[f.name].default, f.name
+
+
+def test_compare_curet_table_samples_missing_from_the_data_are_refused_before_the_fits(tmp_path, monkeypatch,
+                                                                                       capsys):
+    data = _tiny_curet(tmp_path / "curet")                          # samples 1–3: no 7
+    cfg = _tiny_config(tmp_path / "cfg")
+    cfg.write_text(cfg.read_text().replace("table_samples: []", "table_samples: [1, 7]"))
+    monkeypatch.setattr(brdf_comparison, "fit", lambda *a, **k: pytest.fail("fitted before checking the samples"))
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert cli.main(["compare-curet", "--config", str(cfg), "--data", str(data), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    print(err)
+    assert err.count("\n") == 1 and f"table_samples: [7] are not in {data} (have 3 samples)" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
 
 
 def test_compare_curet_resolves_paths_against_the_config_folder(tmp_path, monkeypatch, capsys, no_data_env):

@@ -1,14 +1,20 @@
 """Configuration files and data locations, read the same way by every command and script.
 
 ``load_config`` reads a YAML mapping with one-line errors naming the file (and the
-line of a syntax error); ``resolve_path`` resolves a relative path in a config
-against the config file's folder; ``data_dir`` finds a data set from an explicit
-path or ``$TORCHSKIN_DATA/<set>``.
+line of a syntax error); ``check_fields`` checks a config section against a dataclass
+schema (unknown keys with the nearest valid ones, types, ranges); ``resolve_path``
+resolves a relative path in a config against the config file's folder; ``data_dir``
+finds a data set from an explicit path or ``$TORCHSKIN_DATA/<set>``.
 """
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import os
+import types
+import typing
 from pathlib import Path
+from typing import Union
 
 from .errors import ConfigError
 
@@ -63,6 +69,110 @@ def load_config(path: str | os.PathLike) -> dict:
         raise ConfigError(f"{path}: expected a mapping of keys to values at the top level, "
                           f"got {type(data).__name__}")
     return data
+
+
+def field_range(lo=None, hi=None, choices=None) -> dict:
+    """Metadata of a schema field for :func:`check_fields`: inclusive bounds and the allowed values
+    (of the value, or of each element of a list)."""
+    return {"min": lo, "max": hi, "choices": choices}
+
+
+def nearest(key, valid) -> str:
+    """``"did you mean 'a' or 'b'? "`` for the valid names closest to ``key`` (``""`` when none is close).
+
+    Example:
+        >>> nearest("perms", ["permutations", "folds"])
+        "did you mean 'permutations'? "
+    """
+    key, valid = str(key), [v for v in valid if isinstance(v, str)]     # no spelling near a number
+    # a shared start ('perms' → 'permutations') first, then difflib's similar spellings
+    close = [v for v in valid if len(key) >= 3 and v.startswith(key[:4])]
+    close += [v for v in difflib.get_close_matches(key, list(valid), n=3, cutoff=0.6) if v not in close]
+    close = close[:3]
+    return f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
+
+
+def _type_ok(value, hint) -> bool:
+    origin = typing.get_origin(hint)
+    if origin in (Union, types.UnionType):
+        return any(_type_ok(value, h) for h in typing.get_args(hint))
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value
+    if origin in (list, tuple):
+        # a YAML sequence is a list: either fits either, element by element
+        items = [a for a in typing.get_args(hint) if a is not Ellipsis]
+        return isinstance(value, (list, tuple)) and all(_type_ok(v, items[0]) for v in value if items)
+    return isinstance(value, origin or hint)
+
+
+def _type_name(hint) -> str:
+    origin = typing.get_origin(hint)
+    if origin in (Union, types.UnionType):
+        return " or ".join(_type_name(h) for h in typing.get_args(hint))
+    if origin in (list, tuple):
+        return f"a list of {_type_name(typing.get_args(hint)[0])}"
+    return "null" if hint is type(None) else {"dict": "a mapping", "list": "a list"}.get(hint.__name__, hint.__name__)
+
+
+def check_value(where: str, value, hint, meta) -> None:
+    """Refuse ``value`` unless it is of type ``hint`` and within ``meta`` (:func:`field_range`).
+
+    Raises:
+        ConfigError: ``"<where>: expected …, got …"``, naming the nearest allowed value of a choice.
+    """
+    if not _type_ok(value, hint):
+        raise ConfigError(f"{where}: expected {_type_name(hint)}, got {value!r}")
+    lo, hi, choices = meta.get("min"), meta.get("max"), meta.get("choices")
+    for v in value if isinstance(value, (list, tuple)) else [value]:
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and \
+                ((lo is not None and v < lo) or (hi is not None and v > hi)):
+            bound = f"≥ {lo}" if hi is None else f"≤ {hi}" if lo is None else f"in [{lo}, {hi}]"
+            raise ConfigError(f"{where}: expected a value {bound}, got {v!r}")
+    if choices is not None:
+        bad = [v for v in (value if isinstance(value, (list, tuple)) else [value]) if v not in choices]
+        if bad:
+            raise ConfigError(f"{where}: unknown {', '.join(map(repr, bad))}; {nearest(bad[0], choices)}"
+                              f"expected one of {list(choices)}")
+
+
+def check_fields(schema, value: dict, source: str, section: str | None = None) -> None:
+    """Check the keys and values of ``value`` against the fields of dataclass ``schema``: their
+    type hints and :func:`field_range` metadata. ``source`` (the config file) and ``section``
+    begin every message.
+
+    Raises:
+        ConfigError: an unknown key (with the nearest valid ones), a value of the wrong type or out
+            of range, in one line.
+
+    Example:
+        >>> from dataclasses import dataclass, field
+        >>> @dataclass
+        ... class Fit:
+        ...     folds: int = field(default=5, metadata=field_range(2))
+        >>> check_fields(Fit, {"folds": 3}, "c.yaml", "fit")
+        >>> check_fields(Fit, {"fold": 3}, "c.yaml", "fit")
+        Traceback (most recent call last):
+        ...
+        torchskin.errors.ConfigError: c.yaml: fit: unknown key 'fold'; did you mean 'folds'? valid keys: folds
+        >>> check_fields(Fit, {"folds": 1}, "c.yaml", "fit")
+        Traceback (most recent call last):
+        ...
+        torchskin.errors.ConfigError: c.yaml: fit.folds: expected a value ≥ 2, got 1
+    """
+    fields = {f.name: f for f in dataclasses.fields(schema)}
+    hints = typing.get_type_hints(schema)
+    head, prefix = (f"{source}: {section}: ", f"{source}: {section}.") if section else (f"{source}: ", f"{source}: ")
+    for key in value:
+        if key not in fields:
+            raise ConfigError(f"{head}unknown key {key!r}; {nearest(key, fields)}valid keys: {', '.join(fields)}")
+    for key, v in value.items():
+        check_value(f"{prefix}{key}", v, hints[key], fields[key].metadata)
 
 
 def resolve_path(value: str | os.PathLike, base_dir: str | os.PathLike) -> Path:

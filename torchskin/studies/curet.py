@@ -7,20 +7,44 @@ import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..config import data_dir, load_config, resolve_path
+from ..config import check_fields, check_value, data_dir, field_range, load_config, resolve_path
 from ..data import curet
 from ..errors import ConfigError
 from ..figures.curet import figure_prediction, figure_spheres
 from ..fitting import FitResult, fit
+from ..fitting.api import METHODS
+from ..fitting.objective import NORMALIZATIONS
 from ..io import write_text
 from ..models import MODEL_LABELS, THESIS_MODELS, available_models
 from .thesis import curet_tables as thesis_tables
 
 MODELS = THESIS_MODELS
+
+
+# CUReT numbers its samples 1–61 (the data guide)
+SAMPLE_IDS = field_range(1, 61)
+
+
+@dataclass
+class FitOptions:
+    """The :func:`~torchskin.fitting.fit` options a comparison config may set (``fit_options``);
+    the others (normalization, tied slopes, progress) are the comparison's own."""
+
+    method: str = field(default="grid+gradient", metadata=field_range(choices=METHODS))
+    bounds: Optional[dict] = None
+    fixed: Optional[dict] = None
+    grid: Optional[dict] = None
+    starts: int = field(default=6, metadata=field_range(1))
+    random_starts: int = field(default=2, metadata=field_range(0))
+    init: Optional[dict] = None
+    max_iter: int = field(default=30, metadata=field_range(1))
+    max_memory: float = field(default=256e6, metadata=field_range(1.0))
+    seed: int = field(default=0, metadata=field_range(0))
 
 
 @dataclass
@@ -29,13 +53,14 @@ class ComparisonConfig:
 
     data: str
     out: str = "out/curet_comparison"
-    normalization: str = "max"
+    normalization: str = field(default="max", metadata=field_range(choices=NORMALIZATIONS))
     tie_slopes: bool = True
     models: tuple[str, ...] = MODELS
-    table_samples: tuple[int, ...] = tuple(thesis_tables.SAMPLES)
-    extra_samples: tuple[int, ...] = (39, 5)
-    figure_samples: tuple[int, ...] = (53, 61)
-    sphere_samples: tuple[int, ...] = (48, 25)
+    table_samples: tuple[int, ...] = field(default=tuple(thesis_tables.SAMPLES),
+                                           metadata=field_range(choices=tuple(thesis_tables.SAMPLES)))
+    extra_samples: tuple[int, ...] = field(default=(39, 5), metadata=SAMPLE_IDS)
+    figure_samples: tuple[int, ...] = field(default=(53, 61), metadata=SAMPLE_IDS)
+    sphere_samples: tuple[int, ...] = field(default=(48, 25), metadata=SAMPLE_IDS)
     fit_options: dict = field(default_factory=dict)
 
     @classmethod
@@ -43,13 +68,20 @@ class ComparisonConfig:
         """Read a YAML config; ``data``/``out`` (e.g. from the command line) override its values.
 
         Relative ``data``/``out`` in the file are taken against the file's folder;
-        without ``data`` anywhere, ``$TORCHSKIN_DATA/curet`` is used.
+        without ``data`` anywhere, ``$TORCHSKIN_DATA/curet`` is used. The whole config is checked
+        first (:func:`torchskin.config.check_fields`), before anything is read or created.
+
+        Raises:
+            ConfigError: an unknown key (with the nearest valid ones), a value of the wrong type
+                or out of range, an unknown model (with the registry's list) or ``fit_options`` key.
         """
         raw = load_config(path)
-        unknown = set(raw) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ConfigError(f"{path}: unknown keys {sorted(unknown)} (expected some of "
-                              f"{sorted(cls.__dataclass_fields__)})")
+        check_fields(cls, {k: v for k, v in raw.items() if not (k == "data" and v is None)}, str(path))
+        if "models" in raw:
+            if not raw["models"]:
+                raise ConfigError(f"{path}: models: expected at least one registry name, got []")
+            check_value(f"{path}: models", raw["models"], list, field_range(choices=available_models()))
+        check_fields(FitOptions, raw.get("fit_options", {}), str(path), "fit_options")
         base = Path(path).resolve().parent
         for key in ("data", "out"):
             if raw.get(key) is not None:
@@ -60,14 +92,7 @@ class ComparisonConfig:
             raw["out"] = str(out)
         for key in ("models", "table_samples", "extra_samples", "figure_samples", "sphere_samples"):
             if key in raw:
-                if not isinstance(raw[key], list):
-                    raise ConfigError(f"{path}: {key}: expected a list, got {raw[key]!r}")
                 raw[key] = tuple(raw[key])
-        unknown_models = [m for m in raw.get("models", ()) if m not in available_models()]
-        if unknown_models:
-            raise ConfigError(f"{path}: models: unknown {unknown_models}; expected some of {', '.join(available_models())}")
-        if not isinstance(raw.get("fit_options", {}), dict):
-            raise ConfigError(f"{path}: fit_options: expected a mapping of fit() options, got {raw['fit_options']!r}")
         return cls(**raw)
 
 
@@ -108,6 +133,10 @@ def fit_or_stop(model, data, **options) -> FitResult:
 def run(config: ComparisonConfig, progress: bool = False) -> Comparison:
     """Fit every model of ``config`` to every sample; a Ctrl-C stops the whole run (``KeyboardInterrupt``)."""
     ds = curet.load(config.data)
+    missing = [s for s in config.table_samples if s not in ds.sample_ids]
+    if missing:
+        # checked before the fits: the tables need them (missing figure and extra samples are left out)
+        raise ConfigError(f"table_samples: {missing} are not in {config.data} (have {len(ds.sample_ids)} samples)")
     data = ds.measurements(exclude_specular=True)
     results, seconds = {}, {}
     # R–H first: its optimum (with a = 0) seeds the absorptive model that contains it

@@ -2,20 +2,20 @@
 
 :func:`check_config` refuses unknown sections and keys (naming the nearest valid ones),
 values of the wrong type or out of range, and unknown model names (with the registry's list),
-in one line each, so that a typo costs nothing and creates nothing. The check is written
-here rather than with jsonargparse because its messages must name the config file, the
+in one line each, so that a typo costs nothing and creates nothing. The check
+(:func:`torchskin.config.check_fields`, shared with the other commands' configs) is written
+by hand rather than with jsonargparse because its messages must name the config file, the
 section and the nearest keys in one line (jsonargparse reports a nested-dataclass error as
 a multi-line usage dump).
 """
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import os
-import typing
 from dataclasses import dataclass, field
 from typing import Optional, Union
 
+from ...config import check_fields, field_range, nearest
 from ...errors import ConfigError
 from ...models import available_models
 from . import classification, statistics
@@ -27,50 +27,46 @@ BYTES_PER_PIXEL = 6000
 FIT_METHODS = ("grid", "gradient", "grid+gradient")
 
 
-def _range(lo=None, hi=None, choices=None) -> dict:
-    return {"min": lo, "max": hi, "choices": choices}
-
-
 @dataclass
 class CohortSection:
     """:func:`torchskin.faces.synthetic_cohort` options (the synthetic cohort, used without data)."""
 
-    subjects: int = field(default=48, metadata=_range(2))
+    subjects: int = field(default=48, metadata=field_range(2))
     age_effect: Union[float, dict] = 0.02
-    size: int = field(default=112, metadata=_range(16))
-    seed: int = field(default=0, metadata=_range(0))
+    size: int = field(default=112, metadata=field_range(16))
+    seed: int = field(default=0, metadata=field_range(0))
     model: str = "absorptive-exponential"
-    cosmetics_smoothing: float = field(default=0.15, metadata=_range(0.0))
-    face: str = field(default="analytic", metadata=_range(choices=("analytic", "yaleB02")))
-    read_noise: float = field(default=2e-4, metadata=_range(0.0))
-    shot_noise: float = field(default=2e-6, metadata=_range(0.0))
-    flash_falloff: float = field(default=0.02, metadata=_range(0.0))
+    cosmetics_smoothing: float = field(default=0.15, metadata=field_range(0.0))
+    face: str = field(default="analytic", metadata=field_range(choices=("analytic", "yaleB02")))
+    read_noise: float = field(default=2e-4, metadata=field_range(0.0))
+    shot_noise: float = field(default=2e-6, metadata=field_range(0.0))
+    flash_falloff: float = field(default=0.02, metadata=field_range(0.0))
     motion: Optional[str] = "rigid"
-    motion_pixels: float = field(default=1.0, metadata=_range(0.0))
+    motion_pixels: float = field(default=1.0, metadata=field_range(0.0))
     bits: Union[int, str] = 16
-    batch: int = field(default=8, metadata=_range(1))
+    batch: int = field(default=8, metadata=field_range(1))
 
 
 @dataclass
 class CurvesSection:
     """:func:`torchskin.faces.extract_curves` options."""
 
-    bin_width_deg: float = field(default=2.0, metadata=_range(0.1, 45.0))
-    max_angle_deg: float = field(default=70.0, metadata=_range(1.0, 90.0))
-    mode: str = field(default="bins", metadata=_range(choices=("bins", "pixels")))
-    pixels: int = field(default=1000, metadata=_range(1))
-    min_pixels: int = field(default=20, metadata=_range(1))
-    min_bin_count: int = field(default=3, metadata=_range(1))
+    bin_width_deg: float = field(default=2.0, metadata=field_range(0.1, 45.0))
+    max_angle_deg: float = field(default=70.0, metadata=field_range(1.0, 90.0))
+    mode: str = field(default="bins", metadata=field_range(choices=("bins", "pixels")))
+    pixels: int = field(default=1000, metadata=field_range(1))
+    min_pixels: int = field(default=20, metadata=field_range(1))
+    min_bin_count: int = field(default=3, metadata=field_range(1))
     weights: str = "counts"
     bin_angle: str = "mean"
     align: Union[bool, str] = "auto"
     align_options: Optional[dict] = None
-    seed: int = field(default=0, metadata=_range(0))
+    seed: int = field(default=0, metadata=field_range(0))
 
 
 @dataclass
 class FitSection:
-    method: str = field(default="grid+gradient", metadata=_range(choices=FIT_METHODS))
+    method: str = field(default="grid+gradient", metadata=field_range(choices=FIT_METHODS))
     fixed: Optional[dict] = None
     tie_slopes: bool = True
     bounds: dict = field(default_factory=dict)
@@ -79,7 +75,7 @@ class FitSection:
 @dataclass
 class StatisticsSection:
     categories: list = field(default_factory=lambda: list(statistics.CATEGORIES),
-                             metadata=_range(choices=statistics.CATEGORIES))
+                             metadata=field_range(choices=statistics.CATEGORIES))
 
 
 @dataclass
@@ -88,19 +84,19 @@ class ClassificationSection:
     regions: Optional[list] = None
     channels: Optional[list] = None
     pairs: list = field(default_factory=lambda: [list(p) for p in classification.PAIRS])
-    folds: int = field(default=5, metadata=_range(2))
-    permutations: int = field(default=99, metadata=_range(19))
-    stop_after: int = field(default=10, metadata=_range(1))
-    repeats: int = field(default=10, metadata=_range(1))
-    test_size: float = field(default=0.1, metadata=_range(0.01, 0.9))
-    seed: int = field(default=0, metadata=_range(0))
+    folds: int = field(default=5, metadata=field_range(2))
+    permutations: int = field(default=99, metadata=field_range(19))
+    stop_after: int = field(default=10, metadata=field_range(1))
+    repeats: int = field(default=10, metadata=field_range(1))
+    test_size: float = field(default=0.1, metadata=field_range(0.01, 0.9))
+    seed: int = field(default=0, metadata=field_range(0))
 
 
 @dataclass
 class RecoverySection:
     model: Optional[str] = None
     parameters: list = field(default_factory=lambda: ["slope", "beta", "absorption"])
-    identifiable_stderr: float = field(default=0.025, metadata=_range(0.0))
+    identifiable_stderr: float = field(default=0.025, metadata=field_range(0.0))
 
 
 @dataclass
@@ -113,65 +109,13 @@ SECTIONS = {"cohort": CohortSection, "curves": CurvesSection, "fit": FitSection,
 TOP_LEVEL = ("data", "models", *SECTIONS)
 
 
-def _nearest(key: str, valid) -> str:
-    key = str(key)
-    # a shared start ('perms' → 'permutations') first, then difflib's similar spellings
-    close = [v for v in valid if len(key) >= 3 and v.startswith(key[:4])]
-    close += [v for v in difflib.get_close_matches(key, list(valid), n=3, cutoff=0.6) if v not in close]
-    close = close[:3]
-    return f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
-
-
-def _type_ok(value, hint) -> bool:
-    origin = typing.get_origin(hint)
-    if origin is Union:
-        return any(_type_ok(value, h) for h in typing.get_args(hint))
-    if hint is type(None):
-        return value is None
-    if hint is bool:
-        return isinstance(value, bool)
-    if hint is int:
-        return isinstance(value, int) and not isinstance(value, bool)
-    if hint is float:
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value
-    return isinstance(value, origin or hint)
-
-
-def _type_name(hint) -> str:
-    if typing.get_origin(hint) is Union:
-        return " or ".join(_type_name(h) for h in typing.get_args(hint))
-    return "null" if hint is type(None) else {"dict": "a mapping", "list": "a list"}.get(hint.__name__, hint.__name__)
-
-
-def _check_value(where: str, value, hint, meta) -> None:
-    if not _type_ok(value, hint):
-        raise ConfigError(f"{where}: expected {_type_name(hint)}, got {value!r}")
-    lo, hi, choices = meta.get("min"), meta.get("max"), meta.get("choices")
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        if (lo is not None and value < lo) or (hi is not None and value > hi):
-            bound = f"≥ {lo}" if hi is None else f"≤ {hi}" if lo is None else f"in [{lo}, {hi}]"
-            raise ConfigError(f"{where}: expected a value {bound}, got {value!r}")
-    if choices is not None:
-        bad = [v for v in (value if isinstance(value, list) else [value]) if v not in choices]
-        if bad:
-            raise ConfigError(f"{where}: unknown {', '.join(map(repr, bad))}; {_nearest(bad[0], choices)}"
-                              f"expected one of {list(choices)}")
-
-
 def _section(name: str, value, source: str) -> dict:
     schema = SECTIONS[name]
     if value is None:
         return dataclasses.asdict(schema())
     if not isinstance(value, dict):
         raise ConfigError(f"{source}: {name}: expected a mapping, got {type(value).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(schema)}
-    hints = typing.get_type_hints(schema)
-    for key in value:
-        if key not in fields:
-            raise ConfigError(f"{source}: {name}: unknown key {key!r}; {_nearest(key, fields)}"
-                              f"valid keys: {', '.join(fields)}")
-    for key, v in value.items():
-        _check_value(f"{source}: {name}.{key}", v, hints[key], fields[key].metadata)
+    check_fields(schema, value, source, name)
     return dataclasses.asdict(schema(**value))
 
 
@@ -181,7 +125,7 @@ def _models(value, source: str) -> list:
     known = available_models()
     for m in value:
         if m not in known:
-            raise ConfigError(f"{source}: models: unknown model {m!r}; {_nearest(m, known)}"
+            raise ConfigError(f"{source}: models: unknown model {m!r}; {nearest(m, known)}"
                               f"the registry has {', '.join(known)}")
     return list(value)
 
@@ -219,7 +163,7 @@ def check_config(raw: dict | None = None, source: str = "config") -> dict:
     raw = dict(raw or {})
     for key in raw:
         if key not in TOP_LEVEL:
-            raise ConfigError(f"{source}: unknown section {key!r}; {_nearest(key, TOP_LEVEL)}"
+            raise ConfigError(f"{source}: unknown section {key!r}; {nearest(key, TOP_LEVEL)}"
                               f"valid sections: {', '.join(TOP_LEVEL)}")
     data = raw.get("data")
     if data is not None and not isinstance(data, str):
