@@ -222,3 +222,56 @@ def test_fit_recovery_refuses_values_that_would_give_meaningless_rows(key, value
 
     with pytest.raises(ValueError, match=f"{key}: expected"):
         fit_recovery({"model": "rh-exponential", "curves": 4, "bins": 10, key: value})
+
+
+def _joint_sweep(tmp_path, grid: dict) -> Path:
+    cfg = {"trial": "joint", "out": "out",
+           "base": {"trainer": {"max_epochs": 1}, "data": {"cohort_dir": str(tmp_path / "cohort"), "subjects": 12,
+                                                            "size": 40}},
+           "grid": grid}
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+@pytest.mark.parametrize("grid, message", [
+    ({"model.lamm": [0.1]}, "model: unknown key 'lamm'; did you mean 'lam'?"),
+    ({"modle.lam": [0.1]}, "joint config: unknown key 'modle'; did you mean 'model'?"),
+    ({"trainer.max_epoch": [1]}, "trainer: unknown key 'max_epoch'; did you mean 'max_epochs'"),
+    ({"model.lam": [0.0, 0.01, -1.0]}, "model.lam: expected λ ≥ 0, got -1.0"),
+    ({"model.lam": [0.0, "big"]}, "model.lam: expected float, got 'big'"),
+    ({"model.head": ["linear", "mlpp"]}, "model.head: expected one of"),
+    ({"trainer.max_epochs": [1, "ten"]}, "trainer.max_epochs: expected Optional[int], got 'ten'"),
+    ({"data.subjects": [12, 2]}, "data.subjects: training, validation and testing need a subject each"),
+    ({"data.fractions": [[0.6, 0.2, 0.2], [0.5, 0.5]]}, "data.fractions: expected a list of 3 float"),
+    ({"data.fractions": [[0.6, 0.3, 0.3]]}, "data.fractions: expected three non-negative numbers summing to 1"),
+    ({"seed_everything": [0, 0.5]}, "seed_everything: expected int, got 0.5"),
+])
+def test_joint_sweep_checks_every_trial_before_the_first_runs(tmp_path, monkeypatch, capsys, grid, message):
+    from torchskin import cli
+    from torchskin.sweep import trials
+
+    monkeypatch.setitem(trials.TRIALS, "joint", lambda config: pytest.fail("a trial ran before all were checked"))
+    path = _joint_sweep(tmp_path, grid)
+    assert cli.main(["sweep", "--config", str(path), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    print(err)
+    assert err.count("\n") == 1 and err.startswith("torchskin sweep: error: trial ") and message in err
+    assert "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.yaml"]          # no out/, no cohort/
+
+
+def test_sweep_out_is_checked_before_the_first_trial(tmp_path, monkeypatch, capsys):
+    from torchskin import cli
+    from torchskin.sweep import trials
+
+    monkeypatch.setitem(trials.TRIALS, "fit-recovery", lambda config: pytest.fail("a trial ran before --out"))
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    path = _config(tmp_path)
+    for out, words in [(blocker, "exists and is not a folder"), (blocker / "sub", "is a file, not a folder")]:
+        assert cli.main(["sweep", "--config", str(path), "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        print(err)
+        assert err.count("\n") == 1 and words in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "sweep.yaml"]

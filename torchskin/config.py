@@ -106,7 +106,10 @@ def _type_ok(value, hint) -> bool:
         return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value
     if origin in (list, tuple):
         # a YAML sequence is a list: either fits either, element by element
-        items = [a for a in typing.get_args(hint) if a is not Ellipsis]
+        items = typing.get_args(hint)
+        if origin is tuple and len(items) > 1 and Ellipsis not in items:      # tuple[float, float, float]
+            return isinstance(value, (list, tuple)) and len(value) == len(items) and \
+                all(_type_ok(v, h) for v, h in zip(value, items))
         return isinstance(value, (list, tuple)) and all(_type_ok(v, items[0]) for v in value if items)
     return isinstance(value, origin or hint)
 
@@ -116,7 +119,10 @@ def _type_name(hint) -> str:
     if origin in (Union, types.UnionType):
         return " or ".join(_type_name(h) for h in typing.get_args(hint))
     if origin in (list, tuple):
-        return f"a list of {_type_name(typing.get_args(hint)[0])}"
+        items = typing.get_args(hint)
+        if origin is tuple and len(items) > 1 and Ellipsis not in items:
+            return f"a list of {len(items)} {' and '.join(dict.fromkeys(_type_name(h) for h in items))}"
+        return f"a list of {_type_name(items[0])}" if items else "a list"
     return "null" if hint is type(None) else {"dict": "a mapping", "list": "a list"}.get(hint.__name__, hint.__name__)
 
 
@@ -167,12 +173,21 @@ def check_fields(schema, value: dict, source: str, section: str | None = None) -
     """
     fields = {f.name: f for f in dataclasses.fields(schema)}
     hints = typing.get_type_hints(schema)
-    head, prefix = (f"{source}: {section}: ", f"{source}: {section}.") if section else (f"{source}: ", f"{source}: ")
-    for key in value:
-        if key not in fields:
-            raise ConfigError(f"{head}unknown key {key!r}; {nearest(key, fields)}valid keys: {', '.join(fields)}")
+    check_keys(f"{source}: {section}" if section else source, value, fields)
+    prefix = f"{source}: {section}." if section else f"{source}: "
     for key, v in value.items():
         check_value(f"{prefix}{key}", v, hints[key], fields[key].metadata)
+
+
+def check_keys(where: str, value, valid) -> None:
+    """Refuse a key of ``value`` that is not in ``valid``, naming the nearest valid ones.
+
+    Raises:
+        ConfigError: ``"<where>: unknown key 'k'; did you mean …? valid keys: …"``.
+    """
+    for key in value:
+        if key not in valid:
+            raise ConfigError(f"{where}: unknown key {key!r}; {nearest(key, valid)}valid keys: {', '.join(valid)}")
 
 
 def resolve_path(value: str | os.PathLike, base_dir: str | os.PathLike) -> Path:

@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..config import load_config, resolve_path
+from ..config import check_keys, load_config, resolve_path
 from ..io import check_output_dir
 from ..errors import ConfigError
 from .grid import Trial, expand_grid
@@ -38,9 +38,7 @@ class SweepConfig:
         of the file that holds them)."""
         path = Path(path)
         raw = load_config(path)
-        unknown = set(raw) - {"trial", "base", "grid", "out", "ray"}
-        if unknown:
-            raise ConfigError(f"{path}: unknown keys {sorted(unknown)}; expected trial, base, grid, out, ray")
+        check_keys(str(path), raw, ("trial", "base", "grid", "out", "ray"))
         for key in ("trial", "grid"):
             if key not in raw:
                 raise ConfigError(f"{path}: missing key {key!r}")

@@ -8,10 +8,11 @@ from typing import Callable
 
 import torch
 
-from ..errors import ConfigError
+from ..config import check_keys
 from ..layers import FitSettings
 from ..measurements import Measurements
 from ..models.registry import build_model
+from .joint_config import check_joint
 
 
 def fit_recovery(config: dict) -> dict:
@@ -46,10 +47,8 @@ def fit_recovery(config: dict) -> dict:
 def check_fit_recovery(config: dict) -> tuple[FitSettings, int, int, float]:
     """The checked settings of a ``fit-recovery`` config: ``(fit settings, curves, bins, noise)``;
     a one-line error for an unknown key or a bad value (run on every trial before the first)."""
-    known = {"model", "normalization", "method", "curves", "bins", "noise", "seed", "bounds", "fixed", "max_iter"}
-    unknown = set(config) - known
-    if unknown:
-        raise ConfigError(f"fit-recovery: unknown config keys {sorted(unknown)}; expected some of {sorted(known)}")
+    check_keys("fit-recovery", config, ("model", "normalization", "method", "curves", "bins", "noise", "seed",
+                                        "bounds", "fixed", "max_iter"))
     settings = FitSettings(config.get("model", "absorptive-exponential"), config.get("normalization", "scale"),
                            config.get("method", "gradient"), dict(config.get("bounds") or {}),
                            dict(config.get("fixed") or {}), max_iter=_count(config, "max_iter", 50, 1))
@@ -77,8 +76,8 @@ def joint(config: dict) -> dict:
 
 
 TRIALS: dict[str, Callable[[dict], dict]] = {"fit-recovery": fit_recovery, "joint": joint}
-# each kind's check of a trial config before any trial runs (joint: checked by its own trainer)
-CHECKS: dict[str, Callable[[dict], object]] = {"fit-recovery": check_fit_recovery}
+# each kind's check of a trial config, run on every trial before the first one runs
+CHECKS: dict[str, Callable[[dict], object]] = {"fit-recovery": check_fit_recovery, "joint": check_joint}
 
 
 def run_trial(kind: str, config: dict) -> dict:
