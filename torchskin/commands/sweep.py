@@ -9,7 +9,9 @@ def register(subparsers) -> argparse.ArgumentParser:
         "sweep", help="run a grid of trials (model, λ, channels, regions, seed…) from a YAML config",
         description="Expand the config's grid over its base config, run every trial not finished yet and write "
                     "one result.json per trial (atomically) under the output folder, then results.csv and "
-                    "results.md over all finished trials. Killed and started again, it skips finished trials.")
+                    "results.md over all finished trials. Every trial's config and the output folder are checked "
+                    "before the first trial runs (a bad one: one line naming the trial and the key, nothing "
+                    "created). Killed and started again, it skips finished trials.")
     p.add_argument("--config", required=True, help="sweep YAML, e.g. configs/sweep.yaml")
     p.add_argument("--out", metavar="DIR", help="output folder; default the config's 'out' (relative to the config)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
