@@ -1,8 +1,20 @@
-"""``torchskin age-study``: the thesis's chapter 5 face study, end to end (also ``experiments/bench_age_study.py``)."""
+"""``torchskin age-study``: the thesis's chapter 5 face study, end to end (also ``experiments/bench_age_study.py``).
+
+Fit every scattering model to each subject's forehead, cheek and nose curves (R, G, B), correlate
+the parameters with age overall and by gender, section, skin type and cosmetics, classify age groups
+by the thesis's protocol and by a subject-grouped one with permutation tests, and write report.md,
+fits.csv, correlations.csv, classification.csv and figures. Without --data a synthetic cohort with a
+known answer is generated into the output folder first. A relative 'data' path in the config is
+taken against the config file's folder.
+
+The whole config is checked before any work.
+"""
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+from .output_options import add_output_options, swapped_output_policy
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "age_study.yaml"
 
@@ -14,25 +26,14 @@ def _models(text: str) -> list[str]:
 def register(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "age-study", help="fit every model to face-region curves and relate the parameters to age (thesis ch. 5)",
-        description="Fit every scattering model to each subject's forehead, cheek and nose curves (R, G, B), "
-                    "correlate the parameters with age overall and by gender, section, skin type and cosmetics, "
-                    "classify age groups by the thesis's protocol and by a subject-grouped one with permutation "
-                    "tests, and write report.md, fits.csv, correlations.csv, classification.csv and figures. "
-                    "Without --data a synthetic cohort with a known answer is generated into the output folder "
-                    "first. A relative 'data' path in the config is taken against the config file's folder.\n\n"
-                    "The whole config is checked before any work. The outputs are written into a fresh folder "
-                    "beside --out that replaces it whole when the study finishes; an interrupted study "
-                    "(exit 130 on Ctrl-C, 143 on SIGTERM) leaves the previous output as it was. A previous "
-                    "study's output is replaced; a folder holding anything else is refused unless --overwrite.")
+        description=__doc__.split("\n\n", 1)[1].strip() + " " + swapped_output_policy("study", "study"))
     p.add_argument("--data", metavar="DATASET", help="capture dataset folder (subjects.csv + one folder per "
                                                      "subject); default: the config's 'data', else generate "
                                                      "the synthetic cohort")
     p.add_argument("--config", metavar="YAML", default=None,
                    help=f"study config (default: {DEFAULT_CONFIG.relative_to(DEFAULT_CONFIG.parents[1])} "
                         "when present, else the built-in defaults)")
-    p.add_argument("--out", metavar="DIR", default="out/age_study", help="output folder (default: out/age_study)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace --out even when it holds files other than a previous study's output")
+    add_output_options(p, "study", "output folder (default: out/age_study)", default="out/age_study")
     p.add_argument("--print-config", action="store_true", help="print the resolved config (YAML) and exit")
     over = p.add_argument_group("config overrides (each replaces its config key)")
     over.add_argument("--seed", type=int, metavar="N", help="cohort.seed")

@@ -23,6 +23,8 @@ from pathlib import Path
 
 from torchskin.errors import InputError
 
+from .output_options import add_output_options
+
 # what every alignment writes: a folder holding them is a previous output, replaced without --overwrite
 OWNED = ("report.md", "C.npy")
 
@@ -33,16 +35,13 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--capture", required=True, help="folder with the frames X, Y, Z, Xc, Yc, Zc, C, flash_cross "
                                                     "[, flash_co] as .png/.tif/.jpg/.npy or RAW, and an optional "
                                                     "checker.yaml (required)")
-    p.add_argument("--out", required=True, help="output folder (required; created if missing; a previous alignment's "
-                                                "output is replaced, a folder of other files refused unless "
-                                                "--overwrite)")
+    add_output_options(p, "alignment", "output folder (required; created if missing; a previous alignment's output "
+                                       "is replaced, a folder of other files refused unless --overwrite)", required=True)
     p.add_argument("--mask", default=None, help="mask image of the subject in C's frame (default: C above 5 %% "
                                                 "of its maximum)")
     p.add_argument("--method", default="variational", choices=("variational", "dis", "deepflow", "tvl1", "farneback"),
                    help="optical flow method (default %(default)s)")
     p.add_argument("--no-flash", action="store_true", help="align only the gradient frames (default: off)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace --out even when it holds files other than a previous alignment's output")
     p.add_argument("--joint-steps", type=int, default=150,
                    help="steps of the joint flash optimization (default %(default)s)")
     p.add_argument("--flash-direction", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),

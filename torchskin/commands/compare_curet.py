@@ -1,9 +1,16 @@
-"""``torchskin compare-curet``: the thesis's chapter 3 comparison (also ``experiments/curet_comparison.py``)."""
+"""``torchskin compare-curet``: the thesis's chapter 3 comparison (also ``experiments/curet_comparison.py``).
+
+Fit every model of the config to every CUReT sample and write a CSV of all fits, a Markdown report
+with Tables 3.2–3.4 beside the thesis's values, and Figures 3.12–3.14. Relative paths in the config
+are taken against the config file's folder; the whole config is checked before any work.
+"""
 from __future__ import annotations
 
 import argparse
 import time
 from pathlib import Path
+
+from .output_options import add_output_options, swapped_output_policy
 
 # what every comparison writes: a folder holding them is a previous output, replaced without --overwrite
 OWNED = ("report.md", "curet_fits.csv")
@@ -12,18 +19,10 @@ OWNED = ("report.md", "curet_fits.csv")
 def register(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "compare-curet", help="the thesis's chapter 3 comparison on CUReT (CSV, report, figures)",
-        description="Fit every model of the config to every CUReT sample and write a CSV of all fits, a Markdown "
-                    "report with Tables 3.2–3.4 beside the thesis's values, and Figures 3.12–3.14. Relative "
-                    "paths in the config are taken against the config file's folder; the whole config is "
-                    "checked before any work.\n\nThe outputs are written into a fresh folder beside --out that "
-                    "replaces it whole when the run finishes; an interrupted run (exit 130 on Ctrl-C, 143 on "
-                    "SIGTERM) leaves the previous output as it was. A previous comparison's output is "
-                    "replaced; a folder holding anything else is refused unless --overwrite.")
+        description=__doc__.split("\n\n", 1)[1].strip() + " " + swapped_output_policy("run", "comparison"))
     p.add_argument("--config", required=True, help="YAML config, e.g. configs/curet.yaml")
     p.add_argument("--data", metavar="DIR", help="CUReT folder; default the config's 'data', else $TORCHSKIN_DATA/curet")
-    p.add_argument("--out", metavar="DIR", help="output folder; default the config's 'out', else out/curet_comparison")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace --out even when it holds files other than a previous comparison's output")
+    add_output_options(p, "comparison", "output folder; default the config's 'out', else out/curet_comparison")
     return p
 
 

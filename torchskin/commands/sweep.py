@@ -1,4 +1,11 @@
-"""``torchskin sweep``: a grid of trials from a YAML config, resumable, locally or on Ray."""
+"""``torchskin sweep``: a grid of trials from a YAML config, resumable, locally or on Ray.
+
+Expand the config's grid over its base config, run every trial not finished yet and write one
+result.json per trial (atomically) under the output folder, then results.csv and results.md over all
+finished trials. Every trial's config and the output folder are checked before the first trial runs
+(a bad one: one line naming the trial and the key, nothing created). Killed and started again, it
+skips finished trials.
+"""
 from __future__ import annotations
 
 import argparse
@@ -7,11 +14,7 @@ import argparse
 def register(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "sweep", help="run a grid of trials (model, λ, channels, regions, seed…) from a YAML config",
-        description="Expand the config's grid over its base config, run every trial not finished yet and write "
-                    "one result.json per trial (atomically) under the output folder, then results.csv and "
-                    "results.md over all finished trials. Every trial's config and the output folder are checked "
-                    "before the first trial runs (a bad one: one line naming the trial and the key, nothing "
-                    "created). Killed and started again, it skips finished trials.")
+        description=__doc__.split("\n\n", 1)[1].strip())
     p.add_argument("--config", required=True, help="sweep YAML, e.g. configs/sweep.yaml")
     p.add_argument("--out", metavar="DIR", help="output folder; default the config's 'out' (relative to the config)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
