@@ -1,4 +1,4 @@
-"""The thesis's chapter 3 comparison on CUReT: every model fitted to every sample (SPEC §1, §4, §5)."""
+"""The thesis's chapter 3 comparison on CUReT: every model fitted to every sample (conventions: Angles and frames, The comparison models, Fit metrics)."""
 from __future__ import annotations
 
 import csv
