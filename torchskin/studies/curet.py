@@ -1,4 +1,7 @@
-"""The thesis's chapter 3 comparison on CUReT: every model fitted to every sample (conventions: Angles and frames, The comparison models, Fit metrics)."""
+"""The thesis's chapter 3 comparison on CUReT: every model fitted to every sample.
+
+Conventions: Angles and frames, The comparison models, Fit metrics.
+"""
 from __future__ import annotations
 
 import csv
