@@ -2,7 +2,8 @@
 from . import (color_chart, dop_fit, dop_statistics, photometry, polarization, rig, shading, sphere_points, stage,
                stage_normals)
 from .photometry import angular_error, photometric_stereo, render_diffuse, spherical_gradient_normals
-from .rig import Capture, LightStage, flash_falloff_map, render_capture, sensor_noise
+from .rig import Capture, render_capture, sensor_noise
+from .stage import LightStage, flash_falloff_map
 from .stage_normals import stage_gradient_normals
 from .motion import invert_flow, motion_flow, move_capture
 

@@ -10,7 +10,8 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from torchskin.geometry.warp import pixel_grid, warp
-from torchskin.capture.rig import Capture, flash_falloff_map, sensor_noise
+from torchskin.capture.rig import Capture, sensor_noise
+from torchskin.capture.stage import flash_falloff_map
 
 KINDS = ("rigid", "nonrigid")
 

@@ -20,7 +20,7 @@ from .color_chart import chart_labels, macbeth_reflectance
 from .shading import pixel_parameters, pixel_shading
 from .stage import FRAMES, GRADIENTS, LightStage, flash_falloff_map
 
-__all__ = ["GRADIENTS", "FRAMES", "LightStage", "Capture", "flash_falloff_map", "sensor_noise", "render_capture"]
+__all__ = ["Capture", "sensor_noise", "render_capture"]
 
 # truth entries that hold one slice per batch item, with their number of dimensions when they do
 _PER_ITEM = {"normals": 4, "albedo": 4, "mask": 4, "regions": 3, "led_directions": 3, "flash_direction": 2,

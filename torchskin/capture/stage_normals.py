@@ -19,7 +19,7 @@ from torch import Tensor
 
 from .._checks import check_finite, check_shape
 from .photometry import spherical_gradient_normals
-from .rig import GRADIENTS, LightStage
+from .stage import GRADIENTS, LightStage
 
 
 def stage_gradient_normals(images: dict, stage: LightStage, mask: Tensor | None = None, iterations: int = 8,

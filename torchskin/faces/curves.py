@@ -19,7 +19,7 @@ from torch import Tensor
 from ..align import FLASH, INTERPOLATION, PAIRS, align_capture
 from ..geometry.warp import warp
 from ..capture.photometry import spherical_gradient_normals
-from ..capture.rig import GRADIENTS
+from ..capture.stage import GRADIENTS
 from ..measurements import Measurements
 from .dataset import DatasetError, FaceDataset, SubjectFrames
 from .face_shape import REGION_LABELS, REGION_NAMES

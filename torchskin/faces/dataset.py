@@ -39,7 +39,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..capture.rig import GRADIENTS
+from ..capture.stage import GRADIENTS
 from ..data.images import (RAW_SUFFIXES, FrameError, UndecodableImageError, check_encoding, decode_frame,
                            from_linear, read_array, read_exposure, write_array, write_npy)
 from ..errors import DatasetError

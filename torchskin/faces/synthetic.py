@@ -16,7 +16,8 @@ from torch import Tensor
 
 from ..capture.motion import move_capture
 from ..capture import LightStage, render_capture
-from ..capture.rig import GRADIENTS, sensor_noise
+from ..capture.rig import sensor_noise
+from ..capture.stage import GRADIENTS
 from ..capture.skin_color import pigment_albedo
 from ..capture.photometry import photometric_stereo
 from ..io import csv_text
