@@ -15,7 +15,8 @@ Sections (each prints its numbers and ratios; the baseline always runs in the sa
   fit seeds it); ``--write-optima`` stores its Δ_RMS per sample in
   ``tests/data/curet_optima.json`` (the fixture the tests compare with).
 - ``angles``: the same curves with shared and with per-curve angle tensors, at
-  61 curves and at ``--curves`` (the CUReT curves repeated with 1 % noise), in CPU time.
+  61 curves and at ``--curves`` (the CUReT curves repeated with 1 % noise), in CPU time,
+  with each fit's peak RSS (``VmHWM``, reset before it).
 - ``memory``: ``--memory-curves`` curves × 198 angles of the absorptive model in
   float32, fitted in a subprocess whose peak RSS is its own high-water mark (``VmHWM``);
   throughput per curve beside the 61-curve one.
@@ -191,21 +192,38 @@ def per_curve(data: Measurements) -> Measurements:
     return Measurements(*(a.expand(data.radiance.shape).clone() for a in data.angles()), data.radiance)
 
 
+def measured_fit(data: Measurements):
+    """``fit(MODEL, data)``, its CPU time and this process's peak RSS while it ran (see :func:`peak_memory`)."""
+    fresh = reset_peak_memory()
+    t = time.process_time()                                             # CPU time: the machine may be shared
+    res = fit(MODEL, data)
+    return res, time.process_time() - t, peak_memory() if fresh else float("nan")
+
+
 def section_angles(data, big: int):
+    print("| curves | shared angles (CPU s) | per-curve angles (CPU s) | ratio (target ≤ 2.5) "
+          "| peak RSS shared / per-curve (GiB) | max \\|ΔΔ_RMS\\| |")
+    print("|---:|---:|---:|---:|---:|---:|")
     for n in (data.num_curves, big):
         shared = data if n == data.num_curves else repeated(data, n)
         own = per_curve(shared)
         fit(MODEL, data)                                                # warm-up
-        t = time.process_time()                                         # CPU time: the machine may be shared
-        a = fit(MODEL, shared)
-        t_shared = time.process_time() - t
-        t = time.process_time()
-        b = fit(MODEL, own)
-        t_own = time.process_time() - t
+        a, t_shared, m_shared = measured_fit(shared)
+        b, t_own, m_own = measured_fit(own)
         diff = float((a.delta_rms - b.delta_rms).abs().max())
-        print(f"[angles] {n:6d} curves: shared {t_shared:7.2f} s ({1e3 * t_shared / n:.2f} ms/curve), per-curve "
-              f"{t_own:7.2f} s → ratio {t_own / t_shared:.2f} (target ≤ 2.5); max |ΔΔ_RMS| {diff:.1e}")
+        print(f"| {n} | {t_shared:.2f} ({1e3 * t_shared / n:.2f} ms/curve) | {t_own:.2f} ({1e3 * t_own / n:.2f} "
+              f"ms/curve) | {t_own / t_shared:.2f} | {m_shared / 2 ** 30:.2f} / {m_own / 2 ** 30:.2f} | {diff:.1e} |")
         sys.stdout.flush()
+
+
+def reset_peak_memory() -> bool:
+    """Reset this process's ``VmHWM`` to its current RSS (Linux ``clear_refs``); whether it could."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        return False
+    return True
 
 
 def peak_memory() -> int:

@@ -12,7 +12,9 @@ needs each combination's prediction itself, for its peak.
 
 Curves sharing their directions share the basis (one evaluation for all);
 curves with their own directions get their own basis, at C times the cost of
-the model evaluations but the same moment algebra.
+the model evaluations but the same moment algebra; their ``max``-normalized
+peaks are taken only where a lower bound of the loss cannot rule a combination
+out (see :func:`grid_search`).
 """
 from __future__ import annotations
 
@@ -27,31 +29,24 @@ from .objective import Objective
 
 
 class TopK:
-    """The S lowest losses per curve seen so far, with their parameter vectors.
-
-    ``floor`` ``(C,)`` is the lowest loss among the candidates dropped so far.
-    """
+    """The S lowest losses per curve seen so far, with their parameter vectors (ascending)."""
 
     def __init__(self, C: int, S: int, P: int, dtype, device):
         self.loss = torch.full((C, S), torch.inf, dtype=dtype, device=device)
         self.values = torch.zeros((C, S, P), dtype=dtype, device=device)
-        self.floor = torch.full((C,), torch.inf, dtype=dtype, device=device)
 
     def update(self, loss: Tensor, values: Tensor) -> None:
-        """``loss`` (G, C) for candidate parameter rows ``values`` (G, P)."""
+        """``loss`` (G, C) for candidate parameter rows ``values`` (G, P) that every curve shares."""
         loss = torch.nan_to_num(loss.T, nan=torch.inf)                     # (C, G)
-        S = self.loss.shape[1]
-        k = min(S, loss.shape[1])
-        cand_loss, idx = torch.topk(loss, k, dim=1, largest=False)
-        cand_vals = values[idx]                                           # (C, k, P)
-        if loss.shape[1] > k:
-            self.floor = torch.minimum(self.floor, torch.kthvalue(loss, k + 1, dim=1).values)
-        all_loss = torch.cat([self.loss, cand_loss], 1)
-        all_vals = torch.cat([self.values, cand_vals], 1)
-        ranked, keep = torch.topk(all_loss, min(S + 1, all_loss.shape[1]), dim=1, largest=False)
-        if ranked.shape[1] > S:
-            self.floor = torch.minimum(self.floor, ranked[:, S])
-        self.loss, keep = ranked[:, :S], keep[:, :S]
+        cand_loss, idx = torch.topk(loss, min(self.loss.shape[1], loss.shape[1]), dim=1, largest=False)
+        self.merge(cand_loss, values[idx])
+
+    def merge(self, loss: Tensor, values: Tensor) -> None:
+        """``loss`` (C, N) for each curve's own candidates ``values`` (C, N, P)."""
+        all_loss = torch.cat([self.loss, torch.nan_to_num(loss, nan=torch.inf)], 1)
+        all_vals = torch.cat([self.values, values], 1)
+        ranked, keep = torch.topk(all_loss, self.loss.shape[1], dim=1, largest=False)
+        self.loss = ranked
         self.values = torch.gather(all_vals, 1, keep.unsqueeze(-1).expand(-1, -1, all_vals.shape[-1]))
 
     @property
@@ -81,10 +76,6 @@ def _cartesian(axes: list[Tensor], dtype, device) -> Tensor:
     return torch.cartesian_prod(*axes).reshape(-1, len(axes)).to(dtype=dtype, device=device)
 
 
-# candidates per curve whose exact loss sets the per-curve max-normalized grid's threshold (see grid_search)
-BOUND_CANDIDATES = 32
-
-
 def grid_search(obj: Objective, axes: dict[str, Tensor], keep: int = 1, max_memory: float = 256e6,
                 progress: bool = False) -> tuple[TopK, bool]:
     """Evaluate every combination of ``axes`` for every curve.
@@ -94,12 +85,11 @@ def grid_search(obj: Objective, axes: dict[str, Tensor], keep: int = 1, max_memo
     :attr:`TopK.found` for the curves it reached).
 
     With their own directions and ``max`` normalization the curves' peaks would
-    cost a prediction per (combination, curve). Instead a first pass ranks the
-    combinations by a lower bound of their loss from the moments alone (see
-    ``_PerCurveGrid._bound``) and takes the exact loss of the best
-    :data:`BOUND_CANDIDATES` + 2 ``keep`` per curve; its ``keep``-th value is a threshold no
-    final candidate exceeds. The second pass computes the peak only where the
-    bound is below the threshold — the result is that of the exhaustive search.
+    cost a prediction per (combination, curve). Instead each curve's
+    combinations are ranked by a lower bound of their loss from the moments
+    alone (see ``_PerCurveGrid._bound``) and their exact losses taken in that
+    order until the bound exceeds the ``keep``-th best exact loss found: the
+    result is that of the exhaustive search.
     """
     names = list(axes)
     model = obj.model
@@ -109,52 +99,24 @@ def grid_search(obj: Objective, axes: dict[str, Tensor], keep: int = 1, max_memo
     inner = _cartesian([axes[n] for n in inner_names], obj.dtype, obj.device)
     order = [(outer_names + inner_names).index(n) for n in names]
     I = inner.shape[0]
-    bounded = not obj.shared and obj.normalization == "max" and I > 1
     fixed = shared_fixed(obj) if obj.shared else {k: v.reshape(1, obj.C) for k, v in obj.fixed.items()}
     search = _SharedGrid(obj, fixed) if obj.shared else _PerCurveGrid(obj, fixed)
     coef = search.coefficients(dict(zip(inner_names, inner.unbind(-1))))
-    item = obj.D.element_size()
-    chunk = max(1, int(max_memory // (search.bytes_per_outer(I, coef.shape[-1]) * item)))
+    budget = max_memory / obj.D.element_size()                          # in tensor elements
+    chunk = max(1, int(budget // search.bytes_per_outer(I, coef.shape[-1])))
     top = TopK(obj.C, keep, len(names), obj.dtype, obj.device)
     interrupted = False
-
-    def sweep(result: TopK, bar, threshold=None, bound_only=False):
-        for start in range(0, outer.shape[0], chunk):
-            o = outer[start:start + chunk]
-            O = o.shape[0]
-            loss = search.loss(dict(zip(outer_names, o.unbind(-1))), coef, max_memory / item,
-                               threshold=threshold, bound_only=bound_only, key=start)
-            cand = torch.cat([o.repeat_interleave(I, 0), inner.repeat(O, 1)], 1)
-            result.update(loss.reshape(O * I, obj.C), cand[:, order])        # loss (O, I, C)
-            bar.update(O * I)
-
     try:
-        with _progress(outer.shape[0] * I * (2 if bounded else 1), progress, "grid") as bar:
-            threshold = None
-            if bounded:
-                ranked = TopK(obj.C, BOUND_CANDIDATES + 2 * keep, len(names), obj.dtype, obj.device)
-                sweep(ranked, bar, bound_only=True)
-                threshold = _threshold(obj, ranked, keep, max_memory)
-            sweep(top, bar, threshold)
+        with _progress(outer.shape[0] * I, progress, "grid") as bar:
+            for start in range(0, outer.shape[0], chunk):
+                o = outer[start:start + chunk]
+                cand = torch.cat([o.repeat_interleave(I, 0), inner.repeat(o.shape[0], 1)], 1)[:, order]
+                search.search(top, dict(zip(outer_names, o.unbind(-1))), coef, cand, budget)   # cand (O·I, P)
+                bar.update(o.shape[0] * I)
     except KeyboardInterrupt:
         warnings.warn("grid search interrupted: returning the best grid points found so far", stacklevel=2)
         interrupted = True
     return top, interrupted
-
-
-def _threshold(obj: Objective, ranked: TopK, keep: int, max_memory: float) -> Tensor:
-    """``(C,)``: the ``keep``-th lowest exact loss among the bound-ranked candidates (plus rounding slack)."""
-    C, N, P = ranked.values.shape
-    exact = torch.full((C, N), torch.inf, dtype=obj.dtype, device=obj.device)
-    rows = max(1, int(max_memory // (N * obj.K * obj.D.element_size() * 40)))
-    names = obj.space.names
-    for s in range(0, C, rows):
-        part = slice(s, s + rows)
-        exact[part] = obj.subset(part).loss({n: ranked.values[part, :, j] for j, n in enumerate(names)})
-    exact = torch.where(torch.isfinite(ranked.loss), torch.nan_to_num(exact, nan=torch.inf),
-                        torch.full_like(exact, torch.inf))
-    tau = torch.kthvalue(exact, min(keep, N), dim=1).values
-    return tau + 100 * torch.finfo(obj.dtype).eps * (obj.W * obj.D * obj.D).sum(-1)
 
 
 class _SharedGrid:
@@ -172,8 +134,8 @@ class _SharedGrid:
     def bytes_per_outer(self, I: int, B: int) -> int:
         return (B + B * B + 2 * I) * self.obj.K + (B + B * B + 4 * I) * self.obj.C
 
-    def loss(self, outer: dict[str, Tensor], coef: Tensor, budget: float, threshold=None,
-             bound_only: bool = False, key=None) -> Tensor:
+    def search(self, top: TopK, outer: dict[str, Tensor], coef: Tensor, cand: Tensor, budget: float) -> None:
+        """Merge the losses of the outer points ``outer`` (O,) × the inner ``coef`` (I, B) into ``top``."""
         obj, model, pw = self.obj, self.obj.model, self.pairwise
         O = next(iter(outer.values())).shape[0] if outer else 1
         p = model.complete({**{k: v.expand(O) for k, v in self.fixed.items()}, **outer})
@@ -189,7 +151,8 @@ class _SharedGrid:
         if obj.normalization == "max":
             P = torch.einsum("ib,obk->oik", coef, basis).reshape(O * I, obj.K)
             peak = pw.peak(P).reshape(O, I, obj.C)
-        return losses.expanded_sse(pw.DWD, pwd, pwp, peak, obj.normalization)
+        loss = losses.expanded_sse(pw.DWD, pwd, pwp, peak, obj.normalization)
+        top.update(loss.reshape(O * I, obj.C), cand)
 
 
 class _PerCurveGrid:
@@ -200,8 +163,9 @@ class _PerCurveGrid:
         self.dirs = Directions(*[t.reshape(1, obj.C, obj.K) for t in obj.dirs])
         self.WD = obj.W * obj.D
         self.DWD = (self.WD * obj.D).sum(-1)
+        # the bound and the exact loss come from the same moments by different roundings
+        self.slack = 100 * torch.finfo(obj.dtype).eps * self.DWD
         self.masked = not bool(obj.valid.all())
-        self._cache, self._cached = {}, 0
         self.data_peak = torch.where(obj.valid, obj.D, torch.full_like(obj.D, -torch.inf)).argmax(-1).reshape(1, -1, 1)
 
     def coefficients(self, inner: dict[str, Tensor]) -> Tensor:
@@ -212,14 +176,11 @@ class _PerCurveGrid:
         return c.expand(I, self.obj.C, c.shape[-1])                     # (I, C, B)
 
     def bytes_per_outer(self, I: int, B: int) -> int:
-        # the basis and moments per curve; the peak's predictions are bounded separately
-        return self.obj.C * ((B + 1) * self.obj.K + B + B * B + 4 * I)
+        # the basis, its moments, the bound and its sorted copy with indices; the exact peaks are bounded apart
+        return self.obj.C * ((2 * B + 2) * self.obj.K + B + B * B + 7 * I)
 
-    def _moments(self, outer: dict[str, Tensor], coef: Tensor, key, budget: float):
-        """Basis ``(O, C, B, K)``, Σ w d p and Σ w p² ``(O, I, C)``; kept for a second pass when they fit
-        half the budget."""
-        if key in self._cache:
-            return self._cache[key]
+    def _moments(self, outer: dict[str, Tensor], coef: Tensor):
+        """Basis ``(O, C, B, K)``, Σ w d p and Σ w p² ``(O, I, C)``."""
         obj, model = self.obj, self.obj.model
         C, K = obj.C, obj.K
         p = model.complete({**self.fixed, **{k: v.reshape(-1, 1) for k, v in outer.items()}})
@@ -230,55 +191,83 @@ class _PerCurveGrid:
         gram = (basis * obj.W.unsqueeze(-2)) @ basis.transpose(-1, -2)  # (O, C, B, B)
         pwd = torch.einsum("icb,ocb->oic", coef, bd)
         pwp = torch.einsum("icb,ice,ocbe->oic", coef, coef, gram)
-        size = basis.numel() + pwd.numel() + pwp.numel()
-        if key is not None and self._cached + size <= budget / 2:
-            self._cache[key] = basis, pwd, pwp
-            self._cached += size
         return basis, pwd, pwp
 
-    def loss(self, outer: dict[str, Tensor], coef: Tensor, budget: float, threshold: Tensor | None = None,
-             bound_only: bool = False, key=None) -> Tensor:
-        """Loss ``(O, I, C)``; ``bound_only``: its lower bound; ``threshold`` ``(C,)``: the exact loss
-        only where the bound is below it (inf elsewhere)."""
+    def search(self, top: TopK, outer: dict[str, Tensor], coef: Tensor, cand: Tensor, budget: float) -> None:
+        """Merge the losses of the outer points ``outer`` (O,) × the inner ``coef`` (I, C, B) into ``top``."""
         obj = self.obj
-        C, K = obj.C, obj.K
-        basis, pwd, pwp = self._moments(outer, coef, key, budget)
-        O = basis.shape[0]
-        if bound_only or threshold is not None:
-            lower = self._bound(basis, coef, pwd, pwp)
-            if bound_only:
-                return lower
-            o, i, c = (lower <= threshold).nonzero(as_tuple=True)
-            P = (coef[i, c].unsqueeze(-1) * basis[o, c]).sum(-2)            # (n, K)
-            peak = losses.masked_max(P, obj.valid[c]).squeeze(-1)
-            loss = torch.full_like(lower, torch.inf)
-            loss[o, i, c] = losses.expanded_sse(self.DWD[c], pwd[o, i, c], pwp[o, i, c], peak, "max")
-            return loss
+        basis, pwd, pwp = self._moments(outer, coef)
+        O, I = basis.shape[0], coef.shape[0]
+        if obj.normalization == "max" and I > 1:
+            self._best_first(top, basis, coef, pwd, pwp, cand, budget)
+            return
         peak = None
         if obj.normalization == "max":
-            I = coef.shape[0]
-            step = max(1, int(budget // (2 * O * C * K)))
-            parts = []
-            for s in range(0, I, step):
-                P = torch.einsum("icb,ocbk->oick", coef[s:s + step], basis)
-                if self.masked:
-                    P = torch.where(obj.valid, P, torch.full_like(P, -torch.inf))
-                parts.append(P.amax(-1))
-            peak = torch.cat(parts, 1)
-        return losses.expanded_sse(self.DWD, pwd, pwp, peak, obj.normalization)
+            P = torch.einsum("icb,ocbk->oick", coef, basis)
+            if self.masked:
+                P = torch.where(obj.valid, P, torch.full_like(P, -torch.inf))
+            peak = P.amax(-1)
+        loss = losses.expanded_sse(self.DWD, pwd, pwp, peak, obj.normalization)
+        top.update(loss.reshape(O * I, obj.C), cand)
+
+    def _best_first(self, top: TopK, basis: Tensor, coef: Tensor, pwd: Tensor, pwp: Tensor, cand: Tensor,
+                    budget: float) -> None:
+        """Exact max-normalized losses, per curve in the order of their lower bound, in windows that
+        double, until every curve's next bound exceeds its ``keep``-th best exact loss so far."""
+        O, C = basis.shape[:2]
+        I = coef.shape[0]
+        ordered, rank = self._bound(basis, coef, pwd, pwp).reshape(O * I, C).T.sort(1)   # (C, O·I)
+        flat = basis.reshape(O * C, *basis.shape[2:])
+        pos, width = 0, max(32, 2 * top.loss.shape[1])
+        while pos < O * I:
+            window = rank[:, pos:pos + width]                                            # (C, w)
+            live = ordered[:, pos:pos + width] <= (top.loss[:, -1] + self.slack).unsqueeze(1)
+            if not bool(live.any()):
+                break
+            c, j = live.nonzero(as_tuple=True)
+            g = window[c, j]
+            o, i = g // I, g % I
+            loss = torch.full(window.shape, torch.inf, dtype=pwd.dtype, device=pwd.device)
+            loss[c, j] = losses.expanded_sse(self.DWD[c], pwd[o, i, c], pwp[o, i, c],
+                                             self._peaks(flat, coef, o * C + c, i, c, budget), "max")
+            top.merge(loss, cand[window])
+            pos, width = pos + width, 2 * width
+
+    def _peaks(self, flat: Tensor, coef: Tensor, oc: Tensor, i: Tensor, c: Tensor, budget: float) -> Tensor:
+        """Masked max of the predictions Σ_b coef[i, c, b] · flat[oc, b] ``(n,)`` for the index vectors ``(n,)``."""
+        B, K = flat.shape[1:]
+        step = max(1, int(budget // (4 * (B + 1) * K)))
+        out = []
+        for s in range(0, oc.numel(), step):
+            part = slice(s, s + step)
+            P = torch.bmm(coef[i[part], c[part]].unsqueeze(1), flat[oc[part]]).squeeze(1)    # (n, K)
+            if self.masked:
+                P = torch.where(self.obj.valid[c[part]], P, torch.full_like(P, -torch.inf))
+            out.append(P.amax(-1))
+        return torch.cat(out) if out else flat.new_zeros(0)
 
     def _bound(self, basis: Tensor, coef: Tensor, pwd: Tensor, pwp: Tensor) -> Tensor:
         """A lower bound ``(O, I, C)`` of the max-normalized loss DWD − 2 pwd t + pwp t², t = 1/peak.
 
         The peak is at least the prediction's largest value at a few probe
-        points (each basis function's own peak and the data's), which bounds t
-        from above; the parabola in t is minimized over 0 ≤ t ≤ that bound.
+        points (each basis function's own peak and the data's) and at most
+        Σ_b of each term's largest value, which bound t on both sides; the
+        parabola in t is minimized over that interval.
         """
-        valid = self.obj.valid
-        masked = torch.where(valid.unsqueeze(-2), basis, torch.full_like(basis, -torch.inf)) if self.masked else basis
-        probes = torch.cat([masked.argmax(-1), self.data_peak.expand(basis.shape[0], -1, -1)], -1)   # (O, C, Q)
+        valid = self.obj.valid.unsqueeze(-2)
+        if self.masked:
+            high = torch.where(valid, basis, torch.full_like(basis, -torch.inf))
+            low = torch.where(valid, basis, torch.full_like(basis, torch.inf)).amin(-1)
+        else:
+            high, low = basis, basis.amin(-1)
+        top_at = high.argmax(-1, keepdim=True)
+        probes = torch.cat([top_at.squeeze(-1), self.data_peak.expand(basis.shape[0], -1, -1)], -1)  # (O, C, Q)
         at = torch.gather(basis, -1, probes.unsqueeze(-2).expand(-1, -1, basis.shape[-2], -1))    # (O, C, B, Q)
         m_lo = torch.einsum("icb,ocbq->oicq", coef, at).amax(-1)                # (O, I, C)
-        t_hi = torch.where(m_lo > 0, 1 / losses.positive_or_one(m_lo), torch.full_like(m_lo, torch.inf))
-        t = torch.minimum(pwd / losses.positive_or_one(pwp), t_hi).clamp_min(0)
+        high = torch.gather(high, -1, top_at).squeeze(-1)                       # (O, C, B)
+        m_hi = torch.einsum("icb,ocb->oic", coef.clamp_min(0), high) + torch.einsum("icb,ocb->oic", coef.clamp_max(0), low)
+        positive = m_lo > 0                  # then 0 < m_lo ≤ peak ≤ m_hi
+        t_hi = torch.where(positive, 1 / losses.positive_or_one(m_lo), torch.full_like(m_lo, torch.inf))
+        t_lo = torch.where(positive, 1 / losses.positive_or_one(m_hi), torch.zeros_like(m_hi))
+        t = torch.minimum((pwd / losses.positive_or_one(pwp)).clamp_min(0).maximum(t_lo), t_hi)
         return self.DWD - 2 * pwd * t + pwp * t * t
