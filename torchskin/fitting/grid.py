@@ -244,7 +244,7 @@ class _PerCurveGrid:
             if self.masked:
                 P = torch.where(self.obj.valid[c[part]], P, torch.full_like(P, -torch.inf))
             out.append(P.amax(-1))
-        return torch.cat(out) if out else flat.new_zeros(0)
+        return torch.cat(out)
 
     def _bound(self, basis: Tensor, coef: Tensor, pwd: Tensor, pwp: Tensor) -> Tensor:
         """A lower bound ``(O, I, C)`` of the max-normalized loss DWD − 2 pwd t + pwp t², t = 1/peak.
