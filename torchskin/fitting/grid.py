@@ -265,7 +265,8 @@ class _PerCurveGrid:
         at = torch.gather(basis, -1, probes.unsqueeze(-2).expand(-1, -1, basis.shape[-2], -1))    # (O, C, B, Q)
         m_lo = torch.einsum("icb,ocbq->oicq", coef, at).amax(-1)                # (O, I, C)
         high = torch.gather(high, -1, top_at).squeeze(-1)                       # (O, C, B)
-        m_hi = torch.einsum("icb,ocb->oic", coef.clamp_min(0), high) + torch.einsum("icb,ocb->oic", coef.clamp_max(0), low)
+        m_hi = torch.einsum("icb,ocb->oic", coef.clamp_min(0), high) + \
+            torch.einsum("icb,ocb->oic", coef.clamp_max(0), low)
         positive = m_lo > 0                  # then 0 < m_lo ≤ peak ≤ m_hi
         t_hi = torch.where(positive, 1 / losses.positive_or_one(m_lo), torch.full_like(m_lo, torch.inf))
         t_lo = torch.where(positive, 1 / losses.positive_or_one(m_hi), torch.zeros_like(m_hi))
