@@ -294,8 +294,10 @@ def main(argv=None):
         return
     ds = curet.load(args.data)
     data = ds.measurements(exclude_specular=True)
+    code = Path(fit.__code__.co_filename).resolve().parents[2]
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; {data.num_curves} curves × "
-          f"{data.num_angles} points, max normalization, slope tied; code from {Path(fit.__code__.co_filename).parents[2]}")
+          f"{data.num_angles} points, max normalization, slope tied; "
+          f"code from {'this checkout' if code == REPO else code}")
     sections = args.sections.split(",")
     if "speed" in sections:
         section_speed(data, args.scipy_starts)
