@@ -72,7 +72,7 @@ class SciPyCurve:
         ti, ts, ps = (t.to(torch.float64) for t in (data.theta_i, data.theta_s, data.phi_s))
         self.d = Directions.from_angles(ti, ts, ps)
         y = data.radiance.reshape(-1, data.num_angles)[c].to(torch.float64)
-        self.ok = torch.isfinite(y)                 # every finite point (SPEC §5), non-positive ones too
+        self.ok = torch.isfinite(y)                 # every finite point (conventions: Fit metrics), non-positive ones too
         self.y = y[self.ok] / y[self.ok].max()
 
     def loss(self, x: np.ndarray, grad: bool = True):
