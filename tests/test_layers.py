@@ -363,3 +363,83 @@ def test_soft_curves_in_bands_of_rows_match_one_piece_and_keep_gradients(monkeyp
     f, nn_ = flash.clone().requires_grad_(), n.clone().requires_grad_()
     assert torch.autograd.gradcheck(lambda a, b: soft_angle_curves(a, b, masks, bins=5, max_angle=80.0).radiance,
                                     (f, nn_))
+
+
+def test_curve_scale_does_not_change_the_fit_in_float32_under_max_and_the_transformer():
+    from torchskin.layers import ScatteringParameterTransformer
+
+    theta, y, _ = _reference_curves()
+    for normalization in ("scale", "max"):
+        settings = FitSettings(normalization=normalization, fixed={"n": 1.4})
+        for dtype in (torch.float32, torch.float64):
+            p = scattering_features(y[:2].to(dtype), theta.to(dtype), settings=settings)
+            tiny, info = scattering_features((y[:2] * 1e-30).to(dtype), theta.to(dtype), settings=settings,
+                                             return_info=True)
+            err = float((tiny - p).abs().max())
+            print(normalization, dtype, f"max |Δ| {err:.1e}", list(info.status))
+            assert list(info.status) == ["converged"] * 2
+            assert err < (1e-4 if dtype == torch.float32 else 1e-8)
+    tr = ScatteringParameterTransformer(theta=theta.numpy(), parameters=("slope", "beta"), fixed={"n": 1.4})
+    X = y[:2].numpy()
+    assert abs(tr.fit_transform(X * 1e-30) - tr.fit_transform(X)).max() < 1e-8
+
+
+def _noisy_curves(n=24, seed=1):
+    g = torch.Generator().manual_seed(seed)
+    theta = (torch.arange(35, dtype=torch.float64) + 0.5) * math.radians(2.0)
+    m = build_model("absorptive-exponential", batch_shape=(n,), dtype=torch.float64)
+    m.set(slope=0.2 + 0.5 * torch.rand(n, generator=g, dtype=torch.float64),
+          beta=0.2 + 0.6 * torch.rand(n, generator=g, dtype=torch.float64),
+          absorption=0.5 * torch.rand(n, generator=g, dtype=torch.float64))
+    with torch.no_grad():
+        y = m(theta, theta, torch.full_like(theta, PI))
+    return theta, y * (1 + 0.01 * torch.randn(y.shape, generator=g, dtype=torch.float64))
+
+
+@pytest.mark.slow
+def test_newton_finish_reaches_the_levenberg_marquardt_optimum(monkeypatch):
+    # the default solve hands slow curves to Newton's method after NEWTON_AFTER iterations; a
+    # Levenberg–Marquardt run alone with a large cap is the reference
+    import sys
+
+    theta, y = _noisy_curves(96)
+    settings = dict(bounds={"slope": (0.01, 2.0)}, fixed={"n": 1.38})
+    fast, info = scattering_features(y, theta, settings=FitSettings(**settings), return_info=True)
+    sf = sys.modules["torchskin.layers.scattering_features"]
+    after = sf.NEWTON_AFTER
+    monkeypatch.setattr(sf, "NEWTON_AFTER", 2000)
+    slow, ref = scattering_features(y, theta, settings=FitSettings(**settings, max_iter=2000), return_info=True)
+    err = float((fast - slow).abs().max())
+    print(f"max |Δparam| {err:.1e}; iterations {info.iterations.tolist()} vs {ref.iterations.tolist()}")
+    assert bool(info.converged.all()) and bool(ref.converged.all())
+    assert int(info.iterations.max()) <= after + 10 < int(ref.iterations.max())
+    assert err < 1e-4
+
+
+def test_projected_objective_is_the_full_loss_minimized_over_beta():
+    from torchskin.fitting.objective import Objective
+    from torchskin.layers.projection import ProjectedObjective, projectable
+
+    theta, y = _noisy_curves(4)
+    settings = FitSettings(bounds={"slope": (0.01, 2.0)})
+    fitted = scattering_features(y, theta, settings=settings)                 # (slope, β, n, a), β inside
+    y = torch.cat([y, y])
+    model = build_model("absorptive-exponential", batch_shape=(8,), dtype=torch.float64)
+    data = Measurements(theta, theta, torch.full_like(theta, PI), y)
+    full = Objective(model, data, settings.space(like=y), "scale")
+    assert projectable(full) and not projectable(Objective(model, data, settings.space(like=y), "max"))
+    proj = ProjectedObjective(full)
+    assert proj.space.names == ("slope", "n", "absorption")
+    # curves 0–3 at their fitted optimum; 4–7 at points where the best β sits on a bound of the cone
+    other = torch.tensor([[0.3, 1.4, 0.2], [0.5, 1.4, 0.2], [0.8, 1.4, 0.2], [0.2, 1.4, 0.2]], dtype=torch.float64)
+    points = torch.cat([fitted[:, [0, 2, 3]], other])
+    x = {n: points[:, j:j + 1] for j, n in enumerate(proj.space.names)}
+    projected = proj.loss(x)[:, 0]
+    beta = proj.beta(x, 0.5)
+    betas = torch.linspace(0.01, 1.0, 2001, dtype=torch.float64)
+    grid = full.loss({**{k: v.expand(8, 2001) for k, v in x.items()}, "beta": betas.expand(8, 2001)}).amin(1)
+    print(f"projected {projected.tolist()}\nβ-grid min {grid.tolist()}\nβ {beta[:, 0].tolist()}")
+    assert bool((projected <= grid * (1 + 1e-12)).all()) and bool((grid - projected <= 1e-4 * grid).all())
+    torch.testing.assert_close(full.loss({**x, "beta": beta})[:, 0], projected, rtol=1e-10, atol=0)
+    torch.testing.assert_close(beta[:4, 0], fitted[:, 1], atol=1e-6, rtol=0)
+    assert bool(((beta[4:, 0] == 0.01) | (beta[4:, 0] == 1.0)).all())

@@ -16,7 +16,12 @@ normalization cannot see, and curves with too few points also get zero gradient.
 
 The identity ∂L/∂θ = 0 holds only where the solve converged, so each curve is
 solved to a tolerance on its step and its gradient (with an iteration cap that
-converging curves do not reach); a curve the cap stopped is flagged in the
+converging curves do not reach). Levenberg–Marquardt takes every curve for up to
+``NEWTON_AFTER`` iterations; the few still moving then take Newton's steps with the
+exact Hessian (:mod:`.newton`: Gauss–Newton converges only linearly along the flat
+directions of noisy curves), and those that are not near a minimum yet go on with
+Levenberg–Marquardt with β and the scale solved in closed form (:mod:`.projection`),
+until the cap. A curve the cap stopped is flagged in the
 :class:`CurveInfo` (``return_info=True``, or :attr:`ScatteringFeatures.last_info`),
 counted in one warning per forward, and gets zero gradient. A curve without
 signal (too few valid points, none positive) is flagged ``no_data`` and gets NaN
@@ -51,7 +56,16 @@ from ..fitting.objective import Objective
 from ..fitting.space import COARSE_GRID, SearchSpace
 from ..measurements import Measurements
 from ..models.registry import build_model
+from .newton import newton_polish
+from .projection import LINEAR, ProjectedObjective, projectable
 from .soft_curves import soft_angle_curves
+
+
+# Levenberg–Marquardt iterations before the curves still moving switch to Newton's method (.newton)
+NEWTON_AFTER = 60
+# Newton iterations a curve gets: from near its optimum it converges in 1–3; one that does not is
+# crawling along a valley and goes back to Levenberg–Marquardt
+NEWTON_ITER = 6
 
 
 @dataclass(frozen=True)
@@ -88,22 +102,66 @@ class FitSettings:
         obj = Objective(model, data, space, self.normalization, torch.float64)
         empty = no_signal(obj, len(space.names))
         # no test on the loss change: with noisy curves it passes while the parameters still move
-        sol = minimize(obj, self._starts(obj, model, data), max_iter=self.max_iter, ftol=0.0,
+        first = min(self.max_iter, NEWTON_AFTER)
+        sol = minimize(obj, self._starts(obj, model, data), max_iter=first, ftol=0.0,
                        xtol=self.tolerance, gtol=self.tolerance)
         if sol.interrupted:
             raise KeyboardInterrupt
         best = torch.nan_to_num(sol.sse, nan=torch.inf).argmin(1)
         rows = torch.arange(obj.C, device=best.device)
-        z = sol.z[rows, best]
+        state = [sol.z[rows, best], sol.converged[rows, best] & ~empty, sol.iterations[rows, best].clone(),
+                 sol.step[rows, best]]
+        if space.names and self.max_iter > first:
+            newton = min(NEWTON_ITER, self.max_iter - first)
+            self._continue(obj, state, empty, lambda sub, z: newton_polish(sub, z, newton, self.tolerance))
+            self._continue(obj, state, empty, lambda sub, z: self._valley(sub, z, self.max_iter - first - newton))
+        z, converged, iterations, step = state
         x = to_x(obj, z)
         values = torch.stack([x[n] for n in space.names], -1) if space.names else z
         values = torch.where(empty.unsqueeze(-1), torch.full_like(values, torch.nan), values)
         at_bound = ((z <= 1e-6) | (z >= 1 - 1e-6)) & ~empty.unsqueeze(-1)
         batch = tuple(data.batch_shape)
-        info = CurveInfo(converged=(sol.converged[rows, best] & ~empty).reshape(batch),
-                         no_data=empty.reshape(batch), iterations=sol.iterations[rows, best].reshape(batch),
-                         step=sol.step[rows, best].reshape(batch))
+        info = CurveInfo(converged=converged.reshape(batch), no_data=empty.reshape(batch),
+                         iterations=iterations.reshape(batch), step=step.reshape(batch))
         return values.reshape(*batch, -1), at_bound.reshape(*batch, -1), info
+
+    @staticmethod
+    def _continue(obj: Objective, state: list, empty: Tensor, solve) -> None:
+        """Run ``solve(objective, z) → (z, converged, iterations, last step)`` on the curves of ``state``
+        (z, converged, iterations, step) not converged yet, and update it in place."""
+        z, converged, iterations, step = state
+        left = (~converged & ~empty).nonzero().squeeze(-1)
+        if left.numel() == 0:
+            return
+        zn, cn, taken, last = solve(obj.subset(left), z[left])
+        z, converged, step = z.clone(), converged.clone(), step.clone()
+        z[left], converged[left] = zn, cn
+        iterations[left] += taken
+        step[left] = torch.where(torch.isnan(last), step[left], last)
+        state[:] = [z, converged, iterations, step]
+
+    def _valley(self, obj: Objective, z: Tensor, budget: int):
+        """Levenberg–Marquardt from ``z`` for ``budget`` iterations, for the curves Newton's method left
+        unconverged: curves crawling along the β–a valley. Where the model allows it, β and the scale
+        are solved in closed form at every point (:class:`.projection.ProjectedObjective`), which
+        removes the valley from the search."""
+        if budget <= 0:
+            return z, torch.zeros_like(z[:, 0], dtype=torch.bool), torch.zeros_like(z[:, 0], dtype=torch.long), \
+                torch.full_like(z[:, 0], torch.nan)
+        projected = projectable(obj)
+        solver = ProjectedObjective(obj) if projected else obj
+        keep = [j for j, n in enumerate(obj.space.names) if n in solver.space.names]
+        sol = minimize(solver, z[:, keep].unsqueeze(1), max_iter=budget, ftol=0.0,
+                       xtol=self.tolerance, gtol=self.tolerance)
+        if sol.interrupted:
+            raise KeyboardInterrupt
+        out = z.clone()
+        out[:, keep] = sol.z[:, 0]
+        if projected:
+            beta = solver.beta(to_x(solver, sol.z), build_model(self.model).spec(LINEAR).default)[:, 0]
+            lo, hi = obj.space.bounds[LINEAR]
+            out[:, obj.space.names.index(LINEAR)] = (beta - lo) / (hi - lo)
+        return out, sol.converged[:, 0], sol.iterations[:, 0], sol.step[:, 0]
 
     def _starts(self, obj: Objective, model, data: Measurements) -> Tensor:
         """``(C, S, P)`` unit-box starts: the model's defaults and seeded random points (``"gradient"``), or
@@ -141,9 +199,10 @@ class CurveInfo:
     """How the inner solve ended for each curve, every field ``(*batch)``.
 
     ``converged``: a stopping test of :func:`torchskin.fitting.levenberg_marquardt.minimize`
-    passed (step or gradient below the tolerance, or no step lowers the loss); ``no_data``: the curve
-    has no signal to fit (:func:`no_signal`); ``iterations``: Levenberg–Marquardt iterations
-    taken; ``step``: the last accepted step (max norm in the unit box of the bounds).
+    passed (step or gradient below the tolerance, or no step lowers the loss), or a Newton step
+    was shorter than √tolerance (:func:`.newton.newton_polish`); ``no_data``: the curve
+    has no signal to fit (:func:`no_signal`); ``iterations``: iterations
+    taken (Levenberg–Marquardt and Newton); ``step``: the last accepted step (max norm in the unit box of the bounds).
     """
 
     converged: Tensor
