@@ -4,8 +4,8 @@ Gauss–Newton's JᵀJ leaves out S = Σ_k r_k ∇²r_k. On noisy curves S is as
 as JᵀJ along the flat (β, a, n) directions of the layered models (see
 :mod:`.scattering_features`), so Levenberg–Marquardt's steps there overshoot and
 alternate, converging linearly (by ~0.85 per step), and a few percent of the
-curves need 60–200 iterations. Newton's steps with the true Hessian (from
-autograd, as the implicit gradient's) converge quadratically: a handful of
+curves need 60–200 iterations. Newton's steps with the true Hessian (differences
+of autograd's gradient) converge quadratically: a handful of
 iterations finish them, in one batch.
 """
 from __future__ import annotations
@@ -15,22 +15,28 @@ import math
 import torch
 from torch import Tensor
 
-from ..fitting.levenberg_marquardt import to_x, widths
+from ..fitting.levenberg_marquardt import jacobian_step, to_x, widths
 from ..fitting.objective import Objective
 
 
 def derivatives(obj: Objective, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """Loss ``(C,)``, gradient ``(C, P)`` and Hessian ``(C, P, P)`` of every curve at the physical
-    parameters ``x`` ``(C, P)`` (``obj.space.names`` order); the curves are independent, so row j of
-    every Hessian comes from one backward."""
-    names = obj.space.names
+    parameters ``x`` ``(C, P)`` (``obj.space.names`` order).
+
+    The gradient is autograd's; the Hessian is its forward difference over √ε of each parameter's
+    range (relative error ~√ε ≈ 1e-8, ample for Newton's steps), from one backward through the
+    1 + P points stacked as starts: autograd's own Hessian (a second backward per row, as the
+    implicit gradient takes it) costs twice as much on 768 curves.
+    """
+    C, P = x.shape
+    h = jacobian_step(x.dtype) * widths(obj, x)
+    points = x.detach().unsqueeze(1) + torch.cat([torch.zeros_like(h).unsqueeze(0), torch.diag(h)])   # (C, 1 + P, P)
     with torch.enable_grad():
-        x = x.detach().requires_grad_(True)
-        loss = obj.loss({n: x[:, j:j + 1] for j, n in enumerate(names)})[:, 0]
-        g = torch.autograd.grad(loss.sum(), x, create_graph=True)[0]
-        H = torch.stack([torch.autograd.grad(g[:, j].sum(), x, retain_graph=j < len(names) - 1)[0]
-                         for j in range(len(names))], 1)
-    return loss.detach(), g.detach(), H.detach()
+        points.requires_grad_(True)
+        loss = obj.loss({n: points[..., j] for j, n in enumerate(obj.space.names)})   # (C, 1 + P)
+        g = torch.autograd.grad(loss.sum(), points)[0]
+    H = (g[:, 1:] - g[:, :1]) / h[:, None]
+    return loss[:, 0].detach(), g[:, 0], 0.5 * (H + H.transpose(-1, -2))
 
 
 def newton_polish(obj: Objective, z: Tensor, max_iter: int, tolerance: float
