@@ -2,11 +2,11 @@
 
     python experiments/bench_layer.py [--threads 1] [--subjects 64] [--repeats 3] [--compile]
 
-Curves: subjects × 4 regions × 3 channels × 35 bins (0–70° in 2° bins, SPEC §9) of
+Curves: subjects × 4 regions × 3 channels × 35 bins (0–70° in 2° bins, conventions: Faces and age) of
 the absorptive Exponential model with 1 % noise, ``scale`` normalization, slope in
 [0.01, 2]. In one process: the layer with the old defaults (an iteration cap of 50,
 which stops most curves before they converge), the new defaults (solved to the
-tolerance) and the new defaults with n fixed, as the study fits; each line gives
+tolerance) and the face study's settings (``ScatteringFeatures.for_study()``: n held); each line gives
 CPU time, the converged fraction and the iterations. With
 ``--compile``, a user model (layer + MLP) goes through ``torch.compile``: the
 layer's inner solve is excluded from the graph, the MLP compiles, outputs match.
@@ -80,7 +80,7 @@ def main(argv=None) -> int:
           f"parameters {layer.names}; forward + backward, median of {args.repeats}")
     cases = {"old defaults (max_iter 50)": ScatteringFeatures(bounds={"slope": (0.01, 2.0)}, max_iter=50),
              "new defaults": layer,
-             "new defaults, n fixed 1.38": ScatteringFeatures(bounds={"slope": (0.01, 2.0)}, fixed={"n": 1.38})}
+             "the study's settings (n 1.37)": ScatteringFeatures.for_study()}
     results = {}
     for name, lay in cases.items():
         r = results[name] = run(lay, theta, y, args.repeats)

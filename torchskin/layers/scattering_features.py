@@ -315,7 +315,7 @@ def scattering_features(radiance: Tensor, theta_i, theta_s=None, phi_s=None, val
     Args:
         radiance: ``(*batch, K)`` curves, e.g. ``(B, R, C, K)`` subjects × regions × channels × bins.
         theta_i, theta_s, phi_s: Beckmann-frame angles broadcastable to ``radiance``; with
-            ``theta_s``/``phi_s`` left out, the flash-beside-camera case θ_s = θ_i, φ_s = π (SPEC §1).
+            ``theta_s``/``phi_s`` left out, the flash-beside-camera case θ_s = θ_i, φ_s = π (conventions: Angles and frames).
         valid: optional bool mask broadcastable to ``radiance`` (False points are ignored).
         settings: the inner fit (:class:`FitSettings`; default the absorptive Exponential model,
             ``"scale"`` normalization).
@@ -406,7 +406,7 @@ class ScatteringFeatures(nn.Module):
         model: registry name of the scattering model fitted to every curve.
         parameters: output columns (default every fitted parameter); :attr:`names` lists them.
         normalization, method, bounds, fixed, starts, tie_slopes, seed: as in
-            :func:`torchskin.fitting.fit` (defaults: ``"scale"`` normalization — SPEC §9 —,
+            :func:`torchskin.fitting.fit` (defaults: ``"scale"`` normalization — conventions: Faces and age —,
             Levenberg–Marquardt from the model's defaults, so a curve's result does not depend on the rest of the batch).
         max_iter, tolerance: the solve of each curve stops when its step (in the unit box of
             the bounds) or the cosine between its gradient and its residuals falls below

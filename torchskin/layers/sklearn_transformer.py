@@ -35,7 +35,7 @@ def curve_matrix(measurements: Measurements) -> tuple[np.ndarray, np.ndarray]:
     ti, ts, ps = (getattr(measurements, n).reshape(-1)[-K:] if getattr(measurements, n).numel() > 1
                   else getattr(measurements, n).reshape(1).expand(K) for n in ("theta_i", "theta_s", "phi_s"))
     if not (torch.allclose(ti, ts) and torch.allclose(ps.cos(), torch.full_like(ps, -1.0))):
-        raise ValueError("measurements: expected the flash-beside-camera geometry θ_s = θ_i, φ_s = π (SPEC §1)")
+        raise ValueError("measurements: expected the flash-beside-camera geometry θ_s = θ_i, φ_s = π (conventions: Angles and frames)")
     y = torch.where(measurements.valid, measurements.radiance, torch.full_like(measurements.radiance, math.nan))
     S = measurements.batch_shape[0] if len(measurements.batch_shape) else 1
     return y.reshape(S, -1).detach().cpu().numpy(), ti.detach().cpu().numpy()

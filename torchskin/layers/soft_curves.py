@@ -1,7 +1,7 @@
 """Radiance curves from images by soft (differentiable) angle binning.
 
 A face lit by a flash beside the camera gives, at each pixel, radiance against
-θ = the angle between the surface normal and the view/flash direction (SPEC §9).
+θ = the angle between the surface normal and the view/flash direction (conventions: Faces and age).
 Hard bins make the curve a step function of the normals; here each pixel adds to
 every bin with a Gaussian weight in θ, so the curve is smooth in the normals,
 the image and (soft) region masks alike.
@@ -63,7 +63,7 @@ def soft_angle_curves(flash: Tensor, normals: Tensor, region_masks: Tensor, bins
             normals (background) are ignored; lengths are normalized.
         region_masks: ``(B, R, H, W)`` region memberships in [0, 1] (bool or soft).
         bins: number K of bin centers, evenly spread over ``[0, max_angle]`` degrees
-            at their midpoints (SPEC §9: 0–70° in 2° bins → 35).
+            at their midpoints (conventions: Faces and age: 0–70° in 2° bins → 35).
         width: Gaussian σ of a bin in degrees (default half the bin spacing).
         min_count: soft pixel count below which a bin is marked invalid.
         view: the view/flash direction (any non-zero length; normalized).
