@@ -201,7 +201,7 @@ def measured_fit(data: Measurements):
 
 
 def section_angles(data, big: int):
-    print("| curves | shared angles (CPU s) | per-curve angles (CPU s) | ratio (target ≤ 2.5) "
+    print("| curves | shared angles (CPU s) | per-curve angles (CPU s) | ratio "
           "| peak RSS shared / per-curve (GiB) | max \\|ΔΔ_RMS\\| |")
     print("|---:|---:|---:|---:|---:|---:|")
     for n in (data.num_curves, big):
