@@ -49,7 +49,7 @@ def main() -> int:
     print(f"\n{len(study.fits.subjects)} subjects × {len(study.fits.regions)} regions × "
           f"{len(study.fits.channels)} channels = {study.fits.results[study.fits.models[0]].delta_rms.numel()} curves, "
           f"{len(study.fits.models)} models")
-    # on a shared machine wall time measures the other users too: CPU time is this process's own work
+    # wall time includes whatever else runs on the cores: CPU time is this process's own work
     cpu_total = sum(study.cpu_seconds.values())
     print(f"{'stage':16s} {'wall s':>8s} {'share':>6s} {'CPU s':>8s} {'share':>6s}")
     names = {"cohort": "render (cohort)"}

@@ -14,7 +14,7 @@ Two legs, every method on the same frames in the same process, one thread each (
   face) or, on Yale B, the lit face of the frontal frame.
 
 The truth is in the warp convention: ``reference = warp(moving, truth)`` (then noise). Time is CPU
-time of the process (``time.process_time``: robust to other jobs on a shared machine) and, in
+time of the process (``time.process_time``: robust to other work on the same cores) and, in
 brackets, wall time. Ratios are against DeepFlow measured in the same run. ``--quick`` runs a
 handful of pairs for development.
 """

@@ -93,7 +93,7 @@ def main(argv=None) -> int:
     for name in list(cases)[1:]:
         print(f"CPU ratio {name} / old defaults: {results[name]['cpu'] / base:.2f}")
     if hasattr(os, "getloadavg"):
-        print(f"load average {os.getloadavg()[0]:.1f} (a shared machine: compare CPU times and ratios)")
+        print(f"load average {os.getloadavg()[0]:.1f} during the run: wall times include other work, CPU times and ratios do not")
 
     if args.compile:
         head = torch.nn.Sequential(torch.nn.Flatten(1), torch.nn.Linear(4 * 3 * len(layer.names), 16),

@@ -6,6 +6,11 @@ import torch
 
 REPO = Path(__file__).resolve().parents[1]
 
+# One torch thread per test process, as the commands default to: the suite's tensors are small, and
+# where other work shares the cores two threads wait for each other at every operation (the results
+# page's Threads table). pytest-xdist's workers (-n) use the cores instead.
+torch.set_num_threads(1)
+
 
 def data_root() -> Path:
     return Path(os.environ.get("TORCHSKIN_DATA", REPO.parent / "shared" / "data"))
