@@ -1,6 +1,7 @@
 """End-point error and CPU time of the variational flow vs OpenCV DeepFlow, DIS-medium and TV-L1.
 
     python experiments/bench_align.py [--quick] [--size 512] [--pairs 3] [--threads 1] [--data DIR]
+                                      [--leave-out tvl1] [--portraits N]
 
 Two legs, every method on the same frames in the same process, one thread each (``--threads``):
 
@@ -16,7 +17,8 @@ Two legs, every method on the same frames in the same process, one thread each (
 The truth is in the warp convention: ``reference = warp(moving, truth)`` (then noise). Time is CPU
 time of the process (``time.process_time``: robust to other jobs on a shared machine) and, in
 brackets, wall time. Ratios are against DeepFlow measured in the same run. ``--quick`` runs a
-handful of pairs for development.
+handful of pairs for development; ``--leave-out tvl1`` drops a method (TV-L1 takes ≈ 5× DeepFlow's
+time), ``--portraits N`` the first N FairFace portraits of the real leg.
 """
 from __future__ import annotations
 
@@ -173,16 +175,21 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch and OpenCV threads (default 1)")
     ap.add_argument("--data", type=Path, default=Path(os.environ.get("TORCHSKIN_DATA", "../shared/data")),
                     help="the real data's folder (default $TORCHSKIN_DATA or ../shared/data)")
+    ap.add_argument("--leave-out", nargs="*", default=[], choices=[m for m in METHODS if m not in ("ours", "deepflow")],
+                    help="methods not to run (ours and DeepFlow always run: the ratios need them)")
+    ap.add_argument("--portraits", type=int, default=None, help="FairFace portraits in the real leg (default 60; 6 quick)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
     portraits, yale, pairs = (6, 2, 1) if args.quick else (60, len(YALE_FRAMES), args.pairs)
+    portraits = portraits if args.portraits is None else args.portraits
+    methods = {k: v for k, v in METHODS.items() if k not in args.leave_out}
     print(f"threads: torch {torch.get_num_threads()}, OpenCV {cv2.getNumThreads()}; synthetic {args.size}², "
           f"motion ≤ 8 px, {pairs} pair(s) per kind; real: {portraits} FairFace portraits + {yale} Yale B02 "
-          f"frames, smooth flow ≤ 5 px + rotation ≤ 3°; noise σ 0.01")
+          f"frames, smooth flow ≤ 5 px + rotation ≤ 3°; noise σ 0.01; methods {', '.join(methods)}")
     optical_flow(*pair("rigid", 64, 99)[:2])                                  # warm-up
-    print_table("synthetic", measure(synthetic_pairs(args.size, pairs), METHODS))
-    print_table("real", measure(real_pairs(args.data, portraits, yale), METHODS))
+    print_table("synthetic", measure(synthetic_pairs(args.size, pairs), methods))
+    print_table("real", measure(real_pairs(args.data, portraits, yale), methods))
 
 
 if __name__ == "__main__":

@@ -127,6 +127,25 @@ def test_bad_input():
         optical_flow(a, a, smoothness=3)
     with pytest.raises(ValueError, match="preset: expected one of"):
         optical_flow(a, a, preset="medium")
+    with pytest.raises(ValueError, match=r"scale: expected a pyramid scale factor in \[0.3, 0.95\], got 1.0"):
+        optical_flow(a, a, scale=1.0)
+
+
+def test_small_frames_get_the_finer_pyramid_and_it_recovers_a_large_smooth_motion():
+    from torchskin.align.flow import PYRAMID, SMALL_FRAME, VARIATIONAL_DEFAULTS
+
+    moving = _texture(128, seed=11)
+    truth = _smooth_flow(128, 6.0, seed=11) + _rotation(128, 3.0)
+    reference = warp(moving, truth)
+    flow = optical_flow(reference, moving)
+    # the small-frame defaults are exactly PYRAMID["small"] and the alpha reduction
+    alpha = VARIATIONAL_DEFAULTS["alpha"] * 128 / VARIATIONAL_DEFAULTS["alpha_size"]
+    assert SMALL_FRAME > 128
+    assert torch.equal(flow, optical_flow(reference, moving, alpha=alpha, alpha_size=None, **PYRAMID["small"]))
+    fine = float(endpoint_error(flow, truth, _inner(128, 12)))
+    dyadic = float(endpoint_error(optical_flow(reference, moving, **PYRAMID["large"]), truth, _inner(128, 12)))
+    print(f"128² frame, smooth motion ≤ 6 px + 3° rotation: EPE finer pyramid {fine:.3f} px, dyadic {dyadic:.3f} px")
+    assert fine < 0.1
 
 
 @pytest.mark.slow
@@ -139,7 +158,7 @@ def test_relit_preset_is_its_options_and_options_override_it():
     relit = optical_flow(a, b, preset="relit")
     assert torch.equal(relit, optical_flow(a, b, **VARIATIONAL_PRESETS["relit"]))
     assert torch.equal(optical_flow(a, b, preset="relit", alpha=4.0),
-                       optical_flow(a, b, sigma=2.0, gamma=2.0, floor=0.05))
+                       optical_flow(a, b, sigma=2.0, gamma=2.0, floor=0.05, alpha_size=None, scale=0.5, min_size=24))
     assert torch.equal(optical_flow(a, b, preset="same-light"), optical_flow(a, b))
     with pytest.raises(ValueError, match="not understood by method 'deepflow'"):
         optical_flow(a, a, "deepflow", preset="fast")
@@ -238,7 +257,7 @@ def test_a_good_start_is_kept_on_a_real_photograph():
     rest = float(endpoint_error(optical_flow(reference, moving), truth, inner))
     dis = float(endpoint_error(optical_flow(reference, moving, "dis", init=truth), truth, inner))
     print(f"real portrait: EPE from the true start {kept:.3f} px (DIS from it {dis:.3f}), from rest {rest:.3f} px")
-    # measured: 0.085 from the true start (DIS 0.073), 0.134 from rest
+    # measured: 0.084 from the true start (DIS 0.073), 0.134 from rest
     assert kept < 0.1 and dis < 0.15
     assert rest < 0.2
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 import torch.nn.functional as F
-from kornia.filters import gaussian_blur2d, median_blur, spatial_gradient
+from kornia.filters import median_blur, spatial_gradient
 from kornia.geometry.transform import build_pyramid
 from torch import Tensor, nn
 
@@ -157,16 +157,26 @@ def _charbonnier_weight(s2: Tensor, eps: float) -> Tensor:
     return torch.rsqrt(1 + s2 / (eps * eps))
 
 
+def _blur(img: Tensor, sigma: float) -> Tensor:
+    """Separable Gaussian blur (±3σ, replicated border). Not kornia's ``gaussian_blur2d``: that
+    rebuilds its kernel on every call, which on the small levels of a pyramid costs as much as
+    the convolution itself."""
+    r = int(round(3 * sigma))
+    x = torch.arange(-r, r + 1, dtype=img.dtype, device=img.device)
+    k = torch.exp(-0.5 * (x / sigma) ** 2)
+    k = (k / k.sum()).repeat(img.shape[1], 1, 1, 1)
+    out = F.conv2d(F.pad(img, (r, r, 0, 0), mode="replicate"), k, groups=img.shape[1])
+    return F.conv2d(F.pad(out, (0, 0, r, r), mode="replicate"), k.transpose(-1, -2), groups=img.shape[1])
+
+
 def _normalize(img: Tensor, sigma: float, floor: float) -> Tensor:
     """Local contrast normalization (I − Gσ*I) / sqrt(Gσ*(I − Gσ*I)² + (floor·s)²), s the frame's
     standard deviation of I − Gσ*I: removes smooth changes of shading and gain between differently
     lit frames, keeps texture. The floor keeps flat regions (untextured skin) from being raised to
     full contrast, which would turn their sensor noise and JPEG blocks into texture."""
-    k = int(2 * round(3 * sigma) + 1)
-    blur = lambda x: gaussian_blur2d(x, (k, k), (sigma, sigma), border_type="replicate")
-    d = img - blur(img)
+    d = img - _blur(img, sigma)
     scale = d.flatten(1).std(1).clamp_min(tiny(img))[:, None, None, None]
-    return d / torch.sqrt(blur(d * d) + (floor * scale) ** 2)
+    return d / torch.sqrt(_blur(d * d, sigma) + (floor * scale) ** 2)
 
 
 def _derivatives(img: Tensor) -> tuple[Tensor, Tensor]:
@@ -193,7 +203,7 @@ def _smoothness_weights(flow: Tensor, edge: Tensor, eps: float) -> tuple[Tensor,
 
 
 def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, opt: dict, sweeps: int,
-                warps: int, finest: bool) -> Tensor:
+                warps: int) -> Tensor:
     """Refine ``flow`` on one pyramid level: ``warps`` linearisations, each solved by ``outer``
     lagged-weight updates of ``sweeps`` red-black SOR sweeps, then a median filter."""
     alpha, gamma, eps = opt["alpha"], opt["gamma"], opt["eps"]
@@ -205,6 +215,8 @@ def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, op
     _, ryy = _derivatives(ry)
     grad_ref = torch.sqrt(rx.pow(2).sum(1, keepdim=True) + ry.pow(2).sum(1, keepdim=True))
     edge = torch.exp(-opt["edge"] * grad_ref)
+    # the products that do not change within a level (or a warp, below) are formed once
+    G11, G12, G22 = gamma * (rxx * rxx + rxy * rxy), gamma * (rxx * rxy + rxy * ryy), gamma * (rxy * rxy + ryy * ryy)
     ys, xs = torch.meshgrid(torch.arange(H, device=ref.device), torch.arange(W, device=ref.device), indexing="ij")
     red = ((xs + ys) % 2 == 0)[None, None].to(ref.dtype)
     omega = opt["omega"]
@@ -217,19 +229,18 @@ def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, op
         mx, my = _derivatives(mw)
         Ix, Iy, Iz = 0.5 * (mx + rx), 0.5 * (my + ry), mw - ref
         Ixz, Iyz = mx - rx, my - ry
+        P11, P12, P22, q1, q2 = Ix * Ix, Ix * Iy, Iy * Iy, Ix * Iz, Iy * Iz
+        h1, h2 = gamma * (rxx * Ixz + rxy * Iyz), gamma * (rxy * Ixz + ryy * Iyz)
         u0 = flow
         UV = flow.clone()
         for _ in range(opt["outer"]):
             du, dv = (UV - u0).unbind(1)
             du, dv = du[:, None], dv[:, None]
-            wd = _charbonnier_weight((Iz + Ix * du + Iy * dv) ** 2, eps) * inside
-            wg = gamma * _charbonnier_weight((Ixz + rxx * du + rxy * dv) ** 2 + (Iyz + rxy * du + ryy * dv) ** 2,
-                                             eps) * inside
-            A11 = (wd * Ix * Ix + wg * (rxx * rxx + rxy * rxy)).sum(1, keepdim=True)
-            A12 = (wd * Ix * Iy + wg * (rxx * rxy + rxy * ryy)).sum(1, keepdim=True)
-            A22 = (wd * Iy * Iy + wg * (rxy * rxy + ryy * ryy)).sum(1, keepdim=True)
-            b1 = (wd * Ix * Iz + wg * (rxx * Ixz + rxy * Iyz)).sum(1, keepdim=True)
-            b2 = (wd * Iy * Iz + wg * (rxy * Ixz + ryy * Iyz)).sum(1, keepdim=True)
+            wd = _charbonnier_weight(torch.addcmul(Iz, Ix, du).addcmul_(Iy, dv).square_(), eps) * inside
+            wg = _charbonnier_weight(torch.addcmul(Ixz, rxx, du).addcmul_(rxy, dv).square_() +
+                                     torch.addcmul(Iyz, rxy, du).addcmul_(ryy, dv).square_(), eps) * inside
+            A11, A12, A22, b1, b2 = (torch.addcmul(wd * P, wg, G).sum(1, keepdim=True)
+                                     for P, G in ((P11, G11), (P12, G12), (P22, G22), (q1, h1), (q2, h2)))
             wx, wy = _smoothness_weights(UV, edge, opt["eps_smooth"])
             wx, wy = alpha * wx, alpha * wy
             D = _neighbours(torch.ones_like(edge), wx, wy)
@@ -246,12 +257,37 @@ def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, op
                     N = _neighbours(UV, wx, wy)
                     U.addcmul_(s1, torch.addcmul(c1, A12, V, value=-1).add_(N[:, :1]).addcmul_(d1, U, value=-1))
                     V.addcmul_(s2, torch.addcmul(c2, A12, U, value=-1).add_(N[:, 1:]).addcmul_(d2, V, value=-1))
-        # the median after every warp (Sun et al.), but on the finest level only after the last
-        # one: there it costs most and changes the intermediate flows little
-        if opt["median"] > 1 and (k == warps - 1 or not finest):
+        # the median of Sun et al. after each level's last warp only: after every warp it costs a
+        # fifth of a small frame's time and changed the bench's EPE by < 0.001 px
+        if opt["median"] > 1 and k == warps - 1:
             UV = median_blur(UV, opt["median"])
         flow = UV
     return flow
+
+
+def _level_sizes(H: int, W: int, opt: dict) -> tuple[float, list[tuple[int, int]]]:
+    """The pyramid's scale factor and its levels' sizes, finest first (``scale`` and ``min_size``
+    from ``opt``, or ``PYRAMID`` by the frame's short side where they are None)."""
+    auto = PYRAMID["small" if min(H, W) < SMALL_FRAME else "large"]
+    scale, min_size = (auto[k] if opt[k] is None else opt[k] for k in ("scale", "min_size"))
+    if not 0.3 <= scale <= 0.95:
+        raise ValueError(f"scale: expected a pyramid scale factor in [0.3, 0.95], got {scale!r}")
+    sizes = [(H, W)]
+    while min(H, W) * scale ** len(sizes) >= min_size:
+        sizes.append((round(H * scale ** len(sizes)), round(W * scale ** len(sizes))))
+    return scale, sizes
+
+
+def _pyramid(img: Tensor, sizes: list[tuple[int, int]], scale: float) -> list[Tensor]:
+    """Levels of ``sizes`` (finest first), each blurred against aliasing and resampled from the
+    previous. Dyadic (``scale`` 0.5): kornia's ``build_pyramid``, which has no other factor."""
+    if scale == 0.5:
+        return build_pyramid(img, len(sizes))
+    sigma = PYRAMID_BLUR * (1 / scale ** 2 - 1) ** 0.5
+    out = [img]
+    for size in sizes[1:]:
+        out.append(F.interpolate(_blur(out[-1], sigma), size=size, mode="bilinear", align_corners=False))
+    return out
 
 
 def _resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
@@ -261,9 +297,18 @@ def _resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
     return out * torch.tensor([size[1] / w, size[0] / h], dtype=flow.dtype, device=flow.device)[None, :, None, None]
 
 
-VARIATIONAL_DEFAULTS = dict(alpha=4.0, gamma=1.0, eps=0.05, eps_smooth=0.2, edge=0.1, warps=2, outer=2,
-                            iterations=2, omega=1.8, median=5, min_size=24, sigma=4.0, normalize=True, floor=0.5,
-                            interpolation="bilinear")
+VARIATIONAL_DEFAULTS = dict(alpha=4.0, alpha_size=512, gamma=1.0, eps=0.05, eps_smooth=0.2, edge=0.1, warps=2,
+                            outer=2, iterations=2, omega=1.8, median=5, scale=None, min_size=None, sigma=4.0,
+                            normalize=True, floor=0.5, interpolation="bilinear")
+# Frames whose short side is below SMALL_FRAME px: their levels are cheap (the cost is per level,
+# not per pixel) and the motion is large for the frame, so a finer pyramid (scale, coarsest short
+# side) pays; from SMALL_FRAME up the dyadic pyramid keeps the cost down.
+SMALL_FRAME = 256
+PYRAMID = {"small": dict(scale=0.8, min_size=32), "large": dict(scale=0.5, min_size=24)}
+# anti-aliasing blur of a finer pyramid: σ = PYRAMID_BLUR·sqrt(1/scale² − 1) px of the finer level
+# (periodic texture, e.g. the scan lines of some Yale B frames, aliases into a false moving
+# pattern with less)
+PYRAMID_BLUR = 0.9
 # Frames under one lighting (the default) want contrast normalized over a wide window, with a floor
 # so that flat skin's noise and JPEG blocks are not raised to texture, and a smooth flow; frames
 # under two different lights want shading removed at a finer scale, gradient constancy weighted
@@ -271,7 +316,8 @@ VARIATIONAL_DEFAULTS = dict(alpha=4.0, gamma=1.0, eps=0.05, eps_smooth=0.2, edge
 # FairFace portraits 0.121 (DeepFlow 0.143, 0.63× its CPU time), Yale B02 frames 0.266 (DeepFlow
 # 0.138), synthetic 512² rigid 0.039 / non-rigid 0.046 (DeepFlow 0.039 / 0.075); real Yale B02
 # pairs under two lights ≤ 25° apart, 8 test pairs 0.50 relit (DIS 1.07).
-VARIATIONAL_PRESETS = {"same-light": {}, "relit": dict(sigma=2.0, gamma=2.0, alpha=3.0, floor=0.05)}
+VARIATIONAL_PRESETS = {"same-light": {}, "relit": dict(sigma=2.0, gamma=2.0, alpha=3.0, floor=0.05, alpha_size=None,
+                                                       **PYRAMID["large"])}
 
 
 def variational_flow(reference: Tensor, moving: Tensor, mask: Tensor | None = None, **options) -> Tensor:
@@ -284,13 +330,17 @@ def variational_flow(reference: Tensor, moving: Tensor, mask: Tensor | None = No
     ×√2 per halving of the frame), ``outer`` lagged weight updates per warp, ``iterations`` SOR
     sweeps per update (on a 512-px level; ×2 per halving of the level), ``omega`` SOR relaxation,
     ``interpolation`` of the warp inside the solver,
-    ``median`` filter size (1: off), ``min_size`` coarsest level's short side, ``sigma`` and
+    ``median`` filter size (1: off), ``scale`` the pyramid's scale factor and ``min_size`` its
+    coarsest level's short side (None: 0.8 and 32 px for frames whose short side is below 256 px,
+    0.5 and 24 px otherwise; ``PYRAMID``), ``alpha_size``: frames whose short side is below it
+    get ``alpha × side / alpha_size`` (None: off), ``sigma`` and
     ``normalize``: local contrast normalization of every level (removes smooth shading changes),
     ``floor``: its contrast floor, a fraction of the frame's contrast (keeps the noise of flat,
     untextured regions from being amplified to texture).
     ``preset``: ``"same-light"`` (default: both frames under one lighting) or ``"relit"``
     (frames under different lights, e.g. two photographs of a face lit from two directions:
-    ``sigma=2, gamma=2, alpha=3, floor=0.05``); options given beside it override it.
+    ``sigma=2, gamma=2, alpha=3, floor=0.05``, a dyadic pyramid, no ``alpha_size``); options given
+    beside it override it.
     """
     options = dict(options)
     preset = options.pop("preset", "same-light")
@@ -303,13 +353,18 @@ def variational_flow(reference: Tensor, moving: Tensor, mask: Tensor | None = No
                          f"expected some of {sorted(VARIATIONAL_DEFAULTS)} or preset")
     opt = {**VARIATIONAL_DEFAULTS, **VARIATIONAL_PRESETS[preset], **options}
     B, _, H, W = reference.shape
-    levels = 0
-    while min(H, W) / 2 ** (levels + 1) >= opt["min_size"]:
-        levels += 1
-    warps = opt["warps"] * min(max(1, round((512 / min(H, W)) ** 0.5)), 4)
+    scale, sizes = _level_sizes(H, W, opt)
+    levels = len(sizes) - 1
+    if opt["alpha_size"]:
+        # a smooth motion of a given size in pixels has larger gradients per pixel in a smaller frame
+        opt["alpha"] = opt["alpha"] * min(1.0, min(H, W) / opt["alpha_size"])
+    # a finer pyramid starts each level closer to its solution: no extra warps for a small frame,
+    # fewer extra sweeps on small levels
+    warps = opt["warps"] * (min(max(1, round((512 / min(H, W)) ** 0.5)), 4) if scale == 0.5 else 1)
+    sweeps_cap = 16 if scale == 0.5 else 4
     with torch.no_grad():
-        refs = build_pyramid(reference, levels + 1)
-        movs = build_pyramid(moving, levels + 1)
+        refs = _pyramid(reference, sizes, scale)
+        movs = _pyramid(moving, sizes, scale)
         masks = [None] * (levels + 1) if mask is None else \
             [F.interpolate(mask.to(reference.dtype), size=r.shape[-2:], mode="area") > 0.5 for r in refs]
         flow = torch.zeros(B, 2, *refs[-1].shape[-2:], dtype=reference.dtype, device=reference.device)
@@ -318,13 +373,13 @@ def variational_flow(reference: Tensor, moving: Tensor, mask: Tensor | None = No
             if flow.shape[-2:] != ref.shape[-2:]:
                 flow = _resize_flow(flow, ref.shape[-2:])
             if opt["normalize"]:
-                ref, mov = _normalize(ref, opt["sigma"], opt["floor"]), _normalize(mov, opt["sigma"], opt["floor"])
+                ref, mov = _normalize(torch.cat([ref, mov]), opt["sigma"], opt["floor"]).split(B)
             # small levels are cheap and need more work to converge: below 512 px the sweeps grow ×2
             # per halving of the level (at most ×16), and small frames get more warps on every level
             # (×√2 per halving of the frame, at most ×4; not per level: the many small operations of
             # the coarse levels cost more in overhead than in arithmetic)
-            sweeps = opt["iterations"] * min(max(1, round(512 / min(ref.shape[-2:]))), 16)
-            flow = _level_flow(ref, mov, flow, masks[lvl], opt, sweeps, warps, lvl == 0)
+            sweeps = opt["iterations"] * min(max(1, round(512 / min(ref.shape[-2:]))), sweeps_cap)
+            flow = _level_flow(ref, mov, flow, masks[lvl], opt, sweeps, warps)
     return flow
 
 
@@ -376,7 +431,8 @@ def optical_flow(reference: Tensor, moving: Tensor, method: str = "variational",
             large rotations.
         init: ``(B, 2, H, W)`` a starting flow (any method; give either ``init`` or
             ``global_motion``). The moving frame is warped by it, the residual flow of that frame
-            is estimated from rest and composed with it, so a good start is kept.
+            is estimated from rest (variational: with ``alpha_size=None`` unless given) and
+            composed with it, so a good start is kept.
         mask: ``(B or 1, 1, H, W)`` where the data term counts (variational only; the smoothness
             term fills in the flow elsewhere). Pixels whose ``x + flow`` leaves the image never
             count in the data term either.
@@ -417,7 +473,11 @@ def optical_flow(reference: Tensor, moving: Tensor, method: str = "variational",
     else:
         return _local_flow(reference, moving, method, mask, options)
     # the residual of the pre-warped frame from rest, composed with the start: a solver started
-    # at a flow re-estimates it on its coarse levels and can lose it, the pre-warp cannot
+    # at a flow re-estimates it on its coarse levels and can lose it, the pre-warp cannot. The
+    # residual of a given start is small and smooth: the full smoothness weight, not the one
+    # lowered for large motion in small frames (alpha_size), keeps the noise out of it
+    if method == "variational" and init is not None:
+        options = {"alpha_size": None, **options}
     return _compose(start, _local_flow(reference, warp(moving, start), method, mask, options))
 
 
