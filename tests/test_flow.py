@@ -268,7 +268,7 @@ def test_start_is_composed_with_the_residual():
     reference = warp(moving, truth)
     start = truth + 0.5                                  # a start 0.7 px off everywhere
     flow = optical_flow(reference, moving, init=start)
-    residual = optical_flow(reference, warp(moving, start))
+    residual = optical_flow(reference, warp(moving, start), alpha_size=None)   # a start keeps the full alpha
     assert torch.allclose(flow, residual + warp(start, residual))
     assert float(endpoint_error(flow, truth, _inner(64, 8))) < 0.1 < float(endpoint_error(start, truth))
 

@@ -312,10 +312,11 @@ PYRAMID_BLUR = 0.9
 # Frames under one lighting (the default) want contrast normalized over a wide window, with a floor
 # so that flat skin's noise and JPEG blocks are not raised to texture, and a smooth flow; frames
 # under two different lights want shading removed at a finer scale, gradient constancy weighted
-# up and less smoothing. Measured (experiments/bench_align.py --quick, 1 thread, EPE in px):
-# FairFace portraits 0.121 (DeepFlow 0.143, 0.63× its CPU time), Yale B02 frames 0.266 (DeepFlow
-# 0.138), synthetic 512² rigid 0.039 / non-rigid 0.046 (DeepFlow 0.039 / 0.075); real Yale B02
-# pairs under two lights ≤ 25° apart, 8 test pairs 0.50 relit (DIS 1.07).
+# up and less smoothing. Measured (experiments/bench_align.py, 1 thread, EPE in px): 60 FairFace
+# portraits 0.143 (DeepFlow 0.146, 0.80× its CPU time), 8 Yale B02 frames 0.129 (DeepFlow 0.115,
+# 1.28× its CPU time; 0.217 with the dyadic pyramid and the full alpha), synthetic 512² rigid
+# 0.040 / non-rigid 0.045 (DeepFlow 0.034 / 0.074); real Yale B02 pairs under two lights ≤ 25°
+# apart, 8 test pairs 0.50 relit (DIS 1.07).
 VARIATIONAL_PRESETS = {"same-light": {}, "relit": dict(sigma=2.0, gamma=2.0, alpha=3.0, floor=0.05, alpha_size=None,
                                                        **PYRAMID["large"])}
 
