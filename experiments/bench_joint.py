@@ -39,7 +39,7 @@ def one_split(curves, seed: int, epochs: int, **module_options) -> tuple[float, 
     pl.seed_everything(seed, verbose=False)
     module = JointAgeModule(**module_options)
     t = time.perf_counter()
-    module.build(dm.tensors, dm.train_index, len(dm.regions), len(dm.channels))
+    module.build(dm.tensors, dm.train_index, dm.regions, dm.channels)
     with torch.no_grad():
         X = module.raw_features(torch.arange(dm.tensors["radiance"].shape[0])).numpy()
     y = dm.tensors["group"].numpy()
