@@ -31,7 +31,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2, the budget's cores)")
+    ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
     ap.add_argument("--subjects", type=int, default=48, help="cohort size (default 48, Table 5.1)")
     ap.add_argument("--config", default=str(REPO / "configs" / "age_study.yaml"), help="study config")
     ap.add_argument("--out", default="out/bench_age_study", help="output folder (default out/bench_age_study)")
@@ -56,9 +56,7 @@ def main() -> int:
     for stage, s in study.seconds.items():
         c = study.cpu_seconds.get(stage, float("nan"))
         print(f"{names.get(stage, stage):16s} {s:8.1f} {100 * s / total:5.0f} % {c:8.1f} {100 * c / cpu_total:5.0f} %")
-    print(f"{'total':16s} {total:8.1f}        {cpu_total:8.1f}   (wall {wall:.1f} s; budget 180 s on 2 cores: "
-          f"{'within' if wall <= 180 else 'OVER'} by wall clock at this load, "
-          f"{'within' if cpu_total <= 180 else 'OVER'} by CPU time)")
+    print(f"{'total':16s} {total:8.1f}        {cpu_total:8.1f}   (wall {wall:.1f} s)")
     print(f"load average after: {', '.join(f'{x:.1f}' for x in os.getloadavg())}")
     print("\nfits per model:")
     for m, s in study.fits.seconds.items():

@@ -55,7 +55,7 @@ def portraits(folder: Path) -> None:
         print(f"portraits: no JPEG in {folder}; leg skipped")
         return
     images = [read_linear(f) for f in files]
-    print(f"portraits: {len(files)} in {folder}")
+    print(f"portraits: {len(files)} in {folder.name}/")
     for det in detectors():
         found, missed = 0, []
         t0 = time.process_time()
