@@ -406,3 +406,13 @@ def test_train_command_interrupted_exits_with_one_line_and_resumes(cohort, tmp_p
                              env=env, cwd=tmp_path)
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1, missing.stderr
     assert "ckpt_path" in missing.stderr and "no such checkpoint file" in missing.stderr
+
+
+def test_huge_cohort_size_is_refused_before_rendering(tmp_path):
+    from torchskin.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"size: 100000 px needs about [\d.]+ GiB to render .* the limit is half") as err:
+        FaceCurvesDataModule(cohort_dir=str(tmp_path / "c"), subjects=4, size=100000)
+    print(err.value)
+    assert not (tmp_path / "c").exists()
+    FaceCurvesDataModule(cohort_dir=str(tmp_path / "c"), subjects=4, size=64)  # an ordinary size passes
