@@ -456,3 +456,39 @@ def test_unstored_normals_are_aligned_first(tmp_path):
         extract_curves(ds, align="sometimes")
     with pytest.raises(ValueError, match="mask"):
         extract_curves(ds, align_options={"mask": None}, progress=False)
+
+
+def _one_subject():
+    normals = torch.tensor([0.0, 0.0, 1.0]).view(3, 1, 1).expand(3, 8, 8)
+    row = {"subject": "s0", "age": 20, "gender": "F", "skin_type": 3, "cosmetics": "no"}
+    return [row], {"s0": {"flash_cross": torch.full((3, 8, 8), 0.25), "normals": normals}}
+
+
+def test_written_dataset_has_the_umask_mode(tmp_path):
+    import os
+
+    old = os.umask(0o022)
+    try:
+        root = write_dataset(tmp_path / "d", *_one_subject())
+    finally:
+        os.umask(old)
+    modes = [oct(p.stat().st_mode & 0o777) for p in (root, root / "s0")]
+    print(modes)
+    assert modes == ["0o755", "0o755"]
+
+
+def test_a_killed_writers_leftovers_are_removed_and_a_live_ones_kept(tmp_path):
+    import os
+    import subprocess
+
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    (tmp_path / f".d.{dead.pid}-x1").mkdir()          # a writer killed mid-write
+    (tmp_path / f".d.{os.getpid()}-x2").mkdir()       # one still writing
+    (tmp_path / "target").mkdir()
+    (tmp_path / "d").symlink_to(tmp_path / "target")  # a symlinked dataset is replaced without a .d.old left
+    write_dataset(tmp_path / "d", *_one_subject(), overwrite=True)
+    left = sorted(p.name for p in tmp_path.iterdir())
+    print(left)
+    assert left == [f".d.{os.getpid()}-x2", "d", "target"]
+    assert load_dataset(tmp_path / "d").subjects == ("s0",)

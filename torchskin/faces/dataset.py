@@ -26,6 +26,7 @@ Every file is read and written by :mod:`torchskin.data.images`. Text files are U
 from __future__ import annotations
 
 import csv
+import glob
 import io
 import math
 import os
@@ -482,8 +483,22 @@ class DatasetWriter:
 
     def __enter__(self) -> "DatasetWriter":
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent))
+        self._remove_leftovers()
+        # the writer's pid in the name tells a later writer whether the folder is a killed one's
+        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.{os.getpid()}-", dir=self.path.parent))
+        umask = os.umask(0)
+        os.umask(umask)
+        self._tmp.chmod(0o777 & ~umask)  # mkdtemp makes 0700; the dataset gets the umask's mode as any new folder
         return self
+
+    def _remove_leftovers(self) -> None:
+        """Remove the temporary folders of writers of ``path`` that were killed (SIGKILL) mid-write."""
+        if os.name != "posix":
+            return
+        for old in self.path.parent.glob(f".{glob.escape(self.path.name)}.*-*"):
+            pid = old.name[len(self.path.name) + 2:].split("-", 1)[0]
+            if old.is_dir() and pid.isdigit() and not _running(int(pid)):
+                shutil.rmtree(old, ignore_errors=True)
 
     def add(self, row: Mapping, frames: Mapping[str, Tensor]) -> None:
         """One subject: its ``subjects.csv`` row and its frames (see the module docstring for names)."""
@@ -538,16 +553,34 @@ class DatasetWriter:
             (tmp / "dataset.yaml").write_text(yaml.safe_dump(self.meta, sort_keys=False), encoding="utf-8")
             if self.path.exists():
                 old = self.path.with_name(f".{self.path.name}.old")
-                shutil.rmtree(old, ignore_errors=True)
+                _remove(old)
                 os.replace(self.path, old)
                 os.replace(tmp, self.path)
-                shutil.rmtree(old, ignore_errors=True)
+                _remove(old)
             else:
                 os.replace(tmp, self.path)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         return False
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove(path: Path) -> None:
+    """Remove a retired dataset: a folder, or the symlink that pointed at one."""
+    if path.is_symlink():
+        path.unlink()
+    else:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def write_dataset(path, subjects: Sequence[Mapping], frames: Mapping[str, Mapping[str, Tensor]], *,

@@ -54,13 +54,7 @@ def _cohort(cfg: dict, previous: Path, staging: Path) -> Path:
     if same and (old / "dataset.yaml").is_file() and (old / "truth.csv").is_file():
         shutil.copytree(old, staging / "cohort", copy_function=os.link)
         return staging / "cohort"
-    path = synthetic_cohort(staging / "cohort", **cfg["cohort"], progress=False)
-    # the cohort writer's private temporary folder is 0700: give it the umask's mode, as any new folder
-    umask = os.umask(0)
-    os.umask(umask)
-    for folder in [path, *(p for p in path.rglob("*") if p.is_dir())]:
-        folder.chmod(0o777 & ~umask)
-    return path
+    return synthetic_cohort(staging / "cohort", **cfg["cohort"], progress=False)
 
 
 def age_study(config: dict | None = None, data=None, out="out/age_study", progress: bool = False,
