@@ -236,3 +236,33 @@ def test_study_config_validation():
                          ({"curves": {"bin_width_deg": "2"}}, "expected float")):
         with pytest.raises(ValueError, match=message):
             study_config(raw)
+
+
+def test_parameter_age_panels_say_the_held_value_and_fit_the_figure(tmp_path, monkeypatch):
+    import types
+
+    import numpy as np
+
+    from torchskin.figures import age as age_figures
+
+    ages = np.array([20.0, 31.0, 45.0, 60.0])
+    values = {"roughness": np.zeros((4, 4, 3)), "albedo": np.random.default_rng(0).random((4, 4, 3))}
+    fits = types.SimpleNamespace(channels=("R", "G", "B"), regions=("a", "b", "c", "d"),
+                                 fitted_parameters=lambda model: tuple(values), values=lambda model, p: values[p])
+    figures = []
+    monkeypatch.setattr(age_figures, "save_figure", lambda fig, path, **kw: figures.append(fig) or path)
+    age_figures.parameter_age(fits, ages, "oren-nayar", tmp_path / "p.png")
+    fig = figures[0]
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    width = fig.bbox.width
+    titles = [ax.title for ax in fig.axes]
+    print([t.get_text() for t in titles])
+    assert [t.get_text() for t in titles[:3]] == [f"roughness [{c}]: 0 in every fit" for c in "RGB"]
+    assert all(t.get_text().startswith("albedo") and "r = " in t.get_text() for t in titles[3:])
+    overflow = max(t.get_window_extent(renderer).x1 for t in titles) - width
+    print(f"rightmost title edge - figure width: {overflow:.1f} px")
+    assert overflow <= 0

@@ -73,8 +73,8 @@ def subject_fits(fits, theta_deg: np.ndarray, subject: int, path, title: str = "
 
 def parameter_age(fits, ages, model: str, path, parameters=None, held: dict | None = None) -> Path:
     """Every fitted parameter of ``model`` against age, per channel, with its regression line and r
-    (like Figs 5.4–5.9); one point per (subject, region). A panel without r says why ("not
-    fitted": the same value in every fit); ``held`` (``{parameter: value}``) is named in the title."""
+    (like Figs 5.4–5.9); one point per (subject, region). A panel without r says why (the value
+    in every fit, for a parameter not fitted apart); ``held`` (``{parameter: value}``) is named in the title."""
     names = list(parameters or fits.fitted_parameters(model))
     C = len(fits.channels)
     fig = Figure(figsize=(3.3 * C, 2.6 * max(1, len(names)) + 0.4), layout="constrained")
@@ -97,7 +97,8 @@ def parameter_age(fits, ages, model: str, path, parameters=None, held: dict | No
             if np.isfinite(r):
                 label = f"r = {r:.3f}{mark}"
             else:
-                label = "not fitted (one value in every fit)" if ok.sum() > 2 else "too few fitted curves"
+                label = ("too few fitted curves" if ok.sum() <= 2 else f"{y[ok][0]:.3g} in every fit"
+                         if np.ptp(y[ok]) == 0 else "one age only")
             ax.set_title(f"{p} [{ch}]: {label}", fontsize=9)
             ax.set_xlabel("age")
     extra = "; " + ", ".join(f"{k} held at {v:g}" for k, v in held.items()) if held else ""
