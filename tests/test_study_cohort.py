@@ -113,6 +113,7 @@ def test_command_writes_report_csvs_and_figures(command_run, capsys):
     cls = list(csv.DictReader(open(run / "classification.csv")))
     assert {"thesis", "honest"} <= {r["protocol"] for r in cls}
     text = (run / "report.md").read_text()
+    assert f"Data: `{run / 'cohort'}`" in text       # where the cohort is, not the staging folder it was made in
     for heading in ("Cohort (Table 5.1)", "Fit quality (Fig 5.2)", "Recovery of the planted parameters",
                     "Tables 5.2–5.4", "Tables 5.5–5.8", "The thesis's protocol", "The honest protocol",
                     "What the numbers do and do not support"):

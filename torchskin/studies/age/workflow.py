@@ -90,12 +90,12 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
                 if data is None:
                     data = _cohort(cfg, final, staging)
             study = _run(cfg, Path(data), timer)
+            if study.source.startswith(str(staging)):  # the report names where the cohort will be
+                study.source = str(final) + study.source[len(str(staging)):]
             with timer("report"):
                 write_text(staging / "config.yaml", config_text(cfg))
                 files = write_outputs(study, staging)
             study.seconds, study.cpu_seconds = dict(timer.seconds), dict(timer.cpu_seconds)
-            if study.source.startswith(str(staging)):
-                study.source = str(final) + study.source[len(str(staging)):]
     finally:
         timer.close()
     files = {name: final / p.relative_to(staging) for name, p in files.items()}
