@@ -114,6 +114,9 @@ def test_command_writes_report_csvs_and_figures(command_run, capsys):
     assert {"thesis", "honest"} <= {r["protocol"] for r in cls}
     text = (run / "report.md").read_text()
     assert f"Data: `{run / 'cohort'}`" in text       # where the cohort is, not the staging folder it was made in
+    # a model none of whose fitted parameters is a classification parameter says so (Jensen fits only η)
+    assert "- Jensen: none (not classified): none of the classification parameters (" in text
+    assert "is among its fitted ones (eta)" in text
     for heading in ("Cohort (Table 5.1)", "Fit quality (Fig 5.2)", "Recovery of the planted parameters",
                     "Tables 5.2–5.4", "Tables 5.5–5.8", "The thesis's protocol", "The honest protocol",
                     "What the numbers do and do not support"):

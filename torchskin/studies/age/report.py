@@ -343,8 +343,15 @@ def _features(study: Study) -> list[str]:
             continue
         chosen, excluded = honest_features(study.fits, m, study.config["classification"]["parameters"],
                                            study.identifiability.get(m) or identifiability(study.fits, m))
-        lines.append(f"- {MODEL_LABELS.get(m, m)}: " + (", ".join(chosen) if chosen else "none (not classified)")
-                     + (f"; left out: {'; '.join(excluded)}" if excluded else ""))
+        if chosen:
+            head = ", ".join(chosen)
+        elif excluded:
+            head = "none (not classified)"
+        else:
+            head = (f"none (not classified): none of the classification parameters "
+                    f"({', '.join(study.config['classification']['parameters'])}) is among its fitted ones "
+                    f"({', '.join(study.fits.fitted_parameters(m))})")
+        lines.append(f"- {MODEL_LABELS.get(m, m)}: {head}" + (f"; left out: {'; '.join(excluded)}" if excluded else ""))
     return lines
 
 
