@@ -40,8 +40,7 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     cfg = study_config(load_config(args.config), args.config)
     cfg["cohort"]["subjects"] = args.subjects
-    print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}, load average: "
-          f"{', '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}")
     t = time.perf_counter()
     study, _ = age_study(cfg, None, args.out)
     wall = time.perf_counter() - t
@@ -57,7 +56,6 @@ def main() -> int:
         c = study.cpu_seconds.get(stage, float("nan"))
         print(f"{names.get(stage, stage):16s} {s:8.1f} {100 * s / total:5.0f} % {c:8.1f} {100 * c / cpu_total:5.0f} %")
     print(f"{'total':16s} {total:8.1f}        {cpu_total:8.1f}   (wall {wall:.1f} s)")
-    print(f"load average after: {', '.join(f'{x:.1f}' for x in os.getloadavg())}")
     print("\nfits per model:")
     for m, s in study.fits.seconds.items():
         print(f"  {m:24s} {s:6.1f} s")

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import statistics
 import time
 import warnings
@@ -92,8 +91,6 @@ def main(argv=None) -> int:
     base = results["old defaults (max_iter 50)"]["cpu"]
     for name in list(cases)[1:]:
         print(f"CPU ratio {name} / old defaults: {results[name]['cpu'] / base:.2f}")
-    if hasattr(os, "getloadavg"):
-        print(f"load average {os.getloadavg()[0]:.1f} during the run: wall times include other work, CPU times and ratios do not")
 
     if args.compile:
         head = torch.nn.Sequential(torch.nn.Flatten(1), torch.nn.Linear(4 * 3 * len(layer.names), 16),

@@ -43,8 +43,7 @@ def main(argv=None) -> int:
     config = curet.ComparisonConfig(data=str(data_dir(args.data, "curet")))
     fit_seconds(config, 1)                                            # data loading and warm-up
     print(f"torch {torch.__version__}, {os.cpu_count()} CPU cores; {args.runs} runs per cell, 1 and 2 threads "
-          "alternating; wall time of the fits of 7 models to 61 CUReT samples; load average before: "
-          + ", ".join(f"{v:.1f}" for v in os.getloadavg()) + " (work outside this script counts too)")
+          "alternating; wall time of the fits of 7 models to 61 CUReT samples")
     print("\n| busy processes beside it | 1 thread | 2 threads | 2 threads / 1 thread (medians) |\n|---|---|---|---|")
     for busy in args.busy:
         others = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(busy)]
