@@ -20,6 +20,7 @@ from ..capture.rig import sensor_noise
 from ..capture.stage import GRADIENTS
 from ..capture.skin_color import pigment_albedo
 from ..capture.photometry import photometric_stereo
+from ..errors import ConfigError
 from ..io import csv_text
 from ..models import RaghebHancock, build_model
 from ..models.directions import Directions
@@ -164,6 +165,25 @@ def _is_synthetic(folder: Path) -> bool:
         return False
     return isinstance(meta, dict) and "synthetic" in meta
 
+
+# peak bytes per pixel of one subject while it renders (frames, normals, masks and their intermediates)
+RENDER_BYTES_PER_PIXEL = 6000
+
+
+def check_render_memory(size: int, subjects: int, batch: int = 8, name: str = "size") -> None:
+    """Refuse (:class:`~torchskin.errors.ConfigError` naming ``name``) a :func:`synthetic_cohort` of
+    ``size``-pixel faces whose rendering, ``batch`` subjects at once, would need more than half of
+    this machine's memory; nothing is checked where the memory cannot be read."""
+    try:
+        limit = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return
+    at_once = min(batch, subjects)
+    need = RENDER_BYTES_PER_PIXEL * size ** 2 * at_once
+    if need > limit / 2:
+        raise ConfigError(f"{name}: {size} px needs about {need / 2 ** 30:.1f} GiB to render the cohort "
+                          f"({at_once} subjects at once); the limit is half of this machine's "
+                          f"{limit / 2 ** 30:.1f} GiB memory")
 
 
 def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *, model: str = "absorptive-exponential",

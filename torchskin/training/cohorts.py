@@ -9,16 +9,13 @@ each use; a folder whose record differs is refused, naming the settings that dif
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..faces import load_dataset, synthetic_cohort
+from ..faces import check_render_memory, load_dataset, synthetic_cohort
 from ..models.registry import build_model
-from ..studies.age.schema import BYTES_PER_PIXEL
 
 COHORT_MODEL = "absorptive-exponential"
-RENDER_BATCH = 8  # synthetic_cohort's default batch of subjects rendered at once
 
 
 def cohort_settings(subjects: int, age_effect: float, size: int, seed: int) -> dict:
@@ -81,18 +78,5 @@ def _check_settings(subjects, age_effect, size, seed) -> None:
             raise ConfigError(f"{name}: expected an integer ≥ {minimum}, got {value!r}")
     if isinstance(age_effect, bool) or not isinstance(age_effect, (int, float)) or not math.isfinite(age_effect):
         raise ConfigError(f"age_effect: expected a finite number (slope rise per decade), got {age_effect!r}")
-    _check_memory(subjects, size)
+    check_render_memory(size, subjects)
 
-
-def _check_memory(subjects: int, size: int) -> None:
-    """Refuse a cohort whose rendering would not fit in memory, before anything is rendered
-    (the estimate of the age study's config check)."""
-    try:
-        limit = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return
-    need = BYTES_PER_PIXEL * size ** 2 * min(RENDER_BATCH, subjects)
-    if need > limit / 2:
-        raise ConfigError(f"size: {size} px needs about {need / 2 ** 30:.1f} GiB to render the cohort "
-                          f"({min(RENDER_BATCH, subjects)} subjects at once); the limit is half of this machine's "
-                          f"{limit / 2 ** 30:.1f} GiB memory")

@@ -11,19 +11,18 @@ a multi-line usage dump).
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass, field
 from typing import Optional, Union
 
 from ...config import check_fields, field_range, nearest
 from ...errors import ConfigError
+from ...faces import check_render_memory
 from ...models import available_models
 from . import classification, statistics
 from .fits import STUDY_MODELS
 
 # bytes per pixel of one subject while rendering and extracting curves (frames, normals,
 # intermediates): about 3000 measured (peak RSS, 192 px, batch 2), doubled for margin
-BYTES_PER_PIXEL = 6000
 FIT_METHODS = ("grid", "gradient", "grid+gradient")
 
 
@@ -130,20 +129,6 @@ def _models(value, source: str) -> list:
     return list(value)
 
 
-def _check_memory(cohort: dict, source: str) -> None:
-    """Refuse a cohort size whose rendering would not fit in memory, before anything is rendered."""
-    pixels = cohort["size"] ** 2
-    need = BYTES_PER_PIXEL * pixels * min(cohort["batch"], cohort["subjects"])
-    try:
-        limit = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return
-    if need > limit / 2:
-        raise ConfigError(f"{source}: cohort.size: {cohort['size']} px needs about {need / 2 ** 30:.1f} GiB to render "
-                          f"(batch {cohort['batch']}); the limit is half of this machine's "
-                          f"{limit / 2 ** 30:.1f} GiB memory")
-
-
 def check_config(raw: dict | None = None, source: str = "config") -> dict:
     """The resolved study config: every section's defaults updated from ``raw``, checked whole.
 
@@ -177,5 +162,6 @@ def check_config(raw: dict | None = None, source: str = "config") -> dict:
         _models([cfg["recovery"]["model"]], f"{source}: recovery.model")
     if cfg["cohort"]["model"] not in available_models():
         _models([cfg["cohort"]["model"]], f"{source}: cohort.model")
-    _check_memory(cfg["cohort"], source)
+    cohort = cfg["cohort"]
+    check_render_memory(cohort["size"], cohort["subjects"], cohort["batch"], f"{source}: cohort.size")
     return cfg
