@@ -28,7 +28,8 @@ classification:
   repeats: 10            # the thesis protocol's seeded 90/10 splits
   test_size: 0.1
   seed: 0
-recovery:
-  identifiable_stderr: 0.025   # a parameter is held to its tolerance when its median fit stderr is below this
+recovery:                # on a synthetic cohort: the fit checked against its truth.csv
+  model: null            # the planted model (null: the one truth.csv names)
+  parameters: [slope, beta, absorption]
 figures:
   subject: 0             # index or id of the subject in the per-subject figures

@@ -1,8 +1,8 @@
 """Where the time of ``torchskin age-study`` goes, on the default 48-subject synthetic cohort.
 
 Runs the whole study (render → load → curves → fits → statistics → classification → report) and
-prints each stage's seconds and share, each model's fit time, the thread count and the machine's
-load. Baseline, in the same process: the absorptive model fitted directly on the curves' own
+prints its report's fit-quality and recovery tables and its conclusions, then each stage's seconds
+and share, each model's fit time and the thread count. Baseline, in the same process: the absorptive model fitted directly on the curves' own
 angles (one ``fit`` call, its grid on every curve's angles) against the study's two-stage fit.
 
     PYTHONPATH=$PWD python experiments/bench_age_study.py [--threads 2] [--subjects 48] [--no-baseline]
@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -29,21 +30,39 @@ from torchskin.studies.age.workflow import age_study  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 
 
+def _section(report: str, heading: str, lists: bool) -> list[str]:
+    """One section of ``report.md``: its title in bold, its tables and, with ``lists``, its lists."""
+    body = next(part for part in report.split("\n## ") if ("## " + part).startswith(heading)).splitlines()
+    keep = [line for line in body[1:] if line.startswith("|") or (lists and line.startswith(("- ", "  - ")))]
+    return [f"**{body[0].strip()}**", ""] + keep + [""]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
     ap.add_argument("--subjects", type=int, default=48, help="cohort size (default 48, Table 5.1)")
     ap.add_argument("--config", default=str(REPO / "configs" / "age_study.yaml"), help="study config")
-    ap.add_argument("--out", default="out/bench_age_study", help="output folder (default out/bench_age_study)")
+    ap.add_argument("--out", default=None,
+                    help="output folder (default: a temporary one, removed after; a folder holding the same "
+                         "cohort would skip the render being timed)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the direct-fit baseline (~1–2 min)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     cfg = study_config(load_config(args.config), args.config)
     cfg["cohort"]["subjects"] = args.subjects
     print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}")
+    with tempfile.TemporaryDirectory() as scratch:
+        return _run(cfg, args, Path(args.out or Path(scratch) / "age_study"))
+
+
+def _run(cfg: dict, args, out: Path) -> int:
     t = time.perf_counter()
-    study, _ = age_study(cfg, None, args.out)
+    study, files = age_study(cfg, None, out)
     wall = time.perf_counter() - t
+    report = files["report.md"].read_text(encoding="utf-8")
+    for heading, lists in (("## Fit quality", False), ("## Recovery of the planted parameters", False),
+                           ("## What the numbers do and do not", True)):
+        print("\n".join(_section(report, heading, lists)))
     total = sum(study.seconds.values())
     print(f"\n{len(study.fits.subjects)} subjects × {len(study.fits.regions)} regions × "
           f"{len(study.fits.channels)} channels = {study.fits.results[study.fits.models[0]].delta_rms.numel()} curves, "

@@ -7,7 +7,8 @@ renamed over the page) by
 
 - one line with the date, the machine, torch's version and thread count, and the command that
   regenerates the region;
-- every Markdown table the script printed (runs of lines starting with ``|``);
+- the Markdown the script printed: runs of table rows (``|``), list items (``- ``) and bold
+  captions (``**…**``);
 - the whole output, folded.
 
 Refresh every region, each by the command recorded in it (slow: it reruns every benchmark)::
@@ -84,16 +85,29 @@ def machine() -> str:
     return f"{model}, {os.cpu_count()} CPU cores, {platform.system()} {platform.machine()}"
 
 
+def _markdown(line: str) -> str | None:
+    """The kind of Markdown a printed line is for the page (a table row, a list item or a bold
+    caption), None for plain output."""
+    if line.lstrip().startswith("|"):
+        return "table"
+    if line.startswith(("- ", "  - ")):
+        return "list"
+    return "caption" if line.startswith("**") and line.rstrip().endswith("**") else None
+
+
 def region_body(output: str, command: str, threads: int, torch_version: str) -> str:
-    """The region's text: a provenance line, the printed Markdown tables, then the full output folded."""
+    """The region's text: a provenance line, the printed Markdown (tables, lists, bold captions),
+    then the full output folded."""
     lines = output.rstrip().splitlines()
-    tables, current = [], []
+    tables, current, kind = [], [], None
     for line in lines + [""]:
-        if line.lstrip().startswith("|"):
-            current.append(line.strip())
-        elif current:
+        this = _markdown(line)
+        if current and this != kind:
             tables.append("\n".join(current))
             current = []
+        if this:
+            current.append(line.rstrip() if line.startswith("  - ") else line.strip())
+        kind = this
     date = datetime.date.today().isoformat()
     parts = [f"*Measured {date} on {machine()}; torch {torch_version}, {threads} thread(s). "
              f"Regenerate: `{command}`*", *tables,

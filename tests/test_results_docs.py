@@ -64,3 +64,13 @@ def test_region_body_names_machine_threads_date_and_command():
     print(body)
     assert body.startswith("*Measured 20") and "1 thread(s)" in body and "torch 2.13.0" in body
     assert "CPU cores" in body and "Regenerate: `python experiments/b.py --write-docs`" in body
+
+
+def test_region_body_keeps_tables_lists_and_captions_but_not_plain_lines():
+    output = ("threads: 1\n**Fit quality**\n\n| x |\n|---|\n| 1 |\n- a note\nstage  wall\n- **A finding.** r = 0.3\n"
+              "  - a detail\n")
+    shown = region_body(output, "python b.py", 1, "2.13.0").split('??? note')[0]
+    print(shown)
+    assert "**Fit quality**\n\n| x |\n|---|\n| 1 |\n\n- a note\n\n" in shown      # a list after a table is its own block
+    assert "- **A finding.** r = 0.3\n  - a detail" in shown
+    assert "threads: 1" not in shown and "stage  wall" not in shown

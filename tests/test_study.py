@@ -10,7 +10,8 @@ from study_curves import CHANNELS, REGIONS, planted_curves
 from torchskin.measurements import Measurements
 from torchskin.faces import age_group
 from torchskin.models import build_model
-from torchskin.studies.age import classification, fit_cohort, pearson, p_from_r, recovery, study_config, study_settings
+from torchskin.studies.age import (classification, fit_cohort, identifiability, pearson, p_from_r, recovery, study_config,
+                                   study_settings)
 from torchskin.studies.age import statistics as st
 from torchskin.studies.age.fits import CohortFits
 
@@ -80,9 +81,13 @@ def test_recovery_identifiable_and_not(small):
     # noisy curves: the fit's own errors say β and a are not identified, and the check says so
     data, names, ages, cov, truth2 = planted_curves(subjects=4, noise=0.05, seed=1)
     noisy = fit_cohort(data, names, REGIONS, CHANNELS, models=("absorptive-exponential",))
-    rows = {r["parameter"]: r for r in recovery(noisy, truth2, "absorptive-exponential", identifiable_stderr=0.025)}
+    rows = {r["parameter"]: r for r in recovery(noisy, truth2, "absorptive-exponential")}
+    print({p: (r["median_stderr"], r["spread"]) for p, r in rows.items()})
     assert rows["absorption"]["identifiable"] is False and rows["absorption"]["passed"] is None
-    assert rows["absorption"]["median_stderr"] > 0.025
+    assert rows["absorption"]["median_stderr"] >= rows["absorption"]["spread"]
+    # the one rule: recovery's verdict is identifiability's, which chooses the features
+    ident = identifiability(noisy, "absorptive-exponential")
+    assert all(rows[p]["identifiable"] == ident[p]["identifiable"] for p in rows)
     with pytest.raises(KeyError, match="no parameter"):
         recovery(fits, truth, "rh-exponential", ("absorption",))
     with pytest.raises(ValueError, match="no rows match"):

@@ -95,13 +95,31 @@ def test_a_signal_at_any_stage_exits_128_plus_and_leaves_nothing(cohort, config,
     assert (previous / "report.md").read_text() == "previous run"
 
 
+def test_a_cohort_rendered_before_an_interrupt_is_kept_and_reused(config, tmp_path, monkeypatch, capsys):
+    _signal_in(monkeypatch, pipeline, "fit_cohort", signal.SIGINT)
+    out = tmp_path / "run"
+    assert cli.main(["age-study", "--config", str(config), "--out", str(out), "--quiet"]) == 130
+    err = capsys.readouterr().err
+    kept, = tmp_path.glob(".run.cohort-*")
+    print(err)
+    assert f"the rendered cohort is kept in {kept}" in err and not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [kept.name, "study.yaml"]
+    frames = {p.relative_to(kept): p.stat().st_ino for p in kept.rglob("*") if p.is_file()}
+    assert (kept / "truth.csv").is_file() and len(frames) > 4 * 6
+
+    monkeypatch.undo()
+    monkeypatch.setattr(workflow, "synthetic_cohort", lambda *a, **k: pytest.fail("the kept cohort was rendered again"))
+    assert cli.main(["age-study", "--config", str(config), "--out", str(out), "--quiet"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "study.yaml"]     # the kept cohort is spent
+    assert {p: (out / "cohort" / p).stat().st_ino for p in frames} == frames       # the same files, linked
+
+
 def test_staged_output_swaps_whole_cleans_leftovers_and_follows_the_umask(tmp_path):
     out = tmp_path / "run"
     (tmp_path / ".run.new-dead").mkdir()                     # left by a SIGKILL
     out.mkdir()
     (out / "report.md").write_text("old")
     (out / "parameters_age_jensen.png").write_text("old model")
-    (out / ".cohort.1234").mkdir()
     old = os.umask(0o027)
     try:
         with staged_output(out) as tmp:

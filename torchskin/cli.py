@@ -148,9 +148,11 @@ def main(argv=None, parser: argparse.ArgumentParser | None = None) -> int:
             torch.set_num_threads(args.threads)
             args.progress = not args.quiet and sys.stderr.isatty()
             return args._run(args)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
             name = signal.Signals(signals.received).name
             print(f"{prefix}: interrupted ({name}); nothing more was written", file=sys.stderr)
+            for note in getattr(exc, "__notes__", ()):
+                print(f"{prefix}: {note}", file=sys.stderr)
             return 128 + signals.received
         except (OSError, InputError) as exc:
             print(f"{prefix}: error: {_message(exc)}", file=sys.stderr)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import glob
 import io
 import os
 import secrets
@@ -153,17 +154,24 @@ def _missing_ancestor(path: Path) -> Path | None:
     return first
 
 
+def _remove_empty(folder: Path, outermost: Path) -> None:
+    """Remove ``folder`` and its parents up to ``outermost`` while they are empty."""
+    for path in [folder, *folder.parents]:
+        try:
+            path.rmdir()
+        except OSError:
+            return
+        if path == outermost:
+            return
+
+
 def _clean_leftovers(final: Path) -> None:
-    """Remove the staging and retired folders a killed run (SIGKILL) left beside ``final``, and the
-    temporary ``.cohort.*`` folders inside it."""
+    """Remove the staging and retired folders a killed run (SIGKILL) left beside ``final``."""
     import shutil
 
     for pattern in (STAGING, RETIRED):
-        for old in final.parent.glob(pattern.format(name=final.name) + "*"):
+        for old in final.parent.glob(glob.escape(pattern.format(name=final.name)) + "*"):
             shutil.rmtree(old, ignore_errors=True)
-    if final.is_dir():
-        for old in final.glob(".cohort.*"):
-            shutil.rmtree(old, ignore_errors=True) if old.is_dir() else old.unlink()
 
 
 def _is_previous_output(folder: Path, owned) -> bool:
@@ -189,7 +197,8 @@ def staged_output(out: str | os.PathLike, owned=("report.md",), overwrite: bool 
 
     A reader sees the previous output or the new one, never a mix: on any exception —
     ``KeyboardInterrupt`` included — the fresh folder is removed, ``out`` is left as it was, and
-    no new folder remains (missing parents created for it are removed again). The folders a
+    no new folder remains (missing parents created for it are removed again while empty: the
+    block may have kept something of its own beside ``out``). The folders a
     killed run (SIGKILL) left beside ``out`` (``.<name>.new-*``, ``.<name>.old-*``) are removed
     at entry.
 
@@ -227,10 +236,10 @@ def staged_output(out: str | os.PathLike, owned=("report.md",), overwrite: bool 
         # a real probe: a folder can be made where its files cannot be written (ACLs)
         os.unlink(_create_temporary(staging / "write-probe", name=final))
     except OSError as exc:
-        if created is not None:
-            shutil.rmtree(created, ignore_errors=True)
         if "staging" in locals():
             shutil.rmtree(staging, ignore_errors=True)
+        if created is not None:
+            _remove_empty(final.parent, created)
         raise type(exc)(exc.errno, exc.strerror, str(final)) from None
     try:
         yield staging
@@ -250,8 +259,8 @@ def staged_output(out: str | os.PathLike, owned=("report.md",), overwrite: bool 
     finally:
         if staging.exists():
             shutil.rmtree(staging, ignore_errors=True)
-        if created is not None and created.exists() and not final.exists():
-            shutil.rmtree(created, ignore_errors=True)
+        if created is not None and not final.exists():
+            _remove_empty(final.parent, created)
 
 
 def check_output_dir(path: str | os.PathLike) -> Path:

@@ -2,8 +2,9 @@
 parameter–age correlations, age classification by the thesis's protocol and an honest one, and
 the report."""
 from .classification import PAIRS, FeatureSet, age_regression, feature_set, honest_classification, thesis_protocol
-from .fits import STUDY_MODELS, CohortFits, fit_cohort, read_truth, recovery, study_settings
+from .fits import STUDY_MODELS, CohortFits, fit_cohort, study_settings
 from .identifiability import identifiability
+from .recovery import read_truth, recovery
 from .pipeline import DEFAULTS, Study, analyze, study_config
 from .report import write_outputs
 from .schema import check_config

@@ -9,10 +9,8 @@ s ∈ [0.01, 2], R–H s ∈ [0.01, 4], β ∈ [0.01, 1], a ∈ [0, 1], Oren–N
 """
 from __future__ import annotations
 
-import csv
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -192,69 +190,3 @@ def _fit_two_stage(name: str, measurements: Measurements, method: str, kw: dict,
     # four seeded starts beside it: β and a have shallow valleys, and one start alone lands in a
     # worse one for ~15 % of the curves (measured on the default cohort; four match the full grid)
     return fit(name, measurements, method="gradient", starts=4, init=init, **kw, **refine)
-
-
-def read_truth(path) -> list[dict]:
-    """The rows of a cohort's ``truth.csv`` (``subject, region, channel`` and one column per parameter)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"truth: {path} not found")
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    missing = {"subject", "region", "channel"} - set(rows[0] if rows else {})
-    if missing:
-        raise ValueError(f"{path}: expected columns subject, region, channel; missing {sorted(missing)}")
-    return rows
-
-
-def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope", "beta", "absorption"),
-             relative_tolerance: dict | None = None, absolute_tolerance: dict | None = None,
-             identifiable_stderr: float = 0.05) -> list[dict]:
-    """How well ``model``'s fit recovers the planted parameters of ``truth`` (rows of ``truth.csv``).
-
-    A parameter counts as identifiable when the median of the fit's own standard errors is at
-    most ``identifiable_stderr``; only identifiable parameters are held to their tolerance
-    (default: 5 % median relative error for slope, 0.05 median absolute error for β and a).
-
-    Returns:
-        one dict per parameter: ``parameter, n, median_relative_error, median_absolute_error,
-        median_stderr, identifiable, tolerance, passed`` (``passed`` is None when not identifiable).
-    """
-    relative_tolerance = {"slope": 0.05, **(relative_tolerance or {})}
-    absolute_tolerance = {"beta": 0.05, "absorption": 0.05, **(absolute_tolerance or {})}
-    res = fits.results[model]
-    index = {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
-             for k, c in enumerate(fits.channels)}
-    out = []
-    for p in parameters:
-        if p not in res.params:
-            raise KeyError(f"parameters: {model} has no parameter {p!r}")
-        est, err, true = [], [], []
-        fitted = res.params[p].detach().cpu().double().numpy()
-        stderr = res.stderr[p].detach().cpu().double().numpy()
-        for row in truth:
-            key = (row["subject"], row["region"], row["channel"])
-            if key not in index or p not in row or row[p] == "":
-                continue
-            i = index[key]
-            if res.status[i] != "ok":
-                continue
-            est.append(fitted[i])
-            err.append(stderr[i])
-            true.append(float(row[p]))
-        if not true:
-            raise ValueError(f"truth: no rows match the fitted subjects/regions/channels for {p!r}")
-        est, err, true = map(np.asarray, (est, err, true))
-        abs_err = np.abs(est - true)
-        rel_err = abs_err / np.maximum(np.abs(true), 1e-12)
-        med_se = float(np.median(err))
-        identifiable = bool(med_se <= identifiable_stderr)
-        if p in relative_tolerance:
-            tol, achieved, kind = relative_tolerance[p], float(np.median(rel_err)), "relative"
-        else:
-            tol, achieved, kind = absolute_tolerance.get(p, 0.05), float(np.median(abs_err)), "absolute"
-        out.append({"parameter": p, "n": int(true.size), "median_relative_error": float(np.median(rel_err)),
-                    "median_absolute_error": float(np.median(abs_err)), "median_stderr": med_se,
-                    "identifiable": identifiable, "tolerance": tol, "tolerance_kind": kind,
-                    "passed": (achieved <= tol) if identifiable else None})
-    return out

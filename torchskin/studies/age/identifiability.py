@@ -4,9 +4,9 @@ the parameter across the cohort.
 A parameter is identifiable when the median of its fit standard errors (over the curves fitted
 ``ok``) is below its spread across the cohort (the standard deviation of its fitted values over
 every subject, region and channel): the curves then tell the samples apart by more than each
-fit's own uncertainty. The recovery check
-(:func:`~torchskin.studies.age.fits.recovery`) holds a parameter to its tolerance by the same
-comparison of the fit's standard error with the scale it is judged on.
+fit's own uncertainty. The one rule decides the classification features, the marks of the
+correlation tables and which parameters the recovery check
+(:func:`~torchskin.studies.age.recovery.recovery`) holds to a tolerance.
 """
 from __future__ import annotations
 

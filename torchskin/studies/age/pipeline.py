@@ -17,8 +17,9 @@ import numpy as np
 
 from ...models import build_model
 from . import classification, statistics
-from .fits import CohortFits, fit_cohort, read_truth, recovery
+from .fits import CohortFits, fit_cohort
 from .identifiability import identifiability
+from .recovery import read_truth, recovery
 from .schema import check_config
 
 STAGES = ("cohort", "load", "curves", "fits", "statistics", "classification", "report")
@@ -143,7 +144,7 @@ def analyze(curves, config: dict | None = None, truth=None, progress: bool = Fal
         planted = cfg["recovery"]["model"] or rows[0].get("model")
         if planted in fits.results:
             params = [p for p in cfg["recovery"]["parameters"] if p in fits.results[planted].params and p in rows[0]]
-            rec = recovery(fits, rows, planted, params, identifiable_stderr=cfg["recovery"]["identifiable_stderr"])
+            rec = recovery(fits, rows, planted, params)
     with timer("statistics"):
         corr = statistics.correlations(fits, ages, dict(getattr(curves, "covariates", {}) or {}),
                                        cfg["statistics"]["categories"])

@@ -25,7 +25,9 @@ FIT_COLUMNS = ("subject", "region", "channel", "model", "delta_rms", "status")
 LEGEND = ("† not identifiable from these curves: the median fit stderr is not below the parameter's spread "
           "across the cohort, so its r reflects trade-offs with the other parameters, not a finding. "
           "– : no value (no thesis number for this cell, or a parameter held fixed or constant in every fit).")
-RECOVERY_COLUMNS = ("parameter", "n", "median_relative_error", "median_absolute_error", "median_stderr",
+NOT_RECOVERED = ("‡ identifiable, but the fit of the planted model does not recover it within its tolerance "
+                 "(Recovery above): its r carries the fit's bias.")
+RECOVERY_COLUMNS = ("parameter", "n", "median_relative_error", "median_absolute_error", "median_stderr", "spread",
                     "identifiable", "tolerance", "tolerance_kind", "passed")
 
 
@@ -134,13 +136,15 @@ def _recovery(study: Study) -> list[str]:
         limit = f"{100 * r['tolerance']:.0f} % relative" if r["tolerance_kind"] == "relative" \
             else f"{r['tolerance']:.2f} absolute"
         body.append([r["parameter"], r["n"], f"{100 * r['median_relative_error']:.2f} %",
-                     f"{r['median_absolute_error']:.4f}", f"{r['median_stderr']:.4f}", limit, verdict])
+                     f"{r['median_absolute_error']:.4f}", f"{r['median_stderr']:.4f}", f"{r['spread']:.4f}", limit,
+                     verdict])
     out = ["## Recovery of the planted parameters", "",
            f"The synthetic cohort's `truth.csv` planted `{planted}` parameters per subject × region × channel; "
-           "the same model's fit is compared with them. A parameter counts as identifiable when the median "
-           f"of the fit's standard errors is ≤ {study.config['recovery']['identifiable_stderr']}.", "",
+           "the same model's fit is compared with them. A parameter is held to its tolerance when the data "
+           "identify it, by the rule that chooses the classification features: its median fit stderr is below "
+           "its spread across the cohort.", "",
            _table(["parameter", "curves", "median rel. error", "median abs. error", "median fit stderr",
-                   "tolerance", "verdict"], body), ""]
+                   "spread", "tolerance", "verdict"], body), ""]
     planted_r = _planted_r(study, planted)
     if planted_r:
         subject = planted_r.pop("subject")
@@ -183,10 +187,33 @@ def _planted_r(study: Study, model: str) -> dict:
     return out
 
 
+def _not_recovered(study: Study, model: str) -> set[str]:
+    """The parameters of ``model`` that the recovery check holds to a tolerance and that fail it."""
+    planted = study.config["recovery"]["model"] or (study.truth[0].get("model") if study.truth else None)
+    if model != planted or not study.recovery:
+        return set()
+    return {r["parameter"] for r in study.recovery if r["passed"] is False}
+
+
 def _marked(study: Study, model: str, parameter: str) -> str:
-    """``parameter``, with a † when the data do not identify it (see :data:`LEGEND`)."""
+    """``parameter``, with a † when the data do not identify it (see :data:`LEGEND`), a ‡ when
+    the recovery check fails it (:data:`NOT_RECOVERED`)."""
     ident = (study.identifiability.get(model) or {}).get(parameter, {"identifiable": True})
-    return parameter if ident["identifiable"] else f"{parameter} †"
+    if not ident["identifiable"]:
+        return f"{parameter} †"
+    return f"{parameter} ‡" if parameter in _not_recovered(study, model) else parameter
+
+
+def _planted_effects(study: Study) -> list[str]:
+    """A line naming the age effects a synthetic cohort planted (none for measured data)."""
+    meta = getattr(getattr(study, "dataset", None), "meta", None) or {}
+    planted = meta.get("synthetic") or {}
+    effects = {k: v for k, v in (planted.get("age_effect") or {}).items() if v}
+    if not planted:
+        return []
+    what = ", ".join(f"{k} ({v:+g} per decade)" for k, v in effects.items()) or "no parameter"
+    return [f"The cohort is synthetic (`{planted.get('model')}`): it planted an age effect on {what} only, so a "
+            "significant r of any other parameter is a trade-off with it in the fit, not a finding.", ""]
 
 
 def _correlations(study: Study) -> list[str]:
@@ -215,6 +242,9 @@ def _correlations(study: Study) -> list[str]:
            f"thesis prints r only: its p here is read off r with n = {n_all} (48 subjects × 4 regions).", "",
            _table(["model", "parameter", "n", *[f"{c} (ours)" for c in ch], *[f"{c} (thesis)" for c in ch]], body),
            "", LEGEND, ""]
+    if any("‡" in row[1] for row in body):
+        out += [NOT_RECOVERED, ""]
+    out += _planted_effects(study)
     if cells:
         out += [f"Significance pattern (p < 0.05 or not) agrees with the thesis's in **{agree} of {cells}** cells.",
                 ""]
@@ -398,10 +428,11 @@ def _conclusions(study: Study) -> list[str]:
         unident = [r["parameter"] for r in study.recovery if r["passed"] is None]
         out.append(f"- **Known answer.** On this synthetic cohort the fit of {MODEL_LABELS.get(planted, planted)} recovers "
                    + ("every identifiable planted parameter within its tolerance" if not fails else
-                      f"the planted parameters except {', '.join(fails)}")
-                   + (f"; {', '.join(unident)} are not identifiable from these curves" if unident else "")
-                   + ". Whatever the correlations show here was planted by the generator; they test the pipeline, "
-                   "not skin.")
+                      f"the planted parameters except {' and '.join(fails)}, which the curves tell apart across "
+                      "the cohort but not to within their tolerance (‡ in the correlation tables: their r carries "
+                      "the fit's bias)")
+                   + (f"; {' and '.join(unident)} are not identifiable from these curves" if unident else "")
+                   + ". A planted age effect the fit recovers tests the pipeline, not skin.")
     thesis = [x for x in cls if x["protocol"] == "thesis" and x["task"] == "mean"]
     if thesis:
         gap = np.mean([x["value"] - x["baseline"] for x in thesis])

@@ -95,7 +95,6 @@ class ClassificationSection:
 class RecoverySection:
     model: Optional[str] = None
     parameters: list = field(default_factory=lambda: ["slope", "beta", "absorption"])
-    identifiable_stderr: float = field(default=0.025, metadata=field_range(0.0))
 
 
 @dataclass

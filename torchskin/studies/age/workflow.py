@@ -2,6 +2,7 @@
 to its report, every stage timed under one progress bar."""
 from __future__ import annotations
 
+import glob
 import os
 import shutil
 from pathlib import Path
@@ -41,9 +42,34 @@ def _check_data(data: Path) -> Path:
     return data
 
 
+def kept_cohort(cfg: dict, out) -> Path:
+    """Where a study writing to ``out`` keeps the synthetic cohort it renders until the study
+    finishes (beside ``out``, one folder per cohort settings): a study interrupted after the
+    cohort was rendered leaves it there, and the next run with the same settings reuses it."""
+    import hashlib
+    import json
+
+    out = Path(out)
+    digest = hashlib.sha1(json.dumps(cfg["cohort"], sort_keys=True, default=str).encode()).hexdigest()[:12]
+    return out.parent / f".{out.name}.cohort-{digest}"
+
+
+def _link_or_copy(source: str, target: str) -> None:
+    """A hard link (no frame is copied), or a copy where the file system has no hard links."""
+    try:
+        os.link(source, target)
+    except OSError:
+        shutil.copy2(source, target)
+
+
+def _complete(cohort: Path) -> bool:
+    return (cohort / "dataset.yaml").is_file() and (cohort / "truth.csv").is_file()
+
+
 def _cohort(cfg: dict, previous: Path, staging: Path) -> Path:
-    """The synthetic cohort: the previous output's when it was rendered with the same settings
-    (linked into the new output, the old one untouched), else rendered anew."""
+    """The synthetic cohort, linked into the new output: the previous output's
+    when it was rendered with the same settings, else the one :func:`kept_cohort` holds, else
+    rendered there first."""
     import yaml
 
     old = previous / "cohort"
@@ -51,10 +77,12 @@ def _cohort(cfg: dict, previous: Path, staging: Path) -> Path:
         same = yaml.safe_load((previous / "config.yaml").read_text())["cohort"] == cfg["cohort"]
     except (OSError, TypeError, KeyError, yaml.YAMLError):
         same = False
-    if same and (old / "dataset.yaml").is_file() and (old / "truth.csv").is_file():
-        shutil.copytree(old, staging / "cohort", copy_function=os.link)
-        return staging / "cohort"
-    return synthetic_cohort(staging / "cohort", **cfg["cohort"], progress=False)
+    if not (same and _complete(old)):
+        old = kept_cohort(cfg, previous)
+        if not _complete(old):
+            synthetic_cohort(old, **cfg["cohort"], progress=False)
+    shutil.copytree(old, staging / "cohort", copy_function=_link_or_copy)
+    return staging / "cohort"
 
 
 def age_study(config: dict | None = None, data=None, out="out/age_study", progress: bool = False,
@@ -64,14 +92,16 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
     Args:
         config: as :func:`~torchskin.studies.age.pipeline.study_config` returns (default: its defaults).
         data: a capture dataset folder; None generates the synthetic cohort (``config["cohort"]``
-            options) into ``out/cohort`` first (reused from the previous output when its settings
-            are the same), and checks the fits against its ``truth.csv``.
+            options) into ``out/cohort`` first, and checks the fits against its ``truth.csv``. The
+            cohort is reused from the previous output when its settings are the same; until the
+            study finishes it is kept beside ``out`` (:func:`kept_cohort`), so an interrupted
+            study's cohort is reused by the next run as well.
         progress: one progress bar over the stages, weighted by their cost.
         overwrite: replace ``out`` even when it holds files other than a previous study's output.
 
     The outputs are written into a fresh folder beside ``out`` that replaces ``out`` whole when the
     study finishes (:func:`~torchskin.io.staged_output`): an interrupted or failed study leaves the
-    previous output as it was, and nothing new. A previous study's output (:data:`OWNED`) is
+    previous output as it was, and nothing new but a rendered cohort. A previous study's output (:data:`OWNED`) is
     replaced; a folder holding anything else is refused unless ``overwrite``. Subjects that cannot
     be used (bad files, no face found, too few pixels in a region, curves without signal) are
     skipped and listed in the report; the study goes on without them.
@@ -84,6 +114,7 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
         data = _check_data(Path(data))
     final = Path(out)
     timer = StageTimer(progress)
+    kept = kept_cohort(cfg, final) if data is None else None
     try:
         with staged_output(final, owned=OWNED, overwrite=overwrite) as staging:
             with timer("cohort"):
@@ -96,8 +127,17 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
                 write_text(staging / "config.yaml", config_text(cfg))
                 files = write_outputs(study, staging)
             study.seconds, study.cpu_seconds = dict(timer.seconds), dict(timer.cpu_seconds)
+    except KeyboardInterrupt as exc:
+        if kept is not None and _complete(kept):
+            exc.add_note(f"the rendered cohort is kept in {kept}; the next run with the same cohort "
+                         "settings and --out reuses it")
+        raise
     finally:
         timer.close()
+    if kept is not None:
+        # the finished output holds the cohort now: the kept ones (any settings) are spent
+        for spare in final.parent.glob(f".{glob.escape(final.name)}.cohort-*"):
+            shutil.rmtree(spare, ignore_errors=True)
     files = {name: final / p.relative_to(staging) for name, p in files.items()}
     return study, files
 
