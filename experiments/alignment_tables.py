@@ -55,6 +55,7 @@ THESIS_BRIGHTNESS = {
     ("2", "Y"): (0.0274, 0.0275, 0.0276, 0.0275, 0.0276, 0.0277, 0.0275),
     ("2", "Z"): (0.0340, 0.0351, 0.0433, 0.0455, 0.0436, 0.0426, 0.0486),
 }
+REPO = Path(__file__).resolve().parents[1]
 READ_NOISE, SHOT_NOISE = 0.002, 5e-5
 # camera pixels of the tables' captures integrate 2 × 2 samples: point-sampled silhouettes and
 # creases alias, and resampling an aliased frame twice (the rotation, then the alignment) costs
@@ -180,7 +181,7 @@ def markdown_tables(results: dict, angles=ANGLES, brightness=BRIGHTNESS, shapes=
             ("rot", angles, THESIS_ROTATION, "Table 4.9 — complement rotated clockwise by r°"),
             ("bright", brightness, THESIS_BRIGHTNESS, "Table 4.10 — complement rotated 8° and scaled by b")):
         head = "r" if kind == "rot" else "b"
-        lines = [f"### {title}", "",
+        lines = [f"**{title}**", "",
                  f"| sample | pair | | " + " | ".join(f"{head} = {c:g}" for c in cols) + " |",
                  "|---|---|---|" + "---|" * len(cols)]
         for (sample, axis), row in results.items():
@@ -280,8 +281,8 @@ def main(argv=None) -> int:
                         help="the shared data folder (default $TORCHSKIN_DATA or ../shared/data)")
     parser.add_argument("--out", default="experiments/out/alignment", help="output folder (default %(default)s)")
     parser.add_argument("--figure", default=None,
-                        help="the Fig 4.14-like figure (default OUT/alignment_fig_4_14.png; the README's is "
-                             "docs/alignment_fig_4_14.png)")
+                        help="the Fig 4.14-like figure (default: the results page's, docs/alignment_fig_4_14.png; "
+                             "with --quick OUT/alignment_fig_4_14.png)")
     parser.add_argument("--quick", action="store_true", help="one DiLiGenT shape at half resolution, fewer columns")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default %(default)s)")
     parser.add_argument("--objects", type=int, default=3, choices=(1, 2, 3),
@@ -313,6 +314,7 @@ def main(argv=None) -> int:
                    ", ".join(s[0] for s in shapes.get("2", [])) + f" (mean). {time.perf_counter() - t0:.0f} s.", "",
                    text, f"Every column ≤ the thesis: **{'yes' if ok else 'no'}**", ""]
         print(text)
+        print(f"Every column ≤ the thesis: **{'yes' if ok else 'no'}**")
         write_text(out / "alignment_tables.md", "\n".join(report) + "\n")
         report = ["# Alignment: the flash frame", ""]
     runs = []
@@ -323,7 +325,7 @@ def main(argv=None) -> int:
                 runs.append((stage_name, checker, flash_experiment(face[0], *face[1:], stage, checker, exposure)))
     text, ok = flash_markdown(runs)
     ok_all &= ok
-    text += f"\nCriterion met: **{'yes' if ok else 'no'}**\n"
+    text += f"\nFlash criterion met: **{'yes' if ok else 'no'}**\n"
     report += ["### Flash frame (color transform, fall-off 0.3, 3–8 px rigid motion)", "",
                "`align_capture(..., stage=stage)`: the flash rendering's normals and albedo invert the stage's "
                "known LEDs (`stage_gradient_normals`); with a checker, the fall-off is read off the chart. "
@@ -334,11 +336,13 @@ def main(argv=None) -> int:
                "", "Per-frame report of the dome run with a checker:", "", runs[0][2]["result"].report(),
                f"align_capture took {runs[0][2]['seconds']:.1f} s ({tuple(face[1].shape[-2:])} pixels)."]
     print(text)
-    figure = Path(args.figure) if args.figure else out / "alignment_fig_4_14.png"
+    figure = Path(args.figure) if args.figure else (out if args.quick else REPO / "docs") / "alignment_fig_4_14.png"
     figure_4_14(runs[0][2], figure)
     write_text(out / "alignment_flash.md", "\n".join(report) + "\n")
     print(f"wrote {out} (alignment_tables.md, alignment_flash.md) and {figure}")
-    return 0 if ok_all else 1
+    # a criterion not met is a result to show, not a failed run: the verdicts are in the output
+    print(f"Every criterion met: **{'yes' if ok_all else 'no'}**")
+    return 0
 
 
 if __name__ == "__main__":

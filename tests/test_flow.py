@@ -1,5 +1,7 @@
 """torchskin.align.optical_flow: convention, accuracy (synthetic and real Yale B02 frames), errors."""
 import math
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -7,7 +9,9 @@ import torch.nn.functional as F
 
 from conftest import require_data
 from torchskin.align import OpticalFlow, endpoint_error, global_flow, optical_flow, warp
-from torchskin.align.flow import _compose
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+from bench_relit_yale import TEST_PAIRS, relit_pairs  # noqa: E402
 
 
 def _texture(size, seed=0, dtype=torch.float32, ch=3):
@@ -174,44 +178,19 @@ def test_relit_preset_is_its_options_and_options_override_it():
         optical_flow(a[..., :4, :4], a[..., :4, :4])
 
 
-YALE_PAIRS = 8
-
-
 @pytest.mark.slow
 def test_real_yale_frames_under_two_lights():
     """Pairs of real photographs of one face under two lights ≤ 25° apart, one warped by a known
-    smooth flow up to 5 px. The Yale frames themselves are misregistered by up to ~2 px (the
-    subject moved between exposures); that motion is measured once per pair as a global affine
-    map (ORB + ECC on the unwarped pair) and composed with the known flow into the truth. The
-    non-affine remainder of the subject's own motion stays in every method's error."""
-    from torchskin.data.photometric import load_yale
-
+    smooth flow up to 5 px, the subject's own motion between exposures composed into the truth
+    (``experiments/bench_relit_yale.py``, which measures every such pair and the other methods)."""
     root = require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent
-    ys = load_yale(root, torch.float32)
-    L, names = ys.lights, ys.names
-    ang = torch.rad2deg(torch.acos((L @ L.T).clamp(-1, 1)))
-    frontal = L[:, 2] > math.cos(math.radians(35))
-    pairs = [(i, j) for i in range(len(names)) for j in range(i + 1, len(names))
-             if ang[i, j] <= 25 and frontal[i] and frontal[j]]
-    pairs = pairs[::max(1, len(pairs) // YALE_PAIRS)][:YALE_PAIRS]
-    base = ys.images[names.index("yaleB02_P00A+000E+00")][None]
-    H, W = base.shape[-2:]
-    face = F.avg_pool2d(base, 9, 1, 4) > 0.15
-    face[..., :12, :] = face[..., -12:, :] = face[..., :12] = face[..., -12:] = False
     ours, dis = [], []
-    for k, (i, j) in enumerate(pairs):
-        a, b = ys.images[i][None], ys.images[j][None]
-        own = global_flow(a, b, "similarity")
-        known = F.interpolate(torch.rand(1, 2, 4, 4, generator=torch.Generator().manual_seed(k)) * 2 - 1,
-                              size=(H, W), mode="bicubic", align_corners=True)
-        known = known * (5.0 / known.norm(dim=1).amax())
-        truth = _compose(own, known)
-        reference = warp(a, known)
+    for reference, b, truth, face in relit_pairs(root, TEST_PAIRS):
         ours.append(float(endpoint_error(optical_flow(reference, b, preset="relit"), truth, face)))
         dis.append(float(endpoint_error(optical_flow(reference, b, "dis"), truth, face)))
     mean_ours, mean_dis = sum(ours) / len(ours), sum(dis) / len(dis)
-    print(f"mean EPE over {len(pairs)} relit Yale pairs: ours (relit) {mean_ours:.3f} px, DIS-medium {mean_dis:.3f} px")
-    # measured: ours 0.496, DIS-medium 1.07 (DeepFlow 0.67)
+    print(f"mean EPE over {len(ours)} relit Yale pairs: ours (relit) {mean_ours:.3f} px, DIS-medium {mean_dis:.3f} px")
+    # measured: ours 0.495, DIS-medium 1.066 (DeepFlow 0.666; experiments/bench_relit_yale.py)
     assert mean_ours < 0.6 and mean_ours < 0.8 * mean_dis
 
 
