@@ -1,4 +1,5 @@
 import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,12 @@ REPO = Path(__file__).resolve().parents[1]
 # where other work shares the cores two threads wait for each other at every operation (the results
 # page's Threads table). pytest-xdist's workers (-n) use the cores instead.
 torch.set_num_threads(1)
+
+# A suite started in the background of a shell (``pytest &``, ``nohup``) inherits SIGINT ignored, and
+# the interrupt tests would see no KeyboardInterrupt. Python's own handler is installed instead; the
+# commands the tests start inherit the default disposition (a handled signal is reset at exec).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def data_root() -> Path:
