@@ -310,11 +310,12 @@ def main(argv=None) -> int:
         results = gradient_tables(shapes, angles, bright)
         text, ok = markdown_tables(results, angles, bright, shapes)
         ok_all &= ok
+        verdict = f"Every column ≤ the thesis: **{'yes' if ok else 'no'}**"
         report += ["Sample 1: " + ", ".join(s[0] for s in shapes.get("1", [])) + "; sample 2: " +
                    ", ".join(s[0] for s in shapes.get("2", [])) + f" (mean). {time.perf_counter() - t0:.0f} s.", "",
-                   text, f"Every column ≤ the thesis: **{'yes' if ok else 'no'}**", ""]
+                   text, verdict, ""]
         print(text)
-        print(f"Every column ≤ the thesis: **{'yes' if ok else 'no'}**")
+        print(verdict)
         write_text(out / "alignment_tables.md", "\n".join(report) + "\n")
         report = ["# Alignment: the flash frame", ""]
     runs = []

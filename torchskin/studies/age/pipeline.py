@@ -68,6 +68,17 @@ class Study:
     def ages(self) -> np.ndarray:
         return np.asarray(self.curves.ages, dtype=float).ravel()
 
+    @property
+    def planted_model(self) -> str | None:
+        """The model the recovery check compares with ``truth``: ``recovery.model``, else the one
+        ``truth.csv`` names (None without truth)."""
+        return planted_model(self.config, self.truth)
+
+
+def planted_model(config: dict, truth: list[dict] | None) -> str | None:
+    """``config["recovery"]["model"]``, else the model ``truth``'s rows name (None without truth)."""
+    return config["recovery"]["model"] or (truth[0].get("model") if truth else None)
+
 
 def _ages(curves) -> np.ndarray:
     ages = curves.ages
@@ -141,7 +152,7 @@ def analyze(curves, config: dict | None = None, truth=None, progress: bool = Fal
     rec, rows = None, None
     if truth is not None:
         rows = read_truth(truth) if isinstance(truth, (str, Path)) else list(truth)
-        planted = cfg["recovery"]["model"] or rows[0].get("model")
+        planted = planted_model(cfg, rows)
         if planted in fits.results:
             params = [p for p in cfg["recovery"]["parameters"] if p in fits.results[planted].params and p in rows[0]]
             rec = recovery(fits, rows, planted, params)

@@ -129,7 +129,7 @@ def _fit_quality(study: Study) -> list[str]:
 def _recovery(study: Study) -> list[str]:
     if not study.recovery:
         return []
-    planted = study.config["recovery"]["model"] or (study.truth[0].get("model") if study.truth else "")
+    planted = study.planted_model
     body = []
     for r in study.recovery:
         verdict = "not identifiable" if r["passed"] is None else ("pass" if r["passed"] else "FAIL")
@@ -189,8 +189,7 @@ def _planted_r(study: Study, model: str) -> dict:
 
 def _not_recovered(study: Study, model: str) -> set[str]:
     """The parameters of ``model`` that the recovery check holds to a tolerance and that fail it."""
-    planted = study.config["recovery"]["model"] or (study.truth[0].get("model") if study.truth else None)
-    if model != planted or not study.recovery:
+    if model != study.planted_model or not study.recovery:
         return set()
     return {r["parameter"] for r in study.recovery if r["passed"] is False}
 
@@ -208,9 +207,9 @@ def _planted_effects(study: Study) -> list[str]:
     """A line naming the age effects a synthetic cohort planted (none for measured data)."""
     meta = getattr(getattr(study, "dataset", None), "meta", None) or {}
     planted = meta.get("synthetic") or {}
-    effects = {k: v for k, v in (planted.get("age_effect") or {}).items() if v}
     if not planted:
         return []
+    effects = {k: v for k, v in (planted.get("age_effect") or {}).items() if v}
     what = ", ".join(f"{k} ({v:+g} per decade)" for k, v in effects.items()) or "no parameter"
     return [f"The cohort is synthetic (`{planted.get('model')}`): it planted an age effect on {what} only, so a "
             "significant r of any other parameter is a trade-off with it in the fit, not a finding.", ""]
@@ -423,7 +422,7 @@ def _conclusions(study: Study) -> list[str]:
         out.append(f"- **Other parameters.** {len(osig)} of {len(others)} correlations of β, a and the rest with "
                    "age have p < 0.05.")
     if study.recovery:
-        planted = study.config["recovery"]["model"] or study.truth[0].get("model")
+        planted = study.planted_model
         fails = [r["parameter"] for r in study.recovery if r["passed"] is False]
         unident = [r["parameter"] for r in study.recovery if r["passed"] is None]
         out.append(f"- **Known answer.** On this synthetic cohort the fit of {MODEL_LABELS.get(planted, planted)} recovers "

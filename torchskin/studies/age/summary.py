@@ -42,7 +42,7 @@ def _honest(study: Study) -> str:
 def _recovery(study: Study) -> str | None:
     if not study.recovery:
         return None
-    planted = study.config["recovery"]["model"] or study.truth[0].get("model")
+    planted = study.planted_model
     cells = []
     for r in study.recovery:
         verdict = "not identifiable" if r["passed"] is None else ("pass" if r["passed"] else "FAIL")

@@ -3,6 +3,8 @@ to its report, every stage timed under one progress bar."""
 from __future__ import annotations
 
 import glob
+import hashlib
+import json
 import os
 import shutil
 from pathlib import Path
@@ -46,9 +48,6 @@ def kept_cohort(cfg: dict, out) -> Path:
     """Where a study writing to ``out`` keeps the synthetic cohort it renders until the study
     finishes (beside ``out``, one folder per cohort settings): a study interrupted after the
     cohort was rendered leaves it there, and the next run with the same settings reuses it."""
-    import hashlib
-    import json
-
     out = Path(out)
     digest = hashlib.sha1(json.dumps(cfg["cohort"], sort_keys=True, default=str).encode()).hexdigest()[:12]
     return out.parent / f".{out.name}.cohort-{digest}"
