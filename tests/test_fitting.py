@@ -294,3 +294,62 @@ def test_no_free_parameter_fits_with_every_method(method):
               init=None if method == "grid" else {"albedo": 0.5})
     assert (res.status == "ok").all()
     assert torch.allclose(res.delta_rms, torch.zeros(3, dtype=torch.float64))
+
+
+def _noisy_face_curves(curves=48, seed=3):
+    """Flash curves of the absorptive model (35 bins, 1 % noise) and their "scale" objective, n free."""
+    from torchskin.fitting.objective import Objective
+    from torchskin.fitting.space import SearchSpace
+
+    g = torch.Generator().manual_seed(seed)
+    theta = (torch.arange(35, dtype=torch.float64) + 0.5) * math.radians(2.0)
+    truth = build_model("absorptive-exponential", batch_shape=(curves,), dtype=torch.float64)
+    truth.set(slope=0.2 + 0.5 * torch.rand(curves, generator=g, dtype=torch.float64),
+              beta=0.2 + 0.6 * torch.rand(curves, generator=g, dtype=torch.float64),
+              absorption=0.5 * torch.rand(curves, generator=g, dtype=torch.float64))
+    phi = torch.full_like(theta, math.pi)
+    with torch.no_grad():
+        y = truth(theta, theta, phi)
+    y = y * (1 + 0.01 * torch.randn(y.shape, generator=g, dtype=torch.float64))
+    model = build_model("absorptive-exponential", batch_shape=(curves,), dtype=torch.float64)
+    space = SearchSpace.build(model, "scale", {"slope": (0.01, 2.0)}, None)
+    return Objective(model, Measurements(theta, theta, phi, y), space, "scale"), model, (theta, phi, y)
+
+
+def test_the_rounding_test_ends_the_iterations_at_the_noise_floor_on_the_same_optimum():
+    """MINPACK's ftol test at the loss's rounding (``rtol``) stops the iterations that a forward-difference
+    gradient spends at its noise floor while the damping climbs, and lands where the long run does."""
+    from torchskin.fitting.levenberg_marquardt import LOSS_RESOLUTION, minimize, to_z
+
+    obj, model, _ = _noisy_face_curves()
+    z0 = to_z(obj, torch.tensor([model.spec(n).default for n in obj.space.names], dtype=torch.float64)).expand(obj.C, 1, -1)
+    opts = dict(max_iter=300, ftol=0.0, xtol=1e-9, gtol=1e-9)
+    long, short = minimize(obj, z0, **opts), minimize(obj, z0, rtol=LOSS_RESOLUTION, **opts)
+    saved = 1 - short.iterations.sum() / long.iterations.sum()
+    loss_gap = float(((short.sse - long.sse) / long.sse).abs().max())
+    moved = float((short.z - long.z).abs().amax(-1).max())
+    print(f"iterations {int(long.iterations.sum())} → {int(short.iterations.sum())} ({float(saved):.0%} fewer); "
+          f"loss gap {loss_gap:.1e}, largest move {moved:.1e} (unit box)")
+    assert bool(long.converged.all()) and bool(short.converged.all())
+    assert float(saved) > 0.1
+    assert loss_gap < 1e-9 and moved < 1e-3
+
+
+def test_scale_residuals_of_the_objective_are_the_losses_module_s():
+    from torchskin.fitting import losses
+    from torchskin.fitting.objective import Objective
+
+    obj, model, (theta, phi, y) = _noisy_face_curves(curves=6)
+    g = torch.Generator().manual_seed(1)
+    weight = torch.rand(6, 35, generator=g, dtype=torch.float64) + 0.5
+    weight[0, :5] = 0.0
+    radiance = y.clone()
+    radiance[1, 3] = torch.nan
+    masked = Objective(model, Measurements(theta, theta, phi, radiance, weight), obj.space, "scale")
+    x = {n: torch.full((6, 2), model.spec(n).default, dtype=torch.float64) for n in obj.space.names}
+    x["slope"] = x["slope"] * torch.tensor([0.7, 1.3], dtype=torch.float64)
+    expected = losses.residuals(masked.predict(x), radiance.unsqueeze(1), weight=weight.unsqueeze(1), mode="scale")
+    got = masked.residuals(x)
+    assert not masked.all_valid
+    assert float(got[0, :, :5].abs().max()) == 0.0 and float(got[1, :, 3].abs().max()) == 0.0
+    torch.testing.assert_close(got, expected, rtol=1e-13, atol=1e-15)

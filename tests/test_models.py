@@ -290,12 +290,13 @@ def test_device_and_dtype(device, dtype):
     assert torch.isfinite(L).all()
 
 
+@pytest.mark.parametrize("tie_slopes", [False, True])
 @pytest.mark.parametrize("name", ["absorptive-exponential", "rh-gaussian"])
-def test_layered_stencil_equals_pointwise_evaluation(name):
+def test_layered_stencil_equals_pointwise_evaluation(name, tie_slopes):
     from torchskin.models import Directions
     from torchskin.models.base import ScatteringModel
 
-    m = build_model(name, dtype=torch.float64, tie_slopes=False)
+    m = build_model(name, dtype=torch.float64, tie_slopes=tie_slopes)
     d = Directions.from_angles(*_angles(20))
     params = {k: torch.tensor([[0.4], [0.9]], dtype=torch.float64) if k in ("slope", "sub_slope") else
               torch.tensor([[s.default], [s.default]], dtype=torch.float64) for k, s in

@@ -27,6 +27,9 @@ from .objective import Objective
 MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
 PRUNE_AFTER, PRUNE_RATIO = 10, 3.0
 FTOL, XTOL, GTOL = 1e-10, 1e-10, 1e-10
+# relative loss changes below this are rounding: the loss of K points with residuals ~1 % of data ~1 is
+# summed from terms each rounded to ~1e-14 of itself (~1e-13 of L); ten times that
+LOSS_RESOLUTION = 1e-12
 
 
 def jacobian_step(dtype: torch.dtype, central: bool = False) -> float:
@@ -67,9 +70,10 @@ class Solution:
 
     ``converged``: a stopping test passed (relative loss change below ``ftol`` on an
     accepted step, a step below ``xtol`` of the box, the gradient's cosine with the
-    residuals below ``gtol``, a zero loss, or no step that lowers the loss at the
-    largest damping); else the iteration cap stopped it (or a pruning of a losing
-    start). ``step``: the max-norm of the last accepted step in the unit box.
+    residuals below ``gtol``, the actual and the predicted relative reductions of a step
+    both below ``rtol``, a zero loss, or no step that lowers the loss at the largest
+    damping); else the iteration cap stopped it (or a pruning of a losing start).
+    ``step``: the max-norm of the last accepted step in the unit box.
     """
 
     z: Tensor
@@ -81,13 +85,19 @@ class Solution:
 
 
 def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL, xtol: float = XTOL,
-             gtol: float = GTOL, progress: bool = False) -> Solution:
+             gtol: float = GTOL, progress: bool = False, rtol: float = 0.0) -> Solution:
     """Minimize Σ r² from starts ``z0`` ``(C, S, P)`` in the unit box, until converged or ``max_iter``.
 
     Each (curve, start) keeps its own damping λ (Marquardt's diagonal scaling) and
     stops on the tests of :class:`Solution`. Only (curve, start) pairs still moving
     are evaluated, and after ``PRUNE_AFTER`` iterations a start whose loss exceeds
     ``PRUNE_RATIO`` × its curve's best is dropped.
+
+    ``rtol`` is MINPACK's ``ftol`` test: a step, accepted or not, whose actual relative
+    reduction |ΔL|/L and the reduction its linear model predicts, (‖Js‖² + 2λ sᵀDs)/L, are both
+    at most ``rtol``. Set near the loss's rounding (:data:`LOSS_RESOLUTION`), it ends the
+    iterations that the forward-difference gradient's own error would otherwise spend
+    while the damping climbs to its cap; 0 turns it off.
     """
     z = z0.clone().clamp(0.0, 1.0)
     C, S, P = z.shape
@@ -113,7 +123,8 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
             sub = obj.subset(ci)
             za, la, sa = z[ci, si], lam[ci, si], sse[ci, si]
             r, J = sub.residuals_and_jacobian(to_x(sub, za.unsqueeze(1)), steps)
-            step, cosine, free = _damped_step(r[:, 0], J[:, 0] * scale, za, la, sub.held)
+            Ju = J[:, 0] * scale
+            step, cosine, free = _damped_step(r[:, 0], Ju, za, la, sub.held)
             z_try = (za + step).clamp(0.0, 1.0)
             sse_try = sub.loss(to_x(sub, z_try.unsqueeze(1)))[:, 0]
             better = (sse_try < sa) & torch.isfinite(sse_try)
@@ -128,6 +139,11 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
             iterations[ci, si] += 1
             done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (la >= 1e8)
                     | (new_sse <= floor[ci, 0]))
+            if rtol > 0:
+                s = z_try - za
+                predicted = -(2 * torch.einsum("nk,nkp,np->n", r[:, 0], Ju, s) + torch.einsum("nkp,np->nk", Ju, s).square().sum(-1))
+                predicted = predicted / sa.clamp_min(torch.finfo(z.dtype).tiny)
+                done |= torch.isfinite(sse_try) & (gain.abs() <= rtol) & (predicted >= 0) & (predicted <= rtol)
             converged[ci, si] = done
             active[ci, si] = ~done
             if it >= PRUNE_AFTER:

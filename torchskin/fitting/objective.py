@@ -38,6 +38,7 @@ class Objective:
         self.W = torch.where(self.valid, w, torch.zeros_like(w))
         self.D = losses.normalize_data(rad, self.valid, normalization)
         self.count = self.valid.sum(-1)
+        self._root_weights()
         if self.shared:
             angles = [getattr(data, n).to(dtype).reshape(-1)[-self.K:] if getattr(data, n).numel() > 1
                       else getattr(data, n).to(dtype).reshape(1).expand(self.K) for n in ("theta_i", "theta_s", "phi_s")]
@@ -51,10 +52,17 @@ class Objective:
         # (C, P): free parameters held at their start for some curves (a model's frozen elements)
         self.held = torch.zeros((self.C, len(space.names)), dtype=torch.bool, device=device)
 
+    def _root_weights(self) -> None:
+        # √w and √w·d: the "scale" residuals √w (d − k p) = √w d − k √w p in a third of the operations
+        self.root_w = torch.sqrt(self.W)
+        self.root_wd = self.root_w * self.D
+        self.all_valid = bool(self.valid.all())
+
     def subset(self, index) -> "Objective":
         """The same objective restricted to curves ``index`` (indices, a mask or a slice)."""
         sub = copy.copy(self)
         sub.D, sub.W, sub.valid, sub.count = self.D[index], self.W[index], self.valid[index], self.count[index]
+        sub.root_w, sub.root_wd = self.root_w[index], self.root_wd[index]
         sub.fixed = {k: v[index] for k, v in self.fixed.items()}
         sub.held = self.held[index]
         if not self.shared:
@@ -86,7 +94,15 @@ class Objective:
         return self._against_data(losses.normalize, self.predict(x), 1)
 
     def _residuals(self, pred: Tensor, extra: int) -> Tensor:
-        return self._against_data(losses.residuals, pred, extra)
+        if self.normalization != "scale":
+            return self._against_data(losses.residuals, pred, extra)
+        # losses.residuals(mode="scale") with the data's √w and √w·d prepared once (the fits' hot path)
+        shape = (self.C,) + (1,) * extra + (self.K,)
+        q = self.root_w.reshape(shape) * pred
+        wd = self.root_wd.reshape(shape)
+        k = (wd * q).sum(-1, keepdim=True) / losses.positive_or_one((q * q).sum(-1, keepdim=True))
+        r = wd - k.clamp_min(0.0) * q
+        return r if self.all_valid else torch.where(self.valid.reshape(shape), r, torch.zeros_like(r))
 
     def residuals(self, x: dict[str, Tensor]) -> Tensor:
         """Weighted residuals ``(C, S, K)``, zero at invalid points."""

@@ -15,8 +15,10 @@ it held (the active set of the bounded problem). Fixed parameters, parameters a
 normalization cannot see, and curves with too few points also get zero gradient.
 
 The identity ∂L/∂θ = 0 holds only where the solve converged, so each curve is
-solved to a tolerance on its step and its gradient (with an iteration cap that
-converging curves do not reach). Levenberg–Marquardt takes every curve for up to
+solved to a tolerance on its step and its gradient, or until the loss cannot resolve
+a better point (a step's actual and predicted relative reductions both below
+:data:`~torchskin.fitting.levenberg_marquardt.LOSS_RESOLUTION`: the forward-difference
+gradient is at its noise floor), with an iteration cap that converging curves do not reach. Levenberg–Marquardt takes every curve for up to
 ``NEWTON_AFTER`` iterations; the few still moving then take Newton's steps with the
 exact Hessian (:mod:`.newton`: Gauss–Newton converges only linearly along the flat
 directions of noisy curves), and those that are not near a minimum yet go on with
@@ -51,7 +53,7 @@ from torch import Tensor, nn
 from .._checks import as_tensor
 from ..fitting import fit
 from ..fitting.coverage import no_signal
-from ..fitting.levenberg_marquardt import minimize, to_x, to_z
+from ..fitting.levenberg_marquardt import LOSS_RESOLUTION, minimize, to_x, to_z
 from ..fitting.objective import Objective
 from ..fitting.space import COARSE_GRID, SearchSpace
 from ..measurements import Measurements
@@ -104,7 +106,7 @@ class FitSettings:
         # no test on the loss change: with noisy curves it passes while the parameters still move
         first = min(self.max_iter, NEWTON_AFTER)
         sol = minimize(obj, self._starts(obj, model, data), max_iter=first, ftol=0.0,
-                       xtol=self.tolerance, gtol=self.tolerance)
+                       xtol=self.tolerance, gtol=self.tolerance, rtol=LOSS_RESOLUTION)
         if sol.interrupted:
             raise KeyboardInterrupt
         best = torch.nan_to_num(sol.sse, nan=torch.inf).argmin(1)
@@ -152,7 +154,7 @@ class FitSettings:
         solver = ProjectedObjective(obj) if projected else obj
         keep = [j for j, n in enumerate(obj.space.names) if n in solver.space.names]
         sol = minimize(solver, z[:, keep].unsqueeze(1), max_iter=budget, ftol=0.0,
-                       xtol=self.tolerance, gtol=self.tolerance)
+                       xtol=self.tolerance, gtol=self.tolerance, rtol=LOSS_RESOLUTION)
         if sol.interrupted:
             raise KeyboardInterrupt
         out = z.clone()
@@ -199,7 +201,8 @@ class CurveInfo:
     """How the inner solve ended for each curve, every field ``(*batch)``.
 
     ``converged``: a stopping test of :func:`torchskin.fitting.levenberg_marquardt.minimize`
-    passed (step or gradient below the tolerance, or no step lowers the loss), or a Newton step
+    passed (step or gradient below the tolerance, a reduction below the loss's resolution, or no
+    step lowers the loss), or a Newton step
     was shorter than √tolerance (:func:`.newton.newton_polish`); ``no_data``: the curve
     has no signal to fit (:func:`no_signal`); ``iterations``: iterations
     taken (Levenberg–Marquardt and Newton); ``step``: the last accepted step (max norm in the unit box of the bounds).
@@ -410,8 +413,8 @@ class ScatteringFeatures(nn.Module):
             Levenberg–Marquardt from the model's defaults, so a curve's result does not depend on the rest of the batch).
         max_iter, tolerance: the solve of each curve stops when its step (in the unit box of
             the bounds) or the cosine between its gradient and its residuals falls below
-            ``tolerance``, or when no step lowers its loss; ``max_iter`` is a cap that converging curves do
-            not reach (:attr:`last_info` says which did).
+            ``tolerance``, when its loss cannot resolve a better point, or when no step lowers it;
+            ``max_iter`` is a cap that converging curves do not reach (:attr:`last_info` says which did).
 
     The inner solve has data-dependent control flow (active sets, early stopping),
     so it runs eagerly: under ``torch.compile`` it is excluded from the graph

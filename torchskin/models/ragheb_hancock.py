@@ -67,9 +67,21 @@ class LayeredTerms(NamedTuple):
     cos2_s: Tensor
 
 
-def layered_terms(d: Directions, slope, sub_slope, n, correlation: str) -> LayeredTerms:
-    """Surface radiance and absorption-free subsurface radiance (no input checks)."""
-    surface = d.cos_i * surface_lobe(d.cos_i, d.sin_i, d.cos_s, d.sin_s, d.cos_phi, slope, correlation)
+class Refraction(NamedTuple):
+    """The refracted directions below the surface and the Fresnel transmissions in and out: what the
+    layered models' subsurface term takes from n (the slopes do not change it)."""
+
+    sin_ti: Tensor
+    sin_ts: Tensor
+    cos_ti: Tensor
+    cos_ts: Tensor
+    t_in: Tensor
+    t_out: Tensor
+    n: Tensor
+
+
+def refraction(d: Directions, n) -> Refraction:
+    """The :class:`Refraction` of directions ``d`` into a layer of index ``n`` (no input checks)."""
     sin_ti = d.sin_i / n
     sin_ts = d.sin_s / n
     eps = tiny(d.cos_i)
@@ -78,10 +90,26 @@ def layered_terms(d: Directions, slope, sub_slope, n, correlation: str) -> Layer
     # f(θ_i, n) and f(θ'_s, 1/n) = f(θ_s, n) (reciprocity) from the cosines already at hand
     t_in = 1.0 - unpolarized_from_cosines(d.cos_i, cos_ti, n)
     t_out = 1.0 - unpolarized_from_cosines(d.cos_s, cos_ts, n)
+    return Refraction(sin_ti, sin_ts, cos_ti, cos_ts, t_in, t_out, n)
+
+
+def surface_radiance(d: Directions, slope, correlation: str) -> Tensor:
+    """The surface term F of :class:`LayeredTerms`."""
+    return d.cos_i * surface_lobe(d.cos_i, d.sin_i, d.cos_s, d.sin_s, d.cos_phi, slope, correlation)
+
+
+def subsurface_radiance(d: Directions, r: Refraction, sub_slope, correlation: str) -> Tensor:
+    """The absorption-free subsurface term S of :class:`LayeredTerms`, from the layer's refraction ``r``."""
     # L^sf(θ'_i, θ'_s) · dω' = K cos θ'_i / v_z'² F · cos θ_i / (n² cos θ'_i): cos θ'_i cancels.
-    lobe = surface_lobe(cos_ti, sin_ti, cos_ts, sin_ts, d.cos_phi, sub_slope, correlation)
-    subsurface = d.cos_i * lobe * t_in * t_out / (n * n)
-    return LayeredTerms(surface, subsurface, d.cos_i * d.cos_i, d.cos_s * d.cos_s)
+    lobe = surface_lobe(r.cos_ti, r.sin_ti, r.cos_ts, r.sin_ts, d.cos_phi, sub_slope, correlation)
+    return d.cos_i * lobe * r.t_in * r.t_out / (r.n * r.n)
+
+
+def layered_terms(d: Directions, slope, sub_slope, n, correlation: str) -> LayeredTerms:
+    """Surface radiance and absorption-free subsurface radiance (no input checks)."""
+    return LayeredTerms(surface_radiance(d, slope, correlation),
+                        subsurface_radiance(d, refraction(d, n), sub_slope, correlation),
+                        d.cos_i * d.cos_i, d.cos_s * d.cos_s)
 
 
 def _layered(d: Directions, slope, sub_slope, beta, n, absorption, correlation: str) -> Tensor:
@@ -205,23 +233,31 @@ class RaghebHancock(ScatteringModel):
         return torch.stack(torch.broadcast_tensors(beta, -beta * a, beta * a * a, 1.0 - beta), -1)
 
     def evaluate_perturbed(self, params, d: Directions, steps) -> Tensor:
-        # β and a enter after the expensive terms (radiance = β S (1 − a c_i²)(1 − a c_s²) + (1 − β) F),
-        # so only steps in slope, sub_slope or n need the terms evaluated again
-        def combine(t, p):
-            sub = t.subsurface
-            if p.get("absorption") is not None:
-                sub = sub * (1.0 - p["absorption"] * t.cos2_i) * (1.0 - p["absorption"] * t.cos2_s)
-            return p["beta"] * sub + (1.0 - p["beta"]) * t.surface
-
-        def terms(p):
-            return layered_terms(d, p["slope"], p["sub_slope"], p["n"], self.correlation)
-
+        # radiance = β S(sub_slope, n) (1 − a c_i²)(1 − a c_s²) + (1 − β) F(slope): a step in β or a reuses
+        # both terms, one in n the surface F, one in the slopes the refraction below the surface
         base = self.complete(params)
-        base_terms = terms(base)
-        out = [combine(base_terms, base)]
+        surface, refracted, subsurface = {}, {}, {}
+        cos2_i, cos2_s = d.cos_i * d.cos_i, d.cos_s * d.cos_s
+
+        def radiance(p, moved):
+            ks, kr, kb = ("slope" in moved, "n" in moved, "sub_slope" in moved or "n" in moved)
+            if ks not in surface:
+                surface[ks] = surface_radiance(d, p["slope"], self.correlation)
+            if kr not in refracted:
+                refracted[kr] = refraction(d, p["n"])
+            if kb not in subsurface:
+                subsurface[kb] = subsurface_radiance(d, refracted[kr], p["sub_slope"], self.correlation)
+            sub = subsurface[kb]
+            if p.get("absorption") is not None:
+                sub = sub * (1.0 - p["absorption"] * cos2_i) * (1.0 - p["absorption"] * cos2_s)
+            return p["beta"] * sub + (1.0 - p["beta"]) * surface[ks]
+
+        out = [radiance(base, set())]
         for k, h in steps.items():
             p = self.complete({**params, k: params[k] + h})
-            out.append(combine(base_terms if k in ("beta", "absorption") else terms(p), p))
+            moved = {k} | {t for t, source in self.tied().items() if source == k}
+            out.append(radiance(p, moved))
+            surface.pop(True, None), subsurface.pop(True, None), refracted.pop(True, None)
         return torch.stack(torch.broadcast_tensors(*out), -2)
 
     def extra_repr(self) -> str:
