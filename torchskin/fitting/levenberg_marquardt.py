@@ -123,8 +123,7 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
             sub = obj.subset(ci)
             za, la, sa = z[ci, si], lam[ci, si], sse[ci, si]
             r, J = sub.residuals_and_jacobian(to_x(sub, za.unsqueeze(1)), steps)
-            Ju = J[:, 0] * scale
-            step, cosine, free = _damped_step(r[:, 0], Ju, za, la, sub.held)
+            step, cosine, free, g, H = _damped_step(r[:, 0], J[:, 0] * scale, za, la, sub.held)
             z_try = (za + step).clamp(0.0, 1.0)
             sse_try = sub.loss(to_x(sub, z_try.unsqueeze(1)))[:, 0]
             better = (sse_try < sa) & torch.isfinite(sse_try)
@@ -140,8 +139,9 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
             done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (la >= 1e8)
                     | (new_sse <= floor[ci, 0]))
             if rtol > 0:
+                # −ΔL of the linear model r + J s along the step taken: −(2 gᵀs + sᵀ JᵀJ s)
                 s = z_try - za
-                predicted = -(2 * torch.einsum("nk,nkp,np->n", r[:, 0], Ju, s) + torch.einsum("nkp,np->nk", Ju, s).square().sum(-1))
+                predicted = -(2 * (g * s).sum(-1) + (s.unsqueeze(-2) @ H @ s.unsqueeze(-1))[:, 0, 0])
                 predicted = predicted / sa.clamp_min(torch.finfo(z.dtype).tiny)
                 done |= torch.isfinite(sse_try) & (gain.abs() <= rtol) & (predicted >= 0) & (predicted <= rtol)
             converged[ci, si] = done
@@ -158,23 +158,24 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
 
 def _damped_step(r: Tensor, J: Tensor, z: Tensor, lam: Tensor, held: Tensor):
     """The LM step ``(N, P)`` from residuals ``(N, K)`` and their unit-box Jacobian ``(N, K, P)``, the
-    largest cosine between a free column of J and r (MINPACK's gradient test), and the free mask."""
+    largest cosine between a free column of J and r (MINPACK's gradient test), the free mask, and
+    the gradient Jᵀr ``(N, P)`` and Gauss–Newton matrix JᵀJ ``(N, P, P)`` of every parameter."""
     g = torch.einsum("nk,nkp->np", r, J)
-    H = torch.einsum("nkp,nkq->npq", J, J)
+    H0 = torch.einsum("nkp,nkq->npq", J, J)
     # hold parameters on a bound that the descent direction −g pushes outwards
     held = ((z <= 0) & (g > 0)) | ((z >= 1) & (g < 0)) | held
     free = (~held).to(z.dtype)
-    d = H.diagonal(dim1=-2, dim2=-1)
+    d = H0.diagonal(dim1=-2, dim2=-1)
     rnorm = torch.sqrt((r * r).sum(-1, keepdim=True))
     cosine = (g.abs() * free / (torch.sqrt(d) * rnorm).clamp_min(torch.finfo(z.dtype).tiny)).amax(-1)
-    H = H * free.unsqueeze(-1) * free.unsqueeze(-2) + (1 - free).diag_embed()
-    g = g * free
+    H = H0 * free.unsqueeze(-1) * free.unsqueeze(-2) + (1 - free).diag_embed()
+    gf = g * free
     dd = torch.maximum(d, 1e-6 * d.amax(-1, keepdim=True))
     dd = torch.where(dd > 0, dd, torch.ones_like(dd))
     A = H + (lam.unsqueeze(-1) * dd + 1e-12 * dd.amax(-1, keepdim=True)).diag_embed()
-    step = -torch.linalg.solve_ex(A, g.unsqueeze(-1))[0].squeeze(-1)
+    step = -torch.linalg.solve_ex(A, gf.unsqueeze(-1))[0].squeeze(-1)
     step = torch.nan_to_num(step, nan=0.0, posinf=0.0, neginf=0.0).clamp(-MAX_STEP, MAX_STEP) * free
-    return step, cosine, free
+    return step, cosine, free, g, H0
 
 
 def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, progress: bool = False
