@@ -353,3 +353,20 @@ def test_scale_residuals_of_the_objective_are_the_losses_module_s():
     assert not masked.all_valid
     assert float(got[0, :, :5].abs().max()) == 0.0 and float(got[1, :, 3].abs().max()) == 0.0
     torch.testing.assert_close(got, expected, rtol=1e-13, atol=1e-15)
+
+
+def test_a_fixed_value_every_curve_shares_enters_once_with_the_same_residuals():
+    from torchskin.fitting.objective import Objective
+    from torchskin.fitting.space import SearchSpace
+
+    obj, model, (theta, phi, y) = _noisy_face_curves(curves=5)
+    x = {n: torch.full((5, 2), model.spec(n).default, dtype=torch.float64) for n in ("slope", "beta", "absorption")}
+    for n_fixed, shared in ((1.37, True), (torch.linspace(1.3, 1.5, 5, dtype=torch.float64), False)):
+        space = SearchSpace.build(model, "scale", None, {"n": n_fixed})
+        held = Objective(model, Measurements(theta, theta, phi, y), space, "scale")
+        assert ("n" in held.shared_fixed) == shared
+        assert held.params(x)["n"].shape == ((1, 1, 1) if shared else (5, 2, 1))
+        r = held.residuals(x)
+        held.shared_fixed = {}                                   # every curve its own copy
+        torch.testing.assert_close(r, held.residuals(x), rtol=0, atol=0)
+        assert r.shape == (5, 2, 35)

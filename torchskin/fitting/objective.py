@@ -48,6 +48,10 @@ class Objective:
             self.dirs = Directions.from_angles(*angles, check=False)
         self.fixed = {k: torch.broadcast_to(v.to(device=device, dtype=dtype), data.batch_shape).reshape(self.C, 1)
                       for k, v in space.fixed.items()}
+        # a fixed value that every curve shares enters the model as one number, so that what the model
+        # computes from it and the angles alone (the layered models' refraction for a held n) is computed
+        # once, not once per curve
+        self.shared_fixed = {k: v[:1] for k, v in self.fixed.items() if bool((v == v[:1]).all())}
         self.dtype, self.device = dtype, device
         # (C, P): free parameters held at their start for some curves (a model's frozen elements)
         self.held = torch.zeros((self.C, len(space.names)), dtype=torch.bool, device=device)
@@ -71,11 +75,13 @@ class Objective:
         return sub
 
     def _with_fixed(self, x: dict[str, Tensor]) -> dict[str, Tensor]:
-        """Free values ``(C, S)`` joined by the fixed ones, expanded to the same shape."""
+        """Free values ``(C, S)`` joined by the fixed ones, expanded to the same shape (``(1, 1)`` for a
+        value every curve shares)."""
         if not x:
             return dict(self.fixed)
         first = next(iter(x.values()))
-        return {**{k: v.expand_as(first) for k, v in self.fixed.items()}, **x}
+        return {**{k: self.shared_fixed[k] if k in self.shared_fixed else v.expand_as(first)
+                   for k, v in self.fixed.items()}, **x}
 
     def params(self, x: dict[str, Tensor]) -> dict[str, Tensor]:
         """Free values ``(C, S)`` + fixed + tied, each ready to broadcast against ``(C, S, K)``."""
