@@ -322,7 +322,8 @@ def test_the_rounding_test_ends_the_iterations_at_the_noise_floor_on_the_same_op
     from torchskin.fitting.levenberg_marquardt import LOSS_RESOLUTION, minimize, to_z
 
     obj, model, _ = _noisy_face_curves()
-    z0 = to_z(obj, torch.tensor([model.spec(n).default for n in obj.space.names], dtype=torch.float64)).expand(obj.C, 1, -1)
+    start = torch.tensor([model.spec(n).default for n in obj.space.names], dtype=torch.float64)
+    z0 = to_z(obj, start).expand(obj.C, 1, -1)
     opts = dict(max_iter=300, ftol=0.0, xtol=1e-9, gtol=1e-9)
     long, short = minimize(obj, z0, **opts), minimize(obj, z0, rtol=LOSS_RESOLUTION, **opts)
     saved = 1 - short.iterations.sum() / long.iterations.sum()
@@ -332,7 +333,8 @@ def test_the_rounding_test_ends_the_iterations_at_the_noise_floor_on_the_same_op
           f"loss gap {loss_gap:.1e}, largest move {moved:.1e} (unit box)")
     assert bool(long.converged.all()) and bool(short.converged.all())
     assert float(saved) > 0.1
-    assert loss_gap < 1e-9 and moved < 1e-3
+    # measured: gap 1.9e-12, move 8.1e-6; rtol = 1e-10 would move 1.2e-4
+    assert loss_gap < 1e-10 and moved < 1e-4
 
 
 def test_scale_residuals_of_the_objective_are_the_losses_module_s():
@@ -351,8 +353,12 @@ def test_scale_residuals_of_the_objective_are_the_losses_module_s():
     expected = losses.residuals(masked.predict(x), radiance.unsqueeze(1), weight=weight.unsqueeze(1), mode="scale")
     got = masked.residuals(x)
     assert not masked.all_valid
-    assert float(got[0, :, :5].abs().max()) == 0.0 and float(got[1, :, 3].abs().max()) == 0.0
     torch.testing.assert_close(got, expected, rtol=1e-13, atol=1e-15)
+    # a prediction that is not finite where the data are masked leaves the residual there 0
+    pred = masked.predict(x).clone()
+    pred[0, :, 2] = torch.inf
+    r = masked._residuals(pred, 1)
+    assert float(r[0, :, 2].abs().max()) == 0.0 and bool(torch.isfinite(r[1:]).all())
 
 
 def test_a_fixed_value_every_curve_shares_enters_once_with_the_same_residuals():

@@ -27,8 +27,8 @@ from .objective import Objective
 MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
 PRUNE_AFTER, PRUNE_RATIO = 10, 3.0
 FTOL, XTOL, GTOL = 1e-10, 1e-10, 1e-10
-# relative loss changes below this are rounding: the loss of K points with residuals ~1 % of data ~1 is
-# summed from terms each rounded to ~1e-14 of itself (~1e-13 of L); ten times that
+# relative loss changes below this are rounding in float64 (the solvers' dtype): the loss of K points with
+# residuals ~1 % of data ~1 is summed from terms each rounded to ~1e-14 of itself (~1e-13 of L); ten times that
 LOSS_RESOLUTION = 1e-12
 
 
@@ -94,10 +94,11 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
     ``PRUNE_RATIO`` × its curve's best is dropped.
 
     ``rtol`` is MINPACK's ``ftol`` test: a step, accepted or not, whose actual relative
-    reduction |ΔL|/L and the reduction its linear model predicts, (‖Js‖² + 2λ sᵀDs)/L, are both
-    at most ``rtol``. Set near the loss's rounding (:data:`LOSS_RESOLUTION`), it ends the
-    iterations that the forward-difference gradient's own error would otherwise spend
-    while the damping climbs to its cap; 0 turns it off.
+    reduction |ΔL|/L and the reduction the linear model r + J s predicts along the step taken,
+    −(2 gᵀs + sᵀJᵀJ s)/L, are both at most ``rtol``. Set near the loss's rounding
+    (:data:`LOSS_RESOLUTION`), it ends the iterations that the forward-difference gradient's
+    own error would otherwise spend while the damping climbs to its cap; 0 turns it off. Set
+    looser, it acts like ``ftol``: the predicted reduction shrinks as λ grows after rejected steps.
     """
     z = z0.clone().clamp(0.0, 1.0)
     C, S, P = z.shape

@@ -18,8 +18,8 @@ The identity ∂L/∂θ = 0 holds only where the solve converged, so each curve 
 solved to a tolerance on its step and its gradient, or until the loss cannot resolve
 a better point (a step's actual and predicted relative reductions both below
 :data:`~torchskin.fitting.levenberg_marquardt.LOSS_RESOLUTION`: the forward-difference
-gradient is at its noise floor), with an iteration cap that converging curves do not reach. Levenberg–Marquardt takes every curve for up to
-``NEWTON_AFTER`` iterations; the few still moving then take Newton's steps with the
+gradient is at its noise floor), with an iteration cap that converging curves do not
+reach. Levenberg–Marquardt takes every curve for up to ``NEWTON_AFTER`` iterations; the few still moving then take Newton's steps with the
 exact Hessian (:mod:`.newton`: Gauss–Newton converges only linearly along the flat
 directions of noisy curves), and those that are not near a minimum yet go on with
 Levenberg–Marquardt with β and the scale solved in closed form (:mod:`.projection`),
@@ -103,7 +103,8 @@ class FitSettings:
         space = self.space(like=data.radiance)
         obj = Objective(model, data, space, self.normalization, torch.float64)
         empty = no_signal(obj, len(space.names))
-        # no test on the loss change: with noisy curves it passes while the parameters still move
+        # no ftol (a loss change that small passes on noisy curves while the parameters still move),
+        # only the test that the change is below the loss's rounding
         first = min(self.max_iter, NEWTON_AFTER)
         sol = minimize(obj, self._starts(obj, model, data), max_iter=first, ftol=0.0,
                        xtol=self.tolerance, gtol=self.tolerance, rtol=LOSS_RESOLUTION)
@@ -201,11 +202,11 @@ class CurveInfo:
     """How the inner solve ended for each curve, every field ``(*batch)``.
 
     ``converged``: a stopping test of :func:`torchskin.fitting.levenberg_marquardt.minimize`
-    passed (step or gradient below the tolerance, a reduction below the loss's resolution, or no
-    step lowers the loss), or a Newton step
-    was shorter than √tolerance (:func:`.newton.newton_polish`); ``no_data``: the curve
-    has no signal to fit (:func:`no_signal`); ``iterations``: iterations
-    taken (Levenberg–Marquardt and Newton); ``step``: the last accepted step (max norm in the unit box of the bounds).
+    passed (step or gradient below the tolerance, a reduction below the loss's resolution, or
+    no step lowers the loss), or a Newton step was shorter than √tolerance
+    (:func:`.newton.newton_polish`); ``no_data``: the curve has no signal to fit
+    (:func:`no_signal`); ``iterations``: iterations taken (Levenberg–Marquardt and Newton);
+    ``step``: the last accepted step (max norm in the unit box of the bounds).
     """
 
     converged: Tensor

@@ -56,7 +56,7 @@ def surface_lobe(cos_i, sin_i, cos_s, sin_s, cos_phi, slope, correlation: str) -
 
 
 class LayeredTerms(NamedTuple):
-    """The pieces of the layered model, for fits that reuse them across β, n and a.
+    """The pieces of the layered model, for fits that reuse them across β and a.
 
     radiance = β · subsurface · (1 − a cos2_i)(1 − a cos2_s) + (1 − β) · surface
     """
