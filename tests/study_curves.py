@@ -47,3 +47,17 @@ def planted_curves(subjects=48, slope_per_decade=0.04, noise=0.003, seed=0, mode
              **{k: float(v[s, r, c]) for k, v in truth.items()}}
             for s in range(S) for r in range(R) for c in range(C)]
     return data, names, ages, covariates, rows
+
+
+def noisy_flash_curves(curves=24, seed=1):
+    """``theta (35,)`` and ``(curves, 35)`` flash curves (θ_i = θ_s, φ_s = π, 0–70° in 2° bins) of the
+    absorptive Exponential model, slope 0.2–0.7, β 0.2–0.8, a 0–0.5, n at its default, 1 % noise (float64)."""
+    g = torch.Generator().manual_seed(seed)
+    theta = (torch.arange(35, dtype=torch.float64) + 0.5) * math.radians(2.0)
+    m = build_model("absorptive-exponential", batch_shape=(curves,), dtype=torch.float64)
+    m.set(slope=0.2 + 0.5 * torch.rand(curves, generator=g, dtype=torch.float64),
+          beta=0.2 + 0.6 * torch.rand(curves, generator=g, dtype=torch.float64),
+          absorption=0.5 * torch.rand(curves, generator=g, dtype=torch.float64))
+    with torch.no_grad():
+        y = m(theta, theta, torch.full_like(theta, math.pi))
+    return theta, y * (1 + 0.01 * torch.randn(y.shape, generator=g, dtype=torch.float64))

@@ -8,6 +8,8 @@ import torch
 from torchskin.fitting import Measurements, chi2_per_dof, delta_rms, fit, rmse
 from torchskin.models import build_model, reference
 
+from study_curves import noisy_flash_curves
+
 TRUTH = {
     "lambertian": dict(albedo=0.6),
     "oren-nayar": dict(roughness=0.5, albedo=0.7),
@@ -301,16 +303,8 @@ def _noisy_face_curves(curves=48, seed=3):
     from torchskin.fitting.objective import Objective
     from torchskin.fitting.space import SearchSpace
 
-    g = torch.Generator().manual_seed(seed)
-    theta = (torch.arange(35, dtype=torch.float64) + 0.5) * math.radians(2.0)
-    truth = build_model("absorptive-exponential", batch_shape=(curves,), dtype=torch.float64)
-    truth.set(slope=0.2 + 0.5 * torch.rand(curves, generator=g, dtype=torch.float64),
-              beta=0.2 + 0.6 * torch.rand(curves, generator=g, dtype=torch.float64),
-              absorption=0.5 * torch.rand(curves, generator=g, dtype=torch.float64))
+    theta, y = noisy_flash_curves(curves, seed)
     phi = torch.full_like(theta, math.pi)
-    with torch.no_grad():
-        y = truth(theta, theta, phi)
-    y = y * (1 + 0.01 * torch.randn(y.shape, generator=g, dtype=torch.float64))
     model = build_model("absorptive-exponential", batch_shape=(curves,), dtype=torch.float64)
     space = SearchSpace.build(model, "scale", {"slope": (0.01, 2.0)}, None)
     return Objective(model, Measurements(theta, theta, phi, y), space, "scale"), model, (theta, phi, y)

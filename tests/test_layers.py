@@ -9,6 +9,8 @@ from torchskin.fitting import Measurements, fit
 from torchskin.layers import FitSettings, ScatteringFeatures, scattering_features, soft_angle_curves
 from torchskin.models import build_model
 
+from study_curves import noisy_flash_curves
+
 PI = math.pi
 
 
@@ -384,25 +386,13 @@ def test_curve_scale_does_not_change_the_fit_in_float32_under_max_and_the_transf
     assert abs(tr.fit_transform(X * 1e-30) - tr.fit_transform(X)).max() < 1e-8
 
 
-def _noisy_curves(n=24, seed=1):
-    g = torch.Generator().manual_seed(seed)
-    theta = (torch.arange(35, dtype=torch.float64) + 0.5) * math.radians(2.0)
-    m = build_model("absorptive-exponential", batch_shape=(n,), dtype=torch.float64)
-    m.set(slope=0.2 + 0.5 * torch.rand(n, generator=g, dtype=torch.float64),
-          beta=0.2 + 0.6 * torch.rand(n, generator=g, dtype=torch.float64),
-          absorption=0.5 * torch.rand(n, generator=g, dtype=torch.float64))
-    with torch.no_grad():
-        y = m(theta, theta, torch.full_like(theta, PI))
-    return theta, y * (1 + 0.01 * torch.randn(y.shape, generator=g, dtype=torch.float64))
-
-
 @pytest.mark.slow
 def test_newton_finish_reaches_the_levenberg_marquardt_optimum(monkeypatch):
     # the default solve hands slow curves to Newton's method after NEWTON_AFTER iterations; a
     # Levenberg–Marquardt run alone with a large cap is the reference
     import sys
 
-    theta, y = _noisy_curves(96)
+    theta, y = noisy_flash_curves(96)
     settings = dict(bounds={"slope": (0.01, 2.0)}, fixed={"n": 1.38})
     fast, info = scattering_features(y, theta, settings=FitSettings(**settings), return_info=True)
     sf = sys.modules["torchskin.layers.scattering_features"]
@@ -420,7 +410,7 @@ def test_projected_objective_is_the_full_loss_minimized_over_beta():
     from torchskin.fitting.objective import Objective
     from torchskin.layers.projection import ProjectedObjective, projectable
 
-    theta, y = _noisy_curves(4)
+    theta, y = noisy_flash_curves(4)
     settings = FitSettings(bounds={"slope": (0.01, 2.0)})
     fitted = scattering_features(y, theta, settings=settings)                 # (slope, β, n, a), β inside
     y = torch.cat([y, y])

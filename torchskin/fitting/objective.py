@@ -38,7 +38,10 @@ class Objective:
         self.W = torch.where(self.valid, w, torch.zeros_like(w))
         self.D = losses.normalize_data(rad, self.valid, normalization)
         self.count = self.valid.sum(-1)
-        self._root_weights()
+        # √w and √w·d: the "scale" residuals √w (d − k p) = √w d − k √w p in a third of the operations
+        self.root_w = torch.sqrt(self.W)
+        self.root_wd = self.root_w * self.D
+        self.all_valid = bool(self.valid.all())
         if self.shared:
             angles = [getattr(data, n).to(dtype).reshape(-1)[-self.K:] if getattr(data, n).numel() > 1
                       else getattr(data, n).to(dtype).reshape(1).expand(self.K) for n in ("theta_i", "theta_s", "phi_s")]
@@ -55,12 +58,6 @@ class Objective:
         self.dtype, self.device = dtype, device
         # (C, P): free parameters held at their start for some curves (a model's frozen elements)
         self.held = torch.zeros((self.C, len(space.names)), dtype=torch.bool, device=device)
-
-    def _root_weights(self) -> None:
-        # √w and √w·d: the "scale" residuals √w (d − k p) = √w d − k √w p in a third of the operations
-        self.root_w = torch.sqrt(self.W)
-        self.root_wd = self.root_w * self.D
-        self.all_valid = bool(self.valid.all())
 
     def subset(self, index) -> "Objective":
         """The same objective restricted to curves ``index`` (indices, a mask or a slice)."""

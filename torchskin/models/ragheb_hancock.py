@@ -235,29 +235,25 @@ class RaghebHancock(ScatteringModel):
     def evaluate_perturbed(self, params, d: Directions, steps) -> Tensor:
         # radiance = β S(sub_slope, n) (1 − a c_i²)(1 − a c_s²) + (1 − β) F(slope): a step in β or a reuses
         # both terms, one in n the surface F, one in the slopes the refraction below the surface
-        base = self.complete(params)
-        surface, refracted, subsurface = {}, {}, {}
         cos2_i, cos2_s = d.cos_i * d.cos_i, d.cos_s * d.cos_s
 
-        def radiance(p, moved):
-            ks, kr, kb = ("slope" in moved, "n" in moved, "sub_slope" in moved or "n" in moved)
-            if ks not in surface:
-                surface[ks] = surface_radiance(d, p["slope"], self.correlation)
-            if kr not in refracted:
-                refracted[kr] = refraction(d, p["n"])
-            if kb not in subsurface:
-                subsurface[kb] = subsurface_radiance(d, refracted[kr], p["sub_slope"], self.correlation)
-            sub = subsurface[kb]
+        def radiance(p, surface, sub):
             if p.get("absorption") is not None:
                 sub = sub * (1.0 - p["absorption"] * cos2_i) * (1.0 - p["absorption"] * cos2_s)
-            return p["beta"] * sub + (1.0 - p["beta"]) * surface[ks]
+            return p["beta"] * sub + (1.0 - p["beta"]) * surface
 
-        out = [radiance(base, set())]
+        base = self.complete(params)
+        surface = surface_radiance(d, base["slope"], self.correlation)
+        refracted = refraction(d, base["n"])
+        sub = subsurface_radiance(d, refracted, base["sub_slope"], self.correlation)
+        out = [radiance(base, surface, sub)]
         for k, h in steps.items():
             p = self.complete({**params, k: params[k] + h})
             moved = {k} | {t for t, source in self.tied().items() if source == k}
-            out.append(radiance(p, moved))
-            surface.pop(True, None), subsurface.pop(True, None), refracted.pop(True, None)
+            r = refraction(d, p["n"]) if "n" in moved else refracted
+            out.append(radiance(p, surface_radiance(d, p["slope"], self.correlation) if "slope" in moved else surface,
+                                subsurface_radiance(d, r, p["sub_slope"], self.correlation)
+                                if moved & {"sub_slope", "n"} else sub))
         return torch.stack(torch.broadcast_tensors(*out), -2)
 
     def extra_repr(self) -> str:

@@ -65,10 +65,9 @@ def _complete(cohort: Path) -> bool:
     return (cohort / "dataset.yaml").is_file() and (cohort / "truth.csv").is_file()
 
 
-def _cohort(cfg: dict, previous: Path, staging: Path) -> Path:
-    """The synthetic cohort, linked into the new output: the previous output's
-    when it was rendered with the same settings, else the one :func:`kept_cohort` holds, else
-    rendered there first."""
+def _cohort(cfg: dict, previous: Path, staging: Path, kept: Path) -> Path:
+    """The synthetic cohort, linked into the new output: the previous output's when it was rendered
+    with the same settings, else the one ``kept`` (:func:`kept_cohort`) holds, else rendered there first."""
     import yaml
 
     old = previous / "cohort"
@@ -77,7 +76,7 @@ def _cohort(cfg: dict, previous: Path, staging: Path) -> Path:
     except (OSError, TypeError, KeyError, yaml.YAMLError):
         same = False
     if not (same and _complete(old)):
-        old = kept_cohort(cfg, previous)
+        old = kept
         if not _complete(old):
             synthetic_cohort(old, **cfg["cohort"], progress=False)
     shutil.copytree(old, staging / "cohort", copy_function=_link_or_copy)
@@ -118,7 +117,7 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
         with staged_output(final, owned=OWNED, overwrite=overwrite) as staging:
             with timer("cohort"):
                 if data is None:
-                    data = _cohort(cfg, final, staging)
+                    data = _cohort(cfg, final, staging, kept)
             study = _run(cfg, Path(data), timer)
             if study.source.startswith(str(staging)):  # the report names where the cohort will be
                 study.source = str(final) + study.source[len(str(staging)):]
