@@ -77,6 +77,21 @@ def test_pair_without_motion_is_left_alone():
     torch.testing.assert_close(pair.gain, torch.ones(1, dtype=torch.float64), atol=1e-3, rtol=0)
 
 
+def test_capture_flows_are_not_blurred_unless_asked():
+    from torchskin.align.frames import capture_flow_options
+
+    assert capture_flow_options("variational", {}) == {"method": "variational", "blur": 0.0}
+    assert capture_flow_options("variational", {"blur": 0.5}) == {"method": "variational", "blur": 0.5}
+    assert capture_flow_options("dis", {"preset": "fast"}) == {"method": "dis", "preset": "fast"}
+    n, mask, albedo = _sphere_subject()
+    cap = render_capture(LightStage.ideal(), n, albedo, mask, specular=None)
+    im = move_capture(cap, "rigid", angle=3.0, frames=["Yc"], seed=2, **NOISE).images
+    pair = lambda **kw: align_pair(im["C"], im["Y"], im["Yc"], mask=mask, global_motion=None, refine=0, **kw)
+    plain = pair()
+    assert torch.equal(plain.flow_complement, pair(blur=0.0).flow_complement)
+    assert not torch.equal(plain.flow_complement, pair(blur=0.7).flow_complement)
+
+
 # ---- the whole capture, the flash frame included -------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -11,6 +11,7 @@ from conftest import require_data
 from torchskin.align import OpticalFlow, endpoint_error, global_flow, optical_flow, warp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+from bench_align import YALE_FRAMES, real_pairs  # noqa: E402
 from bench_relit_yale import TEST_PAIRS, relit_pairs  # noqa: E402
 
 
@@ -133,23 +134,41 @@ def test_bad_input():
         optical_flow(a, a, preset="medium")
     with pytest.raises(ValueError, match=r"scale: expected a pyramid scale factor in \[0.3, 0.95\], got 1.0"):
         optical_flow(a, a, scale=1.0)
+    with pytest.raises(ValueError, match=r"blur: expected a Gaussian σ ≥ 0 px \(0: off\), got -1.0"):
+        optical_flow(a, a, blur=-1.0)
 
 
 def test_small_frames_get_the_finer_pyramid_and_it_recovers_a_large_smooth_motion():
-    from torchskin.align.flow import PYRAMID, SMALL_FRAME, VARIATIONAL_DEFAULTS
+    from torchskin.align.flow import BY_FRAME_SIZE, SMALL_FRAME, VARIATIONAL_DEFAULTS
 
     moving = _texture(128, seed=11)
     truth = _smooth_flow(128, 6.0, seed=11) + _rotation(128, 3.0)
     reference = warp(moving, truth)
     flow = optical_flow(reference, moving)
-    # the small-frame defaults are exactly PYRAMID["small"] and the alpha reduction
-    alpha = VARIATIONAL_DEFAULTS["alpha"] * 128 / VARIATIONAL_DEFAULTS["alpha_size"]
+    # the small-frame defaults are exactly BY_FRAME_SIZE["small"] and the alpha reduction
+    small = dict(BY_FRAME_SIZE["small"])
+    small["alpha"] *= 128 / VARIATIONAL_DEFAULTS["alpha_size"]
     assert SMALL_FRAME > 128
-    assert torch.equal(flow, optical_flow(reference, moving, alpha=alpha, alpha_size=None, **PYRAMID["small"]))
+    assert torch.equal(flow, optical_flow(reference, moving, alpha_size=None, **small))
     fine = float(endpoint_error(flow, truth, _inner(128, 12)))
-    dyadic = float(endpoint_error(optical_flow(reference, moving, **PYRAMID["large"]), truth, _inner(128, 12)))
+    dyadic = float(endpoint_error(optical_flow(reference, moving, **BY_FRAME_SIZE["large"]), truth, _inner(128, 12)))
     print(f"128² frame, smooth motion ≤ 6 px + 3° rotation: EPE finer pyramid {fine:.3f} px, dyadic {dyadic:.3f} px")
     assert fine < 0.1
+
+
+def test_large_frames_get_the_large_frame_defaults():
+    from torchskin.align.flow import BY_FRAME_SIZE, SMALL_FRAME
+
+    moving = _texture(SMALL_FRAME, seed=12)
+    truth = _smooth_flow(SMALL_FRAME, 4.0, seed=12)
+    reference = warp(moving, truth)
+    flow = optical_flow(reference, moving)
+    large = dict(BY_FRAME_SIZE["large"])
+    assert torch.equal(flow, optical_flow(reference, moving, **large))
+    assert not torch.equal(flow, optical_flow(reference, moving, **{**large, "alpha": 4.0}))
+    epe = float(endpoint_error(flow, truth, _inner(SMALL_FRAME, 16)))
+    print(f"{SMALL_FRAME}² frame, smooth motion ≤ 4 px: EPE {epe:.3f} px")
+    assert epe < 0.1
 
 
 @pytest.mark.slow
@@ -162,7 +181,8 @@ def test_relit_preset_is_its_options_and_options_override_it():
     relit = optical_flow(a, b, preset="relit")
     assert torch.equal(relit, optical_flow(a, b, **VARIATIONAL_PRESETS["relit"]))
     assert torch.equal(optical_flow(a, b, preset="relit", alpha=4.0),
-                       optical_flow(a, b, sigma=2.0, gamma=2.0, floor=0.05, alpha_size=None, scale=0.5, min_size=24))
+                       optical_flow(a, b, sigma=2.0, gamma=2.0, floor=0.05, alpha_size=None, scale=0.5, min_size=24,
+                                    edge=0.1, warps=2, iterations=2, omega=1.8, blur=0.0))
     assert torch.equal(optical_flow(a, b, preset="same-light"), optical_flow(a, b))
     with pytest.raises(ValueError, match="not understood by method 'deepflow'"):
         optical_flow(a, a, "deepflow", preset="fast")
@@ -192,6 +212,22 @@ def test_real_yale_frames_under_two_lights():
     print(f"mean EPE over {len(ours)} relit Yale pairs: ours (relit) {mean_ours:.3f} px, DIS-medium {mean_dis:.3f} px")
     # measured: ours 0.495, DIS-medium 1.066 (DeepFlow 0.666; experiments/bench_relit_yale.py)
     assert mean_ours < 0.6 and mean_ours < 0.8 * mean_dis
+
+
+def test_a_small_real_frame_with_scan_lines():
+    """The Yale B02 frame whose rows alternate in brightness (scan lines), warped as in
+    ``experiments/bench_align.py``: texture at the pixel scale does not survive a sub-pixel warp,
+    and the small-frame blur keeps it from reading as motion."""
+    root = require_data("yaleB02", "yaleB02_P00A+025E+00.pgm").parent.parent
+    assert YALE_FRAMES[-1] == "A+025E+00"
+    *_, (group, (reference, moving, truth, face)) = real_pairs(root, 0, len(YALE_FRAMES))
+    assert group == "yale"
+    ours = float(endpoint_error(optical_flow(reference, moving), truth, face))
+    unblurred = float(endpoint_error(optical_flow(reference, moving, blur=0.0), truth, face))
+    deepflow = float(endpoint_error(optical_flow(reference, moving, "deepflow"), truth, face))
+    print(f"Yale B02 A+025E+00: EPE {ours:.3f} px (unblurred {unblurred:.3f}, DeepFlow {deepflow:.3f})")
+    # measured: 0.109 (unblurred 0.163, DeepFlow 0.120)
+    assert ours < 0.13 < unblurred
 
 
 def _srgb_to_linear(v):

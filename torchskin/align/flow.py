@@ -26,11 +26,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from kornia.filters import median_blur, spatial_gradient
-from kornia.geometry.transform import build_pyramid
+from kornia.geometry.transform import build_pyramid, remap
 from torch import Tensor, nn
 
 from torchskin._checks import tiny
-from torchskin.geometry.warp import check_flow, check_image, flow_valid_mask, pixel_grid, warp
+from torchskin.geometry.warp import check_flow, check_image, pixel_grid, warp
 
 METHODS = ("variational", "dis", "deepflow", "tvl1", "farneback")
 GLOBAL_MOTIONS = (None, "similarity", "homography")
@@ -220,9 +220,13 @@ def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, op
     ys, xs = torch.meshgrid(torch.arange(H, device=ref.device), torch.arange(W, device=ref.device), indexing="ij")
     red = ((xs + ys) % 2 == 0)[None, None].to(ref.dtype)
     omega = opt["omega"]
+    # warp() and flow_valid_mask() inlined on one pixel grid per level: their checks of the
+    # (already checked) frames and of the solver's own flow cost a tenth of a small frame's time
+    xs, ys = pixel_grid(flow)
     for k in range(warps):
-        mw = warp(mov, flow, mode=opt["interpolation"])
-        inside = flow_valid_mask(flow)
+        x, y = xs + flow[:, 0], ys + flow[:, 1]
+        mw = remap(mov, x, y, mode=opt["interpolation"], padding_mode="border", align_corners=True)
+        inside = ((x >= 0) & (x <= W - 1) & (y >= 0) & (y <= H - 1)).unsqueeze(1)
         if valid is not None:
             inside = inside & valid
         inside = inside.to(ref.dtype)
@@ -267,9 +271,8 @@ def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, op
 
 def _level_sizes(H: int, W: int, opt: dict) -> tuple[float, list[tuple[int, int]]]:
     """The pyramid's scale factor and its levels' sizes, finest first (``scale`` and ``min_size``
-    from ``opt``, or ``PYRAMID`` by the frame's short side where they are None)."""
-    auto = PYRAMID["small" if min(H, W) < SMALL_FRAME else "large"]
-    scale, min_size = (auto[k] if opt[k] is None else opt[k] for k in ("scale", "min_size"))
+    from ``opt``, resolved by :func:`_by_frame_size`)."""
+    scale, min_size = opt["scale"], opt["min_size"]
     if not 0.3 <= scale <= 0.95:
         raise ValueError(f"scale: expected a pyramid scale factor in [0.3, 0.95], got {scale!r}")
     sizes = [(H, W)]
@@ -297,14 +300,19 @@ def _resize_flow(flow: Tensor, size: tuple[int, int]) -> Tensor:
     return out * torch.tensor([size[1] / w, size[0] / h], dtype=flow.dtype, device=flow.device)[None, :, None, None]
 
 
-VARIATIONAL_DEFAULTS = dict(alpha=4.0, alpha_size=512, gamma=1.0, eps=0.05, eps_smooth=0.2, edge=0.1, warps=2,
-                            outer=2, iterations=2, omega=1.8, median=5, scale=None, min_size=None, sigma=4.0,
-                            normalize=True, floor=0.5, interpolation="bilinear")
+# None: chosen by the frame's size (BY_FRAME_SIZE)
+VARIATIONAL_DEFAULTS = dict(alpha=None, alpha_size=512, gamma=1.0, eps=0.05, eps_smooth=0.2, edge=None, warps=None,
+                            outer=2, iterations=None, omega=1.95, median=5, scale=None, min_size=None, sigma=4.0,
+                            normalize=True, floor=0.5, interpolation="bilinear", blur=None)
 # Frames whose short side is below SMALL_FRAME px: their levels are cheap (the cost is per level,
 # not per pixel) and the motion is large for the frame, so a finer pyramid (scale, coarsest short
-# side) pays; from SMALL_FRAME up the dyadic pyramid keeps the cost down.
+# side) pays, and a blur of the frames before it keeps texture finer than its levels can hold
+# (the scan lines of some Yale B frames, sensor noise) from aliasing into a false motion. From
+# SMALL_FRAME up the dyadic pyramid keeps the cost down, and its coarser levels take a smoother
+# flow, one more warp per level and no edge-aware weights. Measured in experiments/bench_align.py.
 SMALL_FRAME = 256
-PYRAMID = {"small": dict(scale=0.8, min_size=32), "large": dict(scale=0.5, min_size=24)}
+BY_FRAME_SIZE = {"small": dict(scale=0.8, min_size=32, alpha=4.0, edge=0.1, warps=2, iterations=1, blur=0.7),
+                 "large": dict(scale=0.5, min_size=24, alpha=6.0, edge=0.0, warps=3, iterations=2, blur=0.0)}
 # anti-aliasing blur of a finer pyramid: σ = PYRAMID_BLUR·sqrt(1/scale² − 1) px of the finer level
 # (periodic texture, e.g. the scan lines of some Yale B frames, aliases into a false moving
 # pattern with less)
@@ -312,35 +320,46 @@ PYRAMID_BLUR = 0.9
 # Frames under one lighting (the default) want contrast normalized over a wide window, with a floor
 # so that flat skin's noise and JPEG blocks are not raised to texture, and a smooth flow; frames
 # under two different lights want shading removed at a finer scale, gradient constancy weighted
-# up and less smoothing. Measured (experiments/bench_align.py, 1 thread, EPE in px): 60 FairFace
-# portraits 0.143 (DeepFlow 0.146, 0.80× its CPU time), 8 Yale B02 frames 0.129 (DeepFlow 0.115,
-# 1.28× its CPU time; 0.217 with the dyadic pyramid and the full alpha), synthetic 512² rigid
-# 0.040 / non-rigid 0.045 (DeepFlow 0.034 / 0.074); real Yale B02 pairs under two lights ≤ 25°
-# apart, 8 test pairs 0.50 relit (DIS 1.07).
+# up and less smoothing. Measured (experiments/bench_align.py, 1 thread, EPE in px, DeepFlow in
+# the same run): 60 FairFace portraits 0.132 (DeepFlow 0.146, 0.79× its CPU time), 8 Yale B02
+# frames 0.109 (0.115, 0.94×; 0.130 without the blur, 0.217 with the dyadic pyramid), synthetic
+# 512² rigid 0.033 / non-rigid 0.037 (0.034 / 0.074, 0.76× / 0.73×); real Yale B02 pairs under
+# two lights ≤ 25° apart (experiments/bench_relit_yale.py): 8 test pairs 0.50 relit (DIS 1.07).
 VARIATIONAL_PRESETS = {"same-light": {}, "relit": dict(sigma=2.0, gamma=2.0, alpha=3.0, floor=0.05, alpha_size=None,
-                                                       **PYRAMID["large"])}
+                                                       scale=0.5, min_size=24, edge=0.1, warps=2, iterations=2,
+                                                       omega=1.8, blur=0.0)}
+
+
+def _by_frame_size(opt: dict, H: int, W: int) -> dict:
+    """``opt`` with its None options set for an ``H × W`` frame from ``BY_FRAME_SIZE``."""
+    auto = BY_FRAME_SIZE["small" if min(H, W) < SMALL_FRAME else "large"]
+    return {k: auto[k] if v is None and k in auto else v for k, v in opt.items()}
 
 
 def variational_flow(reference: Tensor, moving: Tensor, mask: Tensor | None = None, **options) -> Tensor:
     """The ``"variational"`` method of :func:`optical_flow` from rest (same arguments; no start, no
     global stage).
 
-    Options (defaults in ``VARIATIONAL_DEFAULTS``): ``alpha`` smoothness weight, ``gamma``
-    gradient-constancy weight, ``eps`` / ``eps_smooth`` Charbonnier ε of data and smoothness,
-    ``edge`` edge-awareness (weight exp(−edge·|∇I_ref|)), ``warps`` per level (for 512-px frames;
+    Options (defaults in ``VARIATIONAL_DEFAULTS``; those that are None there are chosen by the
+    frame's short side, ``BY_FRAME_SIZE``: below 256 px ``alpha=4, edge=0.1, warps=2,
+    iterations=1, blur=0.7``, a pyramid of scale 0.8 down to 32 px; otherwise ``alpha=6, edge=0,
+    warps=3, iterations=2``, no blur, a dyadic pyramid down to 24 px): ``alpha`` smoothness
+    weight, ``gamma`` gradient-constancy weight, ``eps`` / ``eps_smooth`` Charbonnier ε of data
+    and smoothness, ``edge`` edge-awareness (weight exp(−edge·|∇I_ref|)), ``warps`` per level (for 512-px frames;
     ×√2 per halving of the frame), ``outer`` lagged weight updates per warp, ``iterations`` SOR
     sweeps per update (on a 512-px level; ×2 per halving of the level), ``omega`` SOR relaxation,
-    ``interpolation`` of the warp inside the solver,
-    ``median`` filter size (1: off), ``scale`` the pyramid's scale factor and ``min_size`` its
-    coarsest level's short side (None: 0.8 and 32 px for frames whose short side is below 256 px,
-    0.5 and 24 px otherwise; ``PYRAMID``), ``alpha_size``: frames whose short side is below it
+    ``interpolation`` of the warp inside the solver, ``blur`` σ in px of a Gaussian blur of both
+    frames before the pyramid (0: off), ``median`` filter size (1: off), ``scale`` the pyramid's
+    scale factor and ``min_size`` its coarsest level's short side, ``alpha_size``: frames whose
+    short side is below it
     get ``alpha × side / alpha_size`` (None: off), ``sigma`` and
     ``normalize``: local contrast normalization of every level (removes smooth shading changes),
     ``floor``: its contrast floor, a fraction of the frame's contrast (keeps the noise of flat,
     untextured regions from being amplified to texture).
     ``preset``: ``"same-light"`` (default: both frames under one lighting) or ``"relit"``
     (frames under different lights, e.g. two photographs of a face lit from two directions:
-    ``sigma=2, gamma=2, alpha=3, floor=0.05``, a dyadic pyramid, no ``alpha_size``); options given
+    ``sigma=2, gamma=2, alpha=3, floor=0.05, edge=0.1, warps=2, iterations=2, omega=1.8``, a
+    dyadic pyramid, no ``alpha_size`` and no blur, whatever the frame's size); options given
     beside it override it.
     """
     options = dict(options)
@@ -352,8 +371,10 @@ def variational_flow(reference: Tensor, moving: Tensor, mask: Tensor | None = No
     if unknown:
         raise ValueError(f"options: unknown variational option(s) {sorted(unknown)}; "
                          f"expected some of {sorted(VARIATIONAL_DEFAULTS)} or preset")
-    opt = {**VARIATIONAL_DEFAULTS, **VARIATIONAL_PRESETS[preset], **options}
     B, _, H, W = reference.shape
+    opt = _by_frame_size({**VARIATIONAL_DEFAULTS, **VARIATIONAL_PRESETS[preset], **options}, H, W)
+    if not opt["blur"] >= 0:
+        raise ValueError(f"blur: expected a Gaussian σ ≥ 0 px (0: off), got {opt['blur']!r}")
     scale, sizes = _level_sizes(H, W, opt)
     levels = len(sizes) - 1
     if opt["alpha_size"]:
@@ -364,6 +385,8 @@ def variational_flow(reference: Tensor, moving: Tensor, mask: Tensor | None = No
     warps = opt["warps"] * (min(max(1, round((512 / min(H, W)) ** 0.5)), 4) if scale == 0.5 else 1)
     sweeps_cap = 16 if scale == 0.5 else 4
     with torch.no_grad():
+        if opt["blur"] > 0:
+            reference, moving = _blur(torch.cat([reference, moving]), opt["blur"]).split(B)
         refs = _pyramid(reference, sizes, scale)
         movs = _pyramid(moving, sizes, scale)
         masks = [None] * (levels + 1) if mask is None else \

@@ -18,6 +18,15 @@ FLASH_MODES = ("render", "skip")
 # aligned frames are resampled bicubically: bilinear resampling blurs, and a blur of the shading
 # reads as misalignment in E_P wherever a gradient frame is dark
 INTERPOLATION = "bicubic"
+# the variational flow's options between frames of one capture, under the caller's: no blur on
+# small frames (their fine shading and silhouettes are signal, not noise; on the Yale face sample
+# of the alignment tables σ 0.7 raised E_align by 38 %)
+CAPTURE_FLOW = {"blur": 0.0}
+
+
+def capture_flow_options(method: str, flow_options: dict) -> dict:
+    """``method`` and the options of every flow between two frames of one capture."""
+    return dict(method=method, **({**CAPTURE_FLOW, **flow_options} if method == "variational" else flow_options))
 
 
 def check_frames(images: dict, mask: Tensor | None, flash: str) -> tuple[dict[str, Tensor], Tensor]:

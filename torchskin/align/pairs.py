@@ -12,7 +12,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from torchskin.align.flow import global_flow, optical_flow
-from torchskin.align.frames import INTERPOLATION, check_frames, progress_bar
+from torchskin.align.frames import INTERPOLATION, capture_flow_options, check_frames, progress_bar
 from torchskin.align.invariants import illumination_invariant
 from torchskin.align.metrics import AlignmentError, alignment_error
 from torchskin.geometry.warp import warp
@@ -171,7 +171,8 @@ def align_pair(C: Tensor, X: Tensor, Xc: Tensor, mask: Tensor | None = None, met
     Args:
         C, X, Xc: ``(B, 3, H, W)`` the constant frame, a gradient and its complement.
         mask: ``(B or 1, 1, H, W)`` where E_align counts (default: C above 5 % of its maximum).
-        method, **flow_options: for :func:`~torchskin.align.optical_flow`.
+        method, **flow_options: for :func:`~torchskin.align.optical_flow` (the variational
+            method without its small-frame blur unless ``blur`` is given: ``CAPTURE_FLOW``).
         global_motion: the start of X̂'s flow: ``"rotation-search"`` (default: the best rotation
             about the image center within ±45°), ``"similarity"`` / ``"homography"`` (the
             feature-based :func:`~torchskin.align.flow.global_flow`) or None (from rest).
@@ -191,6 +192,6 @@ def align_pair(C: Tensor, X: Tensor, Xc: Tensor, mask: Tensor | None = None, met
     bar = progress_bar(2, False)
     try:
         return align_pair_frames(frames["C"], frames["X"], frames["Xc"], mask, illumination_invariant(frames["C"]),
-                           global_motion, dict(method=method, **flow_options), bar, refine)
+                           global_motion, capture_flow_options(method, flow_options), bar, refine)
     finally:
         bar.close()

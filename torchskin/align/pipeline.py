@@ -31,7 +31,8 @@ from torchskin.align.chart import flash_color_transform, subject_color_transform
 from torchskin.align.checker_file import CheckerFile, read_checker_file
 from torchskin.align.color import apply_color_transform
 from torchskin.align.flash import FlashProblem, FlashSettings, align_flash
-from torchskin.align.frames import FLASH, INTERPOLATION, PAIRS, REQUIRED, check_frames, failed, progress_bar, uv_norm
+from torchskin.align.frames import (FLASH, INTERPOLATION, PAIRS, REQUIRED, capture_flow_options, check_frames, failed,
+                                    progress_bar, uv_norm)
 from torchskin.align.invariants import illumination_invariant, specular_invariant
 from torchskin.align.metrics import alignment_error
 from torchskin.align.pairs import align_pair_frames
@@ -179,7 +180,8 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
             fall-off with the transform (flash_cross: k 0.22–0.23 for a true 0.3 on the Yale face,
             near 0 on a small sphere). Without labels the batch shares one color transform (one
             camera and flash).
-        method, **flow_options: for :func:`~torchskin.align.optical_flow`.
+        method, **flow_options: for :func:`~torchskin.align.optical_flow` (the variational
+            method without its small-frame blur unless ``blur`` is given: ``CAPTURE_FLOW``).
         global_motion, refine: how each complement's flow starts and how many alternation
             rounds follow (see :func:`align_pair`); the flash starts from rest in C's frame.
         flash_direction: direction towards the flash (camera frame; default along the view).
@@ -205,7 +207,7 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
     checker = _chart(checker, tuple(frames["C"].shape[-2:]))
     _check_arguments(frames, flash, checker, stage, flash_direction)
     flash_names = [n for n in FLASH if n in frames] if flash == "render" else []
-    opts = dict(method=method, **flow_options)
+    opts = capture_flow_options(method, flow_options)
     bar = progress_bar(2 * len(PAIRS) + len(flash_names) * (1 + joint_steps), progress)
     try:
         result = _align_gradients(frames, mask, opts, global_motion, refine, max_error, bar)
