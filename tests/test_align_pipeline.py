@@ -82,6 +82,7 @@ def test_capture_flows_are_not_blurred_unless_asked():
 
     assert capture_flow_options("variational", {}) == {"method": "variational", "blur": 0.0}
     assert capture_flow_options("variational", {"blur": 0.5}) == {"method": "variational", "blur": 0.5}
+    assert capture_flow_options("variational", {"blur": None}) == {"method": "variational", "blur": 0.0}
     assert capture_flow_options("dis", {"preset": "fast"}) == {"method": "dis", "preset": "fast"}
     n, mask, albedo = _sphere_subject()
     cap = render_capture(LightStage.ideal(), n, albedo, mask, specular=None)

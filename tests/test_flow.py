@@ -1,5 +1,6 @@
 """torchskin.align.optical_flow: convention, accuracy (synthetic and real Yale B02 frames), errors."""
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -134,8 +135,12 @@ def test_bad_input():
         optical_flow(a, a, preset="medium")
     with pytest.raises(ValueError, match=r"scale: expected a pyramid scale factor in \[0.3, 0.95\], got 1.0"):
         optical_flow(a, a, scale=1.0)
-    with pytest.raises(ValueError, match=r"blur: expected a Gaussian σ ≥ 0 px \(0: off\), got -1.0"):
-        optical_flow(a, a, blur=-1.0)
+    for blur in (-1.0, float("nan"), float("inf"), 32.0, True, "0.7"):
+        with pytest.raises(ValueError, match=r"blur: expected a Gaussian σ in px, 0 \(off\) ≤ σ < the frame's short "
+                                             r"side 32, got " + re.escape(repr(blur))):
+            optical_flow(a, a, blur=blur)
+    with pytest.raises(ValueError, match=r"interpolation: expected one of \('bilinear', 'nearest', 'bicubic'\)"):
+        optical_flow(a, a, interpolation="cubic")
 
 
 def test_small_frames_get_the_finer_pyramid_and_it_recovers_a_large_smooth_motion():
@@ -151,8 +156,9 @@ def test_small_frames_get_the_finer_pyramid_and_it_recovers_a_large_smooth_motio
     assert SMALL_FRAME > 128
     assert torch.equal(flow, optical_flow(reference, moving, alpha_size=None, **small))
     fine = float(endpoint_error(flow, truth, _inner(128, 12)))
-    dyadic = float(endpoint_error(optical_flow(reference, moving, **BY_FRAME_SIZE["large"]), truth, _inner(128, 12)))
-    print(f"128² frame, smooth motion ≤ 6 px + 3° rotation: EPE finer pyramid {fine:.3f} px, dyadic {dyadic:.3f} px")
+    large = float(endpoint_error(optical_flow(reference, moving, **BY_FRAME_SIZE["large"]), truth, _inner(128, 12)))
+    print(f"128² frame, smooth motion ≤ 6 px + 3° rotation: EPE small-frame defaults {fine:.3f} px, "
+          f"large-frame defaults {large:.3f} px")
     assert fine < 0.1
 
 
@@ -168,7 +174,8 @@ def test_large_frames_get_the_large_frame_defaults():
     assert not torch.equal(flow, optical_flow(reference, moving, **{**large, "alpha": 4.0}))
     epe = float(endpoint_error(flow, truth, _inner(SMALL_FRAME, 16)))
     print(f"{SMALL_FRAME}² frame, smooth motion ≤ 4 px: EPE {epe:.3f} px")
-    assert epe < 0.1
+    # measured: 0.013
+    assert epe < 0.03
 
 
 @pytest.mark.slow

@@ -4,10 +4,10 @@
 
 ``method="variational"`` is our own coarse-to-fine solver in torch (Brox et al. 2004 energy with
 the practices of Sun et al. 2010): a Charbonnier data term on brightness *and* gradient
-constancy, edge-aware Charbonnier smoothness, linearised per warp and solved by lagged-weight
-red-black SOR, with a 5 × 5 median filter of the flow after every warp. OpenCV has no
-differentiable, device-agnostic solver and kornia has none at all, hence the own solver; kornia
-gives the pieces (``build_pyramid``, ``spatial_gradient``, ``remap`` via :func:`warp`,
+constancy, Charbonnier smoothness (edge-aware on frames below 256 px), linearised per warp and
+solved by lagged-weight red-black SOR, with a 5 × 5 median filter of the flow after each level.
+OpenCV has no differentiable, device-agnostic solver and kornia has none at all, hence the own
+solver; kornia gives the pieces (``build_pyramid``, ``spatial_gradient``, ``remap``,
 ``median_blur``). An optional global stage (similarity or homography from ORB matches with
 RANSAC, refined by OpenCV's ECC) runs first, so that large rotations (40°) are recovered.
 
@@ -30,7 +30,7 @@ from kornia.geometry.transform import build_pyramid, remap
 from torch import Tensor, nn
 
 from torchskin._checks import tiny
-from torchskin.geometry.warp import check_flow, check_image, pixel_grid, warp
+from torchskin.geometry.warp import MODES, check_flow, check_image, pixel_grid, warp
 
 METHODS = ("variational", "dis", "deepflow", "tvl1", "farneback")
 GLOBAL_MOTIONS = (None, "similarity", "homography")
@@ -322,7 +322,7 @@ PYRAMID_BLUR = 0.9
 # under two different lights want shading removed at a finer scale, gradient constancy weighted
 # up and less smoothing. Measured (experiments/bench_align.py, 1 thread, EPE in px, DeepFlow in
 # the same run): 60 FairFace portraits 0.132 (DeepFlow 0.146, 0.79× its CPU time), 8 Yale B02
-# frames 0.109 (0.115, 0.94×; 0.130 without the blur, 0.217 with the dyadic pyramid), synthetic
+# frames 0.109 (0.115, 0.94×; 0.130 without the blur), synthetic
 # 512² rigid 0.033 / non-rigid 0.037 (0.034 / 0.074, 0.76× / 0.73×); real Yale B02 pairs under
 # two lights ≤ 25° apart (experiments/bench_relit_yale.py): 8 test pairs 0.50 relit (DIS 1.07).
 VARIATIONAL_PRESETS = {"same-light": {}, "relit": dict(sigma=2.0, gamma=2.0, alpha=3.0, floor=0.05, alpha_size=None,
@@ -373,8 +373,12 @@ def variational_flow(reference: Tensor, moving: Tensor, mask: Tensor | None = No
                          f"expected some of {sorted(VARIATIONAL_DEFAULTS)} or preset")
     B, _, H, W = reference.shape
     opt = _by_frame_size({**VARIATIONAL_DEFAULTS, **VARIATIONAL_PRESETS[preset], **options}, H, W)
-    if not opt["blur"] >= 0:
-        raise ValueError(f"blur: expected a Gaussian σ ≥ 0 px (0: off), got {opt['blur']!r}")
+    blur = opt["blur"]
+    if isinstance(blur, bool) or not isinstance(blur, (int, float)) or not 0 <= blur < min(H, W):
+        raise ValueError(f"blur: expected a Gaussian σ in px, 0 (off) ≤ σ < the frame's short side {min(H, W)}, "
+                         f"got {blur!r}")
+    if opt["interpolation"] not in MODES:
+        raise ValueError(f"interpolation: expected one of {MODES}, got {opt['interpolation']!r}")
     scale, sizes = _level_sizes(H, W, opt)
     levels = len(sizes) - 1
     if opt["alpha_size"]:

@@ -26,7 +26,10 @@ CAPTURE_FLOW = {"blur": 0.0}
 
 def capture_flow_options(method: str, flow_options: dict) -> dict:
     """``method`` and the options of every flow between two frames of one capture."""
-    return dict(method=method, **({**CAPTURE_FLOW, **flow_options} if method == "variational" else flow_options))
+    if method != "variational":
+        return dict(method=method, **flow_options)
+    given = {k: v for k, v in flow_options.items() if v is not None or k not in CAPTURE_FLOW}
+    return dict(method=method, **{**CAPTURE_FLOW, **given})
 
 
 def check_frames(images: dict, mask: Tensor | None, flash: str) -> tuple[dict[str, Tensor], Tensor]:
