@@ -217,12 +217,11 @@ def _level_flow(ref: Tensor, mov: Tensor, flow: Tensor, valid: Tensor | None, op
     edge = torch.exp(-opt["edge"] * grad_ref)
     # the products that do not change within a level (or a warp, below) are formed once
     G11, G12, G22 = gamma * (rxx * rxx + rxy * rxy), gamma * (rxx * rxy + rxy * ryy), gamma * (rxy * rxy + ryy * ryy)
-    ys, xs = torch.meshgrid(torch.arange(H, device=ref.device), torch.arange(W, device=ref.device), indexing="ij")
-    red = ((xs + ys) % 2 == 0)[None, None].to(ref.dtype)
-    omega = opt["omega"]
     # warp() and flow_valid_mask() inlined on one pixel grid per level: their checks of the
     # (already checked) frames and of the solver's own flow cost a tenth of a small frame's time
     xs, ys = pixel_grid(flow)
+    red = ((xs + ys) % 2 == 0)[None, None].to(ref.dtype)
+    omega = opt["omega"]
     for k in range(warps):
         x, y = xs + flow[:, 0], ys + flow[:, 1]
         mw = remap(mov, x, y, mode=opt["interpolation"], padding_mode="border", align_corners=True)

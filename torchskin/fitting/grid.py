@@ -270,5 +270,5 @@ class _PerCurveGrid:
         positive = m_lo > 0                  # then 0 < m_lo ≤ peak ≤ m_hi
         t_hi = torch.where(positive, 1 / losses.positive_or_one(m_lo), torch.full_like(m_lo, torch.inf))
         t_lo = torch.where(positive, 1 / losses.positive_or_one(m_hi), torch.zeros_like(m_hi))
-        t = torch.minimum((pwd / losses.positive_or_one(pwp)).clamp_min(0).maximum(t_lo), t_hi)
+        t = torch.minimum(losses.least_squares_scale(pwd, pwp).maximum(t_lo), t_hi)
         return self.DWD - 2 * pwd * t + pwp * t * t

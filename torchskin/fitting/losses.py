@@ -63,6 +63,16 @@ def positive_or_one(divisor: Tensor) -> Tensor:
     return torch.where(divisor > 0, divisor, torch.ones_like(divisor))
 
 
+def least_squares_scale(dp: Tensor, pp: Tensor) -> Tensor:
+    """The scale k = max(0, Σ w d p / Σ w p²) of ``"scale"`` from its two sums (Σ w p² ≤ 0 divides by 1).
+
+    Example:
+        >>> least_squares_scale(torch.tensor([6.0, -1.0, 2.0]), torch.tensor([2.0, 1.0, 0.0]))
+        tensor([3., 0., 2.])
+    """
+    return (dp / positive_or_one(pp)).clamp_min(0.0)
+
+
 def normalize_data(data: Tensor, valid: Tensor | None = None, mode: str = "max") -> Tensor:
     """Data zeroed at invalid points and, for ``"max"``, divided by their maximum over the valid ones.
 
@@ -94,8 +104,7 @@ def normalize(prediction: Tensor, data: Tensor, valid: Tensor | None = None, wei
         return prediction / positive_or_one(masked_max(prediction, valid))
     if mode == "scale":
         p = prediction                              # w is 0 at invalid points
-        k = (w * d * p).sum(-1, keepdim=True) / positive_or_one((w * p * p).sum(-1, keepdim=True))
-        return k.clamp_min(0.0) * prediction
+        return least_squares_scale((w * d * p).sum(-1, keepdim=True), (w * p * p).sum(-1, keepdim=True)) * prediction
     return prediction
 
 
@@ -142,7 +151,7 @@ def expanded_sse(dwd: Tensor, pwd: Tensor, pwp: Tensor, peak: Tensor | None, mod
     if mode == "none":
         return dwd - 2 * pwd + pwp
     if mode == "scale":
-        k = (pwd / positive_or_one(pwp)).clamp_min(0.0)
+        k = least_squares_scale(pwd, pwp)
         return dwd - 2 * k * pwd + k * k * pwp
     m = positive_or_one(peak)
     return dwd - 2 * pwd / m + pwp / (m * m)

@@ -103,8 +103,7 @@ class Objective:
         shape = (self.C,) + (1,) * extra + (self.K,)
         q = self.root_w.reshape(shape) * pred
         wd = self.root_wd.reshape(shape)
-        k = (wd * q).sum(-1, keepdim=True) / losses.positive_or_one((q * q).sum(-1, keepdim=True))
-        r = wd - k.clamp_min(0.0) * q
+        r = wd - losses.least_squares_scale((wd * q).sum(-1, keepdim=True), (q * q).sum(-1, keepdim=True)) * q
         return r if self.all_valid else torch.where(self.valid.reshape(shape), r, torch.zeros_like(r))
 
     def residuals(self, x: dict[str, Tensor]) -> Tensor:
