@@ -23,7 +23,6 @@ import warnings
 import torch
 from torch import Tensor
 
-from ..models.directions import Directions
 from . import losses
 from .objective import Objective
 
@@ -160,7 +159,7 @@ class _PerCurveGrid:
 
     def __init__(self, obj: Objective, fixed: dict[str, Tensor]):
         self.obj, self.fixed = obj, fixed
-        self.dirs = Directions(*[t.reshape(1, obj.C, obj.K) for t in obj.dirs])
+        self.dirs = obj.dirs.map(lambda t: t.reshape(1, obj.C, obj.K))
         self.WD = obj.W * obj.D
         self.DWD = (self.WD * obj.D).sum(-1)
         # the bound and the exact loss come from the same moments by different roundings

@@ -12,7 +12,13 @@ gradient pushing outwards held for that step (an active set, as in MINPACK's
 bounded variants). A smooth unconstrained map such as the models' own
 x = lo + (hi − lo)(1 + sin u)/2 would be free of bounds, but it is flat at the
 bounds, where many real optima lie (absorption a = 0, n at its limit): there
-the optimizer would only crawl towards them.
+the optimizer would only crawl towards them. A parameter on a bound that the step itself
+would push outwards is held too, and the step solved again without it (:func:`_damped_step`).
+
+A rejected step leaves its point where it was, so the point's normal equations are kept
+and only the damping changes: the next try costs one loss evaluation, not a Jacobian.
+Where the accepted steps shrink by a constant ratio (the linear convergence of
+Gauss–Newton along a flat direction), their limit is tried (:func:`_extrapolate`).
 """
 from __future__ import annotations
 
@@ -116,23 +122,43 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
     interrupted = False
     from tqdm.auto import tqdm
 
+    # g = Jᵀr, JᵀJ and |r| at each point: a rejected step leaves the point, so they are reused, not re-evaluated
+    grad = torch.zeros((C, S, P), **opts)
+    gram = torch.zeros((C, S, P, P), **opts)
+    rnorm = torch.zeros((C, S), **opts)
+    stale = torch.ones((C, S), dtype=torch.bool, device=z.device)
+    previous = torch.zeros((C, S, P), **opts)
     try:
         for it in tqdm(range(max_iter), disable=not progress, desc="gradient", leave=False):
             ci, si = active.nonzero(as_tuple=True)
             if ci.numel() == 0:
                 break
+            fresh = stale[ci, si].nonzero().squeeze(-1)
+            if fresh.numel():
+                cf, sf = ci[fresh], si[fresh]
+                r, J = obj.subset(cf).residuals_and_jacobian(to_x(obj, z[cf, sf].unsqueeze(1)), steps)
+                grad[cf, sf], gram[cf, sf], rnorm[cf, sf] = _normal_equations(r[:, 0], J[:, 0] * scale)
             sub = obj.subset(ci)
             za, la, sa = z[ci, si], lam[ci, si], sse[ci, si]
-            r, J = sub.residuals_and_jacobian(to_x(sub, za.unsqueeze(1)), steps)
-            step, cosine, free, g, H = _damped_step(r[:, 0], J[:, 0] * scale, za, la, sub.held)
+            g, H = grad[ci, si], gram[ci, si]
+            step, cosine = _damped_step(g, H, rnorm[ci, si], za, la, sub.held)
             z_try = (za + step).clamp(0.0, 1.0)
             sse_try = sub.loss(to_x(sub, z_try.unsqueeze(1)))[:, 0]
             better = (sse_try < sa) & torch.isfinite(sse_try)
+            s = z_try - za
+            jumped = _extrapolate(sub, s, previous[ci, si], z_try, sse_try, better)
+            kept = torch.where(better.unsqueeze(-1), s, previous[ci, si])
+            if jumped is not None:
+                z_try, sse_try, took = jumped
+                # after a jump the steps start a new sequence
+                kept = torch.where(took.unsqueeze(-1), torch.zeros_like(s), kept)
+            previous[ci, si] = kept
             gain = (sa - sse_try) / sa.clamp_min(torch.finfo(z.dtype).tiny)
             new_sse = torch.where(better, sse_try, sa)
             moved = (z_try - za).abs().amax(-1)
             z[ci, si] = torch.where(better.unsqueeze(-1), z_try, za)
             sse[ci, si] = new_sse
+            stale[ci, si] = better
             last[ci, si] = torch.where(better, moved, last[ci, si])
             la = torch.where(better, la / 3, la * 10).clamp(1e-12, 1e9)
             lam[ci, si] = la
@@ -141,7 +167,6 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
                     | (new_sse <= floor[ci, 0]))
             if rtol > 0:
                 # −ΔL of the linear model r + J s along the step taken: −(2 gᵀs + sᵀ JᵀJ s)
-                s = z_try - za
                 predicted = -(2 * (g * s).sum(-1) + (s.unsqueeze(-2) @ H @ s.unsqueeze(-1))[:, 0, 0])
                 predicted = predicted / sa.clamp_min(torch.finfo(z.dtype).tiny)
                 done |= torch.isfinite(sse_try) & (gain.abs() <= rtol) & (predicted >= 0) & (predicted <= rtol)
@@ -157,26 +182,74 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
     return Solution(z, sse, iterations, last, converged, interrupted)
 
 
-def _damped_step(r: Tensor, J: Tensor, z: Tensor, lam: Tensor, held: Tensor):
-    """The LM step ``(N, P)`` from residuals ``(N, K)`` and their unit-box Jacobian ``(N, K, P)``, the
-    largest cosine between a free column of J and r (MINPACK's gradient test), the free mask, and
-    the gradient Jᵀr ``(N, P)`` and Gauss–Newton matrix JᵀJ ``(N, P, P)`` of every parameter."""
-    g = torch.einsum("nk,nkp->np", r, J)
-    H0 = torch.einsum("nkp,nkq->npq", J, J)
+def _extrapolate(obj: Objective, step: Tensor, previous: Tensor, z: Tensor, sse: Tensor, better: Tensor):
+    """Aitken's extrapolation of a linearly converging sequence of accepted steps.
+
+    Gauss–Newton's matrix leaves out Σ r ∇²r, which along the flat directions of noisy
+    curves is as large as JᵀJ: the steps there shrink by a constant ratio ρ per iteration
+    (ρ ≈ 0.95 when they crawl, ρ ≈ −0.95 when they overshoot and alternate). Where a step is
+    parallel to the one before (|cos| > 0.99) with 0.5 < |ρ| < 1, the limit of the geometric
+    series, z + s ρ/(1 − ρ), is tried; it is taken where its loss is lower. Returns None
+    when no curve crawls, else the points ``(N, P)``, their losses and which were taken.
+    """
+    dot = (step * previous).sum(-1)
+    pp = (previous * previous).sum(-1)
+    ss = (step * step).sum(-1)
+    rho = dot / pp.clamp_min(torch.finfo(z.dtype).tiny)
+    aligned = dot.abs() > 0.99 * torch.sqrt(ss * pp)
+    crawl = better & aligned & (rho.abs() > 0.5) & (rho.abs() < 1) & (pp > 0)
+    idx = crawl.nonzero().squeeze(-1)
+    if idx.numel() == 0:
+        return None
+    factor = (rho[idx] / (1 - rho[idx])).unsqueeze(-1)
+    jump = (step[idx] * factor).clamp(-MAX_STEP, MAX_STEP)
+    z_ex = (z[idx] + jump).clamp(0.0, 1.0)
+    sse_ex = obj.subset(idx).loss(to_x(obj, z_ex.unsqueeze(1)))[:, 0]
+    take = (sse_ex < sse[idx]) & torch.isfinite(sse_ex)
+    took = torch.zeros_like(better)
+    took[idx] = take
+    z, sse = z.clone(), sse.clone()
+    z[idx] = torch.where(take.unsqueeze(-1), z_ex, z[idx])
+    sse[idx] = torch.where(take, sse_ex, sse[idx])
+    return z, sse, took
+
+
+def _normal_equations(r: Tensor, J: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """The gradient Jᵀr ``(N, P)``, the Gauss–Newton matrix JᵀJ ``(N, P, P)`` and |r| ``(N,)`` from residuals
+    ``(N, K)`` and their unit-box Jacobian ``(N, K, P)``, as the blocks of one product [J r]ᵀ[J r]."""
+    M = torch.cat([J, r.unsqueeze(-1)], -1)
+    G = M.transpose(-1, -2) @ M
+    return G[:, :-1, -1], G[:, :-1, :-1], torch.sqrt(G[:, -1, -1])
+
+
+def _damped_step(g: Tensor, H0: Tensor, rnorm: Tensor, z: Tensor, lam: Tensor, held: Tensor):
+    """The LM step ``(N, P)`` from the normal equations (:func:`_normal_equations`) at ``z`` and the largest
+    cosine between a free column of J and r (MINPACK's gradient test).
+
+    A parameter on a bound is held when the descent direction −g pushes it outwards, or when the
+    step with it free would: the step is then solved again with it held (the binding set of a
+    projected Newton method), so that a step is not spent on a direction the bound then cuts off.
+    """
     # hold parameters on a bound that the descent direction −g pushes outwards
     held = ((z <= 0) & (g > 0)) | ((z >= 1) & (g < 0)) | held
-    free = (~held).to(z.dtype)
     d = H0.diagonal(dim1=-2, dim2=-1)
-    rnorm = torch.sqrt((r * r).sum(-1, keepdim=True))
-    cosine = (g.abs() * free / (torch.sqrt(d) * rnorm).clamp_min(torch.finfo(z.dtype).tiny)).amax(-1)
-    H = H0 * free.unsqueeze(-1) * free.unsqueeze(-2) + (1 - free).diag_embed()
-    gf = g * free
     dd = torch.maximum(d, 1e-6 * d.amax(-1, keepdim=True))
     dd = torch.where(dd > 0, dd, torch.ones_like(dd))
-    A = H + (lam.unsqueeze(-1) * dd + 1e-12 * dd.amax(-1, keepdim=True)).diag_embed()
-    step = -torch.linalg.solve_ex(A, gf.unsqueeze(-1))[0].squeeze(-1)
-    step = torch.nan_to_num(step, nan=0.0, posinf=0.0, neginf=0.0).clamp(-MAX_STEP, MAX_STEP) * free
-    return step, cosine, free, g, H0
+    damping = (lam.unsqueeze(-1) * dd + 1e-12 * dd.amax(-1, keepdim=True)).diag_embed()
+    cosine = None
+    for _ in range(z.shape[-1]):
+        free = (~held).to(z.dtype)
+        if cosine is None:
+            cosine = (g.abs() * free / (torch.sqrt(d) * rnorm.unsqueeze(-1)).clamp_min(torch.finfo(z.dtype).tiny)
+                      ).amax(-1)
+        A = H0 * free.unsqueeze(-1) * free.unsqueeze(-2) + (1 - free).diag_embed() + damping
+        step = -torch.linalg.solve_ex(A, (g * free).unsqueeze(-1))[0].squeeze(-1)
+        step = torch.nan_to_num(step, nan=0.0, posinf=0.0, neginf=0.0).clamp(-MAX_STEP, MAX_STEP) * free
+        binding = ((z <= 0) & (step < 0)) | ((z >= 1) & (step > 0))
+        if not bool(binding.any()):
+            break
+        held = held | binding
+    return step, cosine
 
 
 def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, progress: bool = False

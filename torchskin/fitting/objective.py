@@ -67,7 +67,7 @@ class Objective:
         sub.fixed = {k: v[index] for k, v in self.fixed.items()}
         sub.held = self.held[index]
         if not self.shared:
-            sub.dirs = Directions(*[t[index] for t in self.dirs])
+            sub.dirs = self.dirs.map(lambda t: t[index])
         sub.C = sub.D.shape[0]
         return sub
 

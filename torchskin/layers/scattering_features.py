@@ -36,7 +36,7 @@ bounds) at the optimum is ~3e8 (median; 1e8–5e8) on noise-free curves of slope
 4 regions × 3 channels of 1 %-noise curves; with n fixed it is ~2e6 and ~3e6.
 The implicit gradient is exact, but the map y → θ* is linear only over small
 steps (finite differences of re-solved fits agree at steps ≲ 1e-5 of the data with
-n free), and the solve takes about twice the iterations with n free. Fix n, as the
+n free), and the solve takes about 1.6 times the iterations with n free. Fix n, as the
 face study does (:meth:`ScatteringFeatures.for_study` holds the model's ``study_fixed``),
 unless n itself is wanted.
 """

@@ -37,24 +37,6 @@ def _check_correlation(correlation: str) -> str:
     return correlation
 
 
-def surface_lobe(cos_i, sin_i, cos_s, sin_s, cos_phi, slope, correlation: str) -> Tensor:
-    """K(s)/v_z² · F(q/s²), the surface term of eq 3.2/3.3 without its cos θ_i factor.
-
-    q = (v_x² + v_y²)/v_z² with v_z = −(cos θ_i + cos θ_s) (the sign in the conventions: The layered models), so the
-    lobe is finite at the specular direction; a tiny floor on v_z² keeps the
-    doubly grazing corner finite.
-    """
-    vxy2 = sin_i * sin_i + sin_s * sin_s - 2.0 * sin_i * sin_s * cos_phi
-    vz2 = (cos_i + cos_s) ** 2 + tiny(cos_i)
-    q = vxy2.clamp_min(0.0) / vz2
-    inv_s2 = 1.0 / (slope * slope)
-    if correlation == "gaussian":
-        shape = torch.exp(-0.25 * q * inv_s2)
-    else:
-        shape = torch.rsqrt(1.0 + q * inv_s2) ** 3
-    return inv_s2 * shape / vz2
-
-
 class LayeredTerms(NamedTuple):
     """The pieces of the layered model, for fits that reuse them across β and a.
 
@@ -67,57 +49,88 @@ class LayeredTerms(NamedTuple):
     cos2_s: Tensor
 
 
-class Refraction(NamedTuple):
-    """The refracted directions below the surface and the Fresnel transmissions in and out: what the
-    layered models' subsurface term takes from n (the slopes do not change it)."""
+class LobeGeometry(NamedTuple):
+    """What a Beckmann–Kirchhoff lobe K(s)/v_z² · F(q/s²) takes from its directions: q = (v_x² + v_y²)/v_z²
+    and the factor that multiplies K(s)F (cos θ_i/v_z² at the surface; below it also the Fresnel
+    transmissions in and out over n², see :func:`refraction`). The slopes do not change it, so a fit
+    computes it once per point and index and varies the slopes at the cost of the lobe's shape alone."""
 
-    sin_ti: Tensor
-    sin_ts: Tensor
-    cos_ti: Tensor
-    cos_ts: Tensor
-    t_in: Tensor
-    t_out: Tensor
-    n: Tensor
+    q: Tensor
+    factor: Tensor
 
 
-def refraction(d: Directions, n) -> Refraction:
-    """The :class:`Refraction` of directions ``d`` into a layer of index ``n`` (no input checks)."""
-    sin_ti = d.sin_i / n
-    sin_ts = d.sin_s / n
+def _geometry(cos_i, sin_i, cos_s, sin_s, cos_phi, same: bool) -> tuple[Tensor, Tensor]:
+    """q and 1/v_z² of :class:`LobeGeometry`, v_z = −(cos θ_i + cos θ_s) (the sign in the conventions: The
+    layered models, so the lobe is finite at the specular direction); a tiny floor on v_z² keeps the
+    doubly grazing corner finite. ``same``: the incident and exitant angles are one tensor (θ_s = θ_i)."""
+    if same:
+        vxy2 = 2.0 * sin_i * sin_i * (1.0 - cos_phi)
+        vz2 = 4.0 * cos_i * cos_i + tiny(cos_i)
+    else:
+        vxy2 = sin_i * sin_i + sin_s * sin_s - 2.0 * sin_i * sin_s * cos_phi
+        vz2 = (cos_i + cos_s) ** 2 + tiny(cos_i)
+    inv_vz2 = 1.0 / vz2
+    return vxy2.clamp_min(0.0) * inv_vz2, inv_vz2
+
+
+def _shape(q: Tensor, slope, correlation: str) -> Tensor:
+    """K(s) F(q/s²) with K(s) = 1/s²: exp(−q/4s²) (Gaussian) or (1 + q/s²)^(−3/2) (exponential)."""
+    inv_s2 = 1.0 / (slope * slope)
+    if correlation == "gaussian":
+        return inv_s2 * torch.exp(-0.25 * q * inv_s2)
+    root = torch.rsqrt(1.0 + q * inv_s2)
+    return inv_s2 * (root * root * root)
+
+
+def lobe(geometry: LobeGeometry, slope, correlation: str) -> Tensor:
+    """The lobe of slope ``slope`` on ``geometry``: ``geometry.factor`` · K(s) F(q/s²)."""
+    return geometry.factor * _shape(geometry.q, slope, correlation)
+
+
+def surface_geometry(d: Directions) -> LobeGeometry:
+    """The :class:`LobeGeometry` of the surface term F (angles only)."""
+    q, inv_vz2 = _geometry(d.cos_i, d.sin_i, d.cos_s, d.sin_s, d.cos_phi, d.same)
+    return LobeGeometry(q, d.cos_i * inv_vz2)
+
+
+def refraction(d: Directions, n) -> LobeGeometry:
+    """The subsurface lobe's :class:`LobeGeometry` for directions ``d`` refracted into a layer of index ``n``
+    (what the subsurface term takes from n; no input checks).
+
+    L^sf(θ'_i, θ'_s) · dω' = K cos θ'_i / v_z'² F · cos θ_i / (n² cos θ'_i): cos θ'_i cancels, and the
+    factor is cos θ_i T_in T_out / (n² v_z'²), with T = 1 − Fresnel's unpolarized reflectance, f(θ_i, n)
+    in and f(θ'_s, 1/n) = f(θ_s, n) out (reciprocity), from the cosines already at hand.
+    """
     eps = tiny(d.cos_i)
+    sin_ti = d.sin_i / n
     cos_ti = torch.sqrt((1.0 - sin_ti * sin_ti).clamp_min(eps))
-    cos_ts = torch.sqrt((1.0 - sin_ts * sin_ts).clamp_min(eps))
-    # f(θ_i, n) and f(θ'_s, 1/n) = f(θ_s, n) (reciprocity) from the cosines already at hand
     t_in = 1.0 - unpolarized_from_cosines(d.cos_i, cos_ti, n)
-    t_out = 1.0 - unpolarized_from_cosines(d.cos_s, cos_ts, n)
-    return Refraction(sin_ti, sin_ts, cos_ti, cos_ts, t_in, t_out, n)
-
-
-def surface_radiance(d: Directions, slope, correlation: str) -> Tensor:
-    """The surface term F of :class:`LayeredTerms`."""
-    return d.cos_i * surface_lobe(d.cos_i, d.sin_i, d.cos_s, d.sin_s, d.cos_phi, slope, correlation)
-
-
-def subsurface_radiance(d: Directions, r: Refraction, sub_slope, correlation: str) -> Tensor:
-    """The absorption-free subsurface term S of :class:`LayeredTerms`, from the layer's refraction ``r``."""
-    # L^sf(θ'_i, θ'_s) · dω' = K cos θ'_i / v_z'² F · cos θ_i / (n² cos θ'_i): cos θ'_i cancels.
-    lobe = surface_lobe(r.cos_ti, r.sin_ti, r.cos_ts, r.sin_ts, d.cos_phi, sub_slope, correlation)
-    return d.cos_i * lobe * r.t_in * r.t_out / (r.n * r.n)
+    if d.same:
+        sin_ts, cos_ts, t_out = sin_ti, cos_ti, t_in
+    else:
+        sin_ts = d.sin_s / n
+        cos_ts = torch.sqrt((1.0 - sin_ts * sin_ts).clamp_min(eps))
+        t_out = 1.0 - unpolarized_from_cosines(d.cos_s, cos_ts, n)
+    q, inv_vz2 = _geometry(cos_ti, sin_ti, cos_ts, sin_ts, d.cos_phi, d.same)
+    return LobeGeometry(q, d.cos_i * (t_in * t_out) * inv_vz2 / (n * n))
 
 
 def layered_terms(d: Directions, slope, sub_slope, n, correlation: str) -> LayeredTerms:
     """Surface radiance and absorption-free subsurface radiance (no input checks)."""
-    return LayeredTerms(surface_radiance(d, slope, correlation),
-                        subsurface_radiance(d, refraction(d, n), sub_slope, correlation),
-                        d.cos_i * d.cos_i, d.cos_s * d.cos_s)
+    cos2_i = d.cos_i * d.cos_i
+    return LayeredTerms(lobe(surface_geometry(d), slope, correlation), lobe(refraction(d, n), sub_slope, correlation),
+                        cos2_i, cos2_i if d.same else d.cos_s * d.cos_s)
+
+
+def _absorbed(sub: Tensor, absorption, cos2_i: Tensor, cos2_s: Tensor) -> Tensor:
+    """T_in, T_out each lose the absorbed fraction a cos²θ (eq 3.10–3.13, conventions: The layered models)."""
+    kept_i = 1.0 - absorption * cos2_i
+    return sub * (kept_i * kept_i if cos2_s is cos2_i else kept_i * (1.0 - absorption * cos2_s))
 
 
 def _layered(d: Directions, slope, sub_slope, beta, n, absorption, correlation: str) -> Tensor:
     t = layered_terms(d, slope, sub_slope, n, correlation)
-    sub = t.subsurface
-    if absorption is not None:
-        # T_in, T_out each lose the absorbed fraction a cos²θ (eq 3.10–3.13, conventions: The layered models)
-        sub = sub * (1.0 - absorption * t.cos2_i) * (1.0 - absorption * t.cos2_s)
+    sub = t.subsurface if absorption is None else _absorbed(t.subsurface, absorption, t.cos2_i, t.cos2_s)
     return beta * sub + (1.0 - beta) * t.surface
 
 
@@ -235,25 +248,26 @@ class RaghebHancock(ScatteringModel):
     def evaluate_perturbed(self, params, d: Directions, steps) -> Tensor:
         # radiance = β S(sub_slope, n) (1 − a c_i²)(1 − a c_s²) + (1 − β) F(slope): a step in β or a reuses
         # both terms, one in n the surface F, one in the slopes the refraction below the surface
-        cos2_i, cos2_s = d.cos_i * d.cos_i, d.cos_s * d.cos_s
+        cos2_i = d.cos_i * d.cos_i
+        cos2_s = cos2_i if d.same else d.cos_s * d.cos_s
+        above = surface_geometry(d)
 
         def radiance(p, surface, sub):
             if p.get("absorption") is not None:
-                sub = sub * (1.0 - p["absorption"] * cos2_i) * (1.0 - p["absorption"] * cos2_s)
+                sub = _absorbed(sub, p["absorption"], cos2_i, cos2_s)
             return p["beta"] * sub + (1.0 - p["beta"]) * surface
 
         base = self.complete(params)
-        surface = surface_radiance(d, base["slope"], self.correlation)
+        surface = lobe(above, base["slope"], self.correlation)
         refracted = refraction(d, base["n"])
-        sub = subsurface_radiance(d, refracted, base["sub_slope"], self.correlation)
+        sub = lobe(refracted, base["sub_slope"], self.correlation)
         out = [radiance(base, surface, sub)]
         for k, h in steps.items():
             p = self.complete({**params, k: params[k] + h})
             moved = {k} | {t for t, source in self.tied().items() if source == k}
             r = refraction(d, p["n"]) if "n" in moved else refracted
-            out.append(radiance(p, surface_radiance(d, p["slope"], self.correlation) if "slope" in moved else surface,
-                                subsurface_radiance(d, r, p["sub_slope"], self.correlation)
-                                if moved & {"sub_slope", "n"} else sub))
+            out.append(radiance(p, lobe(above, p["slope"], self.correlation) if "slope" in moved else surface,
+                                lobe(r, p["sub_slope"], self.correlation) if moved & {"sub_slope", "n"} else sub))
         return torch.stack(torch.broadcast_tensors(*out), -2)
 
     def extra_repr(self) -> str:
