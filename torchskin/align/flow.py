@@ -325,8 +325,8 @@ PYRAMID_BLUR = 0.9
 # 512² rigid 0.033 / non-rigid 0.037 (0.034 / 0.074, 0.76× / 0.73×); real Yale B02 pairs under
 # two lights ≤ 25° apart (experiments/bench_relit_yale.py): 8 test pairs 0.50 relit (DIS 1.07).
 VARIATIONAL_PRESETS = {"same-light": {}, "relit": dict(sigma=2.0, gamma=2.0, alpha=3.0, floor=0.05, alpha_size=None,
-                                                       scale=0.5, min_size=24, edge=0.1, warps=2, iterations=2,
-                                                       omega=1.8, blur=0.0)}
+                                                       edge=0.1, warps=2, iterations=2, omega=1.8, blur=0.0,
+                                                       **{k: BY_FRAME_SIZE["large"][k] for k in ("scale", "min_size")})}
 
 
 def _by_frame_size(opt: dict, H: int, W: int) -> dict:
@@ -388,8 +388,8 @@ def variational_flow(reference: Tensor, moving: Tensor, mask: Tensor | None = No
     warps = opt["warps"] * (min(max(1, round((512 / min(H, W)) ** 0.5)), 4) if scale == 0.5 else 1)
     sweeps_cap = 16 if scale == 0.5 else 4
     with torch.no_grad():
-        if opt["blur"] > 0:
-            reference, moving = _blur(torch.cat([reference, moving]), opt["blur"]).split(B)
+        if blur > 0:
+            reference, moving = _blur(torch.cat([reference, moving]), blur).split(B)
         refs = _pyramid(reference, sizes, scale)
         movs = _pyramid(moving, sizes, scale)
         masks = [None] * (levels + 1) if mask is None else \

@@ -197,7 +197,7 @@ def _extrapolate(obj: Objective, step: Tensor, previous: Tensor, z: Tensor, sse:
     ss = (step * step).sum(-1)
     rho = dot / pp.clamp_min(torch.finfo(z.dtype).tiny)
     aligned = dot.abs() > 0.99 * torch.sqrt(ss * pp)
-    crawl = better & aligned & (rho.abs() > 0.5) & (rho.abs() < 1) & (pp > 0)
+    crawl = better & aligned & (rho.abs() > 0.5) & (rho.abs() < 1)
     idx = crawl.nonzero().squeeze(-1)
     if idx.numel() == 0:
         return None
@@ -236,12 +236,9 @@ def _damped_step(g: Tensor, H0: Tensor, rnorm: Tensor, z: Tensor, lam: Tensor, h
     dd = torch.maximum(d, 1e-6 * d.amax(-1, keepdim=True))
     dd = torch.where(dd > 0, dd, torch.ones_like(dd))
     damping = (lam.unsqueeze(-1) * dd + 1e-12 * dd.amax(-1, keepdim=True)).diag_embed()
-    cosine = None
+    cosine = (g.abs() * ~held / (torch.sqrt(d) * rnorm.unsqueeze(-1)).clamp_min(torch.finfo(z.dtype).tiny)).amax(-1)
     for _ in range(z.shape[-1]):
         free = (~held).to(z.dtype)
-        if cosine is None:
-            cosine = (g.abs() * free / (torch.sqrt(d) * rnorm.unsqueeze(-1)).clamp_min(torch.finfo(z.dtype).tiny)
-                      ).amax(-1)
         A = H0 * free.unsqueeze(-1) * free.unsqueeze(-2) + (1 - free).diag_embed() + damping
         step = -torch.linalg.solve_ex(A, (g * free).unsqueeze(-1))[0].squeeze(-1)
         step = torch.nan_to_num(step, nan=0.0, posinf=0.0, neginf=0.0).clamp(-MAX_STEP, MAX_STEP) * free

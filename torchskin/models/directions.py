@@ -43,8 +43,7 @@ class Directions(NamedTuple):
         half_pi = math.pi / 2
         ti = ti.clamp(0.0, half_pi)
         cos_i, sin_i = torch.cos(ti).clamp_min(0.0), torch.sin(ti)
-        if ts is not ti and not _equal_constants(ts.clamp(0.0, half_pi), ti):
-            ts = ts.clamp(0.0, half_pi)
+        if ts is not ti and not _equal_constants(ts := ts.clamp(0.0, half_pi), ti):
             return cls(ti, ts, cos_i, sin_i, torch.cos(ts).clamp_min(0.0), torch.sin(ts), torch.cos(ps))
         # θ_s = θ_i (the flash beside the camera): one set of tensors, which models test for with `same`
         return cls(ti, ti, cos_i, sin_i, cos_i, sin_i, torch.cos(ps))
@@ -59,7 +58,10 @@ class Directions(NamedTuple):
         """``fn`` applied to every tensor (an index, a reshape), once per distinct tensor, so that θ_s = θ_i
         stays :attr:`same`."""
         done: dict[int, Tensor] = {}
-        return Directions(*[done[id(t)] if id(t) in done else done.setdefault(id(t), fn(t)) for t in self])
+        for t in self:
+            if id(t) not in done:
+                done[id(t)] = fn(t)
+        return Directions(*[done[id(t)] for t in self])
 
     def shape(self) -> torch.Size:
         return torch.broadcast_shapes(self.cos_i.shape, self.cos_s.shape, self.cos_phi.shape)

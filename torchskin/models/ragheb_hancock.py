@@ -115,11 +115,16 @@ def refraction(d: Directions, n) -> LobeGeometry:
     return LobeGeometry(q, d.cos_i * (t_in * t_out) * inv_vz2 / (n * n))
 
 
+def _cos2(d: Directions) -> tuple[Tensor, Tensor]:
+    """cos²θ_i and cos²θ_s, one tensor when θ_s = θ_i (:attr:`Directions.same`)."""
+    cos2_i = d.cos_i * d.cos_i
+    return cos2_i, cos2_i if d.same else d.cos_s * d.cos_s
+
+
 def layered_terms(d: Directions, slope, sub_slope, n, correlation: str) -> LayeredTerms:
     """Surface radiance and absorption-free subsurface radiance (no input checks)."""
-    cos2_i = d.cos_i * d.cos_i
     return LayeredTerms(lobe(surface_geometry(d), slope, correlation), lobe(refraction(d, n), sub_slope, correlation),
-                        cos2_i, cos2_i if d.same else d.cos_s * d.cos_s)
+                        *_cos2(d))
 
 
 def _absorbed(sub: Tensor, absorption, cos2_i: Tensor, cos2_s: Tensor) -> Tensor:
@@ -248,8 +253,7 @@ class RaghebHancock(ScatteringModel):
     def evaluate_perturbed(self, params, d: Directions, steps) -> Tensor:
         # radiance = β S(sub_slope, n) (1 − a c_i²)(1 − a c_s²) + (1 − β) F(slope): a step in β or a reuses
         # both terms, one in n the surface F, one in the slopes the refraction below the surface
-        cos2_i = d.cos_i * d.cos_i
-        cos2_s = cos2_i if d.same else d.cos_s * d.cos_s
+        cos2_i, cos2_s = _cos2(d)
         above = surface_geometry(d)
 
         def radiance(p, surface, sub):
