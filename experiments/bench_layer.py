@@ -1,13 +1,13 @@
 """Time the ScatteringFeatures layer: forward (batched LM fit) + backward (implicit function theorem).
 
-    python experiments/bench_layer.py [--threads 1] [--subjects 64] [--repeats 3] [--compile]
+    python experiments/bench_layer.py [--threads 1] [--subjects 64] [--repeats 5] [--compile]
 
 Curves: subjects × 4 regions × 3 channels × 35 bins (0–70° in 2° bins, conventions: Faces and age) of
 the absorptive Exponential model with 1 % noise, ``scale`` normalization, slope in
-[0.01, 2]. In one process: the layer with the old defaults (an iteration cap of 50,
-which stops most curves before they converge), the new defaults (solved to the
-tolerance) and the face study's settings (``ScatteringFeatures.for_study()``: n held); each line gives
-CPU time, the converged fraction and the iterations. With
+[0.01, 2]. In one process, interleaved round by round: the layer with the old defaults (an
+iteration cap of 50, which stops some curves before they converge), the new defaults (solved to
+the tolerance) and the face study's settings (``ScatteringFeatures.for_study()``: n held); each
+line gives CPU time (median and min of the rounds), the converged fraction and the iterations. With
 ``--compile``, a user model (layer + MLP) goes through ``torch.compile``: the
 layer's inner solve is excluded from the graph, the MLP compiles, outputs match.
 """
@@ -37,31 +37,29 @@ def curves(subjects: int, seed: int = 0):
     return theta, y * (1 + 0.01 * torch.randn(y.shape, generator=g))
 
 
-def timed(fn, repeats: int) -> tuple[float, float]:
-    """Median CPU time (process_time: the machine may be shared) and wall time of ``fn``."""
-    cpu, wall = [], []
-    for _ in range(repeats):
-        c, t = time.process_time(), time.perf_counter()
-        fn()
-        cpu.append(time.process_time() - c)
-        wall.append(time.perf_counter() - t)
-    return statistics.median(cpu), statistics.median(wall)
+def forward_backward(layer: ScatteringFeatures, theta, y):
+    """One forward + backward of ``layer`` on ``y``; returns the forward's CurveInfo."""
+    yy = y.clone().requires_grad_(True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        p, info = layer(yy, theta, return_info=True)
+    p.nan_to_num().sum().backward()
+    return info
 
 
-def run(layer: ScatteringFeatures, theta, y, repeats: int) -> dict:
-    """Forward + backward of ``layer``: CPU/wall seconds, converged fraction, iterations."""
-    out = {}
-
-    def fwd_bwd():
-        yy = y.clone().requires_grad_(True)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            p, info = layer(yy, theta, return_info=True)
-        p.nan_to_num().sum().backward()
-        out["info"] = info
-
-    fwd_bwd()                                                    # allocator and kernel warm-up
-    out["cpu"], out["wall"] = timed(fwd_bwd, repeats)
+def timed_rounds(cases: dict, theta, y, repeats: int) -> dict:
+    """Every case once per round, the order reversed every other round: the machine's speed drifts
+    (it may be shared), and interleaving lets every case see the same drift. Per case: CPU times
+    (process_time) and wall times of each round, and the last CurveInfo."""
+    out = {name: {"cpu": [], "wall": []} for name in cases}
+    for name, layer in cases.items():
+        out[name]["info"] = forward_backward(layer, theta, y)          # allocator and kernel warm-up
+    for r in range(repeats):
+        for name in (list(cases) if r % 2 == 0 else list(reversed(cases))):
+            c, t = time.process_time(), time.perf_counter()
+            out[name]["info"] = forward_backward(cases[name], theta, y)
+            out[name]["cpu"].append(time.process_time() - c)
+            out[name]["wall"].append(time.perf_counter() - t)
     return out
 
 
@@ -69,28 +67,29 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--subjects", type=int, default=64, help="batch of subjects (default 64)")
-    parser.add_argument("--repeats", type=int, default=3, help="timed repeats, median reported (default 3)")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="timed rounds, each running every case once; medians reported (default 5)")
     parser.add_argument("--compile", action="store_true", help="also check torch.compile of a model using the layer")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     theta, y = curves(args.subjects)
     layer = ScatteringFeatures(bounds={"slope": (0.01, 2.0)})
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; curves {tuple(y.shape)}, "
-          f"parameters {layer.names}; forward + backward, median of {args.repeats}")
+          f"parameters {layer.names}; forward + backward, median of {args.repeats} interleaved rounds")
     cases = {"old defaults (max_iter 50)": ScatteringFeatures(bounds={"slope": (0.01, 2.0)}, max_iter=50),
              "new defaults": layer,
              "the study's settings (n 1.37)": ScatteringFeatures.for_study()}
-    results = {}
+    results = timed_rounds(cases, theta, y, args.repeats)
     for name, lay in cases.items():
-        r = results[name] = run(lay, theta, y, args.repeats)
-        info = r["info"]
-        print(f"{name:28s} CPU {r['cpu']:7.3f} s, wall {r['wall']:7.3f} s; converged "
-              f"{float(info.converged.float().mean()):6.1%}, iterations median "
-              f"{float(info.iterations.float().median()):.0f}, max {int(info.iterations.max())} "
+        r, info = results[name], results[name]["info"]
+        print(f"{name:28s} CPU {statistics.median(r['cpu']):7.3f} s (min {min(r['cpu']):.3f}), wall "
+              f"{statistics.median(r['wall']):7.3f} s; converged {float(info.converged.float().mean()):6.1%}, "
+              f"iterations median {float(info.iterations.float().median()):.0f}, max {int(info.iterations.max())} "
               f"(cap {lay.settings.max_iter})")
     base = results["old defaults (max_iter 50)"]["cpu"]
     for name in list(cases)[1:]:
-        print(f"CPU ratio {name} / old defaults: {results[name]['cpu'] / base:.2f}")
+        ratios = [t / b for t, b in zip(results[name]["cpu"], base)]
+        print(f"CPU ratio {name} / old defaults: {statistics.median(ratios):.2f} (median of the rounds' ratios)")
 
     if args.compile:
         head = torch.nn.Sequential(torch.nn.Flatten(1), torch.nn.Linear(4 * 3 * len(layer.names), 16),

@@ -331,6 +331,49 @@ def test_the_rounding_test_ends_the_iterations_at_the_noise_floor_on_the_same_op
     assert loss_gap < 1e-10 and moved < 1e-4
 
 
+def test_nielsen_s_damping_update_saves_iterations_and_keeps_the_minima(monkeypatch):
+    """After GAIN_RATIO_AFTER iterations the damping follows the gain ratio (Nielsen): fewer iterations
+    than Marquardt's λ/3, 10λ throughout, to the same minima."""
+    import sys
+
+    from torchskin.fitting.levenberg_marquardt import LOSS_RESOLUTION, minimize, to_z
+
+    lm = sys.modules["torchskin.fitting.levenberg_marquardt"]
+    obj, model, _ = _noisy_face_curves(curves=96)
+    start = torch.tensor([model.spec(n).default for n in obj.space.names], dtype=torch.float64)
+    z0 = to_z(obj, start).expand(obj.C, 1, -1)
+    opts = dict(max_iter=300, ftol=0.0, xtol=1e-9, gtol=1e-9, rtol=LOSS_RESOLUTION)
+    nielsen = minimize(obj, z0, **opts)
+    monkeypatch.setattr(lm, "GAIN_RATIO_AFTER", 10**9)
+    marquardt = minimize(obj, z0, **opts)
+    gap = (nielsen.sse - marquardt.sse) / marquardt.sse
+    ratio = float(nielsen.iterations.sum() / marquardt.iterations.sum())
+    print(f"iterations {int(marquardt.iterations.sum())} → {int(nielsen.iterations.sum())} ({ratio:.2f}); "
+          f"max {int(marquardt.iterations.max())} → {int(nielsen.iterations.max())}; "
+          f"loss gap {float(gap.min()):.1e} … {float(gap.max()):.1e}")
+    assert bool(nielsen.converged.all()) and bool(marquardt.converged.all())
+    # measured: 0.87 of the iterations (the slowest curve 88 → 73), every loss within 3e-10
+    assert ratio < 0.95
+    assert float(gap.abs().max()) < 1e-7
+
+
+def test_a_batched_product_rounds_each_matrix_as_it_would_alone():
+    """The normal equations' product A Aᵀ, padded by batch_independent_rows, gives each matrix the same
+    bits wherever it sits in the batch (unpadded, BLAS kernels can round by the matrix's address)."""
+    from torchskin.fitting.levenberg_marquardt import batch_independent_rows
+
+    g = torch.Generator().manual_seed(0)
+    for dtype in (torch.float64, torch.float32):
+        A = torch.randn(48, 5, 35, generator=g, dtype=dtype)
+        padded = batch_independent_rows(A)
+        assert padded.shape[-1] * A.element_size() % 64 == 0 and torch.equal(padded[..., :35], A)
+        full = padded @ padded.transpose(-1, -2)
+        for start, n in [(1, 1), (3, 3), (7, 5), (20, 13)]:
+            part = batch_independent_rows(A[start:start + n].clone())
+            assert torch.equal(part @ part.transpose(-1, -2), full[start:start + n])
+        torch.testing.assert_close(full, A @ A.transpose(-1, -2))
+
+
 def test_scale_residuals_of_the_objective_are_the_losses_module_s():
     from torchskin.fitting import losses
     from torchskin.fitting.objective import Objective

@@ -309,6 +309,26 @@ def test_layered_stencil_equals_pointwise_evaluation(name, tie_slopes):
     torch.testing.assert_close(fast, generic, rtol=1e-12, atol=0)
 
 
+def test_layered_model_evaluates_the_directions_it_is_given_when_it_keeps_their_terms():
+    from torchskin.models import Directions, absorptive_radiance
+
+    m = build_model("absorptive-exponential", batch_shape=(2,), dtype=torch.float64)
+    m.set(slope=torch.tensor([0.3, 0.8], dtype=torch.float64), absorption=0.4)
+    p = {k: v.detach().unsqueeze(-1) for k, v in m.physical().items()}
+    args = [p[k] for k in ("slope", "sub_slope", "beta", "n", "absorption")]
+    ti, ts, ps = _angles(20)
+    d, other = Directions.from_angles(ti, ts, ps), Directions.from_angles(ts, ti, ps)
+    # the same directions again (their terms kept), then others, then the first again
+    for dirs, angles in ((d, (ti, ts)), (d, (ti, ts)), (other, (ts, ti)), (d, (ti, ts))):
+        assert torch.equal(m.evaluate(p, dirs), absorptive_radiance(*angles, ps, *args, "exponential"))
+    # directions a gradient flows to: the gradient of every evaluation reaches the angles
+    for _ in range(2):
+        leaf = ti.clone().requires_grad_(True)
+        got = torch.autograd.grad(m.evaluate(p, Directions.from_angles(leaf, ts, ps)).sum(), leaf)[0]
+        want = torch.autograd.grad(absorptive_radiance(leaf, ts, ps, *args, "exponential").sum(), leaf)[0]
+        torch.testing.assert_close(got, want, rtol=1e-12, atol=0)
+
+
 @pytest.mark.skipif(not any(__import__("shutil").which(c) for c in ("gcc", "cc", "clang")),
                     reason="torch.compile's CPU backend needs a C compiler")
 @pytest.mark.slow

@@ -19,6 +19,7 @@ A rejected step leaves its point where it was, so the point's normal equations a
 and only the damping changes: the next try costs one loss evaluation, not a Jacobian.
 Where the accepted steps shrink by a constant ratio (the linear convergence of
 Gauss–Newton along a flat direction), their limit is tried (:func:`_extrapolate`).
+The pairs still moving are kept compact, so that an iteration's cost follows their number.
 """
 from __future__ import annotations
 
@@ -32,6 +33,12 @@ from .objective import Objective
 
 MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
 PRUNE_AFTER, PRUNE_RATIO = 10, 3.0
+# iterations that keep Marquardt's λ/3 after an accepted step and 10λ after a rejected one, before Nielsen's
+# gain-ratio update takes over: the first steps choose among the basins of multi-modal curves, and the cautious
+# rule chooses better there (on the layer's benchmark curves at the study's settings, Nielsen's rule from the first
+# iteration ends 46 of 768 curves at a higher minimum and 13 at a lower one; after five, none either way, and the
+# solve takes 14 % fewer iterations than with Marquardt's rule throughout)
+GAIN_RATIO_AFTER = 5
 FTOL, XTOL, GTOL = 1e-10, 1e-10, 1e-10
 # relative loss changes below this are rounding in float64 (the solvers' dtype): the loss of K points with
 # residuals ~1 % of data ~1 is summed from terms each rounded to ~1e-14 of itself (~1e-13 of L); ten times that
@@ -46,13 +53,11 @@ def jacobian_step(dtype: torch.dtype, central: bool = False) -> float:
     return eps ** (1 / 3) if central else eps ** 0.5
 
 
-def to_x(obj: Objective, z: Tensor) -> dict[str, Tensor]:
-    """Unit-box coordinates ``(..., P)`` → physical parameter dict."""
-    out = {}
-    for j, n in enumerate(obj.space.names):
-        lo, hi = obj.space.bounds[n]
-        out[n] = lo + (hi - lo) * z[..., j]
-    return out
+def to_x(obj: Objective, z: Tensor, box: tuple[Tensor, Tensor] | None = None) -> dict[str, Tensor]:
+    """Unit-box coordinates ``(..., P)`` → physical parameter dict; ``box``: :func:`lower_bounds` and
+    :func:`widths` of ``obj``, where a loop has them at hand."""
+    lo, width = box or (lower_bounds(obj, z), widths(obj, z))
+    return dict(zip(obj.space.names, (lo + width * z).unbind(-1)))
 
 
 def to_z(obj: Objective, values: Tensor) -> Tensor:
@@ -62,6 +67,11 @@ def to_z(obj: Objective, values: Tensor) -> Tensor:
         lo, hi = obj.space.bounds[n]
         cols.append(((values[..., j] - lo) / (hi - lo)).clamp(0.0, 1.0))
     return torch.stack(cols, -1)
+
+
+def lower_bounds(obj: Objective, like: Tensor) -> Tensor:
+    """Each free parameter's lower bound ``(P,)``: the physical value at z = 0."""
+    return torch.tensor([obj.space.bounds[n][0] for n in obj.space.names], dtype=like.dtype, device=like.device)
 
 
 def widths(obj: Objective, like: Tensor) -> Tensor:
@@ -94,10 +104,10 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
              gtol: float = GTOL, progress: bool = False, rtol: float = 0.0) -> Solution:
     """Minimize Σ r² from starts ``z0`` ``(C, S, P)`` in the unit box, until converged or ``max_iter``.
 
-    Each (curve, start) keeps its own damping λ (Marquardt's diagonal scaling) and
-    stops on the tests of :class:`Solution`. Only (curve, start) pairs still moving
-    are evaluated, and after ``PRUNE_AFTER`` iterations a start whose loss exceeds
-    ``PRUNE_RATIO`` × its curve's best is dropped.
+    Each (curve, start) keeps its own damping λ (Marquardt's diagonal scaling; after
+    :data:`GAIN_RATIO_AFTER` iterations updated by Nielsen's rule) and stops on the tests of
+    :class:`Solution`. Only (curve, start) pairs still moving are evaluated, and after
+    ``PRUNE_AFTER`` iterations a start whose loss exceeds ``PRUNE_RATIO`` × its curve's best is dropped.
 
     ``rtol`` is MINPACK's ``ftol`` test: a step, accepted or not, whose actual relative
     reduction |ΔL|/L and the reduction the linear model r + J s predicts along the step taken,
@@ -106,83 +116,109 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
     own error would otherwise spend while the damping climbs to its cap; 0 turns it off. Set
     looser, it acts like ``ftol``: the predicted reduction shrinks as λ grows after rejected steps.
     """
-    z = z0.clone().clamp(0.0, 1.0)
-    C, S, P = z.shape
-    opts = dict(dtype=z.dtype, device=z.device)
-    lam = torch.full((C, S), 1e-3, **opts)
-    active = torch.ones((C, S), dtype=torch.bool, device=z.device)
-    converged = torch.zeros((C, S), dtype=torch.bool, device=z.device)
-    iterations = torch.zeros((C, S), dtype=torch.long, device=z.device)
-    last = torch.full((C, S), torch.nan, **opts)
-    sse = obj.loss(to_x(obj, z))
-    # a loss this far below the data's own Σ w d² is zero to rounding (relative, so unit-free)
-    floor = (100 * torch.finfo(z.dtype).eps) ** 2 * (obj.W * obj.D * obj.D).sum(-1, keepdim=True)
+    C, S, P = z0.shape
+    N = C * S
+    opts = dict(dtype=z0.dtype, device=z0.device)
+    tiny = torch.finfo(z0.dtype).tiny
+    z = z0.clamp(0.0, 1.0).reshape(N, P)
     scale = widths(obj, z)
+    box = (lower_bounds(obj, z), scale)
+    sse = obj.loss(to_x(obj, z.reshape(C, S, P), box)).reshape(N)
+    converged = torch.zeros(N, dtype=torch.bool, device=z.device)
+    iterations = torch.zeros(N, dtype=torch.long, device=z.device)
+    last = torch.full((N,), torch.nan, **opts)
+    # a loss this far below the data's own Σ w d² is zero to rounding (relative, so unit-free)
+    floor = (100 * torch.finfo(z.dtype).eps) ** 2 * (obj.W * obj.D * obj.D).sum(-1)
     steps = {n: jacobian_step(z.dtype) * float(w) for n, w in zip(obj.space.names, scale)}
-    interrupted = False
     from tqdm.auto import tqdm
 
+    # The (curve, start) pairs still moving, kept compact: their rows of the flat (C·S) arrays, the objective
+    # on their curves and their state. Rows leave it when they stop, so an iteration touches only the moving
+    # ones without gathering and scattering every array (the tail's iterations are bound by op count).
+    rows = torch.arange(N, device=z.device)
+    curve = rows // S
+    sub = obj if S == 1 else obj.subset(curve)
+    zw, sw, fw, lw = z.clone(), sse.clone(), floor[curve], last.clone()
+    lam = torch.full((N,), 1e-3, **opts)
+    nu = torch.full((N,), 2.0, **opts)
     # g = Jᵀr, JᵀJ and |r| at each point: a rejected step leaves the point, so they are reused, not re-evaluated
-    grad = torch.zeros((C, S, P), **opts)
-    gram = torch.zeros((C, S, P, P), **opts)
-    rnorm = torch.zeros((C, S), **opts)
-    stale = torch.ones((C, S), dtype=torch.bool, device=z.device)
-    previous = torch.zeros((C, S, P), **opts)
+    grad = torch.zeros((N, P), **opts)
+    gram = torch.zeros((N, P, P), **opts)
+    rnorm = torch.zeros(N, **opts)
+    stale = torch.ones(N, dtype=torch.bool, device=z.device)
+    previous = torch.zeros((N, P), **opts)
+    completed, interrupted = 0, False
     try:
         for it in tqdm(range(max_iter), disable=not progress, desc="gradient", leave=False):
-            ci, si = active.nonzero(as_tuple=True)
-            if ci.numel() == 0:
+            if rows.numel() == 0:
                 break
-            fresh = stale[ci, si].nonzero().squeeze(-1)
-            if fresh.numel():
-                cf, sf = ci[fresh], si[fresh]
-                r, J = obj.subset(cf).residuals_and_jacobian(to_x(obj, z[cf, sf].unsqueeze(1)), steps)
-                grad[cf, sf], gram[cf, sf], rnorm[cf, sf] = _normal_equations(r[:, 0], J[:, 0] * scale)
-            sub = obj.subset(ci)
-            za, la, sa = z[ci, si], lam[ci, si], sse[ci, si]
-            g, H = grad[ci, si], gram[ci, si]
-            step, cosine = _damped_step(g, H, rnorm[ci, si], za, la, sub.held)
-            z_try = (za + step).clamp(0.0, 1.0)
-            sse_try = sub.loss(to_x(sub, z_try.unsqueeze(1)))[:, 0]
+            fresh = stale.nonzero().squeeze(-1)
+            if fresh.numel() == rows.numel():
+                r, J = sub.residuals_and_jacobian(to_x(sub, zw.unsqueeze(1), box), steps)
+                grad, gram, rnorm = _normal_equations(r[:, 0], J[:, 0] * scale)
+            elif fresh.numel():
+                r, J = sub.subset(fresh).residuals_and_jacobian(to_x(sub, zw[fresh].unsqueeze(1), box), steps)
+                grad[fresh], gram[fresh], rnorm[fresh] = _normal_equations(r[:, 0], J[:, 0] * scale)
+            step, cosine = _damped_step(grad, gram, rnorm, zw, lam, sub.held)
+            z_try = (zw + step).clamp(0.0, 1.0)
+            sse_try = sub.loss(to_x(sub, z_try.unsqueeze(1), box))[:, 0]
+            sa = sw
             better = (sse_try < sa) & torch.isfinite(sse_try)
-            s = z_try - za
-            jumped = _extrapolate(sub, s, previous[ci, si], z_try, sse_try, better)
-            kept = torch.where(better.unsqueeze(-1), s, previous[ci, si])
+            s = z_try - zw
+            # −ΔL of the linear model r + J s along the step taken: −(2 gᵀs + sᵀ JᵀJ s), over L
+            predicted = -(s * (2 * grad + (gram * s.unsqueeze(-2)).sum(-1))).sum(-1) / sa.clamp_min(tiny)
+            if it < GAIN_RATIO_AFTER:
+                lam = torch.where(better, lam / 3, lam * 10)
+            else:
+                # Nielsen's update from the gain ratio ΔL / predicted ΔL of the step: λ shrinks by up to 3 where
+                # the linear model predicts well, grows where it does not; rejections grow it by 2, 4, 8, ...
+                ratio = (sa - sse_try) / sa.clamp_min(tiny) / predicted.clamp_min(tiny)
+                lam = torch.where(better, lam * (1 - (2 * ratio - 1) ** 3).clamp_min(1 / 3), lam * nu)
+                nu = torch.where(better, torch.full_like(nu, 2.0), nu * 2)
+            lam = lam.clamp(1e-12, 1e9)
+            jumped = _extrapolate(sub, box, s, previous, z_try, sse_try, better)
+            kept = torch.where(better.unsqueeze(-1), s, previous)
             if jumped is not None:
                 z_try, sse_try, took = jumped
                 # after a jump the steps start a new sequence
                 kept = torch.where(took.unsqueeze(-1), torch.zeros_like(s), kept)
-            previous[ci, si] = kept
-            gain = (sa - sse_try) / sa.clamp_min(torch.finfo(z.dtype).tiny)
+            previous = kept
+            gain = (sa - sse_try) / sa.clamp_min(tiny)
             new_sse = torch.where(better, sse_try, sa)
-            moved = (z_try - za).abs().amax(-1)
-            z[ci, si] = torch.where(better.unsqueeze(-1), z_try, za)
-            sse[ci, si] = new_sse
-            stale[ci, si] = better
-            last[ci, si] = torch.where(better, moved, last[ci, si])
-            la = torch.where(better, la / 3, la * 10).clamp(1e-12, 1e9)
-            lam[ci, si] = la
-            iterations[ci, si] += 1
-            done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (la >= 1e8)
-                    | (new_sse <= floor[ci, 0]))
+            moved = (z_try - zw).abs().amax(-1)
+            zw, sw = torch.where(better.unsqueeze(-1), z_try, zw), new_sse
+            stale = better
+            lw = torch.where(better, moved, lw)
+            completed = it + 1
+            done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (lam >= 1e8) | (new_sse <= fw))
             if rtol > 0:
-                # −ΔL of the linear model r + J s along the step taken: −(2 gᵀs + sᵀ JᵀJ s)
-                predicted = -(2 * (g * s).sum(-1) + (s.unsqueeze(-2) @ H @ s.unsqueeze(-1))[:, 0, 0])
-                predicted = predicted / sa.clamp_min(torch.finfo(z.dtype).tiny)
                 done |= torch.isfinite(sse_try) & (gain.abs() <= rtol) & (predicted >= 0) & (predicted <= rtol)
-            converged[ci, si] = done
-            active[ci, si] = ~done
-            if it >= PRUNE_AFTER:
+            leave = done
+            if S > 1 and it >= PRUNE_AFTER:
                 # a start whose loss is still far above its curve's best is not going to win
-                best = sse.amin(1, keepdim=True)
-                active &= sse <= PRUNE_RATIO * best + torch.finfo(z.dtype).tiny
+                sse[rows] = sw
+                best = sse.reshape(C, S).amin(1)
+                leave = done | (sw > PRUNE_RATIO * best[curve] + tiny)
+            if bool(leave.any()):
+                out = leave.nonzero().squeeze(-1)
+                at = rows[out]
+                z[at], sse[at], last[at], converged[at] = zw[out], sw[out], lw[out], done[out]
+                iterations[at] = completed
+                keep = (~leave).nonzero().squeeze(-1)
+                rows, curve, sub = rows[keep], curve[keep], sub.subset(keep)
+                zw, sw, fw, lw, lam, nu, stale = zw[keep], sw[keep], fw[keep], lw[keep], lam[keep], nu[keep], stale[keep]
+                grad, gram, rnorm, previous = grad[keep], gram[keep], rnorm[keep], previous[keep]
     except KeyboardInterrupt:
         warnings.warn("gradient refinement interrupted: returning the current iterates", stacklevel=2)
         interrupted = True
-    return Solution(z, sse, iterations, last, converged, interrupted)
+    # the pairs the cap (or an interrupt) stopped
+    z[rows], sse[rows], last[rows], iterations[rows] = zw, sw, lw, completed
+    return Solution(z.reshape(C, S, P), sse.reshape(C, S), iterations.reshape(C, S), last.reshape(C, S),
+                    converged.reshape(C, S), interrupted)
 
 
-def _extrapolate(obj: Objective, step: Tensor, previous: Tensor, z: Tensor, sse: Tensor, better: Tensor):
+def _extrapolate(obj: Objective, box: tuple[Tensor, Tensor], step: Tensor, previous: Tensor, z: Tensor, sse: Tensor,
+                 better: Tensor):
     """Aitken's extrapolation of a linearly converging sequence of accepted steps.
 
     Gauss–Newton's matrix leaves out Σ r ∇²r, which along the flat directions of noisy
@@ -204,7 +240,7 @@ def _extrapolate(obj: Objective, step: Tensor, previous: Tensor, z: Tensor, sse:
     factor = (rho[idx] / (1 - rho[idx])).unsqueeze(-1)
     jump = (step[idx] * factor).clamp(-MAX_STEP, MAX_STEP)
     z_ex = (z[idx] + jump).clamp(0.0, 1.0)
-    sse_ex = obj.subset(idx).loss(to_x(obj, z_ex.unsqueeze(1)))[:, 0]
+    sse_ex = obj.subset(idx).loss(to_x(obj, z_ex.unsqueeze(1), box))[:, 0]
     take = (sse_ex < sse[idx]) & torch.isfinite(sse_ex)
     took = torch.zeros_like(better)
     took[idx] = take
@@ -214,11 +250,27 @@ def _extrapolate(obj: Objective, step: Tensor, previous: Tensor, z: Tensor, sse:
     return z, sse, took
 
 
+def batch_independent_rows(A: Tensor) -> Tensor:
+    """``A`` ``(..., M, K)`` zero-padded along K to a multiple of 64 bytes, so that every matrix and row of it
+    starts on a 64-byte boundary (the allocator aligns the block): a batched product A Bᵀ then rounds each
+    matrix as it would alone, wherever it sits in the batch."""
+    K, per = A.shape[-1], max(1, 64 // A.element_size())
+    if K % per == 0 and A.is_contiguous():
+        return A
+    out = A.new_zeros(A.shape[:-1] + (-(-K // per) * per,))
+    out[..., :K] = A
+    return out
+
+
 def _normal_equations(r: Tensor, J: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """The gradient Jᵀr ``(N, P)``, the Gauss–Newton matrix JᵀJ ``(N, P, P)`` and |r| ``(N,)`` from residuals
-    ``(N, K)`` and their unit-box Jacobian ``(N, K, P)``, as the blocks of one product [J r]ᵀ[J r]."""
-    M = torch.cat([J, r.unsqueeze(-1)], -1)
-    G = M.transpose(-1, -2) @ M
+    ``(N, K)`` and their unit-box Jacobian ``(N, K, P)``, as the blocks of one product [J r]ᵀ[J r].
+
+    The product is A Aᵀ of the rows A = [J r]ᵀ, zero-padded to whole 64-byte blocks: the BLAS kernels'
+    rounding can depend on where in memory a matrix starts (seen on AMD EPYC), and a curve's fit must not
+    depend on its place in the batch (:func:`batch_independent_rows`)."""
+    A = batch_independent_rows(torch.cat([J.transpose(-1, -2), r.unsqueeze(-2)], -2))
+    G = A @ A.transpose(-1, -2)
     return G[:, :-1, -1], G[:, :-1, :-1], torch.sqrt(G[:, -1, -1])
 
 
@@ -230,8 +282,9 @@ def _damped_step(g: Tensor, H0: Tensor, rnorm: Tensor, z: Tensor, lam: Tensor, h
     step with it free would: the step is then solved again with it held (the binding set of a
     projected Newton method), so that a step is not spent on a direction the bound then cuts off.
     """
+    lower, upper = z <= 0, z >= 1
     # hold parameters on a bound that the descent direction −g pushes outwards
-    held = ((z <= 0) & (g > 0)) | ((z >= 1) & (g < 0)) | held
+    held = (lower & (g > 0)) | (upper & (g < 0)) | held
     d = H0.diagonal(dim1=-2, dim2=-1)
     dd = torch.maximum(d, 1e-6 * d.amax(-1, keepdim=True))
     dd = torch.where(dd > 0, dd, torch.ones_like(dd))
@@ -242,7 +295,7 @@ def _damped_step(g: Tensor, H0: Tensor, rnorm: Tensor, z: Tensor, lam: Tensor, h
         A = H0 * free.unsqueeze(-1) * free.unsqueeze(-2) + (1 - free).diag_embed() + damping
         step = -torch.linalg.solve_ex(A, (g * free).unsqueeze(-1))[0].squeeze(-1)
         step = torch.nan_to_num(step, nan=0.0, posinf=0.0, neginf=0.0).clamp(-MAX_STEP, MAX_STEP) * free
-        binding = ((z <= 0) & (step < 0)) | ((z >= 1) & (step > 0))
+        binding = (lower & (step < 0)) | (upper & (step > 0))
         if not bool(binding.any()):
             break
         held = held | binding

@@ -17,6 +17,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..fitting.levenberg_marquardt import batch_independent_rows
 from ..fitting.objective import Objective
 from ..fitting.space import SearchSpace
 
@@ -72,7 +73,8 @@ class ProjectedObjective(Objective):
             ends.append((c.unsqueeze(-1) * basis).sum(-2))
         Q = torch.stack(ends, -2)                                              # (C, S, ..., 2, K)
         wq = w.unsqueeze(-2) * Q
-        g, b = wq @ Q.transpose(-1, -2), (wq * d.unsqueeze(-2)).sum(-1)
+        g = batch_independent_rows(wq) @ batch_independent_rows(Q).transpose(-1, -2)
+        b = (wq * d.unsqueeze(-2)).sum(-1)
         st, face = _nonnegative_2x2(g, b)
         if stencil:
             st, _ = _nonnegative_2x2(g, b, face[:, :, :1])

@@ -69,13 +69,13 @@ def _geometry(cos_i, sin_i, cos_s, sin_s, cos_phi, same: bool) -> tuple[Tensor, 
     else:
         vxy2 = sin_i * sin_i + sin_s * sin_s - 2.0 * sin_i * sin_s * cos_phi
         vz2 = (cos_i + cos_s) ** 2 + tiny(cos_i)
-    inv_vz2 = 1.0 / vz2
+    inv_vz2 = vz2.reciprocal()
     return vxy2.clamp_min(0.0) * inv_vz2, inv_vz2
 
 
 def _shape(q: Tensor, slope, correlation: str) -> Tensor:
     """K(s) F(q/s²) with K(s) = 1/s²: exp(−q/4s²) (Gaussian) or (1 + q/s²)^(−3/2) (exponential)."""
-    inv_s2 = 1.0 / (slope * slope)
+    inv_s2 = (slope * slope).reciprocal()
     if correlation == "gaussian":
         return inv_s2 * torch.exp(-0.25 * q * inv_s2)
     root = torch.rsqrt(1.0 + q * inv_s2)
@@ -121,10 +121,16 @@ def _cos2(d: Directions) -> tuple[Tensor, Tensor]:
     return cos2_i, cos2_i if d.same else d.cos_s * d.cos_s
 
 
-def layered_terms(d: Directions, slope, sub_slope, n, correlation: str) -> LayeredTerms:
-    """Surface radiance and absorption-free subsurface radiance (no input checks)."""
-    return LayeredTerms(lobe(surface_geometry(d), slope, correlation), lobe(refraction(d, n), sub_slope, correlation),
-                        *_cos2(d))
+def angle_terms(d: Directions) -> tuple[LobeGeometry, Tensor, Tensor]:
+    """What the layered models take from the directions alone: the surface lobe's geometry, cos²θ_i, cos²θ_s."""
+    return (surface_geometry(d), *_cos2(d))
+
+
+def layered_terms(d: Directions, slope, sub_slope, n, correlation: str, angles=None) -> LayeredTerms:
+    """Surface radiance and absorption-free subsurface radiance (no input checks); ``angles``:
+    :func:`angle_terms` of ``d``, where they are at hand."""
+    above, cos2_i, cos2_s = angles or angle_terms(d)
+    return LayeredTerms(lobe(above, slope, correlation), lobe(refraction(d, n), sub_slope, correlation), cos2_i, cos2_s)
 
 
 def _absorbed(sub: Tensor, absorption, cos2_i: Tensor, cos2_s: Tensor) -> Tensor:
@@ -133,8 +139,8 @@ def _absorbed(sub: Tensor, absorption, cos2_i: Tensor, cos2_s: Tensor) -> Tensor
     return sub * (kept_i * kept_i if cos2_s is cos2_i else kept_i * (1.0 - absorption * cos2_s))
 
 
-def _layered(d: Directions, slope, sub_slope, beta, n, absorption, correlation: str) -> Tensor:
-    t = layered_terms(d, slope, sub_slope, n, correlation)
+def _layered(d: Directions, slope, sub_slope, beta, n, absorption, correlation: str, angles=None) -> Tensor:
+    t = layered_terms(d, slope, sub_slope, n, correlation, angles)
     sub = t.subsurface if absorption is None else _absorbed(t.subsurface, absorption, t.cos2_i, t.cos2_s)
     return beta * sub + (1.0 - beta) * t.surface
 
@@ -216,9 +222,20 @@ class RaghebHancock(ScatteringModel):
     def _config_options(self) -> dict:
         return {"correlation": self.correlation, "tie_slopes": self.tie_slopes}
 
+    def _angle_terms(self, d: Directions) -> tuple[LobeGeometry, Tensor, Tensor]:
+        """:func:`angle_terms` of ``d``, kept for the last directions seen that no gradient flows to: a fit
+        evaluates the model at one set of directions hundreds of times."""
+        memo = self.__dict__.get("_angle_memo")
+        if memo is not None and memo[0] is d:
+            return memo[1]
+        terms = angle_terms(d)
+        if not any(t.requires_grad for t in d):
+            self.__dict__["_angle_memo"] = (d, terms)
+        return terms
+
     def evaluate(self, params, d: Directions) -> Tensor:
         return _layered(d, params["slope"], params["sub_slope"], params["beta"], params["n"],
-                        params.get("absorption"), self.correlation)
+                        params.get("absorption"), self.correlation, self._angle_terms(d))
 
     linear_parameters = ("beta",)
 
@@ -234,7 +251,7 @@ class RaghebHancock(ScatteringModel):
             >>> torch.allclose(L, m.evaluate(p, d))
             True
         """
-        t = layered_terms(d, params["slope"], params["sub_slope"], params["n"], self.correlation)
+        t = layered_terms(d, params["slope"], params["sub_slope"], params["n"], self.correlation, self._angle_terms(d))
         sub, surface = torch.broadcast_tensors(t.subsurface, t.surface)
         if "absorption" not in self.parameter_names():
             return torch.stack([sub, surface], -2)
@@ -253,8 +270,7 @@ class RaghebHancock(ScatteringModel):
     def evaluate_perturbed(self, params, d: Directions, steps) -> Tensor:
         # radiance = β S(sub_slope, n) (1 − a c_i²)(1 − a c_s²) + (1 − β) F(slope): a step in β or a reuses
         # both terms, one in n the surface F, one in the slopes the refraction below the surface
-        cos2_i, cos2_s = _cos2(d)
-        above = surface_geometry(d)
+        above, cos2_i, cos2_s = self._angle_terms(d)
 
         def radiance(p, surface, sub):
             if p.get("absorption") is not None:
