@@ -357,10 +357,24 @@ def test_nielsen_s_damping_update_saves_iterations_and_keeps_the_minima(monkeypa
     assert float(gap.abs().max()) < 1e-7
 
 
+def test_minimize_with_every_parameter_held_returns_the_loss_at_the_start():
+    from torchskin.fitting.levenberg_marquardt import minimize
+    from torchskin.fitting.objective import Objective
+    from torchskin.fitting.space import SearchSpace
+
+    obj, model, (theta, phi, y) = _noisy_face_curves(curves=4)
+    held = SearchSpace.build(model, "scale", None, {n: model.spec(n).default for n in obj.space.names})
+    assert held.names == ()
+    none_free = Objective(model, Measurements(theta, theta, phi, y), held, "scale")
+    sol = minimize(none_free, torch.zeros(4, 2, 0, dtype=torch.float64))
+    assert sol.z.shape == (4, 2, 0) and bool(sol.converged.all()) and int(sol.iterations.max()) == 0
+    torch.testing.assert_close(sol.sse, none_free.loss({}).expand(4, 2))
+
+
 def test_a_batched_product_rounds_each_matrix_as_it_would_alone():
     """The normal equations' product A Aᵀ, padded by batch_independent_rows, gives each matrix the same
     bits wherever it sits in the batch (unpadded, BLAS kernels can round by the matrix's address)."""
-    from torchskin.fitting.levenberg_marquardt import batch_independent_rows
+    from torchskin.fitting.levenberg_marquardt import _normal_equations, batch_independent_rows
 
     g = torch.Generator().manual_seed(0)
     for dtype in (torch.float64, torch.float32):
@@ -372,6 +386,12 @@ def test_a_batched_product_rounds_each_matrix_as_it_would_alone():
             part = batch_independent_rows(A[start:start + n].clone())
             assert torch.equal(part @ part.transpose(-1, -2), full[start:start + n])
         torch.testing.assert_close(full, A @ A.transpose(-1, -2))
+    # and so do the normal equations, for rows copied out of a batch (other addresses)
+    J, r = torch.randn(48, 35, 4, generator=g, dtype=torch.float64), torch.randn(48, 35, generator=g, dtype=torch.float64)
+    whole = _normal_equations(r, J)
+    for start, n in [(1, 1), (3, 3), (7, 5)]:
+        part = _normal_equations(r[start:start + n].clone(), J[start:start + n].clone())
+        assert all(torch.equal(a, b[start:start + n]) for a, b in zip(part, whole))
 
 
 def test_scale_residuals_of_the_objective_are_the_losses_module_s():

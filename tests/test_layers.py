@@ -382,7 +382,7 @@ def test_curve_scale_does_not_change_the_fit_in_float32_under_max_and_the_transf
             assert list(info.status) == ["converged"] * 2
             # rounding of the rescaled data can end the two solves an iteration apart, each within the
             # tolerance (steps of 1e-9 of the unit box, along a flat direction): measured ≤ 1.2e-8 in float64
-            assert err < (1e-4 if dtype == torch.float32 else 1e-7)
+            assert err < (1e-4 if dtype == torch.float32 else 5e-8)
     tr = ScatteringParameterTransformer(theta=theta.numpy(), parameters=("slope", "beta"), fixed={"n": 1.4})
     X = y[:2].numpy()
     assert abs(tr.fit_transform(X * 1e-30) - tr.fit_transform(X)).max() < 1e-8

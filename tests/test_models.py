@@ -327,6 +327,19 @@ def test_layered_model_evaluates_the_directions_it_is_given_when_it_keeps_their_
         got = torch.autograd.grad(m.evaluate(p, Directions.from_angles(leaf, ts, ps)).sum(), leaf)[0]
         want = torch.autograd.grad(absorptive_radiance(leaf, ts, ps, *args, "exponential").sum(), leaf)[0]
         torch.testing.assert_close(got, want, rtol=1e-12, atol=0)
+    # a gradient switched on for directions already kept reaches them through every term
+    kept = Directions.from_angles(ti, ts, ps)
+    m.evaluate(p, kept)
+    kept.cos_i.requires_grad_(True)
+    got = torch.autograd.grad(m.evaluate(p, kept).sum(), kept.cos_i)[0]
+    fresh = build_model("absorptive-exponential", batch_shape=(2,), dtype=torch.float64)
+    want = torch.autograd.grad(fresh.evaluate(p, kept).sum(), kept.cos_i)[0]
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=0)
+    # terms computed under inference mode are not kept for a later evaluation that autograd records
+    with torch.inference_mode():
+        m.evaluate(p, d)
+    slope = p["slope"].clone().requires_grad_(True)
+    assert torch.isfinite(torch.autograd.grad(m.evaluate({**p, "slope": slope}, d).sum(), slope)[0]).all()
 
 
 @pytest.mark.skipif(not any(__import__("shutil").which(c) for c in ("gcc", "cc", "clang")),

@@ -56,6 +56,9 @@ def jacobian_step(dtype: torch.dtype, central: bool = False) -> float:
 def to_x(obj: Objective, z: Tensor, box: tuple[Tensor, Tensor] | None = None) -> dict[str, Tensor]:
     """Unit-box coordinates ``(..., P)`` → physical parameter dict; ``box``: :func:`lower_bounds` and
     :func:`widths` of ``obj``, where a loop has them at hand."""
+    if z.shape[-1] != len(obj.space.names):
+        raise ValueError(f"z: expected {len(obj.space.names)} unit-box coordinates on the last dim, got "
+                         f"shape {tuple(z.shape)}")
     lo, width = box or (lower_bounds(obj, z), widths(obj, z))
     return dict(zip(obj.space.names, (lo + width * z).unbind(-1)))
 
@@ -123,6 +126,10 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
     z = z0.clamp(0.0, 1.0).reshape(N, P)
     scale = widths(obj, z)
     box = (lower_bounds(obj, z), scale)
+    if P == 0:                                   # nothing to move: every start is the optimum
+        return Solution(z.reshape(C, S, P), obj.loss({}).expand(C, S).clone(),
+                        torch.zeros((C, S), dtype=torch.long, device=z.device), torch.full((C, S), torch.nan, **opts),
+                        torch.ones((C, S), dtype=torch.bool, device=z.device))
     sse = obj.loss(to_x(obj, z.reshape(C, S, P), box)).reshape(N)
     converged = torch.zeros(N, dtype=torch.bool, device=z.device)
     iterations = torch.zeros(N, dtype=torch.long, device=z.device)
@@ -172,7 +179,9 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
             else:
                 # Nielsen's update from the gain ratio ΔL / predicted ΔL of the step: λ shrinks by up to 3 where
                 # the linear model predicts well, grows where it does not; rejections grow it by 2, 4, 8, ...
-                ratio = (sa - sse_try) / sa.clamp_min(tiny) / predicted.clamp_min(tiny)
+                # a step the linear model did not predict to lower the loss counts as a poor one (λ doubles)
+                ratio = torch.where(predicted > 0, (sa - sse_try) / sa.clamp_min(tiny) / predicted.clamp_min(tiny),
+                                    torch.zeros_like(predicted))
                 lam = torch.where(better, lam * (1 - (2 * ratio - 1) ** 3).clamp_min(1 / 3), lam * nu)
                 nu = torch.where(better, torch.full_like(nu, 2.0), nu * 2)
             lam = lam.clamp(1e-12, 1e9)
@@ -190,14 +199,15 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
             stale = better
             lw = torch.where(better, moved, lw)
             completed = it + 1
-            done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (lam >= 1e8) | (new_sse <= fw))
+            done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (~better & (lam >= 1e8))
+                    | (new_sse <= fw))
             if rtol > 0:
                 done |= torch.isfinite(sse_try) & (gain.abs() <= rtol) & (predicted >= 0) & (predicted <= rtol)
             leave = done
             if S > 1 and it >= PRUNE_AFTER:
                 # a start whose loss is still far above its curve's best is not going to win
                 sse[rows] = sw
-                best = sse.reshape(C, S).amin(1)
+                best = torch.nan_to_num(sse, nan=torch.inf).reshape(C, S).amin(1)
                 leave = done | (sw > PRUNE_RATIO * best[curve] + tiny)
             if bool(leave.any()):
                 out = leave.nonzero().squeeze(-1)
@@ -205,9 +215,10 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
                 z[at], sse[at], last[at], converged[at] = zw[out], sw[out], lw[out], done[out]
                 iterations[at] = completed
                 keep = (~leave).nonzero().squeeze(-1)
-                rows, curve, sub = rows[keep], curve[keep], sub.subset(keep)
-                zw, sw, fw, lw, lam, nu, stale = zw[keep], sw[keep], fw[keep], lw[keep], lam[keep], nu[keep], stale[keep]
-                grad, gram, rnorm, previous = grad[keep], gram[keep], rnorm[keep], previous[keep]
+                # one assignment, so that an interrupt never finds the working arrays of different lengths
+                (rows, curve, sub, zw, sw, fw, lw, lam, nu, stale, grad, gram, rnorm, previous) = (
+                    rows[keep], curve[keep], sub.subset(keep), zw[keep], sw[keep], fw[keep], lw[keep], lam[keep],
+                    nu[keep], stale[keep], grad[keep], gram[keep], rnorm[keep], previous[keep])
     except KeyboardInterrupt:
         warnings.warn("gradient refinement interrupted: returning the current iterates", stacklevel=2)
         interrupted = True
@@ -255,7 +266,7 @@ def batch_independent_rows(A: Tensor) -> Tensor:
     starts on a 64-byte boundary (the allocator aligns the block): a batched product A Bᵀ then rounds each
     matrix as it would alone, wherever it sits in the batch."""
     K, per = A.shape[-1], max(1, 64 // A.element_size())
-    if K % per == 0 and A.is_contiguous():
+    if K % per == 0 and A.is_contiguous() and A.data_ptr() % 64 == 0:
         return A
     out = A.new_zeros(A.shape[:-1] + (-(-K // per) * per,))
     out[..., :K] = A

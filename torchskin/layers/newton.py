@@ -15,7 +15,7 @@ import math
 import torch
 from torch import Tensor
 
-from ..fitting.levenberg_marquardt import jacobian_step, to_x, widths
+from ..fitting.levenberg_marquardt import jacobian_step, lower_bounds, to_x, widths
 from ..fitting.objective import Objective
 
 
@@ -56,7 +56,7 @@ def newton_polish(obj: Objective, z: Tensor, max_iter: int, tolerance: float
     C, P = z.shape
     z = z.clone()
     scale = widths(obj, z)
-    lo = torch.tensor([obj.space.bounds[n][0] for n in obj.space.names], dtype=z.dtype, device=z.device)
+    lo = lower_bounds(obj, z)
     mu = torch.full((C,), 1e-9, dtype=z.dtype, device=z.device)
     active = torch.ones(C, dtype=torch.bool, device=z.device)
     converged = torch.zeros_like(active)

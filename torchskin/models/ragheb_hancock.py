@@ -225,13 +225,19 @@ class RaghebHancock(ScatteringModel):
     def _angle_terms(self, d: Directions) -> tuple[LobeGeometry, Tensor, Tensor]:
         """:func:`angle_terms` of ``d``, kept for the last directions seen that no gradient flows to: a fit
         evaluates the model at one set of directions hundreds of times."""
+        constant = not any(t.requires_grad for t in d)
         memo = self.__dict__.get("_angle_memo")
-        if memo is not None and memo[0] is d:
+        if constant and memo is not None and memo[0] is d:
             return memo[1]
         terms = angle_terms(d)
-        if not any(t.requires_grad for t in d):
+        if constant and not torch.is_inference_mode_enabled():
             self.__dict__["_angle_memo"] = (d, terms)
         return terms
+
+    def __getstate__(self):
+        state = super().__getstate__()
+        state.pop("_angle_memo", None)               # a copy is never handed the same directions
+        return state
 
     def evaluate(self, params, d: Directions) -> Tensor:
         return _layered(d, params["slope"], params["sub_slope"], params["beta"], params["n"],
