@@ -387,7 +387,8 @@ def test_a_batched_product_rounds_each_matrix_as_it_would_alone():
             assert torch.equal(part @ part.transpose(-1, -2), full[start:start + n])
         torch.testing.assert_close(full, A @ A.transpose(-1, -2))
     # and so do the normal equations, for rows copied out of a batch (other addresses)
-    J, r = torch.randn(48, 35, 4, generator=g, dtype=torch.float64), torch.randn(48, 35, generator=g, dtype=torch.float64)
+    J = torch.randn(48, 35, 4, generator=g, dtype=torch.float64)
+    r = torch.randn(48, 35, generator=g, dtype=torch.float64)
     whole = _normal_equations(r, J)
     for start, n in [(1, 1), (3, 3), (7, 5)]:
         part = _normal_equations(r[start:start + n].clone(), J[start:start + n].clone())

@@ -24,7 +24,7 @@ The pairs still moving are kept compact, so that an iteration's cost follows the
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from torch import Tensor
@@ -134,98 +134,131 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
     converged = torch.zeros(N, dtype=torch.bool, device=z.device)
     iterations = torch.zeros(N, dtype=torch.long, device=z.device)
     last = torch.full((N,), torch.nan, **opts)
-    # a loss this far below the data's own Σ w d² is zero to rounding (relative, so unit-free)
-    floor = (100 * torch.finfo(z.dtype).eps) ** 2 * (obj.W * obj.D * obj.D).sum(-1)
     steps = {n: jacobian_step(z.dtype) * float(w) for n, w in zip(obj.space.names, scale)}
+    w = _Moving.start(obj, z, sse, S)
+    completed, interrupted = 0, False
     from tqdm.auto import tqdm
 
-    # The (curve, start) pairs still moving, kept compact: their rows of the flat (C·S) arrays, the objective
-    # on their curves and their state. Rows leave it when they stop, so an iteration touches only the moving
-    # ones without gathering and scattering every array (the tail's iterations are bound by op count).
-    rows = torch.arange(N, device=z.device)
-    curve = rows // S
-    sub = obj if S == 1 else obj.subset(curve)
-    zw, sw, fw, lw = z.clone(), sse.clone(), floor[curve], last.clone()
-    lam = torch.full((N,), 1e-3, **opts)
-    nu = torch.full((N,), 2.0, **opts)
-    # g = Jᵀr, JᵀJ and |r| at each point: a rejected step leaves the point, so they are reused, not re-evaluated
-    grad = torch.zeros((N, P), **opts)
-    gram = torch.zeros((N, P, P), **opts)
-    rnorm = torch.zeros(N, **opts)
-    stale = torch.ones(N, dtype=torch.bool, device=z.device)
-    previous = torch.zeros((N, P), **opts)
-    completed, interrupted = 0, False
     try:
         for it in tqdm(range(max_iter), disable=not progress, desc="gradient", leave=False):
-            if rows.numel() == 0:
+            if w.rows.numel() == 0:
                 break
-            fresh = stale.nonzero().squeeze(-1)
-            if fresh.numel() == rows.numel():
-                r, J = sub.residuals_and_jacobian(to_x(sub, zw.unsqueeze(1), box), steps)
-                grad, gram, rnorm = _normal_equations(r[:, 0], J[:, 0] * scale)
-            elif fresh.numel():
-                r, J = sub.subset(fresh).residuals_and_jacobian(to_x(sub, zw[fresh].unsqueeze(1), box), steps)
-                grad[fresh], gram[fresh], rnorm[fresh] = _normal_equations(r[:, 0], J[:, 0] * scale)
-            step, cosine = _damped_step(grad, gram, rnorm, zw, lam, sub.held)
-            z_try = (zw + step).clamp(0.0, 1.0)
-            sse_try = sub.loss(to_x(sub, z_try.unsqueeze(1), box))[:, 0]
-            sa = sw
+            w.refresh(steps, box)
+            step, cosine = _damped_step(w.grad, w.gram, w.rnorm, w.z, w.lam, w.obj.held)
+            z_try = (w.z + step).clamp(0.0, 1.0)
+            sse_try = w.obj.loss(to_x(w.obj, z_try.unsqueeze(1), box))[:, 0]
+            sa = w.sse
             better = (sse_try < sa) & torch.isfinite(sse_try)
-            s = z_try - zw
+            s = z_try - w.z
             # −ΔL of the linear model r + J s along the step taken: −(2 gᵀs + sᵀ JᵀJ s), over L
-            predicted = -(s * (2 * grad + (gram * s.unsqueeze(-2)).sum(-1))).sum(-1) / sa.clamp_min(tiny)
-            if it < GAIN_RATIO_AFTER:
-                lam = torch.where(better, lam / 3, lam * 10)
-            else:
-                # Nielsen's update from the gain ratio ΔL / predicted ΔL of the step: λ shrinks by up to 3 where
-                # the linear model predicts well, grows where it does not; rejections grow it by 2, 4, 8, ...
-                # a step the linear model did not predict to lower the loss counts as a poor one (λ doubles)
-                ratio = torch.where(predicted > 0, (sa - sse_try) / sa.clamp_min(tiny) / predicted.clamp_min(tiny),
-                                    torch.zeros_like(predicted))
-                lam = torch.where(better, lam * (1 - (2 * ratio - 1) ** 3).clamp_min(1 / 3), lam * nu)
-                nu = torch.where(better, torch.full_like(nu, 2.0), nu * 2)
-            lam = lam.clamp(1e-12, 1e9)
-            jumped = _extrapolate(sub, box, s, previous, z_try, sse_try, better)
-            kept = torch.where(better.unsqueeze(-1), s, previous)
+            predicted = -(s * (2 * w.grad + (w.gram * s.unsqueeze(-2)).sum(-1))).sum(-1) / sa.clamp_min(tiny)
+            w.lam, w.nu = _damping(w.lam, w.nu, better, (sa - sse_try) / sa.clamp_min(tiny), predicted, it)
+            jumped = _extrapolate(w.obj, box, s, w.previous, z_try, sse_try, better)
+            kept = torch.where(better.unsqueeze(-1), s, w.previous)
             if jumped is not None:
                 z_try, sse_try, took = jumped
                 # after a jump the steps start a new sequence
                 kept = torch.where(took.unsqueeze(-1), torch.zeros_like(s), kept)
-            previous = kept
+            w.previous = kept
             gain = (sa - sse_try) / sa.clamp_min(tiny)
             new_sse = torch.where(better, sse_try, sa)
-            moved = (z_try - zw).abs().amax(-1)
-            zw, sw = torch.where(better.unsqueeze(-1), z_try, zw), new_sse
-            stale = better
-            lw = torch.where(better, moved, lw)
+            moved = (z_try - w.z).abs().amax(-1)
+            w.z, w.sse = torch.where(better.unsqueeze(-1), z_try, w.z), new_sse
+            w.stale = better
+            w.last = torch.where(better, moved, w.last)
             completed = it + 1
-            done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (~better & (lam >= 1e8))
-                    | (new_sse <= fw))
+            done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (~better & (w.lam >= 1e8))
+                    | (new_sse <= w.floor))
             if rtol > 0:
                 done |= torch.isfinite(sse_try) & (gain.abs() <= rtol) & (predicted >= 0) & (predicted <= rtol)
             leave = done
             if S > 1 and it >= PRUNE_AFTER:
                 # a start whose loss is still far above its curve's best is not going to win
-                sse[rows] = sw
+                sse[w.rows] = w.sse
                 best = torch.nan_to_num(sse, nan=torch.inf).reshape(C, S).amin(1)
-                leave = done | (sw > PRUNE_RATIO * best[curve] + tiny)
+                leave = done | (w.sse > PRUNE_RATIO * best[w.curve] + tiny)
             if bool(leave.any()):
                 out = leave.nonzero().squeeze(-1)
-                at = rows[out]
-                z[at], sse[at], last[at], converged[at] = zw[out], sw[out], lw[out], done[out]
+                at = w.rows[out]
+                z[at], sse[at], last[at], converged[at] = w.z[out], w.sse[out], w.last[out], done[out]
                 iterations[at] = completed
-                keep = (~leave).nonzero().squeeze(-1)
                 # one assignment, so that an interrupt never finds the working arrays of different lengths
-                (rows, curve, sub, zw, sw, fw, lw, lam, nu, stale, grad, gram, rnorm, previous) = (
-                    rows[keep], curve[keep], sub.subset(keep), zw[keep], sw[keep], fw[keep], lw[keep], lam[keep],
-                    nu[keep], stale[keep], grad[keep], gram[keep], rnorm[keep], previous[keep])
+                w = w.keep((~leave).nonzero().squeeze(-1))
     except KeyboardInterrupt:
         warnings.warn("gradient refinement interrupted: returning the current iterates", stacklevel=2)
         interrupted = True
     # the pairs the cap (or an interrupt) stopped
-    z[rows], sse[rows], last[rows], iterations[rows] = zw, sw, lw, completed
+    z[w.rows], sse[w.rows], last[w.rows], iterations[w.rows] = w.z, w.sse, w.last, completed
     return Solution(z.reshape(C, S, P), sse.reshape(C, S), iterations.reshape(C, S), last.reshape(C, S),
                     converged.reshape(C, S), interrupted)
+
+
+@dataclass
+class _Moving:
+    """The (curve, start) pairs :func:`minimize` still moves, kept compact: their rows of the flat (C·S)
+    arrays, their curves, the objective on those curves, and each pair's state ``(M, ...)``. Pairs leave
+    when they stop (:meth:`keep`), so an iteration touches only the moving ones without gathering and
+    scattering every array (the tail's iterations are bound by op count)."""
+
+    rows: Tensor
+    curve: Tensor
+    obj: Objective
+    z: Tensor
+    sse: Tensor
+    floor: Tensor          # a loss this far below the data's own Σ w d² is zero to rounding
+    last: Tensor           # the max-norm of the last accepted step (NaN before one)
+    lam: Tensor
+    nu: Tensor             # the growth of λ at the next rejection (Nielsen's rule)
+    stale: Tensor          # whether the point moved since its normal equations were formed
+    # g = Jᵀr, JᵀJ and |r| at each point: a rejected step leaves the point, so they are reused, not re-evaluated
+    grad: Tensor
+    gram: Tensor
+    rnorm: Tensor
+    previous: Tensor       # the last accepted step, which the extrapolation compares the next with
+
+    @classmethod
+    def start(cls, obj: Objective, z: Tensor, sse: Tensor, S: int) -> "_Moving":
+        """Every pair of the starts ``z`` ``(C·S, P)`` with their losses ``sse``."""
+        (N, P), opts = z.shape, dict(dtype=z.dtype, device=z.device)
+        rows = torch.arange(N, device=z.device)
+        curve = rows // S
+        floor = (100 * torch.finfo(z.dtype).eps) ** 2 * (obj.W * obj.D * obj.D).sum(-1)
+        return cls(rows, curve, obj if S == 1 else obj.subset(curve), z.clone(), sse.clone(), floor[curve],
+                   torch.full((N,), torch.nan, **opts), torch.full((N,), 1e-3, **opts), torch.full((N,), 2.0, **opts),
+                   torch.ones(N, dtype=torch.bool, device=z.device), torch.zeros((N, P), **opts),
+                   torch.zeros((N, P, P), **opts), torch.zeros(N, **opts), torch.zeros((N, P), **opts))
+
+    def keep(self, index: Tensor) -> "_Moving":
+        """The pairs ``index`` of these."""
+        state = {f.name: getattr(self, f.name)[index] for f in fields(self) if f.name != "obj"}
+        return _Moving(obj=self.obj.subset(index), **state)
+
+    def refresh(self, steps: dict[str, float], box: tuple[Tensor, Tensor]) -> None:
+        """The normal equations of the points that moved (``stale``), from a forward-difference Jacobian."""
+        fresh = self.stale.nonzero().squeeze(-1)
+        scale = box[1]
+        if fresh.numel() == self.rows.numel():
+            r, J = self.obj.residuals_and_jacobian(to_x(self.obj, self.z.unsqueeze(1), box), steps)
+            self.grad, self.gram, self.rnorm = _normal_equations(r[:, 0], J[:, 0] * scale)
+        elif fresh.numel():
+            sub = self.obj.subset(fresh)
+            r, J = sub.residuals_and_jacobian(to_x(sub, self.z[fresh].unsqueeze(1), box), steps)
+            self.grad[fresh], self.gram[fresh], self.rnorm[fresh] = _normal_equations(r[:, 0], J[:, 0] * scale)
+
+
+def _damping(lam: Tensor, nu: Tensor, better: Tensor, gain: Tensor, predicted: Tensor, it: int
+             ) -> tuple[Tensor, Tensor]:
+    """λ and ν after a try whose relative loss reduction was ``gain`` against the ``predicted`` one:
+    Marquardt's λ/3 (accepted) and 10λ (rejected) for the first :data:`GAIN_RATIO_AFTER` iterations,
+    then Nielsen's update from the gain ratio ρ: λ · max(1/3, 1 − (2ρ − 1)³) where accepted (shrinking by
+    up to 3 where the linear model predicted well), λ · ν with ν = 2, 4, 8, … where rejected. A step the
+    linear model did not predict to lower the loss counts as a poor one (ρ = 0: λ doubles)."""
+    if it < GAIN_RATIO_AFTER:
+        return torch.where(better, lam / 3, lam * 10).clamp(1e-12, 1e9), nu
+    tiny = torch.finfo(lam.dtype).tiny
+    ratio = torch.where(predicted > 0, gain / predicted.clamp_min(tiny), torch.zeros_like(predicted))
+    lam = torch.where(better, lam * (1 - (2 * ratio - 1) ** 3).clamp_min(1 / 3), lam * nu)
+    return lam.clamp(1e-12, 1e9), torch.where(better, torch.full_like(nu, 2.0), nu * 2)
 
 
 def _extrapolate(obj: Objective, box: tuple[Tensor, Tensor], step: Tensor, previous: Tensor, z: Tensor, sse: Tensor,

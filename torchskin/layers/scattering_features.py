@@ -20,10 +20,10 @@ a better point (a step's actual and predicted relative reductions both below
 :data:`~torchskin.fitting.levenberg_marquardt.LOSS_RESOLUTION`: the forward-difference
 gradient is at its noise floor), with an iteration cap that converging curves do not
 reach. Levenberg–Marquardt takes every curve for up to ``NEWTON_AFTER`` iterations; the
-few still moving then take Newton's steps with the exact Hessian (:mod:`.newton`: Gauss–Newton converges only linearly along the flat
-directions of noisy curves), and those that are not near a minimum yet go on with
-Levenberg–Marquardt with β and the scale solved in closed form (:mod:`.projection`),
-until the cap. A curve the cap stopped is flagged in the
+few still moving then take Newton's steps with the exact Hessian (:mod:`.newton`:
+Gauss–Newton converges only linearly along the flat directions of noisy curves), and
+those that are not near a minimum yet go on with Levenberg–Marquardt with β and the
+scale solved in closed form (:mod:`.projection`), until the cap. A curve the cap stopped is flagged in the
 :class:`CurveInfo` (``return_info=True``, or :attr:`ScatteringFeatures.last_info`),
 counted in one warning per forward, and gets zero gradient. A curve without
 signal (too few valid points, none positive) is flagged ``no_data`` and gets NaN
