@@ -13,7 +13,7 @@ PROBE = f"""
 import json, sys
 heavy = {HEAVY!r}
 loaded = {{}}
-for name in ("torchskin", "torchskin.models", "torchskin.fitting", "torchskin.align"):
+for name in ("torchskin", "torchskin.models", "torchskin.fitting", "torchskin.align", "torchskin.layers"):
     __import__(name)
     loaded[name] = [m for m in heavy if m in sys.modules]
 print(json.dumps(loaded))
@@ -26,4 +26,35 @@ def test_importing_the_models_loads_no_heavy_dependency():
     assert proc.returncode == 0, proc.stderr[-2000:]
     loaded = json.loads(proc.stdout.strip().splitlines()[-1])
     print(loaded)
-    assert loaded == {"torchskin": [], "torchskin.models": [], "torchskin.fitting": [], "torchskin.align": []}
+    assert loaded == {"torchskin": [], "torchskin.models": [], "torchskin.fitting": [], "torchskin.align": [],
+                      "torchskin.layers": []}
+
+
+LAZY = """
+import json, sys
+import torchskin
+before = sorted(m for m in sys.modules if m.startswith("torchskin."))
+model = torchskin.models.build_model("lambertian")
+transformer = torchskin.layers.ScatteringParameterTransformer
+try:
+    torchskin.no_such_subpackage
+    missing = None
+except AttributeError as exc:
+    missing = str(exc)
+print(json.dumps({"before": before, "model": type(model).__name__, "transformer": transformer.__name__,
+                  "sklearn": "sklearn" in sys.modules, "missing": missing, "all": sorted(torchskin.__all__)}))
+"""
+
+
+def test_subpackages_load_on_first_use():
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-c", LAZY], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    print(seen)
+    assert seen["before"] == []
+    assert seen["model"] == "Lambertian"
+    assert seen["transformer"] == "ScatteringParameterTransformer" and seen["sklearn"]
+    assert "no_such_subpackage" in seen["missing"]
+    packages = sorted(p.name for p in (REPO / "torchskin").iterdir() if (p / "__init__.py").exists() and p.name != "commands")
+    assert sorted(set(seen["all"]) - {"__version__"}) == packages
