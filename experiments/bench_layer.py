@@ -4,9 +4,9 @@
 
 Curves: subjects × 4 regions × 3 channels × 35 bins (0–70° in 2° bins, conventions: Faces and age) of
 the absorptive Exponential model with 1 % noise, ``scale`` normalization, slope in
-[0.01, 2]. In one process, interleaved round by round: the layer with the old defaults (an
-iteration cap of 50, which stops some curves before they converge), the new defaults (solved to
-the tolerance) and the face study's settings (``ScatteringFeatures.for_study()``: n held); each
+[0.01, 2]. In one process, interleaved round by round: the layer capped at 50
+iterations (which stops some curves before they converge), the defaults (solved to the
+tolerance) and the face study's settings (``ScatteringFeatures.for_study()``: n held); each
 line gives CPU time (median and min of the rounds), the converged fraction and the iterations. With
 ``--compile``, a user model (layer + MLP) goes through ``torch.compile``: the
 layer's inner solve is excluded from the graph, the MLP compiles, outputs match.
@@ -76,8 +76,8 @@ def main(argv=None) -> int:
     layer = ScatteringFeatures(bounds={"slope": (0.01, 2.0)})
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; curves {tuple(y.shape)}, "
           f"parameters {layer.names}; forward + backward, median of {args.repeats} interleaved rounds")
-    cases = {"old defaults (max_iter 50)": ScatteringFeatures(bounds={"slope": (0.01, 2.0)}, max_iter=50),
-             "new defaults": layer,
+    cases = {"capped at 50 iterations": ScatteringFeatures(bounds={"slope": (0.01, 2.0)}, max_iter=50),
+             "the defaults": layer,
              "the study's settings (n 1.37)": ScatteringFeatures.for_study()}
     results = timed_rounds(cases, theta, y, args.repeats)
     for name, lay in cases.items():
@@ -86,10 +86,10 @@ def main(argv=None) -> int:
               f"{statistics.median(r['wall']):7.3f} s; converged {float(info.converged.float().mean()):6.1%}, "
               f"iterations median {float(info.iterations.float().median()):.0f}, max {int(info.iterations.max())} "
               f"(cap {lay.settings.max_iter})")
-    base = results["old defaults (max_iter 50)"]["cpu"]
+    base = results["capped at 50 iterations"]["cpu"]
     for name in list(cases)[1:]:
         ratios = [t / b for t, b in zip(results[name]["cpu"], base)]
-        print(f"CPU ratio {name} / old defaults: {statistics.median(ratios):.2f} (median of the rounds' ratios)")
+        print(f"CPU ratio {name} / capped at 50: {statistics.median(ratios):.2f} (median of the rounds' ratios)")
 
     if args.compile:
         head = torch.nn.Sequential(torch.nn.Flatten(1), torch.nn.Linear(4 * 3 * len(layer.names), 16),

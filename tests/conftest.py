@@ -19,15 +19,20 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
-def data_root() -> Path:
-    return Path(os.environ.get("TORCHSKIN_DATA", REPO.parent / "shared" / "data"))
+def data_root() -> Path | None:
+    """The real data's folder, ``$TORCHSKIN_DATA``; None when it is not set."""
+    root = os.environ.get("TORCHSKIN_DATA")
+    return Path(root) if root else None
 
 
 def require_data(*parts: str) -> Path:
     """Path to a file of the real data, or skip naming the missing file and the data guide."""
-    path = data_root().joinpath(*parts)
+    root = data_root()
+    if root is None:
+        pytest.skip(f"missing TORCHSKIN_DATA/{'/'.join(parts)}: TORCHSKIN_DATA is not set — see docs/data.md")
+    path = root.joinpath(*parts)
     if not path.exists():
-        pytest.skip(f"missing TORCHSKIN_DATA/{'/'.join(parts)} (looked in {data_root()}) — see docs/data.md")
+        pytest.skip(f"missing TORCHSKIN_DATA/{'/'.join(parts)} (looked in {root}) — see docs/data.md")
     return path
 
 

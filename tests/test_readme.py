@@ -83,7 +83,10 @@ def _environment() -> dict[str, str]:
     from conftest import data_root
 
     path = os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))
-    return dict(os.environ, PYTHONPATH=path, OMP_NUM_THREADS="1", MPLBACKEND="Agg", TORCHSKIN_DATA=str(data_root()))
+    env = dict(os.environ, PYTHONPATH=path, OMP_NUM_THREADS="1", MPLBACKEND="Agg")
+    if data_root() is not None:
+        env["TORCHSKIN_DATA"] = str(data_root())
+    return env
 
 
 def _run(args: list[str], cwd: Path, env: dict[str, str], stdin: str | None = None) -> str:
