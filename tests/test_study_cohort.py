@@ -129,18 +129,21 @@ def test_command_writes_report_csvs_and_figures(command_run, capsys):
 
 
 def test_command_recovers_planted_parameters(command_run):
-    """Default resolution (112 px): slope within 5 %. β and a, where the one identifiability rule
-    (median fit stderr below the cohort spread) holds them, are recovered to within three times the fit's
-    own median standard error (measured: 1.8× for β), and their verdict is the 0.05 tolerance's; otherwise no verdict."""
+    """Default resolution (112 px): slope within 5 %. Every identifiable parameter's planted values lie
+    within the fits' 95 % profile intervals for at least 80 % of the curves (the verdict), where
+    ±1.96 Gauss–Newton stderr hold fewer; otherwise no verdict."""
     _, run = command_run
     rec = {r["parameter"]: r for r in csv.DictReader(open(run / "recovery.csv"))}
-    print({p: (r["median_absolute_error"], r["median_stderr"], r["spread"], r["passed"]) for p, r in rec.items()})
+    print({p: {k: r[k] for k in ("median_absolute_error", "median_stderr", "spread", "error_over_stderr",
+                                 "stderr_coverage", "interval_coverage", "error_over_interval", "passed")}
+           for p, r in rec.items()})
     assert rec["slope"]["passed"] == "True" and float(rec["slope"]["median_relative_error"]) <= 0.05
-    for p in ("beta", "absorption"):
-        error, stderr, spread = (float(rec[p][k]) for k in ("median_absolute_error", "median_stderr", "spread"))
+    for p in ("slope", "beta", "absorption"):
+        stderr, spread, inside = (float(rec[p][k]) for k in ("median_stderr", "spread", "interval_coverage"))
         if rec[p]["identifiable"] == "True":
-            assert stderr < spread and error <= 3 * stderr
-            assert rec[p]["passed"] == str(error <= 0.05)
+            assert stderr < spread
+            assert rec[p]["passed"] == str(inside >= 0.8)
+            assert inside > float(rec[p]["stderr_coverage"])
         else:
             assert rec[p]["passed"] == "" and not stderr < spread
     # the correlation tables carry the verdicts: † not identifiable, ‡ held and failed

@@ -432,5 +432,6 @@ class _Collected:
                          chi2_points=shaped(chi_points), status=status.reshape(tuple(batch)), model=model,
                          prediction=pred.reshape(*batch, obj.K), data=obj.D.reshape(*batch, obj.K),
                          valid=obj.valid.reshape(*batch, obj.K), free=names, condition=shaped(self.cond),
-                         scale=scale, summaries={k: shaped(v) for k, v in model.summaries(params).items()},
+                         scale=scale, bounds={n: tuple(space.bounds[n]) for n in names},
+                         summaries={k: shaped(v) for k, v in model.summaries(params).items()},
                          notes=notes, interrupted=interrupted)

@@ -20,7 +20,8 @@ class FitResult:
     per curve: finite, non-zero weight, of any sign); χ²/ν divides by the data and
     uses only the points with data > 0 (``chi2_points``). ``stderr`` is infinite
     for a parameter the data do not determine; fixed parameters have error 0.
-    ``summaries`` holds the model's well-determined combinations of parameters.
+    ``summaries`` holds the model's well-determined combinations of parameters; ``bounds`` the fit
+    range of every free parameter.
     Curves a Ctrl-C kept the fit from reaching have status ``"interrupted"`` and
     NaN parameters and metrics.
     """
@@ -45,6 +46,7 @@ class FitResult:
     free: tuple[str, ...]
     condition: Tensor
     scale: Tensor | None = None
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     summaries: dict[str, Tensor] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     interrupted: bool = False

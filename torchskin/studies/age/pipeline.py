@@ -19,14 +19,14 @@ from ...models import build_model
 from . import classification, statistics
 from .fits import CohortFits, fit_cohort
 from .identifiability import identifiability
-from .recovery import read_truth, recovery
+from .recovery import planted_intervals, read_truth, recovery
 from .schema import check_config
 
-STAGES = ("cohort", "load", "curves", "fits", "statistics", "classification", "report")
+STAGES = ("cohort", "load", "curves", "fits", "recovery", "statistics", "classification", "report")
 # the stages' relative cost (seconds, measured on an 8-subject, 48 px cohort with four models):
 # the progress bar advances by these, so its estimate of the time left holds
-STAGE_COST = {"cohort": 2.4, "load": 0.1, "curves": 0.8, "fits": 3.1, "statistics": 0.3, "classification": 0.8,
-              "report": 20.0}
+STAGE_COST = {"cohort": 2.4, "load": 0.1, "curves": 0.8, "fits": 3.1, "recovery": 2.0, "statistics": 0.3,
+              "classification": 0.8, "report": 20.0}
 
 
 def study_config(raw: dict | None = None, source: str = "config") -> dict:
@@ -155,7 +155,9 @@ def analyze(curves, config: dict | None = None, truth=None, progress: bool = Fal
         planted = planted_model(cfg, rows)
         if planted in fits.results:
             params = [p for p in cfg["recovery"]["parameters"] if p in fits.results[planted].params and p in rows[0]]
-            rec = recovery(fits, rows, planted, params)
+            with timer("recovery"):
+                intervals = planted_intervals(curves.measurements, fits, planted, cfg["fit"], params)
+            rec = recovery(fits, rows, planted, params, intervals=intervals)
     with timer("statistics"):
         corr = statistics.correlations(fits, ages, dict(getattr(curves, "covariates", {}) or {}),
                                        cfg["statistics"]["categories"])

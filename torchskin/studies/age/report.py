@@ -20,6 +20,7 @@ from ..thesis import age_tables as thesis_tables
 from .fits import study_settings
 from .identifiability import identifiability
 from .pipeline import Study, honest_features
+from .recovery import MIN_COVERAGE
 
 FIT_COLUMNS = ("subject", "region", "channel", "model", "delta_rms", "status")
 LEGEND = ("† not identifiable from these curves: the median fit stderr is not below the parameter's spread "
@@ -28,7 +29,8 @@ LEGEND = ("† not identifiable from these curves: the median fit stderr is not 
 NOT_RECOVERED = ("‡ identifiable, but the fit of the planted model does not recover it within its tolerance "
                  "(Recovery above): its r carries the fit's bias.")
 RECOVERY_COLUMNS = ("parameter", "n", "median_relative_error", "median_absolute_error", "median_stderr", "spread",
-                    "identifiable", "tolerance", "tolerance_kind", "passed")
+                    "identifiable", "error_over_stderr", "stderr_coverage", "interval_coverage", "error_over_interval",
+                    "tolerance", "tolerance_kind", "passed")
 
 
 def _fmt(v) -> str:
@@ -130,21 +132,30 @@ def _recovery(study: Study) -> list[str]:
     if not study.recovery:
         return []
     planted = study.planted_model
+    intervals = all(np.isfinite(r.get("interval_coverage", np.nan)) for r in study.recovery)
     body = []
     for r in study.recovery:
         verdict = "not identifiable" if r["passed"] is None else ("pass" if r["passed"] else "FAIL")
-        limit = f"{100 * r['tolerance']:.0f} % relative" if r["tolerance_kind"] == "relative" \
-            else f"{r['tolerance']:.2f} absolute"
+        if intervals:
+            criterion = [f"{100 * r['interval_coverage']:.0f} %", f"{r['error_over_interval']:.2f}"]
+        else:
+            criterion = [f"{100 * r['tolerance']:.0f} % relative" if r["tolerance_kind"] == "relative"
+                         else f"{r['tolerance']:.2f} absolute"]
         body.append([r["parameter"], r["n"], f"{100 * r['median_relative_error']:.2f} %",
-                     f"{r['median_absolute_error']:.4f}", f"{r['median_stderr']:.4f}", f"{r['spread']:.4f}", limit,
-                     verdict])
+                     f"{r['median_absolute_error']:.4f}", f"{r['median_stderr']:.4f}", f"{r['spread']:.4f}",
+                     f"{r['error_over_stderr']:.2f}", f"{100 * r['stderr_coverage']:.0f} %", *criterion, verdict])
+    judged = (["in 95 % profile intervals", "median |error| / (half-width / 1.96)"] if intervals else ["tolerance"])
+    rule = (f"passes when its 95 % profile-likelihood intervals hold at least {100 * MIN_COVERAGE:.0f} % of the "
+            "planted values (a stated uncertainty at most 1.5× too small)" if intervals else "is held to its tolerance")
     out = ["## Recovery of the planted parameters", "",
            f"The synthetic cohort's `truth.csv` planted `{planted}` parameters per subject × region × channel; "
-           "the same model's fit is compared with them. A parameter is held to its tolerance when the data "
-           "identify it, by the rule that chooses the classification features: its median fit stderr is below "
-           "its spread across the cohort.", "",
-           _table(["parameter", "curves", "median rel. error", "median abs. error", "median fit stderr",
-                   "spread", "tolerance", "verdict"], body), ""]
+           "the same model's fit is compared with them. A parameter the data identify (by the rule that chooses "
+           f"the classification features: its median fit stderr is below its spread across the cohort) {rule}. "
+           "For a calibrated Gaussian error the median |error| / stderr is 0.67 and 95 % of the planted values "
+           "lie within ±1.96 stderr; the Gauss–Newton stderr comes from the loss's curvature at the optimum, "
+           "which understates the error where the valleys of β and a bend or come twice.", "",
+           _table(["parameter", "curves", "median rel. error", "median abs. error", "median fit stderr", "spread",
+                   "median |error| / stderr", "within ±1.96 stderr", *judged, "verdict"], body), ""]
     planted_r = _planted_r(study, planted)
     if planted_r:
         subject = planted_r.pop("subject")
@@ -426,10 +437,10 @@ def _conclusions(study: Study) -> list[str]:
         fails = [r["parameter"] for r in study.recovery if r["passed"] is False]
         unident = [r["parameter"] for r in study.recovery if r["passed"] is None]
         out.append(f"- **Known answer.** On this synthetic cohort the fit of {MODEL_LABELS.get(planted, planted)} recovers "
-                   + ("every identifiable planted parameter within its tolerance" if not fails else
+                   + ("every identifiable planted parameter within its stated uncertainty" if not fails else
                       f"the planted parameters except {' and '.join(fails)}, which the curves tell apart across "
-                      "the cohort but not to within their tolerance (‡ in the correlation tables: their r carries "
-                      "the fit's bias)")
+                      "the cohort but not to within their stated uncertainty (‡ in the correlation tables: their r "
+                      "carries the fit's bias)")
                    + (f"; {' and '.join(unident)} are not identifiable from these curves" if unident else "")
                    + ". A planted age effect the fit recovers tests the pipeline, not skin.")
     thesis = [x for x in cls if x["protocol"] == "thesis" and x["task"] == "mean"]

@@ -40,16 +40,34 @@ def _honest(study: Study) -> str:
 
 
 def _recovery(study: Study) -> str | None:
+    """The planted parameters' median errors, the share of planted values the fits' 95 % intervals and
+    ±1.96 stderr hold, and the finding: each within its stated uncertainty, or which is not."""
     if not study.recovery:
         return None
-    planted = study.planted_model
-    cells = []
-    for r in study.recovery:
-        verdict = "not identifiable" if r["passed"] is None else ("pass" if r["passed"] else "FAIL")
-        error = (f"{100 * r['median_relative_error']:.1f} %" if r["tolerance_kind"] == "relative"
-                 else f"{r['median_absolute_error']:.3f}")
-        cells.append(f"{r['parameter']} {error} {verdict}")
-    return f"recovery of the planted {_label(planted)} parameters (median error): " + ", ".join(cells)
+    rows = study.recovery
+    errors = ", ".join(f"{r['parameter']} {100 * r['median_relative_error']:.1f} %" if r["tolerance_kind"] == "relative"
+                       else f"{r['parameter']} {r['median_absolute_error']:.3f}" for r in rows)
+    text = f"recovery of the planted {_label(study.planted_model)} parameters: median error {errors}"
+    intervals = all(np.isfinite(r.get("interval_coverage", np.nan)) for r in rows)
+    if intervals:
+        text += (f"; their 95 % intervals hold {_shares(rows, 'interval_coverage')} of the planted values "
+                 f"(±1.96 Gauss–Newton stderr: {_shares(rows, 'stderr_coverage')})")
+    fails = [r["parameter"] for r in rows if r["passed"] is False]
+    unident = [r["parameter"] for r in rows if r["passed"] is None]
+    bound = "stated uncertainty" if intervals else "tolerance"
+    if fails:
+        verdict = f"FAIL: {' and '.join(fails)} outside {'their' if len(fails) > 1 else 'its'} {bound}"
+    elif len(unident) < len(rows):
+        verdict = f"each within its {bound}"
+    else:
+        verdict = "none identifiable"
+    if unident and len(unident) < len(rows):
+        verdict += f"; {' and '.join(unident)} not identifiable"
+    return f"{text} — {verdict}"
+
+
+def _shares(rows: list[dict], key: str) -> str:
+    return ", ".join(f"{100 * r[key]:.0f} %" for r in rows)
 
 
 def terminal_summary(study: Study, files: dict) -> str:
