@@ -8,6 +8,11 @@ from torch import Tensor
 from torchskin.align.color import DegenerateColorsError, fit_color_transform
 from torchskin.capture.color_chart import patch_means
 from torchskin.capture.stage import flash_falloff_map
+from torchskin.errors import InputError
+
+# patches a chart needs: 3 colors each for the color transform's 12 coefficients and the fall-off
+# (4 patches fit the transform exactly at any fall-off)
+MIN_PATCHES = 5
 
 
 def subject_color_transform(src: Tensor, dst: Tensor) -> tuple[Tensor, Tensor]:
@@ -26,7 +31,7 @@ def subject_color_transform(src: Tensor, dst: Tensor) -> tuple[Tensor, Tensor]:
 def chart_falloff(flash: Tensor, led: Tensor, labels: Tensor, H: int, W: int) -> tuple[float, Tensor, Tensor]:
     """The flash's fall-off k read off the color chart, with the color transform: the chart stands
     still and flat, so its patches under the flash are ``M (fall_k(patch) · LED color) + b`` with one
-    k for all 24 of them. k is searched on a grid (then a finer one), (M, b) fitted by least squares
+    k for all of them. k is searched on a grid (then a finer one), (M, b) fitted by least squares
     for each (residual in flash units, so no k is favored by shrinking its targets);
     ``T = M⁻¹, c = −M⁻¹ b``. The chart reaches further from the image center than the subject, where
     the fall-off differs most, and its reflectances do not move; the subject's shading alone
@@ -46,8 +51,9 @@ def chart_falloff(flash: Tensor, led: Tensor, labels: Tensor, H: int, W: int) ->
 
 def flash_color_transform(checker, frames: dict, rendering: Tensor, mask: Tensor, C: Tensor):
     """``(T, c, fixed, chart fall-off k or None)``: from chart labels (with the fall-off, see
-    :func:`chart_falloff`), from a pair of patch colors, or (not fixed) a first estimate from the
-    unaligned pixels against the rendering, re-fitted once the frame is aligned."""
+    :func:`chart_falloff`; at least :data:`MIN_PATCHES` patches), from a pair of patch colors, or
+    (not fixed) a first estimate from the unaligned pixels against the rendering, re-fitted once
+    the frame is aligned."""
     ref_name = "flash_cross" if "flash_cross" in frames else "flash_co"
     if checker is None:
         sel = mask[:, 0]
@@ -59,8 +65,11 @@ def flash_color_transform(checker, frames: dict, rendering: Tensor, mask: Tensor
         if checker.shape != C.shape[-2:]:
             raise ValueError(f"checker: expected patch labels of shape {tuple(C.shape[-2:])}, "
                              f"got {tuple(checker.shape)}")
-        k, T, c = chart_falloff(patch_means(frames[ref_name], checker)[0], patch_means(C, checker)[0], checker,
-                                 *C.shape[-2:])
+        flash, led = patch_means(frames[ref_name], checker)[0], patch_means(C, checker)[0]
+        if flash.shape[0] < MIN_PATCHES:
+            raise InputError(f"checker: {flash.shape[0]} patch(es); a chart needs at least {MIN_PATCHES}, 3 colors "
+                             "each for the color transform's 12 coefficients and the fall-off")
+        k, T, c = chart_falloff(flash, led, checker, *C.shape[-2:])
         return T, c, True, k
     try:
         src, dst = (torch.as_tensor(t, dtype=C.dtype, device=C.device) for t in checker)

@@ -11,10 +11,11 @@ or of a kind ``cv2.mcc`` does not know), read into the patch labels that
         size: 8                        # the side of the square around it, in pixels (default 8)
         color: [0.18, 0.18, 0.18]      # each patch: its reference color (linear RGB, 0…1)
 
-At least 4 patches (the affine color transform of eqs 4.9–4.13 has 12 coefficients). The
-alignment measures each patch in ``C`` and in the flash frame (the transform and the fall-off,
-:func:`~torchskin.align.chart.chart_falloff`); the reference colors are checked and returned
-with the labels, for calibrating the results' colors.
+At least 5 patches: the chart gives the affine color transform of eqs 4.9–4.13 (12
+coefficients) and the flash's fall-off, 3 colors per patch (4 patches fit the transform exactly
+at any fall-off and cannot tell it). The alignment measures each patch in ``C`` and in the flash
+frame (:func:`~torchskin.align.chart.chart_falloff`); the reference colors are checked and
+returned with the labels, for calibrating the results' colors.
 """
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ import torch
 from torch import Tensor
 
 from ..errors import InputError
+from .chart import MIN_PATCHES
 
 NAME = "checker.yaml"
 
@@ -70,17 +72,17 @@ def read_checker_file(path: str | os.PathLike, size: tuple[int, int]) -> Checker
     Raises:
         FileNotFoundError: ``path`` is neither a file nor a folder.
         ValueError: not valid YAML, unknown keys, a patch without a box or center, a box outside the
-            frame or overlapping another, a color not three numbers in [0, 1], fewer than 4 patches.
+            frame or overlapping another, a color not three numbers in [0, 1], fewer than 5 patches.
 
     Example:
         >>> import tempfile, pathlib
         >>> folder = pathlib.Path(tempfile.mkdtemp())
         >>> rows = "".join(f"  - {{center: [{4 + 8 * i}, 4], size: 4, color: [0.{i + 1}, 0.2, 0.3]}}\\n"
-        ...                for i in range(4))
+        ...                for i in range(5))
         >>> _ = (folder / NAME).write_text("patches:\\n" + rows)
-        >>> chart = read_checker_file(folder, (8, 32))
+        >>> chart = read_checker_file(folder, (8, 40))
         >>> chart.labels[4].tolist()[:12], tuple(chart.colors.shape)
-        ([-1, -1, 0, 0, 0, 0, -1, -1, -1, -1, 1, 1], (4, 3))
+        ([-1, -1, 0, 0, 0, 0, -1, -1, -1, -1, 1, 1], (5, 3))
     """
     import yaml
 
@@ -114,6 +116,7 @@ def read_checker_file(path: str | os.PathLike, size: tuple[int, int]) -> Checker
         if not all(0 <= c <= 1 for c in color):
             raise InputError(f"{path}: patch {i} color: expected linear RGB in [0, 1], got {color}")
         colors.append(color)
-    if len(colors) < 4:
-        raise InputError(f"{path}: {len(colors)} patch(es); the color transform needs at least 4")
+    if len(colors) < MIN_PATCHES:
+        raise InputError(f"{path}: {len(colors)} patch(es); a chart needs at least {MIN_PATCHES}, 3 colors each for "
+                         "the color transform's 12 coefficients and the fall-off")
     return CheckerFile(labels, torch.tensor(colors, dtype=torch.float64))

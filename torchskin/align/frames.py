@@ -7,8 +7,10 @@ import sys
 import torch
 from torch import Tensor
 
+from torchskin._checks import tiny
 from torchskin.align.invariants import specular_invariant
 from torchskin.align.metrics import AlignmentError
+from torchskin.errors import InputError
 from torchskin.geometry.warp import check_image
 
 PAIRS = (("X", "Xc"), ("Y", "Yc"), ("Z", "Zc"))
@@ -22,6 +24,8 @@ INTERPOLATION = "bicubic"
 # small frames (their fine shading and silhouettes are signal, not noise; on the Yale face sample
 # of the alignment tables σ 0.7 raised E_align by 38 %)
 CAPTURE_FLOW = {"blur": 0.0}
+# the optical flow's smallest frame
+MIN_SIZE = 8
 
 
 def capture_flow_options(method: str, flow_options: dict) -> dict:
@@ -33,30 +37,63 @@ def capture_flow_options(method: str, flow_options: dict) -> dict:
 
 
 def check_frames(images: dict, mask: Tensor | None, flash: str) -> tuple[dict[str, Tensor], Tensor]:
-    """The frames ``(B, 3, H, W)`` by name, checked (names, shapes, dtypes, NaN, all-black), and the
-    mask ``(B, 1, H, W)`` (given, or C above 5 % of its maximum)."""
+    """The frames ``(B, 3, H, W)`` by name, checked (names, shapes, dtypes, NaN, constant frames, gray
+    frames), and the mask ``(B, 1, H, W)`` (given, or C above 5 % of its maximum).
+
+    Raises:
+        InputError: missing, unknown or mismatched frames, NaN pixels, a constant (e.g. all-black)
+            frame, a gray C, frames under 8 × 8 pixels, a bad or empty mask, an unknown ``flash``.
+    """
     if not isinstance(images, dict):
         raise TypeError(f"images: expected a dict of frames by name, got {type(images).__name__}")
     missing = [n for n in REQUIRED if n not in images]
     if missing:
-        raise ValueError(f"images: missing frame(s) {missing}; a capture needs {list(REQUIRED)} "
+        raise InputError(f"images: missing frame(s) {missing}; a capture needs {list(REQUIRED)} "
                          f"(and optionally {list(FLASH)})")
     unknown = [n for n in images if n not in REQUIRED + FLASH]
     if unknown:
-        raise ValueError(f"images: unknown frame name(s) {unknown}; expected {list(REQUIRED + FLASH)}")
+        raise InputError(f"images: unknown frame name(s) {unknown}; expected {list(REQUIRED + FLASH)}")
     if flash not in FLASH_MODES:
-        raise ValueError(f"flash: expected one of {FLASH_MODES}, got {flash!r}")
-    ref = check_image(images["C"], "images['C']", channels=3)
+        raise InputError(f"flash: expected one of {FLASH_MODES}, got {flash!r}")
+    ref = _checked_image(images["C"], "C")
+    if min(ref.shape[-2:]) < MIN_SIZE:
+        raise InputError(f"images['C']: expected frames of at least {MIN_SIZE} × {MIN_SIZE} pixels, got "
+                         f"{ref.shape[-2]} × {ref.shape[-1]}")
     out = {}
     for name, img in images.items():
-        check_image(img, f"images[{name!r}]", channels=3)
+        img = _checked_image(img, name)
         if img.shape != ref.shape or img.dtype != ref.dtype:
-            raise ValueError(f"images[{name!r}]: expected C's shape {tuple(ref.shape)} and dtype {ref.dtype}, "
+            raise InputError(f"images[{name!r}]: expected C's shape {tuple(ref.shape)} and dtype {ref.dtype}, "
                              f"got {tuple(img.shape)} {img.dtype}")
-        if not bool((img.abs().flatten(1).amax(1) > 0).all()):
-            raise ValueError(f"images[{name!r}]: an all-black frame cannot be aligned")
+        _check_texture(img, name)
         out[name] = img
+    spread = (ref.amax(1) - ref.amin(1)).flatten(1).amax(1)
+    if bool((spread <= tiny(ref) * ref.abs().flatten(1).amax(1)).any()):
+        raise InputError("images['C']: a gray frame (R = G = B in every pixel): the complements are aligned "
+                         "through illumination-invariant images (eq 4.7), which need color; expected RGB frames")
     return out, _mask(ref, mask)
+
+
+def _checked_image(img, name: str) -> Tensor:
+    try:
+        return check_image(img, f"images[{name!r}]", channels=3)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _check_texture(img: Tensor, name: str) -> None:
+    """Refuse a frame whose batch items are constant (all-black ones included): nothing to align."""
+    flat = img.flatten(1)
+    top, low = flat.amax(1), flat.amin(1)
+    dead = (top - low) <= tiny(img) * flat.abs().amax(1).clamp_min(1)
+    if not bool(dead.any()):
+        return
+    item = int(dead.nonzero()[0])
+    which = f" (batch item {item})" if img.shape[0] > 1 else ""
+    if float(flat[item].abs().amax()) == 0:
+        raise InputError(f"images[{name!r}]: an all-black frame{which} cannot be aligned")
+    raise InputError(f"images[{name!r}]: a constant frame{which} (every pixel {float(top[item]):.4g}) cannot be "
+                     "aligned: expected a photograph of the subject")
 
 
 def _mask(ref: Tensor, mask: Tensor | None) -> Tensor:
@@ -67,11 +104,14 @@ def _mask(ref: Tensor, mask: Tensor | None) -> Tensor:
     else:
         if not isinstance(mask, Tensor) or mask.dim() != 4 or mask.shape[1] != 1 or mask.shape[2:] != (H, W) \
                 or mask.shape[0] not in (1, B):
-            raise ValueError(f"mask: expected shape ({B} or 1, 1, {H}, {W}), got "
+            batch = "1" if B == 1 else f"{B} or 1"
+            raise InputError(f"mask: expected shape ({batch}, 1, {H}, {W}) like C, got "
                              f"{tuple(mask.shape) if isinstance(mask, Tensor) else type(mask).__name__}")
         mask = mask.to(ref.device).bool().expand(B, 1, H, W)
     if not bool(mask.flatten(1).any(1).all()):
-        raise ValueError("mask: empty (no pixel of the subject)")
+        raise InputError("mask: empty (no pixel of the subject)")
+    if not bool((mask & (ref.mean(1, keepdim=True) > 0)).flatten(1).any(1).all()):
+        raise InputError("mask: no pixel of the subject is lit in C (the mask covers only black pixels)")
     return mask
 
 

@@ -31,9 +31,10 @@ def pattern_gains(C: Tensor, X: Tensor, Xc: Tensor, mask: Tensor, iterations: in
     absolute deviations (iteratively reweighted least squares, so highlights and shadows at the
     border do not pull the fit), and the median relative residual ``(B,)`` |C − a X − b X̂| / C.
 
-    A capture in linear light gives gains near 1 and a residual at the noise level; tone-mapped
-    frames (an sRGB JPEG's curve, a camera's auto-exposure) or light that is not the stage's
-    cannot be explained by any gains.
+    A capture in linear light gives gains near 1 and a residual at the noise level. A tone curve on
+    C alone (an sRGB JPEG's curve, a camera's auto-exposure) or light that is not the stage's
+    cannot be explained by any gains; one curve on every frame is, with small residuals, by gains
+    both well below 1 (:data:`~torchskin.align.result.MIN_PATTERN_GAIN`).
 
     Example:
         >>> X = torch.rand(1, 3, 8, 8, dtype=torch.float64, generator=torch.Generator().manual_seed(0))

@@ -40,6 +40,7 @@ from torchskin.align.result import AlignedCapture
 from torchskin.capture.photometry import render_diffuse, spherical_gradient_normals
 from torchskin.capture.stage import LightStage, flash_falloff_map
 from torchskin.capture.stage_normals import stage_gradient_normals
+from torchskin.errors import InputError
 from torchskin.geometry.warp import warp
 
 
@@ -60,7 +61,11 @@ def _check_arguments(frames: dict, flash: str, checker, stage, flash_direction) 
     except (TypeError, ValueError):
         direction = []
     if len(direction) != 3 or not all(abs(v) < float("inf") for v in direction) or not any(direction):
-        raise ValueError(f"flash_direction: expected three finite numbers, not all zero, got {flash_direction!r}")
+        raise InputError(f"flash_direction: expected three finite numbers, not all zero, got {flash_direction!r}")
+    if direction[2] <= 0:
+        # the camera frame has z towards the camera: such a flash lights no surface the camera sees
+        raise InputError(f"flash_direction: expected a direction towards the camera's side (z > 0), got "
+                         f"{tuple(direction)}")
     if stage is not None and not isinstance(stage, LightStage):
         raise TypeError(f"stage: expected a LightStage or None, got {type(stage).__name__}")
     if isinstance(checker, Tensor) and frames["C"].shape[0] > 1 and flash == "render":
@@ -130,7 +135,7 @@ def _align_flash_frames(result: AlignedCapture, frames: dict, names: list, check
     result.rendering, result.source_color = rendering, source
     fmask = result.mask & result.valid & (rendering.mean(1, keepdim=True) > 0)
     if not bool(fmask.flatten(1).any(1).all()):
-        raise ValueError(f"flash: the flash view rendered from the gradients is black over the subject "
+        raise InputError(f"flash: the flash view rendered from the gradients is black over the subject "
                          f"(flash_direction {tuple(float(v) for v in flash_direction)} faces away from the surface, "
                          "or the stage's LEDs face away from the camera): no pixel to align the flash frames on")
     T, c, fixed, chart_k = flash_color_transform(checker, frames, rendering, fmask, C)
@@ -170,8 +175,9 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
         flash: ``"render"`` (align the flash frames to a rendering of the flash view) or
             ``"skip"`` (leave them out).
         checker: a color checker for the flash's color transform and fall-off: patch labels
-            ``(H, W)`` (long, −1 off the chart; e.g. ``capture.truth["checker"]``; the fall-off is
-            read off the chart into :attr:`AlignedCapture.flash_falloff`; one capture per call),
+            ``(H, W)`` (long, −1 off the chart, at least 5 patches; e.g. ``capture.truth["checker"]``;
+            the fall-off is read off the chart into :attr:`AlignedCapture.flash_falloff`; one
+            capture per call),
             or a pair of patch colors ``(flash (N, 3), led (N, 3))`` (the transform only), or a
             ``checker.yaml`` of patches placed by hand — its path, its folder or a
             :class:`~torchskin.align.checker_file.CheckerFile` (read as labels); None:

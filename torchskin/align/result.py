@@ -11,6 +11,11 @@ from torchskin.align.metrics import AlignmentError, alignment_error
 
 # a pair whose median relative residual of C ≈ a X + b X̂ exceeds this is not a complementary pair
 MAX_PATTERN_RESIDUAL = 0.25
+# nor one whose gains a and b are both below this: X and X̂ add up to more than C. A concave tone
+# curve f (gamma, sRGB, Reinhard) has f(x) + f(y) > f(x + y), and its pairs fit C with small
+# residuals through gains both well below 1; linear frames at one exposure give gains near 1, and
+# a brighter or dimmer frame moves one gain only
+MIN_PATTERN_GAIN = 0.9
 
 
 @dataclass
@@ -32,8 +37,9 @@ class AlignedCapture:
     - ``gains``: complement gains g per pair ``(B,)``; ``pattern_gains``: per pair ``(B, 2)`` the
       gains (a, b) of C ≈ a X + b X̂ (robust least squares over the mask, on the aligned frames) and
       ``pattern_residual`` ``(B,)`` their median relative residual; :meth:`problems` says in words
-      when it exceeds :data:`MAX_PATTERN_RESIDUAL`; ``color_transform``: ``(T, c)`` used for
-      the flash; ``flash_scale``/``flash_falloff``: per flash frame ``(B,)``.
+      when it exceeds :data:`MAX_PATTERN_RESIDUAL` or both gains are below :data:`MIN_PATTERN_GAIN`;
+      ``color_transform``: ``(T, c)`` used for the flash; ``flash_scale``/``flash_falloff``: per
+      flash frame ``(B,)``.
     - ``normals``, ``albedo``, ``valid``: from the aligned gradients; ``rendering``: the flash
       view rendered from them (LED color space, before scale and fall-off);
       ``flash_reference``: per flash frame s · fall-off · rendering, its reference for E_align;
@@ -62,12 +68,19 @@ class AlignedCapture:
     def problems(self, item: int = 0) -> list[str]:
         """What makes batch ``item``'s capture unusable beyond a failed frame, in words: the pairs whose
         frames do not add up to C (a median relative residual of C ≈ a X + b X̂ above
-        :data:`MAX_PATTERN_RESIDUAL`)."""
+        :data:`MAX_PATTERN_RESIDUAL`, or gains a and b both below :data:`MIN_PATTERN_GAIN`)."""
         out = []
         for g, c in PAIRS:
-            if g in self.pattern_residual and float(self.pattern_residual[g][item]) > MAX_PATTERN_RESIDUAL:
-                out.append(f"{g} and {c} do not add up to C: median residual "
-                           f"{100 * float(self.pattern_residual[g][item]):.0f} % — tone-mapped frames (sRGB JPEG?) "
+            if g not in self.pattern_residual:
+                continue
+            residual = float(self.pattern_residual[g][item])
+            a, b = self.pattern_gains[g][item].tolist()
+            if residual > MAX_PATTERN_RESIDUAL:
+                out.append(f"{g} and {c} do not add up to C: median residual {100 * residual:.0f} % — tone-mapped "
+                           "frames (sRGB JPEG?) or other light")
+            elif max(a, b) < MIN_PATTERN_GAIN:
+                out.append(f"{g} and {c} add up to more than C: C ≈ {a:.2f}·{g} + {b:.2f}·{c}, both gains below "
+                           f"{MIN_PATTERN_GAIN} — tone-mapped frames (gamma, sRGB JPEG?), C at a shorter exposure, "
                            "or other light")
         return out
 

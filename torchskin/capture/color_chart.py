@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..errors import InputError
+
 # X-Rite's published 8-bit sRGB values of the 24 ColorChecker patches, row by row
 # (dark skin … black), as printed on the chart's data sheet.
 MACBETH_SRGB = (
@@ -63,20 +65,24 @@ def chart_labels(height: int, width: int, corner: str = "top-left", patch: int |
 
 
 def patch_means(image: Tensor, labels: Tensor) -> Tensor:
-    """Mean color ``(B, 24, ch)`` of each patch of ``image (B, ch, H, W)`` under ``labels (H, W)``.
+    """Mean color ``(B, N, ch)`` of each patch of ``image (B, ch, H, W)`` under ``labels (H, W)``
+    (patch indices 0 … N − 1, negative off the chart; N = 24 for :func:`chart_labels`).
 
     Example:
         >>> lab = chart_labels(40, 40, patch=3, gap=1)
         >>> img = torch.ones(1, 3, 40, 40) * 0.5
-        >>> tuple(patch_means(img, lab).shape)
-        (1, 24, 3)
+        >>> tuple(patch_means(img, lab).shape), tuple(patch_means(img, lab.clamp_max(3)).shape)
+        ((1, 24, 3), (1, 4, 3))
     """
     if labels.shape != image.shape[-2:]:
-        raise ValueError(f"labels: expected shape {tuple(image.shape[-2:])}, got {tuple(labels.shape)}")
+        raise InputError(f"labels: expected shape {tuple(image.shape[-2:])}, got {tuple(labels.shape)}")
+    count = int(labels.max()) + 1 if labels.numel() else 0
+    if count < 1:
+        raise InputError("labels: no patch (every label is negative)")
     out = []
-    for k in range(ROWS * COLS):
+    for k in range(count):
         sel = (labels == k).to(image.device)
         if not bool(sel.any()):
-            raise ValueError(f"labels: patch {k} has no pixel")
+            raise InputError(f"labels: patch {k} has no pixel (expected patches 0 … {count - 1})")
         out.append(image[..., sel].mean(-1))
     return torch.stack(out, 1)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..data.images import RAW_SUFFIXES, read_image
+from ..data.images import RAW_SUFFIXES, read_exposure, read_image
 from ..errors import InputError
 from .stage import FRAMES, GRADIENTS, LightStage
 
@@ -64,24 +64,61 @@ def find_frame(folder: Path, name: str) -> Path | None:
     return found[0] if found else None
 
 
-def load_capture(folder, dtype: torch.dtype = torch.float64) -> dict[str, torch.Tensor]:
+class CaptureFrames(dict):
+    """The frames of a capture by name (a dict of ``(1, 3, H, W)`` tensors), with
+    ``exposure_factors``: frame name → the factor its pixels were scaled by to bring it to the
+    reference frame's EXIF exposure (empty when no frame carries exposure tags)."""
+
+    def __init__(self, frames: dict, exposure_factors: dict[str, float]):
+        super().__init__(frames)
+        self.exposure_factors = dict(exposure_factors)
+
+
+def exposure_factors(files: dict[str, Path]) -> dict[str, float]:
+    """Frame name → the factor that brings it to the EXIF exposure (time · ISO / f²) of
+    ``flash_cross``, else of ``C``; empty when no frame is tagged.
+
+    Raises:
+        InputError: some frames carry the exposure tags and others do not (their exposures cannot
+            be put on one scale).
+    """
+    exposures = {name: read_exposure(path) for name, path in files.items()}
+    tagged = [n for n, e in exposures.items() if e is not None]
+    if not tagged:
+        return {}
+    untagged = [n for n, e in exposures.items() if e is None]
+    if untagged:
+        folder = next(iter(files.values())).parent
+        raise InputError(f"capture: {folder}: frame(s) {', '.join(tagged)} carry EXIF exposure tags (time, ISO, "
+                         f"f-number) and {', '.join(untagged)} do not: expected the tags on every frame or on none")
+    ref = exposures["flash_cross" if "flash_cross" in exposures else "C"]
+    return {name: ref.value / e.value for name, e in exposures.items()}
+
+
+def load_capture(folder, dtype: torch.dtype = torch.float64) -> CaptureFrames:
     """The frames of a capture folder as ``(1, 3, H, W)`` tensors of linear light by name (RGB; ``.npy``
     frames are ``(H, W, 3)`` floats; images are decoded by their bit depth, 8-bit files as sRGB, 16-bit
-    ones as linear, :func:`torchskin.data.images.read_image`).
+    ones as linear, :func:`torchskin.data.images.read_image`). Frames with EXIF exposure tags are
+    scaled to one exposure, as :func:`torchskin.faces.load_dataset` does (:func:`exposure_factors`;
+    the factors are the result's ``exposure_factors``).
 
     Raises:
         FileNotFoundError: no such folder, or a gradient frame missing.
         FrameError: an unreadable frame, or one that is not RGB.
+        InputError: frames of different sizes, or EXIF exposure tags on some frames only.
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"capture: {folder} is not a folder")
-    frames = {}
-    for name in FRAMES:
-        path = find_frame(folder, name)
-        if path is not None:
-            frames[name] = read_image(path, dtype, channels=(3,)).unsqueeze(0)
-    missing = [n for n in GRADIENTS if n not in frames]
+    files = {name: path for name in FRAMES if (path := find_frame(folder, name)) is not None}
+    missing = [n for n in GRADIENTS if n not in files]
     if missing:
         raise FileNotFoundError(f"capture: {folder} lacks frame(s) {missing} (as {'/'.join(SUFFIXES)})")
-    return frames
+    factors = exposure_factors(files)
+    frames = {name: read_image(path, dtype, channels=(3,)).unsqueeze(0) for name, path in files.items()}
+    H, W = frames["C"].shape[-2:]
+    for name, frame in frames.items():
+        if frame.shape[-2:] != (H, W):
+            raise InputError(f"capture: {files[name]}: {frame.shape[-2]} × {frame.shape[-1]} pixels, expected "
+                             f"C's {H} × {W} ({files['C'].name})")
+    return CaptureFrames({n: f * factors[n] for n, f in frames.items()} if factors else frames, factors)
