@@ -10,6 +10,7 @@ from tqdm.auto import tqdm
 from ..measurements import Measurements
 from ..models.base import ScatteringModel
 from ..models.registry import build_model
+from .arguments import DTYPES, METHODS, check_bounds, check_choice, check_count, check_seed
 from .grid import grid_search, shared_fixed
 from .levenberg_marquardt import levenberg_marquardt, polish, to_x, to_z
 from .coverage import no_signal
@@ -19,9 +20,7 @@ from .result import FitResult
 from .space import COARSE_GRID, THESIS_GRID, SearchSpace
 from .uncertainty import standard_errors
 
-METHODS = ("grid", "gradient", "grid+gradient")
 ON_INTERRUPT = ("raise", "return")
-DTYPES = (torch.float32, torch.float64)
 # bytes held per (curve, start, stencil point, measurement) by the LM and the standard errors:
 # the layered model's intermediates, measured on the absorptive model (see experiments/bench_fit.py)
 _WORK_PER_VALUE = 40
@@ -48,16 +47,16 @@ def _build(model, batch_shape, tie_slopes: bool, dtype, device) -> ScatteringMod
         raise
 
 
-def _check_arguments(method, data, starts, random_starts, max_iter, max_memory, dtype):
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+def _check_arguments(method, data, starts, random_starts, max_iter, max_memory, dtype, seed, bounds):
+    check_choice("method", method, METHODS)
     if not isinstance(data, Measurements):
         raise TypeError(f"data: expected Measurements, got {type(data).__name__}")
     if dtype not in DTYPES:
         raise TypeError(f"dtype: expected torch.float32 or torch.float64, got {dtype}")
     for name, value, least in (("starts", starts, 1), ("random_starts", random_starts, 0), ("max_iter", max_iter, 1)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < least:
-            raise ValueError(f"{name}: expected an integer ≥ {least}, got {value!r}")
+        check_count(name, value, least)
+    check_seed(seed)
+    check_bounds(bounds)
     if not max_memory > 0:
         raise ValueError(f"max_memory: expected a positive number of bytes, got {max_memory!r}")
 
@@ -116,7 +115,7 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
         >>> round(float(res.params["roughness"]), 4), round(float(res.params["albedo"]), 4)
         (0.4, 0.6)
     """
-    _check_arguments(method, data, starts, random_starts, max_iter, max_memory, dtype)
+    _check_arguments(method, data, starts, random_starts, max_iter, max_memory, dtype, seed, bounds)
     if on_interrupt not in ON_INTERRUPT:
         raise ValueError(f"on_interrupt: expected one of {ON_INTERRUPT}, got {on_interrupt!r}")
     device = data.radiance.device

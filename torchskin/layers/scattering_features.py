@@ -58,6 +58,7 @@ from ..fitting.objective import Objective
 from ..fitting.space import COARSE_GRID, SearchSpace
 from ..measurements import Measurements
 from ..models.registry import build_model
+from .arguments import check_curves, check_settings
 from .newton import newton_polish
 from .projection import LINEAR, ProjectedObjective, projectable
 from .soft_curves import soft_angle_curves
@@ -84,6 +85,9 @@ class FitSettings:
     tie_slopes: bool = True
     seed: int = 0
     tolerance: float = 1e-9
+
+    def __post_init__(self):
+        check_settings(self)
 
     def model_kwargs(self) -> dict:
         """Constructor options of the model (``tie_slopes`` for the layered models)."""
@@ -343,22 +347,13 @@ def scattering_features(radiance: Tensor, theta_i, theta_s=None, phi_s=None, val
         (torch.Size([2, 2]), 0.5)
     """
     settings = settings or FitSettings()
-    if not isinstance(radiance, Tensor) or not radiance.is_floating_point():
-        raise TypeError("radiance: expected a floating-point tensor of shape (*batch, K)")
-    if radiance.dim() < 2:
-        raise ValueError(f"radiance: expected shape (*batch, K) with at least one batch dim, got {tuple(radiance.shape)}")
+    weight = check_curves(radiance, valid)
     theta_i, theta_s, phi_s = _retro(theta_i, theta_s, phi_s, radiance)
-    weight = None
-    if valid is not None:
-        if not isinstance(valid, Tensor) or valid.dtype != torch.bool:
-            raise TypeError("valid: expected a bool tensor broadcastable to radiance")
-        try:
-            weight = torch.broadcast_to(valid, radiance.shape).to(radiance.dtype)
-        except RuntimeError as exc:
-            raise ValueError(f"valid: shape {tuple(valid.shape)} does not broadcast to radiance "
-                             f"{tuple(radiance.shape)}") from exc
     # validate (shapes, ranges, NaN angles) before entering the autograd function
     _measurements(radiance.detach(), theta_i.detach(), theta_s.detach(), phi_s.detach(), weight)
+    if radiance.shape[:-1].numel() == 0:
+        out, info = _no_curves(radiance, output_names(settings, parameters))
+        return (out, info) if return_info else out
     values, _, converged, empty, iterations, step = _ImplicitFit.apply(settings, radiance, theta_i, theta_s,
                                                                           phi_s, weight)
     info = CurveInfo(converged, empty, iterations, step)
@@ -369,6 +364,15 @@ def scattering_features(radiance: Tensor, theta_i, theta_s=None, phi_s=None, val
                       f"(see return_info)", RuntimeWarning, stacklevel=2)
     out = select_parameters(values, settings, parameters)
     return (out, info) if return_info else out
+
+
+def _no_curves(radiance: Tensor, names: tuple[str, ...]) -> tuple[Tensor, CurveInfo]:
+    """An empty batch's ``(*batch, P)`` parameters, on ``radiance``'s graph, and its :class:`CurveInfo`."""
+    batch = radiance.shape[:-1]
+    flags = torch.zeros(batch, dtype=torch.bool, device=radiance.device)
+    step = torch.zeros(batch, dtype=radiance.dtype, device=radiance.device)
+    out = (radiance.sum(-1, keepdim=True) * 0).expand(*batch, len(names))
+    return out, CurveInfo(flags, flags, torch.zeros(batch, dtype=torch.long, device=radiance.device), step)
 
 
 def output_names(settings: FitSettings, parameters=None) -> tuple[str, ...]:
@@ -432,10 +436,6 @@ class ScatteringFeatures(nn.Module):
                  fixed: dict | None = None, starts: int = 1, max_iter: int = 200, tie_slopes: bool = True,
                  seed: int = 0, tolerance: float = 1e-9):
         super().__init__()
-        if not isinstance(max_iter, int) or isinstance(max_iter, bool) or max_iter < 1:
-            raise ValueError(f"max_iter: expected an integer ≥ 1, got {max_iter!r}")
-        if not 0 < tolerance < 1:
-            raise ValueError(f"tolerance: expected a number in (0, 1), got {tolerance!r}")
         self.settings = FitSettings(model, normalization, method, dict(bounds or {}), dict(fixed or {}),
                                     starts, max_iter, tie_slopes, seed, tolerance)
         self.last_info: CurveInfo | None = None
