@@ -57,7 +57,12 @@ class Measurements:
             w = check_finite(as_tensor(self.weight, "weight", like=radiance), "weight")
             if bool((w < 0).any()):
                 raise ValueError("weight: expected non-negative values")
-            object.__setattr__(self, "weight", torch.broadcast_to(w, radiance.shape))
+            try:
+                w = torch.broadcast_to(w, radiance.shape)
+            except RuntimeError:
+                raise ValueError(f"weight: shape {tuple(w.shape)} does not broadcast to radiance "
+                                 f"{tuple(radiance.shape)}") from None
+            object.__setattr__(self, "weight", w)
 
     @property
     def batch_shape(self) -> torch.Size:

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from typing import Callable
 
+import torch
+
 from .base import ScatteringModel
 from .jensen import JensenDiffuse
 from .lambertian import Lambertian
@@ -35,6 +37,9 @@ def build_model(name: str, batch_shape=(), **kwargs) -> ScatteringModel:
         factory = _REGISTRY[name]
     except KeyError:
         raise KeyError(f"unknown model {name!r}; available: {', '.join(_REGISTRY)}") from None
+    dtype = kwargs.get("dtype")
+    if dtype is not None and not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):
+        raise TypeError(f"dtype: expected a floating torch dtype such as torch.float32 or torch.float64, got {dtype!r}")
     return factory(batch_shape=batch_shape, **kwargs)
 
 
