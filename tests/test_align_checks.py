@@ -47,9 +47,9 @@ def _frames(stage=None, size=24, pad=4, magnitude=0.0, seed=1):
 
 # ---- a hand-placed chart of fewer than 24 patches ---------------------------------------------
 
-def _checker_yaml(folder, labels, count):
+def _checker_yaml(folder, labels, patches):
     rows = []
-    for i in range(count):
+    for i in patches:
         ys, xs = torch.nonzero(labels == i, as_tuple=True)
         rows.append(f"  - {{box: [{int(xs.min())}, {int(ys.min())}, {int(xs.max())}, {int(ys.max())}], "
                     "color: [0.5, 0.4, 0.3]}\n")
@@ -77,14 +77,17 @@ def test_a_checker_yaml_of_five_patches_gives_the_falloff_and_four_are_refused(t
     cap = render_capture(LightStage.dome(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.45,
                          checker="top-left")
     labels = cap.truth["checker"]
-    res = align_capture(cap.images, mask=mask, checker=_checker_yaml(tmp_path, labels, 5), joint_steps=20,
+    res = align_capture(cap.images, mask=mask, checker=_checker_yaml(tmp_path, labels, range(5)), joint_steps=20,
                         stage=LightStage.dome(), flash_direction=LightStage.dome().flash_direction, **QUICK)
     T, _ = res.color_transform
     print("fall-off", float(res.flash_falloff["flash_cross"]), "T M", (T @ M).tolist())
     assert float(res.flash_falloff["flash_cross"]) == pytest.approx(0.45, abs=0.01)
     TM = T @ M            # T = M⁻¹ up to the flash's scale
     assert float((TM / TM[0, 0] - torch.eye(3, dtype=TM.dtype)).abs().max()) < 1e-3
-    _checker_yaml(tmp_path, labels, 4)
+    _checker_yaml(tmp_path, labels, range(18, 23))            # five grays: one line of RGB space
+    with pytest.raises(InputError, match="degenerate patch colors"):
+        align_capture(cap.images, mask=mask, checker=tmp_path, joint_steps=0, **QUICK)
+    _checker_yaml(tmp_path, labels, range(4))
     with pytest.raises(InputError, match=r"4 patch\(es\); a chart needs at least 5, 3 colors each"):
         read_checker_file(tmp_path, tuple(labels.shape))
     with pytest.raises(InputError, match=r"checker: 4 patch\(es\); a chart needs at least 5"):

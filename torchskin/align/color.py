@@ -5,13 +5,14 @@ import torch
 from torch import Tensor, nn
 
 from torchskin._checks import as_tensor, check_finite, check_shape
+from torchskin.errors import InputError
 from torchskin.geometry.warp import check_image
 
 # relative singular value under which the patch colors count as degenerate (rank < 4 with the offset)
 DEGENERATE_RTOL = 1e-6
 
 
-class DegenerateColorsError(ValueError):
+class DegenerateColorsError(InputError):
     """Patch colors that do not determine an affine color transform (all on a plane, a line or one
     point of RGB space)."""
 
