@@ -4,8 +4,10 @@ from .api import fit
 from ..measurements import Measurements
 from .metrics import chi2_per_dof, delta_rms, rmse
 from .losses import CurveLoss
+from .profile import Interval, profile_intervals
 from .result import FitResult
 from .space import COARSE_GRID, THESIS_BOUNDS, THESIS_GRID, SearchSpace
 
 __all__ = ["fit", "Measurements", "losses", "CurveLoss", "FitResult", "delta_rms", "rmse", "chi2_per_dof",
-           "THESIS_BOUNDS", "THESIS_GRID", "COARSE_GRID", "SearchSpace"]
+           "THESIS_BOUNDS", "THESIS_GRID", "COARSE_GRID", "SearchSpace",
+           "profile_intervals", "Interval"]
