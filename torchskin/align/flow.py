@@ -319,11 +319,8 @@ PYRAMID_BLUR = 0.9
 # Frames under one lighting (the default) want contrast normalized over a wide window, with a floor
 # so that flat skin's noise and JPEG blocks are not raised to texture, and a smooth flow; frames
 # under two different lights want shading removed at a finer scale, gradient constancy weighted
-# up and less smoothing. Measured (experiments/bench_align.py, 1 thread, EPE in px, DeepFlow in
-# the same run): 60 FairFace portraits 0.132 (DeepFlow 0.146, 0.79× its CPU time), 8 Yale B02
-# frames 0.109 (0.115, 0.94×; 0.130 without the blur), synthetic
-# 512² rigid 0.033 / non-rigid 0.037 (0.034 / 0.074, 0.76× / 0.73×); real Yale B02 pairs under
-# two lights ≤ 25° apart (experiments/bench_relit_yale.py): 8 test pairs 0.50 relit (DIS 1.07).
+# up and less smoothing. Their errors against DeepFlow, DIS and TV-L1 are on the results page
+# (experiments/bench_align.py and experiments/bench_relit_yale.py write them).
 VARIATIONAL_PRESETS = {"same-light": {}, "relit": dict(sigma=2.0, gamma=2.0, alpha=3.0, floor=0.05, alpha_size=None,
                                                        edge=0.1, warps=2, iterations=2, omega=1.8, blur=0.0,
                                                        **{k: BY_FRAME_SIZE["large"][k] for k in ("scale", "min_size")})}

@@ -35,9 +35,8 @@ MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust r
 PRUNE_AFTER, PRUNE_RATIO = 10, 3.0
 # iterations that keep Marquardt's λ/3 after an accepted step and 10λ after a rejected one, before Nielsen's
 # gain-ratio update takes over: the first steps choose among the basins of multi-modal curves, and the cautious
-# rule chooses better there (on the layer's benchmark curves at the study's settings, Nielsen's rule from the first
-# iteration ends 46 of 768 curves at a higher minimum and 13 at a lower one; after five, none either way, and the
-# solve takes 14 % fewer iterations than with Marquardt's rule throughout)
+# rule chooses better there (Nielsen's rule from the first iteration sends some of the layer's benchmark curves to
+# other minima; after five it leaves them where they were, in fewer iterations than Marquardt's rule throughout)
 GAIN_RATIO_AFTER = 5
 FTOL, XTOL, GTOL = 1e-10, 1e-10, 1e-10
 # relative loss changes below this are rounding in float64 (the solvers' dtype): the loss of K points with

@@ -29,14 +29,11 @@ counted in one warning per forward, and gets zero gradient. A curve without
 signal (too few valid points, none positive) is flagged ``no_data`` and gets NaN
 parameters, not the solver's start. Double backward is not supported.
 
-Conditioning: (β, a, n) trade off against each other on retro-reflection curves.
-The condition number of the Gauss–Newton matrix JᵀJ (in the unit box of the
-bounds) at the optimum is ~3e8 (median; 1e8–5e8) on noise-free curves of slope
-0.25–0.9, β 0.6, n 1.4, a 0.3 over 35 bins, and ~8e8 (median; up to 1e12) on
-4 regions × 3 channels of 1 %-noise curves; with n fixed it is ~2e6 and ~3e6.
-The implicit gradient is exact, but the map y → θ* is linear only over small
-steps (finite differences of re-solved fits agree at steps ≲ 1e-5 of the data with
-n free), and the solve takes about 1.6 times the iterations with n free. Fix n, as the
+Conditioning: (β, a, n) trade off against each other on retro-reflection curves:
+the Gauss–Newton matrix JᵀJ at the optimum is ill-conditioned with n free, and about
+a hundred times better with n fixed (the measurement is on the results page, "The
+scattering layer"). The implicit gradient is exact, but the map y → θ* is linear only
+over small steps with n free, and the solve takes more iterations. Fix n, as the
 face study does (:meth:`ScatteringFeatures.for_study` holds the model's ``study_fixed``),
 unless n itself is wanted.
 """

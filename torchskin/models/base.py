@@ -437,8 +437,8 @@ class ScatteringModel(nn.Module, ABC):
     def fuse(self, enabled: bool = True) -> "ScatteringModel":
         """Evaluate through ``torch.compile`` (one fused kernel for forward and backward).
 
-        Roughly 15× faster on CPU for large batches, after a one-off compile of
-        tens of seconds per shape; inputs are still checked in eager mode. The
+        Faster on CPU for large batches (experiments/bench_models.py; the results page), after a
+        one-off compile of tens of seconds per shape; inputs are still checked in eager mode. The
         compiled callable is not pickled: a loaded (or deep-copied) fused model
         compiles again on its first call.
         """

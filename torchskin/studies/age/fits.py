@@ -187,6 +187,6 @@ def _fit_two_stage(name: str, measurements: Measurements, method: str, kw: dict,
     approx = fit(name, _shared(measurements), method=method, **kw, **options)
     init = {k: approx.params[k] for k in approx.free}
     refine = {k: v for k, v in options.items() if k in ("max_iter", "seed", "max_memory")}
-    # four seeded starts beside it: β and a have shallow valleys, and one start alone lands in a
-    # worse one for ~15 % of the curves (measured on the default cohort; four match the full grid)
+    # four seeded starts beside it: β and a have shallow valleys, and one start alone often lands in a
+    # worse one (on the default cohort four match the full grid)
     return fit(name, measurements, method="gradient", starts=4, init=init, **kw, **refine)
