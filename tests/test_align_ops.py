@@ -4,7 +4,7 @@ import math
 import pytest
 import torch
 
-from torchskin.align import (SUV, AlignmentErrorMetric, ColorTransform, EndpointError, IlluminationInvariant,
+from torchskin.align import (SUV, AlignmentErrorMetric, ColorTransform, EndpointErrorMetric, IlluminationInvariant,
                              ColorCheckerNotFoundError, SpecularInvariant, Warp, alignment_error, apply_color_transform,
                              endpoint_error, find_color_checker, fit_color_transform, flow_valid_mask,
                              illumination_invariant, specular_invariant, suv, suv_rotation, warp)
@@ -250,7 +250,7 @@ def test_endpoint_error_values_and_mask():
     assert torch.allclose(endpoint_error(f, t), torch.tensor([5.0, 1 / 16]))
     m = torch.zeros(1, 1, 4, 4, dtype=torch.bool)
     m[..., 0, 0] = True
-    assert torch.allclose(EndpointError()(f, t, m), torch.tensor([5.0, 1.0]))
+    assert torch.allclose(EndpointErrorMetric()(f, t, m), torch.tensor([5.0, 1.0]))
     with pytest.raises(ValueError, match="truth: expected the flow's shape"):
         endpoint_error(f, t[:1])
 

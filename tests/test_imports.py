@@ -58,3 +58,19 @@ def test_subpackages_load_on_first_use():
     assert "no_such_subpackage" in seen["missing"]
     packages = sorted(p.name for p in (REPO / "torchskin").iterdir() if (p / "__init__.py").exists() and p.name != "commands")
     assert sorted(set(seen["all"]) - {"__version__"}) == packages
+
+
+def test_every_package_names_its_public_api():
+    import ast
+    import importlib
+
+    for init in sorted((REPO / "torchskin").rglob("__init__.py")):
+        name = ".".join(init.relative_to(REPO).parent.parts)
+        tree = ast.parse(init.read_text())
+        assert any(isinstance(n, ast.Assign) and any(getattr(t, "id", None) == "__all__" for t in n.targets)
+                   for n in tree.body), f"{name} has no __all__"
+        module = importlib.import_module(name)
+        missing = [n for n in module.__all__ if not hasattr(module, n) and
+                   importlib.util.find_spec(f"{name}.{n}") is None]
+        assert not missing, f"{name}.__all__ names what it does not hold: {missing}"
+        assert len(set(module.__all__)) == len(module.__all__), f"{name}.__all__ repeats a name"

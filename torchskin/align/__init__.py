@@ -9,7 +9,7 @@ from torchskin.align.color import (ColorTransform, DegenerateColorsError, apply_
 from torchskin.align.flow import OpticalFlow, global_flow, optical_flow
 from torchskin.align.invariants import (SUV, IlluminationInvariant, SpecularInvariant, illumination_invariant,
                                         specular_invariant, suv, suv_rotation)
-from torchskin.align.metrics import (AlignmentError, AlignmentErrorMetric, EndpointError, alignment_error,
+from torchskin.align.metrics import (AlignmentScores, AlignmentErrorMetric, EndpointErrorMetric, alignment_error,
                                      endpoint_error)
 from torchskin.align.checker import ColorChecker, ColorCheckerNotFoundError, find_color_checker
 from torchskin.align.checker_file import CheckerFile, read_checker_file
@@ -18,3 +18,11 @@ from torchskin.align.result import AlignedCapture
 from torchskin.align.pairs import PairAlignment, align_pair
 from torchskin.align.flash import FlashSettings
 from torchskin.align.pipeline import align_capture
+
+__all__ = ["Warp", "flow_valid_mask", "warp", "ColorTransform", "DegenerateColorsError", "apply_color_transform",
+           "fit_color_transform", "OpticalFlow", "global_flow", "optical_flow", "SUV", "IlluminationInvariant",
+           "SpecularInvariant", "illumination_invariant", "specular_invariant", "suv", "suv_rotation",
+           "AlignmentScores", "AlignmentErrorMetric", "EndpointErrorMetric", "alignment_error", "endpoint_error",
+           "ColorChecker", "ColorCheckerNotFoundError", "find_color_checker", "CheckerFile", "read_checker_file",
+           "FLASH", "INTERPOLATION", "PAIRS", "AlignedCapture", "PairAlignment", "align_pair", "FlashSettings",
+           "align_capture"]

@@ -9,7 +9,7 @@ from torch import Tensor
 
 from torchskin._checks import tiny
 from torchskin.align.invariants import specular_invariant
-from torchskin.align.metrics import AlignmentError
+from torchskin.align.metrics import AlignmentScores
 from torchskin.errors import InputError
 from torchskin.geometry.warp import check_image
 
@@ -115,7 +115,7 @@ def _mask(ref: Tensor, mask: Tensor | None) -> Tensor:
     return mask
 
 
-def failed(before: AlignmentError, after: AlignmentError, flow: Tensor, max_error: float) -> Tensor:
+def failed(before: AlignmentScores, after: AlignmentScores, flow: Tensor, max_error: float) -> Tensor:
     """``(B,)`` True where a frame's alignment failed: a non-finite flow, E_align after above
     ``max_error``, or an E_align that alignment made worse."""
     finite = torch.isfinite(flow).flatten(1).all(1)

@@ -11,7 +11,7 @@ from torchskin.geometry.warp import check_image
 
 
 @dataclass(frozen=True)
-class AlignmentError:
+class AlignmentScores:
     """Per image of the batch (each ``(B,)``), over the mask:
 
     - ``e_align``: eq 4.18, the fraction of pixels with ``E_P >= threshold`` (the thesis's μ);
@@ -43,7 +43,7 @@ def _mask(mask: Tensor | None, ref: Tensor, name: str = "mask") -> Tensor:
 
 
 def alignment_error(reference: Tensor, aligned: Tensor, mask: Tensor | None = None,
-                    threshold: float = 15.0) -> AlignmentError:
+                    threshold: float = 15.0) -> AlignmentScores:
     """Eqs 4.17–4.18: ``E_P = 100 |A_P − B_P| / B_P`` between the reference ``A`` and the aligned
     frame ``B`` (in ``A``'s photometry), ``Count_P = [E_P >= threshold]``, ``E_align`` = mean count.
 
@@ -59,7 +59,7 @@ def alignment_error(reference: Tensor, aligned: Tensor, mask: Tensor | None = No
         threshold: percent.
 
     Returns:
-        :class:`AlignmentError`.
+        :class:`AlignmentScores`.
 
     Example:
         >>> A = torch.ones(1, 1, 2, 2); B = torch.tensor([[[[1.0, 1.1], [1.0, 2.0]]]])
@@ -82,7 +82,7 @@ def alignment_error(reference: Tensor, aligned: Tensor, mask: Tensor | None = No
     e_align = count / n
     ep_mean = ep.flatten(1).sum(1) / n
     ep_var = (torch.where(m, (ep - ep_mean[:, None, None, None]) ** 2, torch.zeros_like(ep))).flatten(1).sum(1) / n
-    return AlignmentError(e_align, torch.sqrt(e_align * (1 - e_align)), ep_mean, ep_var.sqrt(), ep)
+    return AlignmentScores(e_align, torch.sqrt(e_align * (1 - e_align)), ep_mean, ep_var.sqrt(), ep)
 
 
 def endpoint_error(flow: Tensor, truth: Tensor, mask: Tensor | None = None) -> Tensor:
@@ -109,11 +109,11 @@ class AlignmentErrorMetric(nn.Module):
         super().__init__()
         self.threshold = threshold
 
-    def forward(self, reference: Tensor, aligned: Tensor, mask: Tensor | None = None) -> AlignmentError:
+    def forward(self, reference: Tensor, aligned: Tensor, mask: Tensor | None = None) -> AlignmentScores:
         return alignment_error(reference, aligned, mask, self.threshold)
 
 
-class EndpointError(nn.Module):
+class EndpointErrorMetric(nn.Module):
     """Module form of :func:`endpoint_error`."""
 
     def forward(self, flow: Tensor, truth: Tensor, mask: Tensor | None = None) -> Tensor:

@@ -14,7 +14,7 @@ from torch import Tensor
 from torchskin.align.flow import global_flow, optical_flow
 from torchskin.align.frames import INTERPOLATION, capture_flow_options, check_frames, progress_bar
 from torchskin.align.invariants import illumination_invariant
-from torchskin.align.metrics import AlignmentError, alignment_error
+from torchskin.align.metrics import AlignmentScores, alignment_error
 from torchskin.geometry.warp import warp
 
 
@@ -69,8 +69,8 @@ class PairAlignment:
     flow: Tensor
     flow_complement: Tensor
     gain: Tensor
-    before: AlignmentError
-    after: AlignmentError
+    before: AlignmentScores
+    after: AlignmentScores
     pattern_gains: Tensor
     residual: Tensor
 

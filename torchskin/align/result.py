@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from torch import Tensor
 
 from torchskin.align.frames import PAIRS, uv_norm
-from torchskin.align.metrics import AlignmentError, alignment_error
+from torchskin.align.metrics import AlignmentScores, alignment_error
 
 # a pair whose median relative residual of C ≈ a X + b X̂ exceeds this is not a complementary pair
 MAX_PATTERN_RESIDUAL = 0.25
@@ -26,7 +26,7 @@ class AlignedCapture:
       LEDs' color space (``T I + c``).
     - ``flows``: per frame ``(B, 2, H, W)`` with ``warp(input frame, flow) = aligned frame``
       (the warp convention; zero for ``C``).
-    - ``before`` / ``after``: per frame :class:`~torchskin.align.AlignmentError` (eqs 4.17–4.18)
+    - ``before`` / ``after``: per frame :class:`~torchskin.align.AlignmentScores` (eqs 4.17–4.18)
       of the unaligned and the aligned frame against its reference: for X the pair
       (A = X, B = C − g X̂), for X̂ the same pair, for a flash frame the rendered flash view
       (A = s · fall-off · rendering, B = the color-corrected frame; ``flash_co`` compares the
@@ -48,8 +48,8 @@ class AlignedCapture:
 
     images: dict[str, Tensor]
     flows: dict[str, Tensor]
-    before: dict[str, AlignmentError]
-    after: dict[str, AlignmentError]
+    before: dict[str, AlignmentScores]
+    after: dict[str, AlignmentScores]
     failed: dict[str, Tensor]
     mask: Tensor
     gains: dict[str, Tensor] = field(default_factory=dict)
@@ -84,7 +84,7 @@ class AlignedCapture:
                            "or other light")
         return out
 
-    def alignment_errors(self, mask: Tensor, threshold: float = 15.0) -> dict[str, AlignmentError]:
+    def alignment_errors(self, mask: Tensor, threshold: float = 15.0) -> dict[str, AlignmentScores]:
         """E_align of every aligned frame against its reference (as in ``after``) over another ``mask``
         ``(B or 1, 1, H, W)`` — e.g. the subject without its silhouette."""
         out = {}

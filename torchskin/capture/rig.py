@@ -236,7 +236,7 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
                    checker: str | None = None, differentiable: bool = False) -> Capture:
     """Render a static light-stage capture of ``B`` subjects.
 
-    Motion is not rendered here: :func:`torchskin.align.move_capture` moves a capture and
+    Motion is not rendered here: :func:`torchskin.capture.move_capture` moves a capture and
     records the ground-truth flows. For a moving, noisy capture render without noise and
     give the noise to ``move_capture``, so that the moved frames carry fresh, unwarped noise.
 

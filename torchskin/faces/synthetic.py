@@ -210,7 +210,7 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
         read_noise, shot_noise: camera noise σ² = read² + shot·I (flash-frame units).
         flash_falloff: the flash's 1/(1 + k r²) fall-off.
         motion, motion_pixels: ``"rigid"``/``"nonrigid"`` subject motion of up to this many pixels
-            between the gradient frames (:func:`torchskin.align.move_capture`; ``C`` is the
+            between the gradient frames (:func:`torchskin.capture.move_capture`; ``C`` is the
             reference), or None. The flash frame stays registered to ``C`` and the normal map (as
             if aligned already, the thesis's extrapolation), so the curves do not depend on it.
         write_normals: also store the true normal map (else curves use the gradient-frame normals,
