@@ -100,26 +100,37 @@ def _message(exc: BaseException) -> str:
 
 
 class _Signals:
-    """SIGTERM raises like Ctrl-C, so every atomic write in progress cleans up after itself."""
+    """SIGINT and SIGTERM raise ``KeyboardInterrupt``, so every atomic write in progress cleans up
+    after itself; the first one received makes both ignored, so that no second one breaks into the
+    clean-up the first started or changes the exit status.
 
-    def __init__(self):
-        self.received = signal.SIGINT
-        self._previous = None
+    ``program``: this process exits when the command returns; after a signal both stay ignored
+    until it has (the interpreter's own shutdown can take longer than a second Ctrl-C takes to come).
+    Else the previous handlers come back on exit."""
 
-    def _terminate(self, signum, frame):
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, *, program: bool):
+        self.received: int | None = None
+        self.program = program
+        self._previous: dict[int, object] = {}
+
+    def _stop(self, signum, frame):
         self.received = signum
-        # a second SIGTERM must not break into the clean-up the first one started
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        for sig in self.SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
         raise KeyboardInterrupt
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGTERM, self._terminate)
+            self._previous = {sig: signal.signal(sig, self._stop) for sig in self.SIGNALS}
         return self
 
     def __exit__(self, *exc):
-        if self._previous is not None:
-            signal.signal(signal.SIGTERM, self._previous)
+        if self.received is not None and self.program:
+            return
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 def main(argv=None, parser: argparse.ArgumentParser | None = None) -> int:
@@ -130,7 +141,10 @@ def main(argv=None, parser: argparse.ArgumentParser | None = None) -> int:
     Any other exception is a failure of the program and propagates with its traceback (the
     interpreter exits with status 1).
 
-    ``parser`` (default :func:`build_parser`'s) lets a script change a command's defaults.
+    ``parser`` (default :func:`build_parser`'s) lets a script change a command's defaults. Without
+    ``argv`` (the command line of the process: the ``torchskin`` program) a SIGINT or SIGTERM leaves
+    both signals ignored until the process exits, so that its status is 128 + the first one however
+    many follow; with ``argv`` the previous handlers are restored.
     """
     prefix = "torchskin"
     # a path with undecodable bytes (a surrogate in its str) must not crash the message naming it
@@ -139,7 +153,7 @@ def main(argv=None, parser: argparse.ArgumentParser | None = None) -> int:
             stream.reconfigure(errors="backslashreplace")
     # the figures are written to files: no display needed (a user's MPLBACKEND still wins)
     os.environ.setdefault("MPLBACKEND", "Agg")
-    with _Signals() as signals:
+    with _Signals(program=argv is None) as signals:
         try:
             args = (parser or build_parser()).parse_args(argv)
             prefix = f"torchskin {args.command}"
@@ -149,11 +163,12 @@ def main(argv=None, parser: argparse.ArgumentParser | None = None) -> int:
             args.progress = not args.quiet and sys.stderr.isatty()
             return args._run(args)
         except KeyboardInterrupt as exc:
-            name = signal.Signals(signals.received).name
+            received = signals.received or signal.SIGINT
+            name = signal.Signals(received).name
             print(f"{prefix}: interrupted ({name}); nothing more was written", file=sys.stderr)
             for note in getattr(exc, "__notes__", ()):
                 print(f"{prefix}: {note}", file=sys.stderr)
-            return 128 + signals.received
+            return 128 + received
         except (OSError, InputError) as exc:
             print(f"{prefix}: error: {_message(exc)}", file=sys.stderr)
             return EXIT_BAD_INPUT
