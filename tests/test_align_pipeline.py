@@ -234,7 +234,7 @@ def test_align_command_writes_frames_flows_and_report(tmp_path):
     flow = np.load(out / "flow_X.npy")
     assert flow.shape == (*moved.mask.shape[-2:], 2)
     assert (out / "flow_flash_cross.png").exists() and "E_align before" in (out / "report.md").read_text()
-    assert not list(out.glob(".*"))                                   # no temporary files left
+    assert [p.name for p in out.glob(".*")] == [".torchskin-output.json"]   # the manifest; no temporary file
 
 
 def test_align_command_refuses_bad_options_before_any_output(tmp_path):

@@ -262,7 +262,8 @@ def test_compare_curet_resolves_paths_against_the_config_folder(tmp_path, monkey
     finally:
         os.umask(old)
     out = tmp_path / "results"
-    assert {p.name for p in out.iterdir()} == {"curet_fits.csv", "report.md", "prediction_sample_1.png"}
+    assert {p.name for p in out.iterdir()} == {".torchskin-output.json", "curet_fits.csv", "report.md",
+                                              "prediction_sample_1.png"}
     for p in out.iterdir():
         assert p.stat().st_mode & 0o777 == 0o640                   # the umask's mode, not mkstemp's 0600
     assert "fitted 2 models to 3 samples" in capsys.readouterr().out

@@ -125,7 +125,7 @@ def test_command_writes_report_csvs_and_figures(command_run, capsys):
                 "parameters_age_absorptive-exponential"):
         assert (run / f"{fig}.png").read_bytes()[:4] == b"\x89PNG"
         assert f"{fig}.png" in text
-    assert not list(run.glob(".*"))                  # no temporary files left behind
+    assert [p.name for p in run.glob(".*")] == [".torchskin-output.json"]   # the manifest; no temporary file
 
 
 def test_command_recovers_planted_parameters(command_run):

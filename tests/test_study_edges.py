@@ -10,6 +10,7 @@ import yaml
 from torchskin import cli
 from torchskin.faces import synthetic_cohort
 from torchskin.io import staged_output
+from torchskin.output_manifest import MANIFEST, manifest_text
 from torchskin.studies.age import pipeline, workflow
 
 SMALL = ("models: [lambertian]\nclassification: {permutations: 19, repeats: 1, pairs: [[20, 50]]}\n"
@@ -84,14 +85,16 @@ def test_a_signal_at_any_stage_exits_128_plus_and_leaves_nothing(cohort, config,
     previous = tmp_path / "run"
     previous.mkdir()
     (previous / "report.md").write_text("previous run")
-    (previous / "config.yaml").write_text("previous config")          # a previous study's: replaced without --overwrite
+    (previous / "config.yaml").write_text("previous config")
+    # a previous study's (its manifest lists them): replaced without --overwrite
+    (previous / MANIFEST).write_text(manifest_text("torchskin age-study", ["config.yaml", "report.md"]))
     data = [] if STAGES[stage][1] == "synthetic_cohort" else ["--data", str(cohort)]
     assert cli.main(["age-study", "--config", str(config), "--out", str(tmp_path / "new"), "--quiet", *data]) == code
     assert "interrupted" in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
     assert cli.main(["age-study", "--config", str(config), "--out", str(previous), "--quiet", *data]) == code
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "study.yaml"]
-    assert sorted(p.name for p in previous.iterdir()) == ["config.yaml", "report.md"]
+    assert sorted(p.name for p in previous.iterdir()) == [MANIFEST, "config.yaml", "report.md"]
     assert (previous / "report.md").read_text() == "previous run"
 
 
@@ -117,9 +120,9 @@ def test_a_cohort_rendered_before_an_interrupt_is_kept_and_reused(config, tmp_pa
 def test_staged_output_swaps_whole_cleans_leftovers_and_follows_the_umask(tmp_path):
     out = tmp_path / "run"
     (tmp_path / ".run.new-dead").mkdir()                     # left by a SIGKILL
-    out.mkdir()
-    (out / "report.md").write_text("old")
-    (out / "parameters_age_jensen.png").write_text("old model")
+    with staged_output(out) as tmp:
+        (tmp / "report.md").write_text("old")
+        (tmp / "parameters_age_jensen.png").write_text("old model")
     old = os.umask(0o027)
     try:
         with staged_output(out) as tmp:
@@ -128,7 +131,7 @@ def test_staged_output_swaps_whole_cleans_leftovers_and_follows_the_umask(tmp_pa
     finally:
         os.umask(old)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
-    assert sorted(p.name for p in out.iterdir()) == ["cohort", "report.md"]     # no file of the old run
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "cohort", "report.md"]     # no file of the old run
     assert stat.S_IMODE(out.stat().st_mode) == 0o750 and stat.S_IMODE((out / "cohort").stat().st_mode) == 0o750
     link = tmp_path / "link"
     link.symlink_to(out)
@@ -146,7 +149,7 @@ def test_staged_output_refuses_a_foreign_folder_unless_overwrite(tmp_path):
     assert (tmp_path / "mine.txt").read_text() == "keep"
     with staged_output(tmp_path, overwrite=True) as tmp:
         (tmp / "report.md").write_text("new")
-    assert [p.name for p in tmp_path.iterdir()] == ["report.md"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [MANIFEST, "mine.txt", "report.md"]   # mine.txt kept
 
 
 def test_staged_output_policy_previous_output_foreign_folder_and_failures(tmp_path):
@@ -159,22 +162,24 @@ def test_staged_output_policy_previous_output_foreign_folder_and_failures(tmp_pa
     assert list(tmp_path.iterdir()) == []                     # the parents it made are gone again
     out = tmp_path / "run"
     out.mkdir()
-    (out / "report.md").write_text("mine")                    # one owned name of two: not a previous output
+    (out / "report.md").write_text("mine")                    # no manifest: not a previous output
     with pytest.raises(FileExistsError, match="holds other files than a previous output"):
         with staged_output(out, owned):
             pytest.fail("entered a folder that is not a previous output")
-    (out / "config.yaml").write_text("old")
-    (out / "extra.png").write_text("old")
+    (out / "report.md").unlink()
+    with staged_output(out, owned) as tmp:                     # an empty folder: written into
+        for name in ("report.md", "config.yaml", "extra.png"):
+            (tmp / name).write_text("mine" if name == "report.md" else "old")
     with pytest.raises(RuntimeError):
         with staged_output(out, owned) as tmp:
             (tmp / "report.md").write_text("new")
             raise RuntimeError("the run failed")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
-    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "extra.png", "report.md"]
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "config.yaml", "extra.png", "report.md"]
     assert (out / "report.md").read_text() == "mine"
     with staged_output(out, owned) as tmp:                     # a previous output: replaced whole
         (tmp / "report.md").write_text("new")
-    assert [p.name for p in out.iterdir()] == ["report.md"] and (out / "report.md").read_text() == "new"
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "report.md"] and (out / "report.md").read_text() == "new"
     (tmp_path / "file").write_text("")
     with pytest.raises(FileExistsError, match="is not a folder"):
         with staged_output(tmp_path / "file", owned, overwrite=True):

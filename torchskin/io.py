@@ -10,6 +10,8 @@ import os
 import secrets
 from pathlib import Path
 
+from .output_manifest import MANIFEST, clashes, holds_only, listed_files, manifest_text, merge, read_manifest
+
 
 def _create_temporary(path: Path, name: Path | None = None) -> Path:
     """A new empty file beside ``path``; an error names ``name`` (default ``path``), the user's
@@ -174,93 +176,202 @@ def _clean_leftovers(final: Path) -> None:
             shutil.rmtree(old, ignore_errors=True)
 
 
-def _is_previous_output(folder: Path, owned) -> bool:
-    """Whether ``folder`` may be replaced without ``overwrite``: empty, or holding every name in ``owned``."""
-    return not any(folder.iterdir()) or all((folder / name).exists() for name in owned)
+def _output_target(out) -> Path:
+    """``out`` as the folder to write (a link's target), refused where no output folder can go."""
+    final = Path(out).expanduser()
+    final = final.resolve() if final.is_symlink() else final
+    if final.exists() and not final.is_dir():
+        raise FileExistsError(f"output folder: {shown_path(final)} exists and is not a folder")
+    if os.path.ismount(final):
+        # its files could not be moved in from beside it, nor the folder swapped
+        raise FileExistsError(f"output folder: {shown_path(final)} is a mount point (the top of a file system); "
+                              "choose a folder inside it")
+    return final
+
+
+def _previous_files(final: Path, owned, *, overwrite: bool) -> frozenset[str]:
+    """The files of ``final``'s previous output (its manifest's list) that the run may replace or
+    remove; refused where ``final`` holds anything but such an output (without ``overwrite``), or
+    where a file the command always writes (``owned``) would replace one no manifest lists."""
+    if not final.is_dir() or not any(final.iterdir()):
+        return frozenset()
+    try:
+        manifest, problem = read_manifest(final), f"it holds no {MANIFEST}"
+    except ValueError as exc:
+        manifest, problem = None, str(exc)
+    if manifest is not None and set(owned) <= manifest.files:
+        return manifest.files
+    if manifest is not None:
+        problem = f"its {MANIFEST} lists the output of {manifest.command or 'another command'}"
+    if not overwrite:
+        raise FileExistsError(f"output folder: {shown_path(final)} holds other files than a previous output "
+                              f"({problem}); choose another folder, or pass --overwrite to write into it, "
+                              "keeping the files no previous output lists")
+    previous = manifest.files if manifest is not None else frozenset()
+    _refuse_clashes(final, clashes(final, owned, previous))
+    return previous
+
+
+def _refuse_clashes(final: Path, found: list[str]) -> None:
+    if found:
+        shown = ", ".join(shown_path(n) for n in found[:5]) + (f" and {len(found) - 5} more" if len(found) > 5 else "")
+        raise FileExistsError(f"output folder: {shown_path(final)} holds {shown}, which the run would replace "
+                              f"but no previous output there lists in {MANIFEST}; nothing was changed: move "
+                              "them away or choose another folder")
+
+
+def _staging_beside(final: Path) -> Path:
+    """A fresh, writable staging folder beside ``final`` (its missing parents made), after removing
+    the ones a killed run left."""
+    import shutil
+
+    final.parent.mkdir(parents=True, exist_ok=True)
+    _clean_leftovers(final)
+    staging = Path(f"{final.parent / STAGING.format(name=final.name)}{secrets.token_hex(4)}")
+    staging.mkdir()
+    try:
+        # a real probe: a folder can be made where its files cannot be written (ACLs)
+        os.unlink(_create_temporary(staging / "write-probe", name=final))
+    except OSError:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return staging
+
+
+def _put_in_place(staging: Path, final: Path, previous: frozenset[str], command: str | None) -> None:
+    """Write the manifest of ``staging``'s files, then swap ``staging`` in for ``final`` whole
+    where ``final`` holds only ``previous``'s files, else move the files in one by one."""
+    import shutil
+    import signal
+    import threading
+
+    files, dirs = listed_files(staging)
+    if final.is_dir():
+        _refuse_clashes(final, clashes(final, files, previous))
+    write_text(staging / MANIFEST, manifest_text(command, files))
+    main = threading.current_thread() is threading.main_thread()
+    # the renames must not be split by a signal: a reader would find no output at all, or a mix
+    if main:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    retired = None
+    try:
+        if not final.exists() or holds_only(final, previous):
+            if final.exists():
+                retired = Path(f"{final.parent / RETIRED.format(name=final.name)}{secrets.token_hex(4)}")
+                os.rename(final, retired)
+            os.rename(staging, final)
+        else:
+            # a manifest of both runs' files first: a killed merge leaves every file it moved listed
+            write_text(final / MANIFEST, manifest_text(command, previous | set(files)))
+            merge(staging, final, [*files, MANIFEST], dirs, previous)
+    finally:
+        if main:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    if retired is not None:
+        shutil.rmtree(retired, ignore_errors=True)
 
 
 @contextlib.contextmanager
-def staged_output(out: str | os.PathLike, owned=("report.md",), overwrite: bool = False):
+def staged_output(out: str | os.PathLike, owned=("report.md",), overwrite: bool = False, *,
+                  command: str | None = None):
     """Yield a fresh folder beside ``out`` to write a run's output into; when the block finishes
-    it replaces ``out`` whole. Every command that writes an output folder goes through it.
+    its files go into ``out``, with a manifest (``.torchskin-output.json``: ``command``, the
+    torchskin version, the files written). Every command that writes an output folder goes
+    through it.
 
     The policy, checked at entry, before the work:
 
     - ``out`` missing or empty: it is created when the block finishes (with any missing parents).
-    - ``out`` holds a previous output of the command, i.e. every name in ``owned`` (the files the
-      command always writes): it is replaced whole, so nothing of the previous run survives
-      (its files the new run does not write included). The previous folder is moved aside for
-      the instant of the swap, then removed.
-    - ``out`` holds anything else: refused unless ``overwrite``, which replaces it as above.
-    - ``out`` is a file: refused, ``overwrite`` or not. A symlinked ``out`` keeps its link: its
-      target is replaced.
+    - ``out`` holds a previous output of the command: a manifest that lists every name in
+      ``owned`` (the files the command always writes). The files that manifest lists are
+      replaced or removed, so nothing of the previous run survives; every other file (a user's,
+      added after that run) is kept.
+    - ``out`` holds anything else (no manifest, an unreadable one, another command's): refused
+      unless ``overwrite``. With ``overwrite`` the run writes into it and removes the files a
+      manifest there lists, but never replaces or removes any other file: a run that would write
+      a file by the name of one it did not record writing is refused, before the work for the
+      names in ``owned``, else when the block finishes, before anything in ``out`` changes.
+    - ``out`` is a file, or a mount point (``/`` included): refused, ``overwrite`` or not. A
+      symlinked ``out`` keeps its link: its target is written.
 
-    A reader sees the previous output or the new one, never a mix: on any exception —
-    ``KeyboardInterrupt`` included — the fresh folder is removed, ``out`` is left as it was, and
-    no new folder remains (missing parents created for it are removed again while empty: the
-    block may have kept something of its own beside ``out``). The folders a
-    killed run (SIGKILL) left beside ``out`` (``.<name>.new-*``, ``.<name>.old-*``) are removed
-    at entry.
+    A reader sees the previous output or the new one, never a mix, where ``out`` holds nothing but
+    a previous output's files (the common case, checked again when the block finishes): the fresh
+    folder then replaces ``out`` whole (the previous one moved aside for the instant of the swap,
+    then removed). Where ``out`` holds other files too, those stay and the new files are moved
+    in one by one, each atomically; SIGINT and SIGTERM wait until all are in, and a run killed
+    (SIGKILL) in that instant leaves a mix whose files the manifest all lists, so the next run
+    replaces them. On any exception — ``KeyboardInterrupt`` included — the fresh folder is
+    removed, ``out`` is left as it was, and no new folder remains (missing parents created for
+    it are removed again while empty: the block may have kept something of its own beside
+    ``out``). The folders a killed run (SIGKILL) left beside ``out`` (``.<name>.new-*``,
+    ``.<name>.old-*``) are removed at entry.
 
     Raises:
-        FileExistsError: ``out`` exists and is not a folder, or holds something other than a
-            previous output (without ``overwrite``).
+        FileExistsError: ``out`` exists and is not a folder, is a mount point, holds something
+            other than a previous output (without ``overwrite``), or holds a file the run would
+            replace that no manifest lists.
         PermissionError / OSError: the folder beside ``out`` cannot be created; the error names ``out``.
 
     Example:
         >>> import tempfile, pathlib
         >>> root = pathlib.Path(tempfile.mkdtemp())
-        >>> with staged_output(root / "run") as tmp:
+        >>> with staged_output(root / "run", command="demo") as tmp:
         ...     _ = (tmp / "report.md").write_text("new")
-        >>> sorted(p.name for p in root.iterdir()), (root / "run" / "report.md").read_text()
-        (['run'], 'new')
+        >>> sorted(p.name for p in (root / "run").iterdir()), (root / "run" / "report.md").read_text()
+        (['.torchskin-output.json', 'report.md'], 'new')
     """
     import shutil
-    import signal
-    import threading
 
-    final = Path(out).expanduser()
-    final = final.resolve() if final.is_symlink() else final
-    if final.exists() and not final.is_dir():
-        raise FileExistsError(f"output folder: {shown_path(final)} exists and is not a folder")
-    if final.is_dir() and not overwrite and not _is_previous_output(final, owned):
-        raise FileExistsError(f"output folder: {shown_path(final)} holds other files than a previous output "
-                              f"(which has {', '.join(owned)}); choose another folder or pass --overwrite "
-                              "to replace it")
+    final = _output_target(out)
+    previous = _previous_files(final, owned, overwrite=overwrite)
     created = _missing_ancestor(final)
     try:
-        final.parent.mkdir(parents=True, exist_ok=True)
-        _clean_leftovers(final)
-        staging = Path(f"{final.parent / STAGING.format(name=final.name)}{secrets.token_hex(4)}")
-        staging.mkdir()
-        # a real probe: a folder can be made where its files cannot be written (ACLs)
-        os.unlink(_create_temporary(staging / "write-probe", name=final))
+        staging = _staging_beside(final)
     except OSError as exc:
-        if "staging" in locals():
-            shutil.rmtree(staging, ignore_errors=True)
         if created is not None:
             _remove_empty(final.parent, created)
         raise type(exc)(exc.errno, exc.strerror, str(final)) from None
     try:
         yield staging
-        main = threading.current_thread() is threading.main_thread()
-        # the two renames must not be split by a signal: a reader would find no output at all
-        if main:
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-        try:
-            retired = Path(f"{final.parent / RETIRED.format(name=final.name)}{secrets.token_hex(4)}")
-            if final.exists():
-                os.rename(final, retired)
-            os.rename(staging, final)
-        finally:
-            if main:
-                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
-        shutil.rmtree(retired, ignore_errors=True)
+        _put_in_place(staging, final, previous, command)
     finally:
         if staging.exists():
             shutil.rmtree(staging, ignore_errors=True)
         if created is not None and not final.exists():
             _remove_empty(final.parent, created)
+
+
+def check_apart(out, inputs: dict) -> None:
+    """Refuse an output folder ``out`` that is, holds or lies inside one of ``inputs``
+    (``{argument: path}``; a None path is skipped): the outputs would be written over the input.
+    Compared as files, not names: links, ``..`` and a case-insensitive file system see through.
+
+    Raises:
+        InputError: naming ``--out``, the input's argument and both paths.
+    """
+    from .errors import InputError
+
+    def identity(path: Path) -> tuple[int, int] | None:
+        try:
+            st = path.stat()
+        except OSError:
+            return None
+        return st.st_dev, st.st_ino
+
+    def chain(path) -> tuple[tuple[int, int] | None, set]:
+        path = Path(os.path.realpath(Path(path).expanduser()))
+        return identity(path), {identity(p) for p in path.parents} - {None}
+
+    target, above_target = chain(out)
+    for name, path in inputs.items():
+        source, above_source = chain(path) if path is not None else (None, set())
+        if source is None:
+            continue
+        how = ("is" if source == target else "lies inside" if source in above_target
+               else "holds" if target in above_source else None)
+        if how is not None:
+            raise InputError(f"--out: {shown_path(out)} {how} the input {name} {shown_path(path)}; the outputs "
+                             "would be written over it: choose an output folder outside the input")
 
 
 def check_output_dir(path: str | os.PathLike) -> Path:

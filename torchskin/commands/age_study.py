@@ -62,6 +62,7 @@ def resolved_config(args) -> tuple[dict, Path | None]:
 
 def run(args) -> int:
     from ..config import resolve_path
+    from ..io import check_apart
     from ..studies.age import age_study
     from ..studies.age.pipeline import config_text
     from ..studies.age.summary import terminal_summary
@@ -76,6 +77,7 @@ def run(args) -> int:
     if args.print_config:
         print(config_text({**cfg, "data": None if data is None else str(data)}), end="")
         return 0
+    check_apart(args.out, {"--data" if args.data is not None else "data (the config's)": data})
     study, files = age_study(cfg, data, args.out, progress=args.progress, overwrite=args.overwrite)
     print(terminal_summary(study, files))
     return 0

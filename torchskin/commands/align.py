@@ -8,9 +8,10 @@ and writes into ``--out``: the aligned frames (16-bit PNG and ``.npy``), the flo
 length, OpenCV's HSV coding) and ``report.md`` (E_align before/after per frame, pattern gains,
 failures). The run writes into a fresh folder beside ``--out`` and swaps it in whole when it
 finishes (:func:`torchskin.io.staged_output`): a reader sees the previous output or the new one,
-never a mix, and an interrupted run leaves the previous one. A previous alignment's output (with
-``report.md`` and ``C.npy``) is replaced; a folder holding anything else is refused unless
-``--overwrite``. A ``checker.yaml`` beside the frames gives the color chart
+never a mix, and an interrupted run leaves the previous one. A previous alignment's output (its
+manifest lists ``report.md`` and ``C.npy``) is replaced, keeping any file the manifest does not
+list; a folder holding anything else is refused unless ``--overwrite``, and an ``--out`` over the
+capture always. A ``checker.yaml`` beside the frames gives the color chart
 (:mod:`torchskin.align.checker_file`). Exit 1 when a frame is not aligned or a gradient pair
 does not add up to C.
 """
@@ -25,7 +26,7 @@ from torchskin.errors import InputError
 
 from .output_options import add_output_options
 
-# what every alignment writes: a folder holding them is a previous output, replaced without --overwrite
+# what every alignment writes: a folder whose manifest lists them is a previous output, replaced without --overwrite
 OWNED = ("report.md", "C.npy")
 
 
@@ -36,7 +37,8 @@ def register(subparsers) -> argparse.ArgumentParser:
                                                     "[, flash_co] as .png/.tif/.jpg/.npy or RAW, and an optional "
                                                     "checker.yaml (required)")
     add_output_options(p, "alignment", "output folder (required; created if missing; a previous alignment's output "
-                                       "is replaced, a folder of other files refused unless --overwrite)", required=True)
+                                       "is replaced, a folder of other files refused unless --overwrite; not inside "
+                                       "--capture)", required=True)
     p.add_argument("--mask", default=None, help="mask image of the subject in C's frame (default: C above 5 %% "
                                                 "of its maximum)")
     p.add_argument("--method", default="variational", choices=("variational", "dis", "deepflow", "tvl1", "farneback"),
@@ -99,14 +101,15 @@ def run(args) -> int:
     from torchskin.align.checker_file import read_checker_file
     from torchskin.capture.files import load_capture, load_stage
     from torchskin.data.images import read_image
-    from torchskin.io import shown_path, staged_output
+    from torchskin.io import check_apart, shown_path, staged_output
 
+    check_apart(args.out, {"--capture": args.capture, "--mask": args.mask})
     if args.joint_steps < 0:
         raise InputError(f"--joint-steps: expected 0 or more steps, got {args.joint_steps}")
     stage = load_stage(args.stage)
     flash_direction = _flash_direction(args, stage)
     # a bad output folder fails before the work
-    with staged_output(args.out, owned=OWNED, overwrite=args.overwrite) as folder:
+    with staged_output(args.out, owned=OWNED, overwrite=args.overwrite, command="torchskin align") as folder:
         frames = load_capture(args.capture)
         if not args.no_flash and "flash_cross" not in frames:
             raise FileNotFoundError(f"capture: {shown_path(args.capture)} has no flash_cross frame; give --no-flash "

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from .output_options import add_output_options, swapped_output_policy
 
-# what every comparison writes: a folder holding them is a previous output, replaced without --overwrite
+# what every comparison writes: a folder whose manifest lists them is a previous output
 OWNED = ("report.md", "curet_fits.csv")
 
 
@@ -29,13 +29,14 @@ def register(subparsers) -> argparse.ArgumentParser:
 def run(args) -> int:
     import dataclasses
 
-    from ..io import staged_output
+    from ..io import check_apart, staged_output
     from ..studies import curet as brdf_comparison
 
     cfg = brdf_comparison.ComparisonConfig.from_yaml(args.config, data=args.data, out=args.out)
+    check_apart(cfg.out, {"--data": cfg.data})
     t = time.perf_counter()
     # written beside --out and swapped in whole: an interrupted run leaves the previous output as it was
-    with staged_output(cfg.out, owned=OWNED, overwrite=args.overwrite) as staging:
+    with staged_output(cfg.out, owned=OWNED, overwrite=args.overwrite, command="torchskin compare-curet") as staging:
         cmp = brdf_comparison.run(cfg, progress=args.progress)
         cmp.config = dataclasses.replace(cfg, out=str(staging))
         files = brdf_comparison.write_outputs(cmp)

@@ -53,16 +53,18 @@ def prediction_rows(subjects, outputs: list[dict], regresses: bool) -> list[dict
 def run(args) -> int:
     import pytorch_lightning as pl
 
-    from ..io import csv_text, prepare_output_dir, write_text
+    from ..io import check_apart, check_output_dir, csv_text, write_text
     from ..training import FaceCurvesDataModule, JointAgeModule
     from ..training.run import checkpoint_file, interrupts_raised
 
     if args.batch_size < 1:
         raise ValueError(f"--batch-size: expected at least 1, got {args.batch_size}")
+    check_apart(args.out, {"--data": args.data})
     ckpt = checkpoint_file(args.checkpoint)
     if not Path(args.data).is_dir():
         raise FileNotFoundError(f"--data: {args.data}: no such dataset folder")
-    out = prepare_output_dir(args.out)
+    # checked now, made when predictions.csv is written: nothing is created before the dataset is read
+    out = check_output_dir(args.out)
     module = JointAgeModule.load_from_checkpoint(ckpt, map_location="cpu")
     dm = FaceCurvesDataModule(dataset=str(args.data), regions=module.layout["regions"],
                               channels=module.layout["channels"], batch_size=args.batch_size)

@@ -18,7 +18,7 @@ from .fits import no_data_skips
 from .pipeline import StageTimer, Study, analyze, config_text, study_config
 from .report import figure_subject, write_outputs
 
-# what every study writes: a folder holding them is a previous output, replaced without ``overwrite``
+# what every study writes: a folder whose manifest lists them is a previous output, replaced without ``overwrite``
 OWNED = ("report.md", "config.yaml")
 
 
@@ -95,14 +95,16 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
             study finishes it is kept beside ``out`` (:func:`kept_cohort`), so an interrupted
             study's cohort is reused by the next run as well.
         progress: one progress bar over the stages, weighted by their cost.
-        overwrite: replace ``out`` even when it holds files other than a previous study's output.
+        overwrite: write into ``out`` even when it is not a previous study's output, keeping every file
+            no manifest lists (:func:`~torchskin.io.staged_output`).
 
-    The outputs are written into a fresh folder beside ``out`` that replaces ``out`` whole when the
-    study finishes (:func:`~torchskin.io.staged_output`): an interrupted or failed study leaves the
-    previous output as it was, and nothing new but a rendered cohort. A previous study's output (:data:`OWNED`) is
-    replaced; a folder holding anything else is refused unless ``overwrite``. Subjects that cannot
-    be used (bad files, no face found, too few pixels in a region, curves without signal) are
-    skipped and listed in the report; the study goes on without them.
+    The outputs are written into a fresh folder beside ``out``, put in place when the study
+    finishes (:func:`~torchskin.io.staged_output`): an interrupted or failed study leaves the
+    previous output as it was, and nothing new but a rendered cohort. A previous study's output
+    (its manifest lists :data:`OWNED`) is replaced, keeping the files the manifest does not list;
+    a folder holding anything else is refused unless ``overwrite``. Subjects that cannot be used
+    (bad files, no face found, too few pixels in a region, curves without signal) are skipped and
+    listed in the report; the study goes on without them.
 
     Returns:
         the :class:`~torchskin.studies.age.pipeline.Study` and ``{output name: path}`` (paths in ``out``).
@@ -114,7 +116,7 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
     timer = StageTimer(progress)
     kept = kept_cohort(cfg, final) if data is None else None
     try:
-        with staged_output(final, owned=OWNED, overwrite=overwrite) as staging:
+        with staged_output(final, owned=OWNED, overwrite=overwrite, command="torchskin age-study") as staging:
             with timer("cohort"):
                 if data is None:
                     data = _cohort(cfg, final, staging, kept)
