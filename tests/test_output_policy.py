@@ -319,6 +319,7 @@ NAP = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gap", [0.05, 0.8], ids=["in-the-clean-up", "at-exit"])
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["INT", "TERM"])
 def test_a_second_signal_keeps_the_exit_status_and_the_clean_up(tmp_path, sig, code, gap):
