@@ -143,6 +143,14 @@ def test_threads_and_quiet_are_applied(tmp_path, monkeypatch, no_data_env):
     assert exc.value.code == 2
 
 
+def test_without_threads_torch_keeps_its_own_choice(tmp_path, monkeypatch, no_data_env):
+    seen = []
+    monkeypatch.setattr(torch, "set_num_threads", seen.append)
+    data = _tiny_curet(tmp_path / "curet")
+    assert cli.main(["fit-brdf", "--data", str(data), "--sample", "1", "--model", "lambertian", "--quiet"]) == 0
+    assert seen == []
+
+
 # ---- data location ------------------------------------------------------------------
 
 def test_data_defaults_to_the_environment_variable(tmp_path, monkeypatch, capsys):

@@ -28,8 +28,6 @@ COMMANDS = [
     "torchskin.commands.predict",
 ]
 
-# one intra-op thread: the measurement is on docs/results.md, "Threads"
-DEFAULT_THREADS = 1
 EXIT_BAD_INPUT = 2
 
 
@@ -71,8 +69,9 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("common options")
     group.add_argument("--quiet", action="store_true",
                        help="no progress bars (they are shown by default only when stderr is a terminal)")
-    group.add_argument("--threads", type=_positive_int, default=DEFAULT_THREADS, metavar="N",
-                       help="torch intra-op threads")
+    group.add_argument("--threads", type=_positive_int, default=None, metavar="N",
+                       help="torch intra-op threads (default: torch's own choice, one per core; beside other busy "
+                            "processes 1 can be much faster: docs/results.md, Threads)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -159,7 +158,8 @@ def main(argv=None, parser: argparse.ArgumentParser | None = None) -> int:
             prefix = f"torchskin {args.command}"
             import torch
 
-            torch.set_num_threads(args.threads)
+            if args.threads is not None:
+                torch.set_num_threads(args.threads)
             args.progress = not args.quiet and sys.stderr.isatty()
             return args._run(args)
         except KeyboardInterrupt as exc:
