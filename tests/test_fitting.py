@@ -374,7 +374,7 @@ def test_minimize_with_every_parameter_held_returns_the_loss_at_the_start():
 def test_a_batched_product_rounds_each_matrix_as_it_would_alone():
     """The normal equations' product A Aᵀ, padded by batch_independent_rows, gives each matrix the same
     bits wherever it sits in the batch (unpadded, BLAS kernels can round by the matrix's address)."""
-    from torchskin.fitting.levenberg_marquardt import _normal_equations, batch_independent_rows
+    from torchskin.fitting.levenberg_marquardt import normal_equations, batch_independent_rows
 
     g = torch.Generator().manual_seed(0)
     for dtype in (torch.float64, torch.float32):
@@ -389,9 +389,9 @@ def test_a_batched_product_rounds_each_matrix_as_it_would_alone():
     # and so do the normal equations, for rows copied out of a batch (other addresses)
     J = torch.randn(48, 35, 4, generator=g, dtype=torch.float64)
     r = torch.randn(48, 35, generator=g, dtype=torch.float64)
-    whole = _normal_equations(r, J)
+    whole = normal_equations(r, J)
     for start, n in [(1, 1), (3, 3), (7, 5)]:
-        part = _normal_equations(r[start:start + n].clone(), J[start:start + n].clone())
+        part = normal_equations(r[start:start + n].clone(), J[start:start + n].clone())
         assert all(torch.equal(a, b[start:start + n]) for a, b in zip(part, whole))
 
 
@@ -415,7 +415,7 @@ def test_scale_residuals_of_the_objective_are_the_losses_module_s():
     # a prediction that is not finite where the data are masked leaves the residual there 0
     pred = masked.predict(x).clone()
     pred[0, :, 2] = torch.inf
-    r = masked._residuals(pred, 1)
+    r = masked.residuals_of(pred, 1)
     assert float(r[0, :, 2].abs().max()) == 0.0 and bool(torch.isfinite(r[1:]).all())
 
 

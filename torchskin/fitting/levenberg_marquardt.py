@@ -238,11 +238,11 @@ class _Moving:
         scale = box[1]
         if fresh.numel() == self.rows.numel():
             r, J = self.obj.residuals_and_jacobian(to_x(self.obj, self.z.unsqueeze(1), box), steps)
-            self.grad, self.gram, self.rnorm = _normal_equations(r[:, 0], J[:, 0] * scale)
+            self.grad, self.gram, self.rnorm = normal_equations(r[:, 0], J[:, 0] * scale)
         elif fresh.numel():
             sub = self.obj.subset(fresh)
             r, J = sub.residuals_and_jacobian(to_x(sub, self.z[fresh].unsqueeze(1), box), steps)
-            self.grad[fresh], self.gram[fresh], self.rnorm[fresh] = _normal_equations(r[:, 0], J[:, 0] * scale)
+            self.grad[fresh], self.gram[fresh], self.rnorm[fresh] = normal_equations(r[:, 0], J[:, 0] * scale)
 
 
 def _damping(lam: Tensor, nu: Tensor, better: Tensor, gain: Tensor, predicted: Tensor, it: int
@@ -305,7 +305,7 @@ def batch_independent_rows(A: Tensor) -> Tensor:
     return out
 
 
-def _normal_equations(r: Tensor, J: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def normal_equations(r: Tensor, J: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """The gradient Jᵀr ``(N, P)``, the Gauss–Newton matrix JᵀJ ``(N, P, P)`` and |r| ``(N,)`` from residuals
     ``(N, K)`` and their unit-box Jacobian ``(N, K, P)``, as the blocks of one product [J r]ᵀ[J r].
 
@@ -318,7 +318,7 @@ def _normal_equations(r: Tensor, J: Tensor) -> tuple[Tensor, Tensor, Tensor]:
 
 
 def _damped_step(g: Tensor, H0: Tensor, rnorm: Tensor, z: Tensor, lam: Tensor, held: Tensor):
-    """The LM step ``(N, P)`` from the normal equations (:func:`_normal_equations`) at ``z`` and the largest
+    """The LM step ``(N, P)`` from the normal equations (:func:`normal_equations`) at ``z`` and the largest
     cosine between a free column of J and r (MINPACK's gradient test).
 
     A parameter on a bound is held when the descent direction −g pushes it outwards, or when the

@@ -96,7 +96,9 @@ class Objective:
         """Normalized predictions ``(C, S, K)``."""
         return self._against_data(losses.normalize, self.predict(x), 1)
 
-    def _residuals(self, pred: Tensor, extra: int) -> Tensor:
+    def residuals_of(self, pred: Tensor, extra: int) -> Tensor:
+        """Weighted residuals of predictions ``pred`` ``(C, S, K)`` (``extra`` = 1) or ``(C, S, M, K)`` (``extra`` = 2),
+        zero at invalid points."""
         if self.normalization != "scale":
             return self._against_data(losses.residuals, pred, extra)
         # losses.residuals(mode="scale") with the data's √w and √w·d prepared once (the fits' hot path)
@@ -108,7 +110,7 @@ class Objective:
 
     def residuals(self, x: dict[str, Tensor]) -> Tensor:
         """Weighted residuals ``(C, S, K)``, zero at invalid points."""
-        return self._residuals(self.predict(x), 1)
+        return self.residuals_of(self.predict(x), 1)
 
     def residuals_and_jacobian(self, x: dict[str, Tensor], steps: dict[str, float], central: bool = False
                                ) -> tuple[Tensor, Tensor]:
@@ -125,10 +127,10 @@ class Objective:
         not change; points a step outside the bounds are fine, the formulas extend smoothly.
         """
         params = {k: v.unsqueeze(-1) for k, v in self._with_fixed(x).items()}        # (C, S, 1)
-        plus = self._residuals(self.model.evaluate_perturbed(params, self.dirs, steps), 2)       # (C, S, 1 + P, K)
+        plus = self.residuals_of(self.model.evaluate_perturbed(params, self.dirs, steps), 2)       # (C, S, 1 + P, K)
         h = torch.tensor([steps[n] for n in self.space.names], dtype=plus.dtype, device=plus.device)
         if central:
-            minus = self._residuals(self.model.evaluate_perturbed(params, self.dirs,
+            minus = self.residuals_of(self.model.evaluate_perturbed(params, self.dirs,
                                                                   {k: -v for k, v in steps.items()}), 2)
             J = (plus[:, :, 1:] - minus[:, :, 1:]) / (2 * h[:, None])
         else:
