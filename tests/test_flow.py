@@ -179,8 +179,7 @@ def test_large_frames_get_the_large_frame_defaults():
 
 
 @pytest.mark.slow
-def test_relit_preset_is_its_options_and_options_override_it():
-
+def test_relit_preset_differs_from_the_default_and_options_override_it():
     g = torch.Generator().manual_seed(3)
     a = F.interpolate(torch.rand(1, 3, 12, 12, generator=g), size=(48, 48), mode="bicubic")
     b = warp(a, torch.full((1, 2, 48, 48), 0.7)) * 1.1
