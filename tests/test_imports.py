@@ -20,12 +20,18 @@ print(json.dumps(loaded))
 """
 
 
-def test_importing_the_models_loads_no_heavy_dependency():
+def _fresh_interpreter(code: str) -> dict:
+    """The JSON that ``code`` prints last, run in a new interpreter (nothing imported yet)."""
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    loaded = json.loads(proc.stdout.strip().splitlines()[-1])
-    print(loaded)
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    print(seen)
+    return seen
+
+
+def test_importing_the_models_loads_no_heavy_dependency():
+    loaded = _fresh_interpreter(PROBE)
     assert loaded == {"torchskin": [], "torchskin.models": [], "torchskin.fitting": [], "torchskin.align": [],
                       "torchskin.layers": []}
 
@@ -47,11 +53,7 @@ print(json.dumps({"before": before, "model": type(model).__name__, "transformer"
 
 
 def test_subpackages_load_on_first_use():
-    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, "-c", LAZY], env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    seen = json.loads(proc.stdout.strip().splitlines()[-1])
-    print(seen)
+    seen = _fresh_interpreter(LAZY)
     assert seen["before"] == []
     assert seen["model"] == "Lambertian"
     assert seen["transformer"] == "ScatteringParameterTransformer" and seen["sklearn"]
