@@ -15,8 +15,8 @@ starts at t × stderr, and every iteration is one batched :func:`~torchskin.fitt
 curves with the parameter held, started from the optimum. The profile need not rise monotonically
 away from the optimum: for many face curves β has a second valley across the range, as deep as the
 first to within the noise, and the other parameters move to their own second valley with it. A
-scan of the held fits over each range (``scan`` values, each started from the optimum and from the
-scan's previous value) finds those. Every held fit whose loss is within the threshold is a point of
+scan of the held fits over each range (``scan`` values from the lower bound up, each started where
+the one before ended) finds those. Every held fit whose loss is within the threshold is a point of
 the confidence region, so each of its parameters widens that parameter's interval to the hull
 (the profile of a parameter at that point's value is at most the point's loss).
 """
@@ -71,7 +71,7 @@ def profile_intervals(model: str, data: Measurements, result: FitResult, *, fixe
         level: the intervals' confidence level, in (0, 1).
         iterations: secant steps per end (each one batched fit of every curve).
         scan: values across each profiled parameter's range at which the profile is also
-            evaluated (two batched fits each); 0 leaves the scan out.
+            evaluated (one batched fit each); 0 leaves the scan out.
         max_iter: Levenberg–Marquardt iterations of each held fit.
 
     An end stops at a bound where the loss at the bound rises by less than the level's
@@ -170,12 +170,10 @@ class _Profile:
             delta = distance * self.q / chi.clamp_min(1e-12).sqrt()
 
     def scan(self, p: str, points: int) -> None:
-        """The held fits at ``points`` values across ``p``'s range, each from the optimum and from the
-        scan's previous value (a second valley of the profile)."""
+        """The held fits at ``points`` values across ``p``'s range, from its lower bound up, each started
+        where the one before ended (a second valley of the profile is reached by continuation)."""
         lo, hi = self.bounds[p]
-        start = {k: v for k, v in self.best.items() if k != p}
-        previous = start
+        previous = {k: v for k, v in self.best.items() if k != p}
         for value in torch.linspace(lo, hi, points, dtype=torch.float64).tolist():
-            target = torch.full_like(self.result.params[p], value)
-            (chi_a, a), (chi_b, b) = (self.held(p, target, init) for init in (start, previous))
-            previous = {k: torch.where(chi_a <= chi_b, a[k], b[k]) for k in start}
+            _, reached = self.held(p, torch.full_like(self.result.params[p], value), previous)
+            previous = {k: v for k, v in reached.items() if k != p}
