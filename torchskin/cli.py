@@ -22,6 +22,7 @@ COMMANDS = [
     "torchskin.commands.fit_brdf",
     "torchskin.commands.compare_curet",
     "torchskin.commands.align",
+    "torchskin.commands.fit_maps",
     "torchskin.commands.age_study",
     "torchskin.commands.sweep",
     "torchskin.commands.train",

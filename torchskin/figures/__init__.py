@@ -3,6 +3,7 @@ state) and written atomically by :func:`torchskin.io.save_figure`.
 
 - :mod:`.models`: the thesis's Figure 3.6, from the models alone;
 - :mod:`.normals`: normal maps drawn for people;
+- :mod:`.maps`: per-pixel parameter maps (:mod:`torchskin.maps`);
 - :mod:`.curet`: the CUReT comparison (Figs 3.12–3.14);
 - :mod:`.age`: the age study (Figs 5.2–5.9).
 

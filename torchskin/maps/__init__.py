@@ -1,0 +1,10 @@
+"""Skin parameter maps: a scattering model fitted to every pixel of a multi-light capture.
+
+Floor: above capture and the fitting engine, beside sweep (its Ray backend starts Ray as the sweeps do).
+"""
+from .curves import CurveOptions, PixelCurves, capture_normals, pixel_angles, pixel_curves
+from .fit import MapOptions, fit_maps
+from .result import STATUS, ParameterMaps
+
+__all__ = ["CurveOptions", "PixelCurves", "capture_normals", "pixel_angles", "pixel_curves", "MapOptions",
+           "fit_maps", "STATUS", "ParameterMaps"]

@@ -1,0 +1,49 @@
+"""The chunks of a per-pixel fit as Ray tasks (``pip install torchskin[distributed]``).
+
+The driver computes each chunk's curves and sends them; a worker only fits
+(:class:`~torchskin.maps.fit.ChunkFit`, the code the local backend runs, with as many threads), and
+the driver places each result as it arrives. Ray is started and joined as the sweeps do
+(:mod:`torchskin.sweep.ray_backend`).
+"""
+from __future__ import annotations
+
+from ..sweep.ray_backend import _init_keeping_sigterm
+
+
+def _fit_remote(worker, angles, radiance, usable):
+    return worker(angles, radiance, usable)
+
+
+def fit_on_ray(worker, chunks: list, curves_of, bar, address: str | None = None, workers: int | None = None) -> list:
+    """Fit ``chunks`` (pixel indices) as tasks; ``curves_of(chunk)`` gives a task's arguments; returns
+    the chunks' results in order. A local instance of ``workers`` CPUs unless ``address`` names a
+    cluster (or Ray is already running); a local instance is shut down at the end, Ctrl-C included."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError("backend 'ray' needs Ray: pip install 'torchskin[distributed]'") from exc
+    started = not ray.is_initialized()
+    if started:
+        _init_keeping_sigterm(ray, address, workers)
+    pending: dict = {}
+    try:
+        task = ray.remote(num_cpus=worker.threads)(_fit_remote)
+        shared = ray.put(worker)
+        pending = {task.remote(shared, *curves_of(c)): (i, c.numel()) for i, c in enumerate(chunks)}
+        results: list = [None] * len(chunks)
+        while pending:
+            # a timeout: the main thread comes back to Python, where a SIGTERM's handler runs
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+            if ready:
+                i, size = pending.pop(ready[0])
+                results[i] = ray.get(ready[0])
+                bar.update(size)
+        return results
+    except KeyboardInterrupt:
+        if not started:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()
