@@ -60,6 +60,8 @@ def register(subparsers) -> argparse.ArgumentParser:
                    help="a sample below this fraction of its Lambertian expectation is shadowed (0: none)")
     p.add_argument("--saturation", type=_number, default=0.98, metavar="LEVEL",
                    help="linear frame value (white = 1) from which a sample is saturated")
+    p.add_argument("--noise", default="shot", choices=("uniform", "relative", "shot"),
+                   help="noise model weighting the samples: one variance per pixel, σ ∝ value, or σ² ∝ value")
     p.add_argument("--chunk", type=int, default=4096, metavar="PIXELS", help="pixels fitted together")
     p.add_argument("--prior", default="none", choices=("none", "pool"),
                    help="pool: each map averaged over discs of --prior-radius pixels, weighted by 1/stderr²")
@@ -90,7 +92,7 @@ def _options(args):
         raise InputError(f"--workers: expected at least 1, got {args.workers}")
     try:
         curves = CurveOptions(horizon=args.horizon, saturation=args.saturation, shadow=args.shadow,
-                              min_lights=args.min_lights, channel=args.channel)
+                              min_lights=args.min_lights, channel=args.channel, noise=args.noise)
         return MapOptions(bounds=bounds, fixed=fixed or None, curves=curves, chunk=args.chunk,
                           prior=None if args.prior == "none" else args.prior, prior_radius=args.prior_radius)
     except ValueError as exc:
@@ -99,6 +101,7 @@ def _options(args):
 
 
 def _check_parameters(model: str, options) -> None:
+    from ..maps.fit import resolve
     from ..models import build_model
 
     known = build_model(model).parameter_names()
@@ -106,6 +109,10 @@ def _check_parameters(model: str, options) -> None:
         unknown = sorted(set(given) - set(known))
         if unknown:
             raise InputError(f"{flag}: {', '.join(unknown)} not a parameter of {model} ({', '.join(known)})")
+    try:
+        resolve(model, options)
+    except ValueError as exc:
+        raise InputError(f"--bound/--fix: {exc}") from None
 
 
 def run(args) -> int:

@@ -2,9 +2,9 @@
 
 Floor: above capture and the fitting engine, beside sweep (its Ray backend starts Ray as the sweeps do).
 """
-from .curves import CurveOptions, PixelCurves, capture_normals, pixel_angles, pixel_curves
-from .fit import MapOptions, fit_maps
+from .curves import CurveOptions, PixelCurves, capture_normals, pixel_angles, pixel_curves, sample_weights
+from .fit import MapOptions, fit_maps, resolve
 from .result import STATUS, ParameterMaps
 
-__all__ = ["CurveOptions", "PixelCurves", "capture_normals", "pixel_angles", "pixel_curves", "MapOptions",
-           "fit_maps", "STATUS", "ParameterMaps"]
+__all__ = ["CurveOptions", "PixelCurves", "capture_normals", "pixel_angles", "pixel_curves", "sample_weights", "MapOptions",
+           "fit_maps", "resolve", "STATUS", "ParameterMaps"]

@@ -20,6 +20,7 @@ from ..geometry import beckmann_angles
 
 VIEW = (0.0, 0.0, 1.0)
 CHANNELS = ("gray", "r", "g", "b")
+NOISE = ("uniform", "relative", "shot")
 REASONS = ("horizon", "saturated", "shadowed")
 
 
@@ -28,14 +29,16 @@ class CurveOptions:
     """How samples are chosen: ``horizon`` (least N·L of a usable light), ``saturation`` (linear frame
     value, white = 1, at which a sample counts as saturated, in any channel), ``shadow`` (fraction of
     the Lambertian expectation below which a sample is shadowed; 0: none), ``min_lights`` (usable
-    samples a pixel needs, else status ``no_data``) and ``channel`` (``"gray"``, the mean of the
-    channels, or ``"r"``/``"g"``/``"b"``)."""
+    samples a pixel needs, else status ``no_data``), ``channel`` (``"gray"``, the mean of the
+    channels, or ``"r"``/``"g"``/``"b"``) and ``noise``, the noise model that weights the samples
+    (:func:`sample_weights`)."""
 
     horizon: float = 0.05
     saturation: float = 0.98
     shadow: float = 0.1
     min_lights: int = 6
     channel: str = "gray"
+    noise: str = "shot"
 
     def __post_init__(self):
         if not 0 <= self.horizon < 1:
@@ -48,6 +51,8 @@ class CurveOptions:
             raise ValueError(f"min_lights: expected a whole number ≥ 1, got {self.min_lights!r}")
         if self.channel not in CHANNELS:
             raise ValueError(f"channel: expected one of {', '.join(CHANNELS)}, got {self.channel!r}")
+        if self.noise not in NOISE:
+            raise ValueError(f"noise: expected one of {', '.join(NOISE)}, got {self.noise!r}")
 
 
 @dataclass(frozen=True)
@@ -132,3 +137,29 @@ def pixel_curves(capture: LightCapture, normals: Tensor, pixels: Tensor, options
     return PixelCurves(theta_i, theta_s.clamp(max=torch.pi / 2), phi_s,
                        torch.where(usable, radiance, torch.zeros_like(radiance)), usable,
                        {"horizon": below, "saturated": saturated, "shadowed": shadowed})
+
+
+def sample_weights(radiance: Tensor, usable: Tensor, noise: str = "uniform") -> Tensor:
+    """Least-squares weights ``(P, N)`` of samples: 1 / the noise variance the ``noise`` model gives
+    them, up to a factor per pixel, 0 where not ``usable``.
+
+    ``"uniform"``: one variance per pixel (weights 1). ``"relative"``: noise proportional to the
+    value, σ ∝ I (weights 1/I²). ``"shot"``: photon noise, σ² ∝ I (weights 1/I). The variances are
+    taken from the measured values (floored at 1 % of the pixel's median), which at a few percent of
+    noise biases the fit by far less than its standard error. The standard errors of a fit are
+    calibrated only when the model matches the capture's noise.
+
+    Example:
+        >>> w = sample_weights(torch.tensor([[0.5, 1.0, 2.0]]), torch.tensor([[True, True, False]]), "relative")
+        >>> w.tolist()
+        [[4.0, 1.0, 0.0]]
+    """
+    if noise not in NOISE:
+        raise ValueError(f"noise: expected one of {', '.join(NOISE)}, got {noise!r}")
+    if noise == "uniform":
+        return usable.to(radiance.dtype)
+    level = torch.where(usable, radiance, torch.full_like(radiance, torch.nan))
+    floor = 0.01 * torch.nan_to_num(torch.nanmedian(level, dim=1, keepdim=True).values, nan=1.0).clamp_min(1e-12)
+    value = radiance.clamp_min(floor)
+    w = 1 / value ** 2 if noise == "relative" else 1 / value
+    return torch.where(usable, w, torch.zeros_like(w))

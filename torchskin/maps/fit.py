@@ -9,7 +9,7 @@ result does not depend on where it ran.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -20,7 +20,9 @@ from ..fitting import fit
 from ..fitting.api import METHODS
 from ..measurements import Measurements
 from ..studies.age.fits import study_settings
-from .curves import REASONS, CurveOptions, capture_normals, pixel_curves
+from ..fitting.space import SearchSpace
+from ..models import build_model
+from .curves import REASONS, CurveOptions, capture_normals, pixel_curves, sample_weights
 from .result import STATUS, ParameterMaps
 
 BACKENDS = ("local", "ray")
@@ -70,12 +72,14 @@ class MapOptions:
 @dataclass(frozen=True)
 class ChunkFit:
     """What fitting one chunk needs, picklable for a Ray task: the model's registry name, the
-    options, their resolved bounds and held values, and the intra-op threads to fit with."""
+    options, their resolved bounds, held values and fitted parameters (:func:`resolve`), and the
+    intra-op threads to fit with."""
 
     model: str
     options: MapOptions
     bounds: dict
     fixed: dict
+    names: tuple[str, ...]
     threads: int
 
     def __call__(self, angles: tuple[torch.Tensor, ...], radiance: torch.Tensor, usable: torch.Tensor
@@ -85,32 +89,42 @@ class ChunkFit:
         torch.set_num_threads(self.threads)
         o = self.options
         enough = usable.sum(1) >= o.curves.min_lights
-        out: dict[str, np.ndarray] = {"status": np.where(enough.numpy(), 0, 1).astype(np.int8)}
-        if bool(enough.any()):
+        rows = enough.numpy()
+        nan = np.full(rows.shape, np.nan)
+        out = {"status": np.where(rows, 0, 1).astype(np.int8), "delta_rms": nan.copy(),
+               **{k: nan.copy() for n in self.names for k in (n, f"{n}_stderr")}}
+        if rows.any():
             take = [a[enough] for a in angles]
-            data = Measurements(*take, radiance[enough], weight=usable[enough].to(radiance.dtype))
+            weight = sample_weights(radiance[enough], usable[enough], o.curves.noise)
+            data = Measurements(*take, radiance[enough], weight=weight)
             res = fit(self.model, data, normalization="scale", method=o.method, bounds=self.bounds,
                       fixed=self.fixed, starts=o.starts, random_starts=o.random_starts, max_iter=o.max_iter,
                       dtype=o.dtype)
-            rows = enough.numpy()
-            for name in res.free:
-                for key, source in ((name, res.params), (f"{name}_stderr", res.stderr)):
-                    out[key] = _scatter(rows, source[name].detach().cpu().double().numpy())
-            out["delta_rms"] = _scatter(rows, res.delta_rms.detach().cpu().double().numpy())
+            for name in self.names:
+                out[name][rows] = res.params[name].detach().cpu().double().numpy()
+                out[f"{name}_stderr"][rows] = res.stderr[name].detach().cpu().double().numpy()
+            out["delta_rms"][rows] = res.delta_rms.detach().cpu().double().numpy()
             out["status"][rows] = np.where(res.status == "ok", 0, 1)
         return out
 
 
-def _scatter(rows: np.ndarray, values: np.ndarray) -> np.ndarray:
-    full = np.full(rows.shape, np.nan)
-    full[rows] = values
-    return full
+def resolve(model: str, options: MapOptions = MapOptions()) -> tuple[dict, dict, tuple[str, ...]]:
+    """The bounds, held values and fitted parameters of ``model`` under ``options``: the face study's
+    (:func:`torchskin.studies.age.fits.study_settings`) with ``options.bounds`` and ``options.fixed``.
 
+    Raises:
+        KeyError: a bound or held value of a parameter the model lacks.
+        ValueError: a bound outside the model's range, a held value outside it.
 
-def _resolve(model: str, options: MapOptions) -> tuple[dict, dict]:
+    Example:
+        >>> resolve("absorptive-exponential", MapOptions(fixed={"n": 1.4, "absorption": 0.0}))
+        ({'slope': (0.01, 2.0), 'beta': (0.01, 1.0)}, {'n': 1.4, 'absorption': 0.0}, ('slope', 'beta'))
+    """
     if not isinstance(model, str):
         raise TypeError(f"model: expected a registry name, got {type(model).__name__}")
-    return study_settings(model, options.bounds, options.fixed)
+    bounds, fixed = study_settings(model, options.bounds, options.fixed)
+    space = SearchSpace.build(build_model(model), "scale", bounds, fixed, like=torch.zeros((), dtype=options.dtype))
+    return bounds, fixed, tuple(space.names)
 
 
 def fit_maps(capture: LightCapture, model: str, options: MapOptions = MapOptions(), *, backend: str = "local",
@@ -138,13 +152,13 @@ def fit_maps(capture: LightCapture, model: str, options: MapOptions = MapOptions
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
-    bounds, fixed = _resolve(model, options)
+    bounds, fixed, names = resolve(model, options)
     started = time.perf_counter()
     normals, usable_normal = capture_normals(capture)
     H, W = capture.size
     pixels = torch.nonzero((capture.mask & usable_normal).flatten()).flatten()
     chunks = [pixels[i:i + options.chunk] for i in range(0, pixels.numel(), options.chunk)]
-    worker = ChunkFit(model, options, bounds, fixed, torch.get_num_threads())
+    worker = ChunkFit(model, options, bounds, fixed, names, torch.get_num_threads())
     counts = dict.fromkeys(("total", "usable", *REASONS), 0)
 
     def curves_of(chunk):
@@ -163,7 +177,7 @@ def fit_maps(capture: LightCapture, model: str, options: MapOptions = MapOptions
             for chunk in chunks:
                 parts.append(worker(*curves_of(chunk)))
                 bar.update(chunk.numel())
-    maps = _assemble(model, capture, normals, usable_normal, pixels, parts, counts)
+    maps = _assemble(model, names, capture, normals, usable_normal, pixels, parts, counts)
     if options.prior == "pool":
         from .prior import pool_maps
 
@@ -172,12 +186,10 @@ def fit_maps(capture: LightCapture, model: str, options: MapOptions = MapOptions
     return maps
 
 
-def _assemble(model, capture, normals, usable_normal, pixels, parts, counts) -> ParameterMaps:
+def _assemble(model, names, capture, normals, usable_normal, pixels, parts, counts) -> ParameterMaps:
     H, W = capture.size
     status = np.full(H * W, STATUS.index("masked"), dtype=np.int8)
     status[capture.mask.flatten().numpy()] = STATUS.index("no_data")
-    keys = dict.fromkeys(k for part in parts for k in part)
-    names = [k for k in keys if k not in ("status", "delta_rms") and not k.endswith("_stderr")]
     flat = {k: np.full(H * W, np.nan) for k in [*names, *(f"{n}_stderr" for n in names), "delta_rms"]}
     idx = pixels.numpy()
     start = 0
@@ -185,16 +197,10 @@ def _assemble(model, capture, normals, usable_normal, pixels, parts, counts) -> 
         rows = idx[start:start + part["status"].size]
         status[rows] = part["status"]
         for k in flat:
-            if k in part:
-                flat[k][rows] = part[k]
+            flat[k][rows] = part[k]
         start += part["status"].size
     shaped = {k: v.reshape(H, W) for k, v in flat.items()}
     n = (normals * usable_normal).permute(1, 2, 0).double().numpy()
     return ParameterMaps(model, {k: shaped[k] for k in names}, {k: shaped[f"{k}_stderr"] for k in names},
                          shaped["delta_rms"], status.reshape(H, W), n, capture.mask.numpy().copy(), counts)
 
-
-def with_options(options: MapOptions, **changes) -> MapOptions:
-    """``options`` with ``changes`` (curve settings by their :class:`CurveOptions` names)."""
-    curve_keys = {k: changes.pop(k) for k in list(changes) if k in CurveOptions.__dataclass_fields__}
-    return replace(options, curves=replace(options.curves, **curve_keys), **changes)
