@@ -63,6 +63,7 @@ nav:
       - Capture: guide/capture.md
       - Alignment: guide/alignment.md
       - Face study: guide/faces.md
+      - Parameter maps: guide/maps.md
       - Training and the layer: guide/training.md
       - Sweeps and Ray: guide/sweeps.md
   - Conventions: conventions.md
@@ -83,3 +84,4 @@ nav:
       - training: api/training.md
       - layers: api/layers.md
       - sweep: api/sweep.md
+      - maps: api/maps.md

@@ -150,3 +150,15 @@ def test_the_command_writes_maps_figure_and_report(tmp_path, capsys):
     (out / "mine.txt").write_text("keep")
     (out / "report.md").unlink()
     assert cli.main(argv) == 2 and "--overwrite" in capsys.readouterr().err
+
+
+def test_fix_holds_a_parameter_besides_the_study_values_and_bound_frees_one(tmp_path, capsys):
+    cap, _ = sphere_capture(size=6, lights=12, noise=0.01)
+    folder = write_light_capture(tmp_path / "cap", cap.frames, cap.lights, cap.mask, cap.normals)
+    base = ["fit-maps", "--data", str(folder), "--quiet"]
+    assert cli.main(base + ["--out", str(tmp_path / "a"), "--fix", "absorption=0"]) == 0, capsys.readouterr().err
+    with np.load(tmp_path / "a" / "maps.npz") as z:
+        assert {"slope", "beta"} <= set(z.files) and not {"absorption", "n"} & set(z.files)    # n still held
+    assert cli.main(base + ["--out", str(tmp_path / "b"), "--bound", "n=1.3,1.5"]) == 0, capsys.readouterr().err
+    with np.load(tmp_path / "b" / "maps.npz") as z:
+        assert {"slope", "beta", "absorption", "n"} <= set(z.files)

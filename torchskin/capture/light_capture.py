@@ -15,7 +15,8 @@
 The camera is orthographic, looking along −z. Frames are decoded to linear light by the one frame
 reader (:mod:`torchskin.data.images`) and divided by their light's intensity. Yale Face Database B
 folders (``*A±aaaE±ee.pgm``) and the photometric-stereo sphere sets (``psm/gray``, ``psm/chrome``,
-whose ``lights.txt`` lies in the parent folder) are read as such captures directly.
+whose ``lights.txt`` lies in the parent folder) are read as such captures directly, with a
+``mask.png`` beside their frames when there is one.
 """
 from __future__ import annotations
 
@@ -244,7 +245,8 @@ def _known_set(folder: Path, dtype) -> LightCapture:
     else:
         raise InputError(f"capture: {folder} has no lights.csv (frame,x,y,z[,intensity]) and is neither a Yale B "
                          "folder (*A±aaaE±ee.pgm) nor a psm sphere set (psm/<name>/<name>.<i>.tga)")
-    return LightCapture(s.images, s.lights, s.mask[0].bool(), None, s.names, folder)
+    mask = s.mask[0].bool() & _read_mask(folder, tuple(s.images.shape[-2:]))
+    return LightCapture(s.images, s.lights, mask, None, s.names, folder)
 
 
 def write_light_capture(folder, frames: Tensor, lights: Tensor, mask: Tensor | None = None,

@@ -16,6 +16,13 @@ from ..errors import InputError
 from .output_options import add_output_options, swapped_output_policy
 
 OWNED = ("report.md", "maps.npz")
+DESCRIPTION = ("Fit a scattering model to every pixel of a multi-light capture: a folder with lights.csv "
+               "(frame,x,y,z[,intensity]) and its frames, optional mask.png and normals.png/normals.npy (the "
+               "format is in the data guide), a Yale B folder or a psm sphere set. Each pixel's curve has its own "
+               "angles per light; the fit uses scale normalization and the face study's ranges and held values "
+               "(n = 1.37 for the layered models) unless --bound and --fix change them. Writes maps.npz (one "
+               "(H, W) array per fitted parameter, <name>_stderr, delta_rms, status, normals, mask), maps.png and "
+               "report.md.")
 
 
 def _number(text: str) -> float:
@@ -39,17 +46,17 @@ def register(subparsers) -> argparse.ArgumentParser:
     from ..models import available_models
 
     p = subparsers.add_parser("fit-maps", help="fit a model to every pixel of a multi-light capture (parameter maps)",
-                              description=__doc__.split("\n\n")[1] + "\n\n" + swapped_output_policy("fit", "fit-maps"))
+                              description=DESCRIPTION + "\n\n" + swapped_output_policy("fit", "fit-maps"))
     p.add_argument("--data", required=True, metavar="CAPTURE",
                    help="capture folder: lights.csv (frame,x,y,z[,intensity]) and its frames, or a Yale B folder, "
                         "or a psm sphere set (required)")
     p.add_argument("--model", default="absorptive-exponential", choices=available_models(), metavar="MODEL",
                    help="model to fit, one of %(choices)s")
     add_output_options(p, "fit-maps", "output folder (required)", required=True)
-    p.add_argument("--bound", type=_setting, action="append", default=[], metavar="NAME=LO,HI",
-                   help="fit range of a parameter, replacing the face study's (repeatable)")
-    p.add_argument("--fix", type=_setting, action="append", default=[], metavar="NAME=VALUE",
-                   help="hold a parameter at a value (repeatable; replaces the study's held values)")
+    p.add_argument("--bound", type=_setting, action="append", default=None, metavar="NAME=LO,HI",
+                   help="fit range of a parameter, replacing the face study's; frees a held one (repeatable)")
+    p.add_argument("--fix", type=_setting, action="append", default=None, metavar="NAME=VALUE",
+                   help="hold a parameter at a value, besides the study's held ones (repeatable)")
     p.add_argument("--channel", default="gray", choices=("gray", "r", "g", "b"),
                    help="the channel fitted; gray is the mean of the channels")
     p.add_argument("--min-lights", type=int, default=6, metavar="N",
@@ -77,14 +84,15 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def _options(args):
     from ..maps import CurveOptions, MapOptions
+    from ..models import build_model
 
     bounds = {}
-    for name, values in args.bound:
+    for name, values in args.bound or ():
         if len(values) != 2 or not values[0] < values[1]:
             raise InputError(f"--bound {name}: expected NAME=LO,HI with LO < HI, got {values}")
         bounds[name] = tuple(values)
-    fixed = {}
-    for name, values in args.fix:
+    fixed = {k: v for k, v in build_model(args.model).study_fixed.items() if k not in bounds}
+    for name, values in args.fix or ():
         if len(values) != 1:
             raise InputError(f"--fix {name}: expected one value, got {values}")
         fixed[name] = values[0]
@@ -93,7 +101,7 @@ def _options(args):
     try:
         curves = CurveOptions(horizon=args.horizon, saturation=args.saturation, shadow=args.shadow,
                               min_lights=args.min_lights, channel=args.channel, noise=args.noise)
-        return MapOptions(bounds=bounds, fixed=fixed or None, curves=curves, chunk=args.chunk,
+        return MapOptions(bounds=bounds, fixed=fixed, curves=curves, chunk=args.chunk,
                           prior=None if args.prior == "none" else args.prior, prior_radius=args.prior_radius)
     except ValueError as exc:
         flag = str(exc).split(":")[0].replace("_", "-")

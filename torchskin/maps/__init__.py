@@ -6,5 +6,5 @@ from .curves import CurveOptions, PixelCurves, capture_normals, pixel_angles, pi
 from .fit import MapOptions, fit_maps, resolve
 from .result import STATUS, ParameterMaps
 
-__all__ = ["CurveOptions", "PixelCurves", "capture_normals", "pixel_angles", "pixel_curves", "sample_weights", "MapOptions",
-           "fit_maps", "resolve", "STATUS", "ParameterMaps"]
+__all__ = ["CurveOptions", "PixelCurves", "capture_normals", "pixel_angles", "pixel_curves", "sample_weights",
+           "MapOptions", "fit_maps", "resolve", "STATUS", "ParameterMaps"]

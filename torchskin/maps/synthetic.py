@@ -14,8 +14,9 @@ from .curves import pixel_angles
 def render_light_capture(normals: Tensor, mask: Tensor, lights: Tensor, model: str, planted: dict[str, Tensor],
                          noise: float = 0.01, seed: int = 0, albedo: Tensor | float = 0.5) -> LightCapture:
     """Render ``model`` with per-pixel parameters ``planted`` (``(H, W)`` maps; those the model lacks
-    are ignored, the rest at the model's defaults) on ``normals (3, H, W)`` within ``mask (H, W)`` under distant ``lights
-    (N, 3)``, seen by the orthographic camera along −z, as frames ``(N, 1, H, W)`` float64:
+    are ignored, the rest at the model's defaults) on ``normals (3, H, W)`` within ``mask (H, W)``
+    under distant ``lights (N, 3)``, seen by the orthographic camera along −z, as frames
+    ``(N, 1, H, W)`` float64:
     ``albedo`` × radiance (0 below a pixel's horizon), with Gaussian noise of standard deviation
     ``noise`` × the value. No cast shadows. The capture carries the normals."""
     H, W = mask.shape
