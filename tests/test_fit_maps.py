@@ -58,6 +58,14 @@ def test_samples_below_the_horizon_saturated_or_shadowed_are_left_out_and_counte
     assert maps.counts["usable"] == 4
 
 
+def test_a_normal_facing_away_from_the_camera_is_no_data():
+    lights = [(0, 0, 1), (0.6, 0, 0.8), (0, 0.6, 0.8), (-0.6, 0, 0.8), (0.5, 0.5, 0.7), (0, -0.6, 0.8)]
+    cap = _one_pixel((0.6, 0.0, -0.8), lights, [0.3] * 6)
+    maps = fit_maps(cap, MODEL)
+    assert maps.status.tolist() == [[1]] and maps.counts["total"] == 0
+    assert np.isnan(maps.params["slope"]).all() and (maps.normals == 0).all()
+
+
 @pytest.fixture(scope="module")
 def sphere():
     return sphere_capture(size=24, lights=40, noise=0.01)

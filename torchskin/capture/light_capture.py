@@ -45,14 +45,14 @@ class LightCapture:
     """Frames ``(N, ch, H, W)`` of linear light, each divided by its light's intensity, under distant
     lights ``lights (N, 3)`` (unit, towards the light, camera frame); ``mask (H, W)`` bool (all True
     without a mask file), ``normals (3, H, W)`` or None (zero where a stored normal is unusable),
-    ``names`` of the frames and the ``folder`` they came from."""
+    ``names`` of the frames and the ``folder`` they came from (None for one made in memory)."""
 
     frames: Tensor
     lights: Tensor
     mask: Tensor
     normals: Tensor | None
     names: tuple[str, ...]
-    folder: Path
+    folder: Path | None
 
     @property
     def size(self) -> tuple[int, int]:

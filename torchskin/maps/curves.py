@@ -91,12 +91,15 @@ def pixel_angles(normals: Tensor, lights: Tensor, view=VIEW) -> tuple[Tensor, Te
 def capture_normals(capture: LightCapture) -> tuple[Tensor, Tensor]:
     """The capture's normals ``(3, H, W)`` and where they are usable ``(H, W)``: the stored map when
     there is one, else least-squares photometric stereo on the frames
-    (:func:`torchskin.capture.photometric_stereo`, shadows and highlights rejected)."""
+    (:func:`torchskin.capture.photometric_stereo`, shadows and highlights rejected). A normal facing
+    away from the camera (n_z ≤ 0) is not usable: the camera cannot see that surface."""
     if capture.normals is not None:
         n = capture.normals
-        return n, capture.mask & (torch.linalg.vector_norm(n, dim=0) > 0.5)
-    n, _, valid = photometric_stereo(capture.frames.unsqueeze(0), capture.lights, capture.mask[None, None])
-    return n[0], valid[0, 0]
+        valid = capture.mask & (torch.linalg.vector_norm(n, dim=0) > 0.5)
+    else:
+        n, _, v = photometric_stereo(capture.frames.unsqueeze(0), capture.lights, capture.mask[None, None])
+        n, valid = n[0], v[0, 0]
+    return n, valid & (n[2] > 0)
 
 
 def _radiance(frames: Tensor, channel: str) -> tuple[Tensor, Tensor]:

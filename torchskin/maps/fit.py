@@ -38,8 +38,8 @@ class MapOptions:
         fixed: ``{parameter: value}`` held instead of the model's study values (None: those, n = 1.37
             for the layered models).
         curves: how samples are chosen (:class:`~torchskin.maps.curves.CurveOptions`).
-        chunk: pixels per chunk (the memory of a chunk's fit grows with it; 4096 pixels of 40 lights
-            need about 0.3 GB).
+        chunk: pixels per chunk (the memory of a chunk's curves and fit grows with it, not with the
+            capture).
         method, starts, random_starts, max_iter: as for :func:`torchskin.fitting.fit`.
         prior: None, or ``"pool"``: each map is replaced by its inverse-variance weighted mean over a
             disc of radius ``prior_radius`` pixels (:mod:`torchskin.maps.prior`).
@@ -155,7 +155,6 @@ def fit_maps(capture: LightCapture, model: str, options: MapOptions = MapOptions
     bounds, fixed, names = resolve(model, options)
     started = time.perf_counter()
     normals, usable_normal = capture_normals(capture)
-    H, W = capture.size
     pixels = torch.nonzero((capture.mask & usable_normal).flatten()).flatten()
     chunks = [pixels[i:i + options.chunk] for i in range(0, pixels.numel(), options.chunk)]
     worker = ChunkFit(model, options, bounds, fixed, names, torch.get_num_threads())
