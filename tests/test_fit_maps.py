@@ -170,3 +170,29 @@ def test_fix_holds_a_parameter_besides_the_study_values_and_bound_frees_one(tmp_
     assert cli.main(base + ["--out", str(tmp_path / "b"), "--bound", "n=1.3,1.5"]) == 0, capsys.readouterr().err
     with np.load(tmp_path / "b" / "maps.npz") as z:
         assert {"slope", "beta", "absorption", "n"} <= set(z.files)
+
+
+def test_an_interrupted_fit_exits_130_and_leaves_the_previous_output(tmp_path, monkeypatch, capsys):
+    import torchskin.maps.fit as map_fit
+
+    cap, _ = sphere_capture(size=6, lights=12, noise=0.01)
+    folder = write_light_capture(tmp_path / "cap", cap.frames, cap.lights, cap.mask, cap.normals)
+    out = tmp_path / "maps"
+    argv = ["fit-maps", "--data", str(folder), "--out", str(out), "--quiet", "--chunk", "5"]
+    assert cli.main(argv) == 0
+    before = (out / "maps.npz").read_bytes()
+    calls = []
+    real_fit = map_fit.fit
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:                                    # the second chunk
+            raise KeyboardInterrupt
+        return real_fit(*args, **kwargs)
+
+    monkeypatch.setattr(map_fit, "fit", interrupted)
+    capsys.readouterr()
+    assert cli.main(argv) == 130
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "interrupted (SIGINT)" in err
+    assert (out / "maps.npz").read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["cap", "maps"]

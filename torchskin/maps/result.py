@@ -77,7 +77,7 @@ class ParameterMaps:
                  f"Model `{self.model}`, {H} × {W} pixels: {st['ok']} fitted, {st['no_data']} no_data "
                  f"(in the mask, too few usable lights or no normal), {st['masked']} outside the mask"
                  + (f"; {self.seconds:.1f} s." if np.isfinite(self.seconds) else "."), "",
-                 f"Samples of the mask's pixels: {c.get('total', 0)}, of which {c.get('usable', 0)} used; left out: "
+                 f"Samples of the pixels fitted (in the mask, with a usable normal): {c.get('total', 0)}, of which {c.get('usable', 0)} used; left out: "
                  f"{c.get('horizon', 0)} below the horizon, {c.get('saturated', 0)} saturated, "
                  f"{c.get('shadowed', 0)} shadowed.", ""]
         if self.prior:
