@@ -58,6 +58,15 @@ def test_samples_below_the_horizon_saturated_or_shadowed_are_left_out_and_counte
     assert maps.counts["usable"] == 4
 
 
+def test_saturation_is_judged_on_the_stored_values_and_radiance_divided_by_the_intensity():
+    lights = [(0, 0, 1), (0.6, 0, 0.8), (0, 0.6, 0.8)]
+    cap = dataclasses.replace(_one_pixel((0.0, 0.0, 1.0), lights, [0.4, 0.99, 0.6]),
+                              intensity=torch.tensor([1.0, 2.0, 2.0], dtype=torch.float64))
+    c = pixel_curves(cap, cap.normals, torch.tensor([0]), CurveOptions(min_lights=1))
+    assert c.usable[0].tolist() == [True, False, True] and c.counts()["saturated"] == 1     # 0.99 stored
+    assert c.radiance[0].tolist() == [0.4, 0.0, 0.3]
+
+
 def test_a_normal_facing_away_from_the_camera_is_no_data():
     lights = [(0, 0, 1), (0.6, 0, 0.8), (0, 0.6, 0.8), (-0.6, 0, 0.8), (0.5, 0.5, 0.7), (0, -0.6, 0.8)]
     cap = _one_pixel((0.6, 0.0, -0.8), lights, [0.3] * 6)

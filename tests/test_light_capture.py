@@ -43,7 +43,9 @@ def test_intensity_encoding_mask_and_normals(tmp_path):
     cap = load_light_capture(folder, dtype=torch.float64)
     assert cap.lights.tolist() == [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]]
     assert float(cap.frames[0, 0, 0, 0]) == pytest.approx(128 / 255)                 # linear
-    assert float(cap.frames[1, 0, 0, 0]) == pytest.approx((128 / 255) ** 2 / 2)      # gamma 2, intensity 2
+    assert float(cap.frames[1, 0, 0, 0]) == pytest.approx((128 / 255) ** 2)          # gamma 2, as stored
+    assert cap.intensity.tolist() == [1.0, 2.0]
+    assert float(cap.radiance()[1, 0, 0, 0]) == pytest.approx((128 / 255) ** 2 / 2)  # over the intensity
     assert cap.mask.sum() == 2 and bool(cap.mask[1, 1])
     assert torch.allclose(cap.normals[:, 0, 0], torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))
 

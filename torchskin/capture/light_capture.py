@@ -13,7 +13,8 @@
       normals.png    optional: rgb = (n + 1)/2, camera frame (or normals.npy, (H, W, 3) vectors)
 
 The camera is orthographic, looking along −z. Frames are decoded to linear light by the one frame
-reader (:mod:`torchskin.data.images`) and divided by their light's intensity. Yale Face Database B
+reader (:mod:`torchskin.data.images`); a frame's radiance is its light divided by its light's
+intensity (:meth:`LightCapture.radiance`), its saturation judged on the stored values. Yale Face Database B
 folders (``*A±aaaE±ee.pgm``) and the photometric-stereo sphere sets (``psm/gray``, ``psm/chrome``,
 whose ``lights.txt`` lies in the parent folder) are read as such captures directly, with a
 ``mask.png`` beside their frames when there is one.
@@ -42,10 +43,11 @@ META_KEYS = ("encoding", "notes")
 
 @dataclass(frozen=True)
 class LightCapture:
-    """Frames ``(N, ch, H, W)`` of linear light, each divided by its light's intensity, under distant
-    lights ``lights (N, 3)`` (unit, towards the light, camera frame); ``mask (H, W)`` bool (all True
-    without a mask file), ``normals (3, H, W)`` or None (zero where a stored normal is unusable),
-    ``names`` of the frames and the ``folder`` they came from (None for one made in memory)."""
+    """Frames ``(N, ch, H, W)`` of linear light as stored (white = 1) under distant lights ``lights
+    (N, 3)`` (unit, towards the light, camera frame); ``mask (H, W)`` bool (all True without a mask
+    file), ``normals (3, H, W)`` or None (zero where a stored normal is unusable), ``names`` of the
+    frames, the ``folder`` they came from (None for one made in memory) and the lights' relative
+    ``intensity (N,)`` (None: all 1)."""
 
     frames: Tensor
     lights: Tensor
@@ -53,6 +55,16 @@ class LightCapture:
     normals: Tensor | None
     names: tuple[str, ...]
     folder: Path | None
+    intensity: Tensor | None = None
+
+    def radiance(self, frames: Tensor | None = None, index=slice(None)) -> Tensor:
+        """``frames`` (default the capture's; ``(N, ch, ...)``, lights ``index`` of them) divided by
+        their lights' intensities."""
+        frames = self.frames[index] if frames is None else frames
+        if self.intensity is None:
+            return frames
+        gain = self.intensity[index].to(frames)
+        return frames / gain.view(-1, *([1] * (frames.dim() - 1)))
 
     @property
     def size(self) -> tuple[int, int]:
@@ -231,10 +243,9 @@ def load_light_capture(folder, dtype: torch.dtype = torch.float32) -> LightCaptu
     names, lights, gains = read_lights(folder / "lights.csv")
     meta = _read_meta(folder / "dataset.yaml")
     frames = _read_frames(folder, names, meta.get("encoding", {}), dtype)
-    frames = frames / gains.to(dtype).view(-1, 1, 1, 1)
     size = tuple(frames.shape[-2:])
     return LightCapture(frames, lights.to(dtype), _read_mask(folder, size), _read_normals(folder, size, dtype),
-                        tuple(n for n, _ in names), folder)
+                        tuple(n for n, _ in names), folder, gains.to(dtype))
 
 
 def _known_set(folder: Path, dtype) -> LightCapture:

@@ -97,17 +97,19 @@ def capture_normals(capture: LightCapture) -> tuple[Tensor, Tensor]:
         n = capture.normals
         valid = capture.mask & (torch.linalg.vector_norm(n, dim=0) > 0.5)
     else:
-        n, _, v = photometric_stereo(capture.frames.unsqueeze(0), capture.lights, capture.mask[None, None])
+        n, _, v = photometric_stereo(capture.radiance().unsqueeze(0), capture.lights, capture.mask[None, None])
         n, valid = n[0], v[0, 0]
     return n, valid & (n[2] > 0)
 
 
-def _radiance(frames: Tensor, channel: str) -> tuple[Tensor, Tensor]:
-    """``(N, ch, P)`` → radiance ``(P, N)`` of ``channel`` and each sample's brightest channel."""
+def _radiance(capture: LightCapture, frames: Tensor, channel: str) -> tuple[Tensor, Tensor]:
+    """Stored frames ``(N, ch, P)`` → radiance ``(P, N)`` of ``channel`` and each sample's brightest
+    stored value (over the channels)."""
+    scaled = capture.radiance(frames)
     if channel == "gray" or frames.shape[1] == 1:
-        values = frames.mean(1)
+        values = scaled.mean(1)
     else:
-        values = frames[:, CHANNELS.index(channel) - 1]
+        values = scaled[:, CHANNELS.index(channel) - 1]
     return values.T, frames.amax(1).T
 
 
@@ -123,7 +125,7 @@ def pixel_curves(capture: LightCapture, normals: Tensor, pixels: Tensor, options
                          f"{capture.frames.shape[1]} channel(s)")
     N, ch, H, W = capture.frames.shape
     frames = capture.frames.reshape(N, ch, H * W)[:, :, pixels].to(dtype)
-    radiance, peak = _radiance(frames, options.channel)
+    radiance, peak = _radiance(capture, frames, options.channel)
     n = normals.reshape(3, H * W)[:, pixels].T.to(dtype)
     lights = capture.lights.to(dtype)
     theta_i, theta_s, phi_s = pixel_angles(n, lights)
