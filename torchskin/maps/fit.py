@@ -89,7 +89,7 @@ class ChunkFit:
         torch.set_num_threads(self.threads)
         o = self.options
         enough = usable.sum(1) >= o.curves.min_lights
-        rows = enough.numpy()
+        rows = enough.cpu().numpy()
         nan = np.full(rows.shape, np.nan)
         out = {"status": np.where(rows, 0, 1).astype(np.int8), "delta_rms": nan.copy(),
                **{k: nan.copy() for n in self.names for k in (n, f"{n}_stderr")}}
@@ -188,9 +188,9 @@ def fit_maps(capture: LightCapture, model: str, options: MapOptions = MapOptions
 def _assemble(model, names, capture, normals, usable_normal, pixels, parts, counts) -> ParameterMaps:
     H, W = capture.size
     status = np.full(H * W, STATUS.index("masked"), dtype=np.int8)
-    status[capture.mask.flatten().numpy()] = STATUS.index("no_data")
+    status[capture.mask.flatten().cpu().numpy()] = STATUS.index("no_data")
     flat = {k: np.full(H * W, np.nan) for k in [*names, *(f"{n}_stderr" for n in names), "delta_rms"]}
-    idx = pixels.numpy()
+    idx = pixels.cpu().numpy()
     start = 0
     for part in parts:
         rows = idx[start:start + part["status"].size]
@@ -199,7 +199,7 @@ def _assemble(model, names, capture, normals, usable_normal, pixels, parts, coun
             flat[k][rows] = part[k]
         start += part["status"].size
     shaped = {k: v.reshape(H, W) for k, v in flat.items()}
-    n = (normals * usable_normal).permute(1, 2, 0).double().numpy()
+    n = (normals * usable_normal).permute(1, 2, 0).double().cpu().numpy()
     return ParameterMaps(model, {k: shaped[k] for k in names}, {k: shaped[f"{k}_stderr"] for k in names},
-                         shaped["delta_rms"], status.reshape(H, W), n, capture.mask.numpy().copy(), counts)
+                         shaped["delta_rms"], status.reshape(H, W), n, capture.mask.cpu().numpy().copy(), counts)
 
