@@ -11,7 +11,7 @@ import torch
 from torchskin import cli
 from torchskin.capture.light_capture import LightCapture, write_light_capture
 from torchskin.maps import CurveOptions, MapOptions, fit_maps, pixel_curves
-from torchskin.maps.synthetic import sphere_capture
+from torchskin.maps.synthetic import render_light_capture, smooth_map, sphere_capture
 
 MODEL = "absorptive-exponential"
 
@@ -99,6 +99,22 @@ def test_planted_slope_maps_come_back_with_calibrated_errors(sphere, plain):
     assert r >= 0.9                                  # measured 0.978
     assert error <= 1.5 * stderr                     # measured 0.83×
     assert plain.names == ("slope", "beta", "absorption") and "n" not in plain.params    # n held at 1.37
+
+
+def test_planted_maps_on_a_real_shape_come_back():
+    from conftest import require_data
+    from torchskin.capture.stage import LightStage
+    from torchskin.data.photometric import load_diligent_normals
+
+    normals, mask = load_diligent_normals(require_data("diligent_normals", "cat"), torch.float64)
+    normals, mask = normals[:, ::6, ::6], mask[0, ::6, ::6]
+    flat = torch.ones_like(normals[0])
+    planted = {"slope": smooth_map(mask, 0.2, 0.6), "beta": 0.7 * flat, "absorption": 0.3 * flat, "n": 1.37 * flat}
+    cap = render_light_capture(normals, mask, LightStage.dome(count=40).led_directions, MODEL, planted, noise=0.01)
+    r, error, stderr = _recovery(fit_maps(cap, MODEL), planted)
+    pooled = _recovery(fit_maps(cap, MODEL, MapOptions(prior="pool")), planted)[0]
+    print(f"DiLiGenT cat, every 6th pixel: r = {r:.3f}, error / stderr {error / stderr:.2f}, pooled r = {pooled:.3f}")
+    assert r >= 0.9 and error <= 1.5 * stderr and pooled >= 0.97     # measured 0.961, 0.86, 0.994
 
 
 def test_the_pooling_prior_trades_noise_for_resolution(sphere, plain):
