@@ -179,10 +179,14 @@ def test_the_command_writes_maps_figure_and_report(tmp_path, capsys):
         assert set(np.unique(z["status"])) <= {0, 2} and np.isfinite(z["slope"][z["status"] == 0]).all()
     assert (out / "maps.png").read_bytes()[:4] == b"\x89PNG"
     assert "| slope |" in (out / "report.md").read_text()
-    assert cli.main(argv) == 0                                # a previous output is replaced
     (out / "mine.txt").write_text("keep")
-    (out / "report.md").unlink()
-    assert cli.main(argv) == 2 and "--overwrite" in capsys.readouterr().err
+    assert cli.main(argv) == 0                  # a previous output is replaced, a file of the user's kept
+    assert (out / "mine.txt").read_text() == "keep" and (out / "maps.npz").is_file()
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "mine.txt").write_text("keep")
+    assert cli.main([*argv[:argv.index("--out") + 1], str(other), *argv[argv.index("--out") + 2:]]) == 2
+    assert "--overwrite" in capsys.readouterr().err and sorted(p.name for p in other.iterdir()) == ["mine.txt"]
 
 
 def test_fix_holds_a_parameter_besides_the_study_values_and_bound_frees_one(tmp_path, capsys):

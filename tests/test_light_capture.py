@@ -122,6 +122,14 @@ def test_bad_options_are_one_line_exit_2(tmp_path, capsys, argv, problem):
     assert not (tmp_path / "o").exists()
 
 
+def test_an_out_inside_the_capture_is_refused(tmp_path, capsys):
+    folder, _ = _capture(tmp_path)
+    before = sorted(p.name for p in folder.iterdir())
+    code, err = _run(["fit-maps", "--data", str(folder), "--out", str(folder / "maps"), "--quiet"], capsys)
+    assert code == 2 and "--data" in err and len(err.strip().splitlines()) == 1, err
+    assert sorted(p.name for p in folder.iterdir()) == before
+
+
 def test_a_folder_of_no_known_kind_is_refused(tmp_path):
     (tmp_path / "x.txt").write_text("")
     with pytest.raises(InputError, match="has no lights.csv"):

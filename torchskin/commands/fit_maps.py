@@ -128,12 +128,13 @@ def run(args) -> int:
 
     from ..capture.light_capture import load_light_capture
     from ..figures.maps import maps_figure
-    from ..io import shown_path, staged_output, write_text
+    from ..io import check_apart, shown_path, staged_output, write_text
     from ..maps import fit_maps
 
+    check_apart(args.out, {"--data": args.data})
     options = _options(args)
     _check_parameters(args.model, options)
-    with staged_output(args.out, owned=OWNED, overwrite=args.overwrite) as folder:
+    with staged_output(args.out, owned=OWNED, overwrite=args.overwrite, command="torchskin fit-maps") as folder:
         capture = load_light_capture(args.data)
         maps = fit_maps(capture, args.model, options, backend=args.backend, address=args.address,
                         workers=args.workers, progress=args.progress)

@@ -7,7 +7,7 @@ the driver places each result as it arrives. Ray is started and joined as the sw
 """
 from __future__ import annotations
 
-from ..sweep.ray_backend import _init_keeping_sigterm
+from ..sweep.ray_backend import init_keeping_sigterm
 
 
 def _fit_remote(worker, angles, radiance, usable):
@@ -24,7 +24,7 @@ def fit_on_ray(worker, chunks: list, curves_of, bar, address: str | None = None,
         raise ImportError("backend 'ray' needs Ray: pip install 'torchskin[distributed]'") from exc
     started = not ray.is_initialized()
     if started:
-        _init_keeping_sigterm(ray, address, workers)
+        init_keeping_sigterm(ray, address, workers)
     pending: dict = {}
     try:
         task = ray.remote(num_cpus=worker.threads)(_fit_remote)

@@ -29,7 +29,7 @@ def run_on_ray(cfg, todo: list[Trial], bar, address: str | None = None, num_cpus
         raise ImportError("backend 'ray' needs Ray: pip install 'torchskin[distributed]'") from exc
     started = not ray.is_initialized()
     if started:
-        _init_keeping_sigterm(ray, address, num_cpus)
+        init_keeping_sigterm(ray, address, num_cpus)
     pending: dict = {}
     try:
         task = ray.remote(num_cpus=float(cfg.ray.get("num_cpus_per_trial", 1)))(_remote_trial)
@@ -56,7 +56,7 @@ def run_on_ray(cfg, todo: list[Trial], bar, address: str | None = None, num_cpus
             ray.shutdown()
 
 
-def _init_keeping_sigterm(ray, address: str | None, num_cpus: int | None) -> None:
+def init_keeping_sigterm(ray, address: str | None, num_cpus: int | None) -> None:
     """``ray.init``, then this process's SIGTERM handler again: Ray's core installs its own, which
     dumps a C++ stack and kills the process instead of letting the sweep stop cleanly."""
     main = threading.current_thread() is threading.main_thread()
