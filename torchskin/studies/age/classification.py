@@ -9,19 +9,19 @@
     baseline, and a permutation p-value; plus age regression (SVR, ridge) leave-one-subject-out
     against predicting the mean age.
 
-Every model is a scikit-learn ``Pipeline`` (``StandardScaler`` + estimator) with fixed seeds.
+Every model is a scikit-learn ``Pipeline`` (``StandardScaler`` + estimator) with fixed seeds; the SVMs
+and their splits run through :mod:`~torchskin.studies.age.linear_svm` (the same solver and splits
+without the per-call input checks).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn import config_context
-from sklearn.base import clone
 from sklearn.compose import TransformedTargetRegressor
-from sklearn.dummy import DummyClassifier, DummyRegressor
+from sklearn.dummy import DummyRegressor
 from sklearn.linear_model import Ridge
-from sklearn.model_selection import LeaveOneGroupOut, StratifiedGroupKFold, cross_val_predict, train_test_split
+from sklearn.model_selection import LeaveOneGroupOut, cross_val_predict
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC, SVR
@@ -29,6 +29,7 @@ from sklearn.svm import SVC, SVR
 from ...faces.age_groups import age_group
 from ...models import build_model
 from .fits import CohortFits
+from .linear_svm import grouped_folds, holdout, majority_predict, svm_predict
 
 PAIRS = ((20, 30), (20, 40), (20, 50), (30, 40), (30, 50), (40, 50))
 DEFAULT_FEATURES = ("slope", "beta", "absorption")
@@ -126,11 +127,11 @@ def thesis_protocol(fs: FeatureSet, pairs=PAIRS, repeats: int = 10, test_size: f
             continue
         acc, base = [], []
         for rep in range(repeats):
-            Xtr, Xte, ytr, yte = train_test_split(X, y, test_size=test_size, random_state=seed + rep)
+            train, test = holdout(len(y), test_size, seed + rep)
+            ytr, yte = y[train], y[test]
             if len(np.unique(ytr)) < 2:
                 continue
-            with config_context(assume_finite=True, skip_parameter_validation=True):
-                acc.append(float(np.mean(svm(seed=seed).fit(Xtr, ytr).predict(Xte) == yte)))
+            acc.append(float(np.mean(svm_predict(X[train], ytr, X[test], seed=seed) == yte)))
             majority = np.bincount(ytr).argmax()
             base.append(float(np.mean(yte == majority)))
         if acc:
@@ -151,16 +152,17 @@ def _balanced_accuracy(y_true: np.ndarray, y_pred: np.ndarray) -> float:
     return float(np.mean([np.mean(y_pred[y_true == c] == c) for c in classes]))
 
 
-def _grouped_scores(estimator, X, y, groups, folds: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-fold balanced accuracy and accuracy under ``StratifiedGroupKFold``."""
-    cv = StratifiedGroupKFold(n_splits=folds, shuffle=True, random_state=seed)
+def _grouped_scores(X, y, groups, folds: int, seed: int, *, majority: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Per-fold balanced accuracy and accuracy under ``StratifiedGroupKFold`` of the balanced linear
+    SVM (:func:`svm` with ``class_weight="balanced"``), or with ``majority`` of the majority-class guess."""
     bal, acc = [], []
-    estimator = clone(estimator)                 # refitted in place fold after fold
-    with config_context(assume_finite=True, skip_parameter_validation=True):
-        for train, test in cv.split(X, y, groups):
-            pred = estimator.fit(X[train], y[train]).predict(X[test])
-            bal.append(_balanced_accuracy(y[test], pred))
-            acc.append(float(np.mean(pred == y[test])))
+    for train, test in grouped_folds(y, groups, folds, seed):
+        if not majority:
+            pred = svm_predict(X[train], y[train], X[test], balanced=True, seed=seed)
+        else:
+            pred = majority_predict(y[train], len(test))
+        bal.append(_balanced_accuracy(y[test], pred))
+        acc.append(float(np.mean(pred == y[test])))
     return np.asarray(bal), np.asarray(acc)
 
 
@@ -190,16 +192,15 @@ def honest_classification(fs: FeatureSet, pair, folds: int = 5, permutations: in
     k = int(min(folds, per_class.min()))
     if k < 2 or X.shape[1] == 0:
         return None
-    model = svm(class_weight="balanced", seed=seed)
-    bal, acc = _grouped_scores(model, X, y, groups, k, seed)
-    base_bal, base_acc = _grouped_scores(DummyClassifier(strategy="most_frequent"), X, y, groups, k, seed)
+    bal, acc = _grouped_scores(X, y, groups, k, seed)
+    base_bal, base_acc = _grouped_scores(X, y, groups, k, seed, majority=True)
     rng = np.random.default_rng(seed)
     position = np.searchsorted(subjects, groups)
     observed = bal.mean() - 1e-12
     null, hits, p = [], 0, float("nan")
     for _ in range(permutations):
         y_perm = rng.permutation(subject_label)[position]
-        null.append(_grouped_scores(model, X, y_perm, groups, k, seed)[0].mean())
+        null.append(_grouped_scores(X, y_perm, groups, k, seed)[0].mean())
         hits += null[-1] >= observed
         if stop_after and hits >= stop_after:
             p = hits / len(null)
