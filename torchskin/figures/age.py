@@ -18,12 +18,32 @@ from ..models import MODEL_LABELS
 REGION_COLORS = {"forehead": "tab:blue", "left_cheek": "tab:orange", "right_cheek": "tab:green", "nose": "tab:red"}
 
 
+def _panels(size: tuple[float, float], rows: int, cols: int, *, left: float = 0.65, top: float = 0.55,
+            bottom: float = 0.5, wgap: float = 0.65, hgap: float = 0.75) -> Figure:
+    """A figure of ``size`` inches holding a ``rows`` × ``cols`` grid at fixed margins and gaps (inches):
+    room for tick labels, an axis label and a title per panel and a title over all. A constrained
+    layout would find the same room by drawing every panel's text twice, which costs more than the plot
+    (and so would a title placed automatically: the panels' titles are set at ``y=1``, where it puts them)."""
+    width, height = size
+    panel_w = (width - left - 0.15 - wgap * (cols - 1)) / cols
+    panel_h = (height - top - bottom - hgap * (rows - 1)) / rows
+    fig = Figure(figsize=size)
+    fig.subplots_adjust(left=left / width, right=1 - 0.15 / width, bottom=bottom / height, top=1 - top / height,
+                        wspace=wgap / panel_w, hspace=hgap / panel_h)
+    return fig
+
+
+def _suptitle(fig: Figure, text: str) -> None:
+    """The title over all panels, a tenth of an inch below the top edge (within :func:`_panels`' top margin)."""
+    fig.suptitle(text, fontsize=10, y=1 - 0.1 / fig.get_figheight(), va="top")
+
+
 def delta_rms_histogram(fits, path) -> Path:
     """Δ_RMS (eq 3.16 as printed) of every curve, one histogram per model (like Fig 5.2)."""
     models = list(fits.models)
     cols = min(4, len(models))
     rows = -(-len(models) // cols)
-    fig = Figure(figsize=(3.2 * cols, 2.6 * rows), layout="constrained")
+    fig = _panels((3.2 * cols, 2.6 * rows + 0.3), rows, cols, left=0.6, top=0.5, hgap=0.9)
     grid = fig.subplots(rows, cols, squeeze=False)
     axes = grid.ravel()
     for ax in axes[len(models):]:
@@ -33,7 +53,8 @@ def delta_rms_histogram(fits, path) -> Path:
         d = res.delta_rms.detach().cpu().double().numpy()[res.status == "ok"]
         d = d[np.isfinite(d)]
         ax.hist(d, bins=30, color="tab:blue")
-        ax.set_title(f"{MODEL_LABELS.get(m, m)}\nmedian {np.median(d):.3f}" if d.size else MODEL_LABELS.get(m, m), fontsize=9)
+        ax.set_title(f"{MODEL_LABELS.get(m, m)}\nmedian {np.median(d):.3f}" if d.size else MODEL_LABELS.get(m, m),
+                     fontsize=9, y=1.0)
         ax.set_xlabel("Δ_RMS (eq 3.16)")
     for row in grid:
         row[0].set_ylabel("curves")
@@ -47,7 +68,7 @@ def subject_fits(fits, theta_deg: np.ndarray, subject: int, path, title: str = "
     """
     models = list(fits.models)
     C = len(fits.channels)
-    fig = Figure(figsize=(3.4 * C, 2.3 * len(models) + 0.4), layout="constrained")
+    fig = _panels((3.4 * C, 2.3 * len(models) + 0.4), len(models), C, left=0.75, top=0.6, hgap=0.45)
     axes = fig.subplots(len(models), C, squeeze=False, sharex=True)
     for i, m in enumerate(models):
         res = fits.results[m]
@@ -61,13 +82,13 @@ def subject_fits(fits, theta_deg: np.ndarray, subject: int, path, title: str = "
                         label=region if i == 0 and c == 0 else None)
                 ax.plot(th[ok], res.prediction[subject, r, c].detach().cpu().numpy()[ok], "-", lw=1, color=col)
             dr = float(res.delta_rms[subject, :, c].mean())
-            ax.set_title(f"{MODEL_LABELS.get(m, m)} [{ch}]: mean Δ_RMS {dr:.3f}", fontsize=8)
+            ax.set_title(f"{MODEL_LABELS.get(m, m)} [{ch}]: mean Δ_RMS {dr:.3f}", fontsize=8, y=1.0)
             if c == 0:
                 ax.set_ylabel("normalized L")
     for c in range(C):
         axes[-1, c].set_xlabel("θ (degrees)")
     axes[0, 0].legend(fontsize=6)
-    fig.suptitle(title or f"subject {fits.subjects[subject]}: data (dots) and fits (lines)", fontsize=10)
+    _suptitle(fig, title or f"subject {fits.subjects[subject]}: data (dots) and fits (lines)")
     return save_figure(fig, path, dpi=100)
 
 
@@ -77,7 +98,7 @@ def parameter_age(fits, ages, model: str, path, parameters=None, held: dict | No
     in every fit, for a parameter not fitted apart); ``held`` (``{parameter: value}``) is named in the title."""
     names = list(parameters or fits.fitted_parameters(model))
     C = len(fits.channels)
-    fig = Figure(figsize=(3.3 * C, 2.6 * max(1, len(names)) + 0.4), layout="constrained")
+    fig = _panels((3.3 * C, 2.6 * max(1, len(names)) + 0.4), max(1, len(names)), C)
     axes = fig.subplots(max(1, len(names)), C, squeeze=False)
     ages = np.asarray(ages, dtype=float)
     x_all = np.repeat(ages[:, None], len(fits.regions), 1)
@@ -99,10 +120,10 @@ def parameter_age(fits, ages, model: str, path, parameters=None, held: dict | No
             else:
                 label = ("too few fitted curves" if ok.sum() <= 2 else f"{y[ok][0]:.3g} in every fit"
                          if np.ptp(y[ok]) == 0 else "one age only")
-            ax.set_title(f"{p} [{ch}]: {label}", fontsize=9)
+            ax.set_title(f"{p} [{ch}]: {label}", fontsize=9, y=1.0)
             ax.set_xlabel("age")
     extra = "; " + ", ".join(f"{k} held at {v:g}" for k, v in held.items()) if held else ""
-    fig.suptitle(f"{MODEL_LABELS.get(model, model)}: parameters against age (* p < 0.05){extra}", fontsize=10)
+    _suptitle(fig, f"{MODEL_LABELS.get(model, model)}: parameters against age (* p < 0.05){extra}")
     return save_figure(fig, path, dpi=100)
 
 
