@@ -93,3 +93,73 @@ def test_holdout_is_train_test_split(n, size):
         expected_train, expected_test = train_test_split(rows, test_size=size, random_state=seed)
         train, test = holdout(n, size, seed)
         assert np.array_equal(train, expected_train) and np.array_equal(test, expected_test)
+
+
+def _channel_scene(batch: int = 2, size: int = 24):
+    """Normals of a sphere-like bump per subject, a region map and three channel models of one kind."""
+    import torch
+
+    from torchskin.models import build_model
+
+    ys, xs = torch.meshgrid(torch.linspace(-1, 1, size), torch.linspace(-1, 1, size), indexing="ij")
+    r2 = (xs ** 2 + ys ** 2).clamp(max=0.95)
+    n = torch.stack([xs, ys, (1 - r2).sqrt()]) * (xs ** 2 + ys ** 2 < 0.95)
+    normals = torch.stack([n * (1 + 0.1 * b) for b in range(batch)])
+    normals = normals / torch.linalg.vector_norm(normals, dim=1, keepdim=True).clamp_min(1e-12)
+    head = (xs ** 2 + ys ** 2 < 0.9).expand(batch, 1, size, size).clone()
+    labels = ((xs > 0).long() + 2 * (ys > 0).long()).expand(batch, size, size) + 4 * torch.arange(batch)[:, None, None]
+    models = []
+    for c in range(3):
+        m = build_model("absorptive-exponential", batch_shape=(4 * batch,), dtype=torch.float32)
+        m.set(slope=torch.linspace(0.2, 0.6, 4 * batch) + 0.05 * c, beta=torch.full((4 * batch,), 0.6 - 0.1 * c),
+              absorption=torch.linspace(0.1, 0.5, 4 * batch))
+        models.append(m)
+    albedo = torch.rand(batch, 3, size, size, generator=torch.Generator().manual_seed(1))
+    return normals, head, labels, models, albedo
+
+
+def test_render_with_a_model_per_channel_is_each_channel_rendered_apart():
+    import torch
+
+    from torchskin.capture import LightStage, render_capture
+
+    normals, head, labels, models, albedo = _channel_scene()
+    stage = LightStage.dome(flash_offset=(0.0, 0.0))
+    together = render_capture(stage, normals, albedo, head, model=models, regions=labels, specular=None,
+                              flash_falloff=0.02)
+    for c, m in enumerate(models):
+        alone = render_capture(stage, normals, albedo[:, c:c + 1], head, model=m, regions=labels, specular=None,
+                               flash_falloff=0.02)
+        for name, img in alone.images.items():
+            assert torch.equal(together.images[name][:, c:c + 1], img), (name, c)
+    assert together.truth["params"]["slope"].shape == (8, 3)
+
+
+def test_render_refuses_a_model_list_that_does_not_match_the_channels():
+    from torchskin.capture import LightStage, render_capture
+    from torchskin.models import build_model
+
+    normals, head, labels, models, albedo = _channel_scene()
+    with pytest.raises(ValueError, match="model: one model per channel needs 3 models"):
+        render_capture(LightStage.dome(), normals, albedo, head, model=models[:2], regions=labels, specular=None)
+    other = build_model("rh-gaussian", batch_shape=(8,), dtype=normals.dtype)
+    with pytest.raises(ValueError, match="must be of one kind"):
+        render_capture(LightStage.dome(), normals, albedo, head, model=[models[0], models[1], other], regions=labels,
+                       specular=None)
+
+
+def test_invert_flow_checks_its_flow_once_and_gives_the_checked_answer():
+    import torch
+
+    from torchskin.capture.motion import invert_flow, motion_flow
+    from torchskin.geometry.warp import warp
+
+    flow = motion_flow("nonrigid", 2.0, 2, 20, 24, torch.Generator().manual_seed(0))
+    g = -flow
+    for _ in range(40):
+        g = -warp(flow, g)                         # every step checked
+    assert torch.equal(invert_flow(flow), g)
+    bad = flow.clone()
+    bad[0, 0, 3, 3] = float("nan")
+    with pytest.raises(ValueError, match="flow"):
+        invert_flow(bad)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Sequence
 
 import torch
 from torch import Tensor
@@ -17,7 +18,7 @@ from .._checks import check_finite, check_shape
 from ..models import Lambertian, build_model
 from ..models.base import ScatteringModel
 from .color_chart import chart_labels, macbeth_reflectance
-from .shading import pixel_parameters, pixel_shading
+from .shading import channel_parameters, pixel_parameters, pixel_shading
 from .stage import FRAMES, GRADIENTS, LightStage, flash_falloff_map
 
 __all__ = ["Capture", "sensor_noise", "render_capture"]
@@ -173,24 +174,37 @@ class _Scene:
         return pixel_shading(model, params, self.pixels, lights, self.view, self.item)
 
 
+def _channels(shade: Tensor) -> list[Tensor]:
+    """The shading ``(P, N)``, or one ``(P, N, C)`` per channel as C fresh ``(P, N)`` tensors, as a
+    one-channel render has them (a BLAS sum can depend on where its matrix starts in memory)."""
+    return [shade] if shade.dim() == 2 else [shade[..., c].contiguous() for c in range(shade.shape[-1])]
+
+
+def _shaded(scene: _Scene, shades: list[Tensor], per_pixel) -> Tensor:
+    """Albedo × ``per_pixel(shade)`` (``(P, N)`` → ``(P,)``) as an image ``(B, ch, H, W)``: one shading
+    for every channel, or one per channel (:func:`_channels`)."""
+    if len(shades) == 1:
+        return scene.albedo * scene.image(per_pixel(shades[0]))
+    return torch.cat([scene.albedo[:, c:c + 1] * scene.image(per_pixel(s)) for c, s in enumerate(shades)], 1)
+
+
 def _gradient_frames(scene: _Scene, model, params, closed_form: bool) -> dict[str, Tensor]:
     stage, albedo, mask = scene.stage, scene.albedo, scene.mask
     if closed_form:
         return {name: albedo * _closed_form_shade(name, scene.normals[:, "XYZ".index(name[0]) if name != "C" else 2]
                                                   .unsqueeze(1)) * mask for name in GRADIENTS}
-    shade = scene.shade(model, params, stage.led_directions)                          # (P, N)
+    shades = _channels(scene.shade(model, params, stage.led_directions))              # (P, N) each
     images = {}
     for name in GRADIENTS:
         w = stage.pattern(name) * stage.solid_angle                                   # (N,) or (B, N)
-        per_pixel = shade @ w if w.dim() == 1 else (shade * w[scene.item]).sum(-1)
-        images[name] = albedo * scene.image(per_pixel)
+        images[name] = _shaded(scene, shades, lambda s: s @ w if w.dim() == 1 else (s * w[scene.item]).sum(-1))
     return images
 
 
 def _flash_frames(scene: _Scene, model, params, specular, spec_params) -> tuple[Tensor, Tensor]:
     """Cross- and co-polarized flash frames before chart, fall-off, exposure and color transform."""
     flash = scene.stage.flash_direction.unsqueeze(-2)                                # (1, 3) or (B, 1, 3)
-    cross = scene.albedo * scene.image(scene.shade(model, params, flash)[:, 0])
+    cross = _shaded(scene, _channels(scene.shade(model, params, flash)), lambda s: s[:, 0])
     if specular is None:
         return cross, cross
     return cross, cross + scene.image(scene.shade(specular, spec_params, flash)[:, 0]) * scene.mask
@@ -227,8 +241,23 @@ def _scene(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Tensor | No
                   torch.tensor([0.0, 0.0, 1.0], dtype=dtype, device=dev))
 
 
+def _per_channel(model, channels: int) -> list:
+    """``[model]``, or the models of a list of one per channel (checked against albedo's ``channels``)."""
+    models = list(model) if isinstance(model, (list, tuple)) else [model]
+    if len(models) > 1 and len(models) != channels:
+        raise ValueError(f"model: one model per channel needs {channels} models (albedo's channels), "
+                         f"got {len(models)}")
+    return models
+
+
+def _truth_params(models: list) -> dict[str, Tensor]:
+    """The models' physical parameters (one model's, or one per channel stacked on a last dim)."""
+    per = [{k: v.detach() for k, v in m.physical().items()} for m in models]
+    return per[0] if len(per) == 1 else {k: torch.stack([p[k] for p in per], -1) for k in per[0]}
+
+
 def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Tensor | None = None,
-                   model: ScatteringModel | None = None, regions: Tensor | None = None,
+                   model: ScatteringModel | Sequence[ScatteringModel] | None = None, regions: Tensor | None = None,
                    specular: ScatteringModel | str | None = "beckmann-specular",
                    flash_transform: tuple[Tensor, Tensor] | None = None, flash_falloff=None,
                    flash_exposure: float = 1.0,
@@ -246,7 +275,10 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
         mask: ``(B, 1, H, W)``; default: pixels with a unit normal facing the camera.
         model: scattering model for the diffuse (cross-polarized) shading; default
             Lambertian (albedo 1). Parameters: ``batch_shape ()`` everywhere,
-            ``(R,)`` with ``regions (B, H, W)`` labels, or ``(B, H, W)`` per pixel.
+            ``(R,)`` with ``regions (B, H, W)`` labels, or ``(B, H, W)`` per pixel. A list
+            of models of one kind, one per channel of ``albedo``, shades each channel with its
+            own parameters, the angles computed once for all (the same images as rendering
+            each channel apart).
         specular: the lobe added to the co-polarized flash image: a scattering model of
             ``batch_shape ()`` or a registry name (default ``"beckmann-specular"`` at its
             defaults: albedo 0.08, roughness 0.3, n 1.38); None for none.
@@ -292,8 +324,10 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     closed_form = model is None and stage.ideal_lambertian
     if model is None:
         model, regions = Lambertian(albedo=1.0, dtype=dtype), None
+    models = _per_channel(model, albedo.shape[1])
+    model = models[0]
     with torch.set_grad_enabled(differentiable and torch.is_grad_enabled()):
-        params = pixel_parameters(model, regions, mask)
+        params = channel_parameters(models, regions, mask) if len(models) > 1 else pixel_parameters(model, regions, mask)
         spec_params = None if specular is None else pixel_parameters(specular, None, mask)
     images = _gradient_frames(scene, model, params, closed_form)
     cross, co = _flash_frames(scene, model, params, specular, spec_params)
@@ -310,7 +344,7 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
              for name in FRAMES}
     truth = {"normals": normals, "albedo": albedo, "mask": mask, "led_directions": stage.led_directions,
              "flash_direction": stage.flash_direction, "stage": stage,
-             "params": {k: v.detach() for k, v in model.physical().items()},
+             "params": _truth_params(models),
              "regions": regions, "specular": specular, "flash_transform": flash_transform,
              "flash_falloff": stage.flash_falloff, "flash_exposure": exposure, "read_noise": read_noise,
              "shot_noise": shot_noise, "seed": seed, "checker": labels,

@@ -48,10 +48,22 @@ def pixel_parameters(model: ScatteringModel, regions: Tensor | None, mask: Tenso
     raise ValueError(f"model: batch_shape {bs} is neither (), (regions,) with a region map, nor (B, H, W)")
 
 
+def channel_parameters(models, regions: Tensor | None, mask: Tensor) -> dict[str, Tensor]:
+    """:func:`pixel_parameters` of one model per color channel, stacked: ``(P, channels)`` each. The
+    models must be of one kind (one registry name), so that one model's ``evaluate`` shades every channel."""
+    kinds = {getattr(m, "registry_name", type(m).__name__) for m in models}
+    if len(kinds) != 1:
+        raise ValueError(f"model: one model per channel must be of one kind, got {sorted(kinds)}")
+    per = [pixel_parameters(m, regions, mask) for m in models]
+    return {k: torch.stack([p[k] for p in per], -1) for k in per[0]}
+
+
 def pixel_shading(model, params: dict[str, Tensor], normals: Tensor, lights: Tensor, view: Tensor,
                   item: Tensor | None = None, chunk: int = 1 << 22) -> Tensor:
     """Model radiance ``(P, N)`` for per-pixel normals ``(P, 3)`` and light directions ``(N, 3)``,
-    or per batch item ``(B, N, 3)`` with ``item (P,)`` the batch item of each pixel.
+    or per batch item ``(B, N, 3)`` with ``item (P,)`` the batch item of each pixel. With parameters
+    ``(P, C)`` per pixel and channel (:func:`channel_parameters`) the radiance is ``(P, N, C)``: the
+    channels share the angles, computed once.
 
     Evaluated in chunks of about ``chunk`` pixel-light pairs. When a graph is being built (a
     parameter or the normals require a gradient) each chunk is checkpointed
@@ -71,7 +83,9 @@ def pixel_shading(model, params: dict[str, Tensor], normals: Tensor, lights: Ten
     if lights.dim() == 3 and item is None:
         raise ValueError("item: per-item lights (B, N, 3) need the batch item of each pixel")
     N = lights.shape[-2]
-    step = max(1, chunk // max(N, 1))
+    first = next(iter(params.values()), None)
+    channels = first.shape[1] if first is not None and first.dim() == 2 else 0
+    step = max(1, chunk // max(N * max(channels, 1), 1))
     half = math.pi / 2
 
     def block(n: Tensor, which: Tensor | None, *values: Tensor) -> Tensor:
@@ -81,6 +95,8 @@ def pixel_shading(model, params: dict[str, Tensor], normals: Tensor, lights: Ten
         ti, ts, ps = beckmann_angles(n, ls, view.expand_as(n))
         p = {k: v[:, None].to(normals.dtype) for k, v in zip(params, values)}
         d = Directions.from_angles(ti.clamp(0, half), ts.clamp(0, half), ps, check=False)
+        if channels:
+            d, lit = d.map(lambda t: t.unsqueeze(-1)), lit.unsqueeze(-1)
         L = model.evaluate(p, d)
         return torch.where(lit, L, torch.zeros_like(L))
 
@@ -92,5 +108,5 @@ def pixel_shading(model, params: dict[str, Tensor], normals: Tensor, lights: Ten
                 *(v[s:s + step] for v in params.values()))
         parts.append(checkpoint(block, *args, use_reentrant=False) if graph else block(*args))
     if not parts:
-        return torch.zeros(0, N, dtype=normals.dtype, device=normals.device)
+        return torch.zeros(0, N, *((channels,) if channels else ()), dtype=normals.dtype, device=normals.device)
     return torch.cat(parts)

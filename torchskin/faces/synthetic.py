@@ -337,19 +337,18 @@ def _channel_models(model: str, params: Sequence[Mapping[str, Tensor]], colors: 
 
 
 def _render_chunk(stage: LightStage, geos, models, colors: Tensor, exposure: Tensor, flash_falloff: float):
-    """The subjects' capture, one channel at a time, as one color frame per image (float64)."""
+    """The subjects' capture, every channel shaded by its own model in one render, as one color
+    frame per image (float64)."""
     normals = torch.stack([x[0] for x in geos]).float()
     head = torch.stack([x[1] for x in geos])
     labels = torch.stack([x[3] for x in geos])
     labels = labels + torch.arange(len(geos))[:, None, None] * (len(REGION_NAMES) + 1)
-    caps = []
-    for c, m in enumerate(models):
-        albedo = torch.stack([x[4][c:c + 1] for x in geos]) * (colors[:, c] * exposure)[:, None, None, None]
-        caps.append(render_capture(stage, normals, albedo.float(), head, model=m, regions=labels,
-                                   specular=None, flash_falloff=flash_falloff))
+    albedo = torch.cat([torch.stack([x[4][c:c + 1] for x in geos]) * (colors[:, c] * exposure)[:, None, None, None]
+                        for c in range(len(models))], 1)
+    cap = render_capture(stage, normals, albedo.float(), head, model=models, regions=labels, specular=None,
+                         flash_falloff=flash_falloff)
     # the channels are one color frame: moved together, then the sensor noise is added
-    return replace(caps[0], images={k: torch.cat([cp.images[k] for cp in caps], 1).double()
-                                    for k in GRADIENTS + ("flash_cross",)})
+    return replace(cap, images={k: cap.images[k].double() for k in GRADIENTS + ("flash_cross",)})
 
 
 def _subject_frames(out: dict[str, Tensor], geo, write_normals: bool) -> dict[str, Tensor]:
