@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from torchskin.geometry.warp import pixel_grid, warp
+from torchskin.geometry.warp import check_image, pixel_grid, warp
 from torchskin.capture.rig import Capture, sensor_noise
 from torchskin.capture.stage import flash_falloff_map
 
@@ -76,9 +76,10 @@ def invert_flow(flow: Tensor, iterations: int = 40) -> Tensor:
         >>> bool(torch.allclose(invert_flow(f), -f))
         True
     """
+    check_image(flow, "flow", channels=2)
     g = -flow
     for _ in range(iterations):
-        g = -warp(flow, g)
+        g = -warp(flow, g, check=False)               # finite in, finite out: checked once, above
     return g
 
 

@@ -49,7 +49,7 @@ def pixel_grid(flow: Tensor) -> tuple[Tensor, Tensor]:
     return xs, ys
 
 
-def warp(img: Tensor, flow: Tensor, padding: str = "border", mode: str = "bilinear") -> Tensor:
+def warp(img: Tensor, flow: Tensor, padding: str = "border", mode: str = "bilinear", *, check: bool = True) -> Tensor:
     """Sample ``img`` at ``x + flow(x)``: ``out(x) = img(x + flow(x))``.
 
     Differentiable in ``img`` and ``flow`` (bilinear interpolation: the gradient in ``flow`` is
@@ -63,6 +63,8 @@ def warp(img: Tensor, flow: Tensor, padding: str = "border", mode: str = "biline
         flow: ``(B, 2, H, W)`` pixels, channel 0 = x (right), 1 = y (down); ``img``'s dtype.
         padding: ``"border" | "zeros" | "reflection"``.
         mode: interpolation, ``"bilinear" | "nearest" | "bicubic"``.
+        check: ``False`` skips the checks of ``img`` and ``flow`` (for a loop that warps its own
+            output, its inputs checked once before it).
 
     Returns:
         ``(B, ch, H, W)`` warped image.
@@ -75,6 +77,14 @@ def warp(img: Tensor, flow: Tensor, padding: str = "border", mode: str = "biline
                 [ 5.,  6.,  7.,  7.],
                 [ 9., 10., 11., 11.]])
     """
+    if check:
+        _check_warp(img, flow, padding, mode)
+    xs, ys = pixel_grid(flow)
+    return remap(img, xs + flow[:, 0], ys + flow[:, 1], mode=mode, padding_mode=padding,
+                 align_corners=True)
+
+
+def _check_warp(img: Tensor, flow: Tensor, padding: str, mode: str) -> None:
     check_image(img, "img")
     check_flow(flow, img)
     if flow.dtype != img.dtype or flow.device != img.device:
@@ -84,9 +94,6 @@ def warp(img: Tensor, flow: Tensor, padding: str = "border", mode: str = "biline
         raise ValueError(f"padding: expected one of {PADDING}, got {padding!r}")
     if mode not in MODES:
         raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
-    xs, ys = pixel_grid(flow)
-    return remap(img, xs + flow[:, 0], ys + flow[:, 1], mode=mode, padding_mode=padding,
-                 align_corners=True)
 
 
 def flow_valid_mask(flow: Tensor) -> Tensor:
