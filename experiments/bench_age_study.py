@@ -1,17 +1,31 @@
-"""Where the time of ``torchskin age-study`` goes, on the default 48-subject synthetic cohort.
+"""Where the time of ``torchskin age-study`` goes, on the default 48-subject synthetic cohort, and
+what the speed-ups of its render, classification and figures saved.
 
-Runs the whole study (render → load → curves → fits → statistics → classification → report) and
-prints its report's fit-quality and recovery tables and its conclusions, then each stage's seconds
-and share, each model's fit time and the thread count. Baseline, in the same process: the absorptive model fitted directly on the curves' own
-angles (one ``fit`` call, its grid on every curve's angles) against the study's two-stage fit.
+Runs the whole study (render → load → curves → fits → statistics → classification → report) with
+this checkout's code and then with the code of an older commit (``--old``, default: the last one
+before those speed-ups), one after the other in this process: the older ``torchskin`` package is read out
+of git into a temporary folder and swapped into ``sys.modules`` for its run. Prints the report's
+fit-quality and recovery tables and its conclusions, then each stage's CPU time (this process's
+own work: wall time also counts whatever else runs on the cores) and wall time, old and new, with
+their ratios and the thread count, and whether the two runs' outputs agree (the CSVs byte for
+byte, ``report.md`` but for its times and its data path). Optional baseline, in the same process:
+the absorptive model fitted directly on the curves' own angles (one ``fit`` call, its grid on
+every curve's angles) against the study's two-stage fit.
 
-    PYTHONPATH=$PWD python experiments/bench_age_study.py [--threads 2] [--subjects 48] [--no-baseline]
+    PYTHONPATH=$PWD python experiments/bench_age_study.py [--threads 1] [--subjects 48] [--old REF | --no-old]
+                                                          [--direct-fit]
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib
+import io
 import os
+import re
+import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -22,12 +36,11 @@ matplotlib.use("Agg")
 
 import torch  # noqa: E402
 
-from torchskin.config import load_config  # noqa: E402
-from torchskin.fitting import fit  # noqa: E402
-from torchskin.studies.age import fit_cohort, study_config, study_settings  # noqa: E402
-from torchskin.studies.age.workflow import age_study  # noqa: E402
-
 REPO = Path(__file__).resolve().parents[1]
+# the study's code before its render, classification and figures were sped up
+OLD = "c28e6ad2c52d058182b501328314c1e0b6659261"
+CSVS = ("fits.csv", "correlations.csv", "classification.csv", "recovery.csv")
+NAMES = {"cohort": "render (cohort)"}
 
 
 def _section(report: str, heading: str, lists: bool) -> list[str]:
@@ -37,60 +50,154 @@ def _section(report: str, heading: str, lists: bool) -> list[str]:
     return [f"**{body[0].strip()}**", ""] + keep + [""]
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
-    ap.add_argument("--subjects", type=int, default=48, help="cohort size (default 48, Table 5.1)")
-    ap.add_argument("--config", default=str(REPO / "configs" / "age_study.yaml"), help="study config")
-    ap.add_argument("--out", default=None,
-                    help="output folder (default: a temporary one, removed after; a folder holding the same "
-                         "cohort would skip the render being timed)")
-    ap.add_argument("--no-baseline", action="store_true", help="skip the direct-fit baseline (~1–2 min)")
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    cfg = study_config(load_config(args.config), args.config)
-    cfg["cohort"]["subjects"] = args.subjects
-    print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}")
-    with tempfile.TemporaryDirectory() as scratch:
-        return _run(cfg, args, Path(args.out or Path(scratch) / "age_study"))
+def _old_package(ref: str, into: Path) -> Path:
+    """``torchskin/`` of commit ``ref`` unpacked under ``into``; a one-line error when git cannot give it."""
+    try:
+        tar = subprocess.run(["git", "-C", str(REPO), "archive", ref, "torchskin"], check=True,
+                             capture_output=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        raise SystemExit(f"--old: git cannot give torchskin/ at {ref!r}: "
+                         f"{getattr(exc, 'stderr', b'').decode().strip() or exc}") from None
+    with tarfile.open(fileobj=io.BytesIO(tar)) as archive:
+        archive.extractall(into, filter="data")
+    return into
 
 
-def _run(cfg: dict, args, out: Path) -> int:
+def _ours() -> dict:
+    return {k: sys.modules.pop(k) for k in list(sys.modules) if k == "torchskin" or k.startswith("torchskin.")}
+
+
+@contextlib.contextmanager
+def _package(root: Path | None):
+    """``torchskin`` imported from ``root`` (None: this checkout's) for the block, this checkout's after."""
+    if root is None:
+        yield importlib.import_module("torchskin")
+        return
+    mine = _ours()
+    sys.path.insert(0, str(root))
+    try:
+        yield importlib.import_module("torchskin")
+    finally:
+        sys.path.remove(str(root))
+        _ours()
+        sys.modules.update(mine)
+
+
+def _study(root: Path | None, cfg: dict, out: Path):
+    """One whole study with the package at ``root``: (its stage seconds, CPU seconds, the study, files)."""
+    with _package(root):
+        from torchskin.studies.age.workflow import age_study
+
+        t = time.perf_counter()
+        study, files = age_study(cfg, None, out)
+        study.seconds["wall"] = time.perf_counter() - t
+        return study, files
+
+
+def _masked(report: str) -> str:
+    """``report.md`` without what differs from run to run: times and the data folder's path."""
+    report = report.split("\n## Time\n")[0]
+    report = re.sub(r"\| [0-9.]+ s \|$", "| – |", report, flags=re.M)
+    return re.sub(r"^Data: `[^`]*`", "Data: `…`", report, flags=re.M)
+
+
+def _agreement(old: dict, new: dict) -> list[str]:
+    """Which outputs of the two runs agree."""
+    same, differ = [], []
+    for name in CSVS:
+        if name in old or name in new:
+            (same if name in old and name in new and old[name].read_bytes() == new[name].read_bytes()
+             else differ).append(name)
+    report = _masked(old["report.md"].read_text(encoding="utf-8")) == _masked(new["report.md"].read_text(encoding="utf-8"))
+    (same if report else differ).append("report.md (but for its times and data path)")
+    lines = [f"outputs identical, old and new: {', '.join(same) or 'none'}"]
+    if differ:
+        lines.append(f"outputs that DIFFER: {', '.join(differ)}")
+    return lines + ["figures: redrawn at fixed margins (not compared)"]
+
+
+def _stage_table(old, new) -> list[str]:
+    """Per stage: CPU and wall seconds, old and new, and the new/old ratios."""
+    rows = ["| stage | old CPU s | new CPU s | CPU new/old | old wall s | new wall s |", "|---|---|---|---|---|---|"]
+    for stage in new.seconds:
+        if stage == "wall":
+            continue
+        oc, nc = old.cpu_seconds.get(stage, float("nan")), new.cpu_seconds[stage]
+        rows.append(f"| {NAMES.get(stage, stage)} | {oc:.1f} | {nc:.1f} | {nc / oc:.2f} | "
+                    f"{old.seconds.get(stage, float('nan')):.1f} | {new.seconds[stage]:.1f} |")
+    oc, nc = sum(old.cpu_seconds.values()), sum(new.cpu_seconds.values())
+    rows.append(f"| **total** | {oc:.1f} | {nc:.1f} | {nc / oc:.2f} | {old.seconds['wall']:.1f} | "
+                f"{new.seconds['wall']:.1f} |")
+    return rows
+
+
+def _new_only(study) -> list[str]:
+    rows = ["| stage | wall s | CPU s |", "|---|---|---|"]
+    rows += [f"| {NAMES.get(s, s)} | {study.seconds[s]:.1f} | {study.cpu_seconds[s]:.1f} |"
+             for s in study.seconds if s != "wall"]
+    return rows + [f"| **total** | {study.seconds['wall']:.1f} | {sum(study.cpu_seconds.values()):.1f} |"]
+
+
+def _direct_fit(study, cfg: dict) -> str:
+    """The absorptive model fitted directly on the curves' own angles against the study's two-stage fit."""
+    from torchskin.fitting import fit
+    from torchskin.studies.age import fit_cohort, study_settings
+
+    curves, name = study.curves, "absorptive-exponential"
     t = time.perf_counter()
-    study, files = age_study(cfg, None, out)
-    wall = time.perf_counter() - t
+    fit_cohort(curves.measurements, curves.subjects, curves.regions, curves.channels, (name,), fixed=cfg["fit"]["fixed"])
+    two = time.perf_counter() - t
+    t = time.perf_counter()
+    bounds, fixed = study_settings(name, None, cfg["fit"]["fixed"])
+    fit(name, curves.measurements, normalization="scale", bounds=bounds, fixed=fixed)
+    direct = time.perf_counter() - t
+    return (f"baseline ({name}, same curves, same process): direct fit {direct:.1f} s, "
+            f"study's two-stage fit {two:.1f} s, ratio {direct / two:.1f}×")
+
+
+def _print_report(study, files) -> None:
     report = files["report.md"].read_text(encoding="utf-8")
     for heading, lists in (("## Fit quality", False), ("## Recovery of the planted parameters", False),
                            ("## What the numbers do and do not", True)):
         print("\n".join(_section(report, heading, lists)))
-    total = sum(study.seconds.values())
-    print(f"\n{len(study.fits.subjects)} subjects × {len(study.fits.regions)} regions × "
-          f"{len(study.fits.channels)} channels = {study.fits.results[study.fits.models[0]].delta_rms.numel()} curves, "
-          f"{len(study.fits.models)} models")
-    # wall time includes whatever else runs on the cores: CPU time is this process's own work
-    cpu_total = sum(study.cpu_seconds.values())
-    print(f"{'stage':16s} {'wall s':>8s} {'share':>6s} {'CPU s':>8s} {'share':>6s}")
-    names = {"cohort": "render (cohort)"}
-    for stage, s in study.seconds.items():
-        c = study.cpu_seconds.get(stage, float("nan"))
-        print(f"{names.get(stage, stage):16s} {s:8.1f} {100 * s / total:5.0f} % {c:8.1f} {100 * c / cpu_total:5.0f} %")
-    print(f"{'total':16s} {total:8.1f}        {cpu_total:8.1f}   (wall {wall:.1f} s)")
-    print("\nfits per model:")
-    for m, s in study.fits.seconds.items():
-        print(f"  {m:24s} {s:6.1f} s")
-    if not args.no_baseline:
-        curves = study.curves
-        name = "absorptive-exponential"
-        t = time.perf_counter()
-        fit_cohort(curves.measurements, curves.subjects, curves.regions, curves.channels, (name,),
-                   fixed=cfg["fit"]["fixed"])
-        two = time.perf_counter() - t
-        t = time.perf_counter()
-        bounds, fixed = study_settings(name, None, cfg["fit"]["fixed"])
-        fit(name, curves.measurements, normalization="scale", bounds=bounds, fixed=fixed)
-        direct = time.perf_counter() - t
-        print(f"\nbaseline ({name}, same curves, same process): direct fit {direct:.1f} s, "
-              f"study's two-stage fit {two:.1f} s, ratio {direct / two:.1f}×")
+    fits = study.fits
+    print(f"{len(fits.subjects)} subjects × {len(fits.regions)} regions × {len(fits.channels)} channels = "
+          f"{fits.results[fits.models[0]].delta_rms.numel()} curves, {len(fits.models)} models; fits per model: "
+          + ", ".join(f"{m} {s:.1f} s" for m, s in fits.seconds.items()))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    ap.add_argument("--subjects", type=int, default=48, help="cohort size (default 48, Table 5.1)")
+    ap.add_argument("--config", default=str(REPO / "configs" / "age_study.yaml"), help="study config")
+    ap.add_argument("--old", default=OLD, metavar="REF", help="the git commit whose code runs as the old one "
+                                                              "(default: the last before the speed-ups)")
+    ap.add_argument("--no-old", action="store_true", help="run this checkout's code only")
+    ap.add_argument("--direct-fit", action="store_true", help="also the direct-fit baseline (~1–2 min)")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    from torchskin.config import load_config
+    from torchskin.studies.age import study_config
+
+    cfg = study_config(load_config(args.config), args.config)
+    cfg["cohort"]["subjects"] = args.subjects
+    print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}")
+    with tempfile.TemporaryDirectory() as scratch:
+        scratch = Path(scratch)
+        # the new code first: whatever warms up in a first run (caches, lazy imports) favours the old
+        new = _study(None, cfg, scratch / "new_run" / "age_study")
+        old = None if args.no_old else _study(_old_package(args.old, scratch / "old"), cfg,
+                                              scratch / "old_run" / "age_study")
+        _print_report(*new)
+        if old is None:
+            print("\n".join(["", "**Stages (this checkout)**", ""] + _new_only(new[0])))
+        else:
+            print("\n".join(["", f"**Stages, old ({args.old[:10]}) against new, {torch.get_num_threads()} thread(s), "
+                                 "same process**", ""] + _stage_table(old[0], new[0]) + [""]))
+            print("\n".join(_agreement(old[1], new[1])))
+        if args.direct_fit:
+            print("\n" + _direct_fit(new[0], cfg))
     return 0
 
 
