@@ -2,13 +2,15 @@
 what the speed-ups of its render, classification and figures saved.
 
 Runs the whole study (render → load → curves → fits → statistics → classification → report) with
-this checkout's code and then with the code of an older commit (``--old``, default: the last one
-before those speed-ups), one after the other in this process: the older ``torchskin`` package is read out
-of git into a temporary folder and swapped into ``sys.modules`` for its run. Prints the report's
+the code of an older commit (``--old``, default: the last one before those speed-ups) and then with
+this checkout's, one after the other in this process, after an untimed 8-subject study that warms
+the process up: the older ``torchskin`` package is read out of git into a temporary folder and
+swapped into ``sys.modules`` for its run. Prints the report's
 fit-quality and recovery tables and its conclusions, then each stage's CPU time (this process's
 own work: wall time also counts whatever else runs on the cores) and wall time, old and new, with
 their ratios and the thread count, and whether the two runs' outputs agree (the CSVs byte for
-byte, ``report.md`` but for its times and its data path). Optional baseline, in the same process:
+byte, ``report.md`` but for its times and its data path, every file of the rendered cohort).
+Optional baseline, in the same process:
 the absorptive model fitted directly on the curves' own angles (one ``fit`` call, its grid on
 every curve's angles) against the study's two-stage fit.
 
@@ -101,6 +103,12 @@ def _masked(report: str) -> str:
     return re.sub(r"^Data: `[^`]*`", "Data: `…`", report, flags=re.M)
 
 
+def _same_files(a: Path, b: Path) -> bool:
+    """Whether folders ``a`` and ``b`` hold the same files with the same bytes."""
+    names = [sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file()) for root in (a, b)]
+    return names[0] == names[1] and all((a / n).read_bytes() == (b / n).read_bytes() for n in names[0])
+
+
 def _agreement(old: dict, new: dict) -> list[str]:
     """Which outputs of the two runs agree."""
     same, differ = [], []
@@ -110,10 +118,12 @@ def _agreement(old: dict, new: dict) -> list[str]:
              else differ).append(name)
     report = _masked(old["report.md"].read_text(encoding="utf-8")) == _masked(new["report.md"].read_text(encoding="utf-8"))
     (same if report else differ).append("report.md (but for its times and data path)")
-    lines = [f"outputs identical, old and new: {', '.join(same) or 'none'}"]
+    (same if _same_files(*(files["report.md"].parent / "cohort" for files in (old, new))) else differ).append(
+        "every file of the rendered cohort")
+    lines = [f"- Outputs identical, old and new: {', '.join(same) or 'none'}."]
     if differ:
-        lines.append(f"outputs that DIFFER: {', '.join(differ)}")
-    return lines + ["figures: redrawn at fixed margins (not compared)"]
+        lines.append(f"- Outputs that DIFFER: {', '.join(differ)}.")
+    return lines + ["- Figures: redrawn at fixed margins (not compared)."]
 
 
 def _stage_table(old, new) -> list[str]:
@@ -185,10 +195,12 @@ def main() -> int:
     print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}")
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
-        # the new code first: whatever warms up in a first run (caches, lazy imports) favours the old
-        new = _study(None, cfg, scratch / "new_run" / "age_study")
+        # a small study first, not timed: the process's first allocations of the render's memory and
+        # its lazy imports would otherwise fall on whichever timed run comes first
+        _study(None, {**cfg, "cohort": {**cfg["cohort"], "subjects": 8}}, scratch / "warm_up" / "age_study")
         old = None if args.no_old else _study(_old_package(args.old, scratch / "old"), cfg,
                                               scratch / "old_run" / "age_study")
+        new = _study(None, cfg, scratch / "new_run" / "age_study")
         _print_report(*new)
         if old is None:
             print("\n".join(["", "**Stages (this checkout)**", ""] + _new_only(new[0])))
