@@ -8,6 +8,7 @@ import torch
 import torch.nn.functional as F
 
 from conftest import require_data
+from rig_frames import B, M, NOISE, pigment
 from torchskin.align import align_capture
 from torchskin.capture import LightStage, photometric_stereo, render_capture
 from torchskin.capture.color_chart import patch_means
@@ -17,25 +18,13 @@ from torchskin.capture.skin_color import pigment_albedo
 from torchskin.data.photometric import sphere_normals
 from torchskin.errors import InputError
 
-M = torch.tensor([[1.10, 0.06, 0.00], [0.02, 0.95, 0.03], [0.04, 0.00, 0.82]], dtype=torch.float64)
-B = torch.tensor([0.01, 0.00, 0.02], dtype=torch.float64)
-NOISE = dict(read_noise=0.002, shot_noise=5e-5)
 QUICK = dict(method="dis", global_motion=None, progress=False)
-
-
-def _pigment(H, W, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    p = torch.zeros(1, 1, H, W, dtype=torch.float64)
-    for cells, weight in ((4, 0.6), (12, 0.5)):
-        coarse = torch.rand(1, 1, cells, cells, generator=g, dtype=torch.float64)
-        p = p + weight * F.interpolate(coarse, size=(H, W), mode="bicubic", align_corners=False)
-    return p.clamp_min(0)
 
 
 def _sphere(size=24, pad=4):
     n, mask = sphere_normals(size, dtype=torch.float64)
     n, mask = F.pad(n[None], (pad,) * 4), F.pad(mask[None, None], (pad,) * 4)
-    return n, mask, pigment_albedo(_pigment(*n.shape[-2:])) * mask
+    return n, mask, pigment_albedo(pigment(*n.shape[-2:])) * mask
 
 
 def _frames(stage=None, size=24, pad=4, magnitude=0.0, seed=1):

@@ -7,6 +7,7 @@ from torchskin.align.color import fit_color_transform
 import torch.nn.functional as F
 
 from conftest import require_data
+from rig_frames import B, M, NOISE, pigment
 from torchskin.align.metrics import endpoint_error
 from torchskin.capture.motion import move_capture
 from torchskin.align import AlignedCapture, align_capture, align_pair
@@ -14,25 +15,13 @@ from torchskin.data.photometric import sphere_normals
 from torchskin.capture import LightStage, photometric_stereo, render_capture
 from torchskin.capture.skin_color import pigment_albedo
 
-M = torch.tensor([[1.10, 0.06, 0.00], [0.02, 0.95, 0.03], [0.04, 0.00, 0.82]], dtype=torch.float64)
-B = torch.tensor([0.01, 0.00, 0.02], dtype=torch.float64)
-NOISE = dict(read_noise=0.002, shot_noise=5e-5)
-
-
-def _pigment(H, W, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    p = torch.zeros(1, 1, H, W, dtype=torch.float64)
-    for cells, weight in ((4, 0.6), (12, 0.5)):
-        coarse = torch.rand(1, 1, cells, cells, generator=g, dtype=torch.float64)
-        p = p + weight * F.interpolate(coarse, size=(H, W), mode="bicubic", align_corners=False)
-    return p.clamp_min(0)
 
 
 def _sphere_subject(size=48, pad=20):
     n, mask = sphere_normals(size, dtype=torch.float64)
     n, mask = F.pad(n[None], (pad,) * 4), F.pad(mask[None, None], (pad,) * 4)
     H, W = n.shape[-2:]
-    return n, mask, pigment_albedo(_pigment(H, W)) * mask
+    return n, mask, pigment_albedo(pigment(H, W)) * mask
 
 
 @pytest.fixture(scope="module")

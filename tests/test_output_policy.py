@@ -15,38 +15,24 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from small_study import SMALL, cohort, config  # noqa: F401 (fixtures)
 from torchskin import __version__, cli
 from torchskin.capture import LightStage, render_capture
 from torchskin.data.photometric import sphere_normals
 from torchskin.errors import InputError
-from torchskin.faces import synthetic_cohort
 from torchskin.io import check_apart, staged_output
 from torchskin.output_manifest import MANIFEST, read_manifest
 
 REPO = Path(__file__).resolve().parents[1]
-SMALL = ("models: [lambertian]\nclassification: {permutations: 19, repeats: 1, pairs: [[20, 50]]}\n"
-         "cohort: {subjects: 4, size: 48}\n")
 ALIGN = ["--quiet", "--method", "dis", "--no-flash"]
 
 
-@pytest.fixture(scope="module")
-def cohort(tmp_path_factory):
-    return synthetic_cohort(tmp_path_factory.mktemp("policy") / "cohort", subjects=4, size=48, seed=2, progress=False)
-
-
-@pytest.fixture
-def config(tmp_path):
-    path = tmp_path / "study.yaml"
-    path.write_text(SMALL)
-    return path
-
-
 def _capture(folder: Path) -> Path:
-    """A still sphere under the ideal stage, as (H, W, 3) float .npy frames."""
+    """A still sphere of skin-like color under the ideal stage, as (H, W, 3) float .npy frames."""
     n, mask = sphere_normals(24, dtype=torch.float64)
     n, mask = F.pad(n[None], (8,) * 4), F.pad(mask[None, None], (8,) * 4)
-    cap = render_capture(LightStage.ideal(), n, torch.full((1, 3, *n.shape[-2:]), 0.5, dtype=torch.float64) * mask,
-                         mask)
+    albedo = torch.tensor([0.6, 0.5, 0.4], dtype=torch.float64).reshape(1, 3, 1, 1) * mask
+    cap = render_capture(LightStage.ideal(), n, albedo, mask)
     folder.mkdir()
     for frame, img in cap.images.items():
         if frame != "flash_co":

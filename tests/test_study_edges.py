@@ -7,26 +7,12 @@ import stat
 import pytest
 import yaml
 
+from small_study import SMALL, cohort, config  # noqa: F401 (fixtures)
 from torchskin import cli
 from torchskin.faces import synthetic_cohort
 from torchskin.io import staged_output
 from torchskin.output_manifest import MANIFEST, manifest_text
 from torchskin.studies.age import pipeline, workflow
-
-SMALL = ("models: [lambertian]\nclassification: {permutations: 19, repeats: 1, pairs: [[20, 50]]}\n"
-         "cohort: {subjects: 4, size: 48}\n")
-
-
-@pytest.fixture(scope="module")
-def cohort(tmp_path_factory):
-    return synthetic_cohort(tmp_path_factory.mktemp("edges") / "cohort", subjects=4, size=48, seed=2, progress=False)
-
-
-@pytest.fixture
-def config(tmp_path):
-    path = tmp_path / "study.yaml"
-    path.write_text(SMALL)
-    return path
 
 
 @pytest.mark.parametrize("text, message", [
