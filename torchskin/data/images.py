@@ -6,6 +6,9 @@ Every image read and write of the package goes through here. Bytes are read and 
 (``cv2.imdecode``/``cv2.imencode``): OpenCV's own file functions crash on paths that are not valid
 UTF-8. Writes are atomic (:func:`torchskin.io.atomic_path`).
 
+A frame declaring more than :data:`MAX_FRAME_PIXELS` pixels is refused from its header, before
+anything is decoded (a small compressed file can declare an image of gigabytes).
+
 Stored layouts: images as their codec stores them (gray, RGB or RGBA, 8/16 bit or float), ``.npy``
 as ``(H, W)`` or ``(H, W, ch)`` float arrays, channels last, RGB; RAW camera files
 (:data:`RAW_SUFFIXES`) through rawpy (the optional extra ``torchskin[raw]``).
@@ -32,6 +35,9 @@ from ._text import require_file
 
 ENCODINGS = ("srgb", "linear", "gamma:<g>")
 RAW_SUFFIXES = (".dng", ".arw", ".cr2", ".nef")
+# the largest frame read: above any camera sensor a capture uses (a 16-bit RGB frame of this size
+# is 0.9 GB as stored and 1.8 GB as float32 channels)
+MAX_FRAME_PIXELS = 150_000_000
 
 
 class FrameError(FileFormatError):
@@ -179,12 +185,52 @@ def read_array(path) -> np.ndarray:
     import cv2
 
     raw = np.fromfile(path, dtype=np.uint8)
+    check_frame_size(raw.tobytes()[:_HEADER_BYTES], path)
     img = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
     if img is None:
         raise UndecodableImageError(f"not a decodable image ({raw.size} bytes, starting {raw[:8].tobytes()!r})", path)
     if img.ndim == 3:
         img = img[..., ::-1] if img.shape[2] == 3 else img[..., [2, 1, 0, 3]]
     return np.ascontiguousarray(img)
+
+
+_HEADER_BYTES = 1 << 16          # where a PNG's or JPEG's size stands (a JPEG's after its EXIF block)
+
+
+def _png_size(head: bytes) -> tuple[int, int] | None:
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    return None
+
+
+def _jpeg_size(head: bytes) -> tuple[int, int] | None:
+    """(W, H) from a JPEG's start-of-frame marker, None when the header holds none."""
+    if head[:2] != b"\xff\xd8":
+        return None
+    i = 2
+    while i + 9 <= len(head) and head[i] == 0xFF:
+        marker = head[i + 1]
+        if marker == 0xFF:                              # fill byte
+            i += 1
+        elif 0xD0 <= marker <= 0xD7 or marker == 0x01:  # markers without a length
+            i += 2
+        elif 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            return int.from_bytes(head[i + 7:i + 9], "big"), int.from_bytes(head[i + 5:i + 7], "big")
+        elif marker == 0xDA:                            # the scan starts: no frame header before it
+            return None
+        else:
+            i += 2 + int.from_bytes(head[i + 2:i + 4], "big")
+    return None
+
+
+def check_frame_size(head: bytes, path) -> None:
+    """Refuse an image whose header (``head``, the file's first bytes) declares more than
+    :data:`MAX_FRAME_PIXELS` pixels, with a :class:`FrameError` naming the size (PNG and JPEG;
+    other formats are decoded by a codec with limits of its own)."""
+    size = _png_size(head) or _jpeg_size(head)
+    if size is not None and size[0] * size[1] > MAX_FRAME_PIXELS:
+        raise FrameError(f"declares {size[0]} × {size[1]} pixels ({size[0] * size[1] / 1e6:.0f} megapixels), more "
+                         f"than the {MAX_FRAME_PIXELS / 1e6:.0f} megapixels a frame may have; not decoded", path)
 
 
 def decode_frame(arr: np.ndarray, path, dtype: torch.dtype = torch.float32, encoding: str | None = None,
@@ -251,38 +297,60 @@ class Exposure:
         return self.time * self.iso / self.f_number ** 2
 
 
-_EXIF_IFD, _EXPOSURE_TIME, _F_NUMBER, _ISO = 0x8769, 0x829A, 0x829D, 0x8827
+_EXIF_IFD = 0x8769
+EXPOSURE_TAGS = {"time": 0x829A, "iso": 0x8827, "f_number": 0x829D}   # ExposureTime, ISO, FNumber
+
+
+def read_exposure_tags(path) -> dict[str, float]:
+    """The EXIF exposure tags an image file carries, read with Pillow: a subset of ``time`` (s),
+    ``iso`` and ``f_number`` (:data:`EXPOSURE_TAGS`; tags that are not finite positive numbers
+    are left out). Empty for PNG, ``.npy`` and files without EXIF.
+
+    Raises:
+        FrameError: the header declares more than :data:`MAX_FRAME_PIXELS` pixels.
+    """
+    path = require_file(path, "image")
+    if path.suffix.lower() == ".npy":
+        return {}
+    import warnings
+
+    from PIL import Image, UnidentifiedImageError
+
+    data = path.read_bytes()
+    check_frame_size(data[:_HEADER_BYTES], path)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)     # the header only is read
+            with Image.open(io.BytesIO(data)) as img:
+                exif = img.getexif()
+                tags = {**exif, **exif.get_ifd(_EXIF_IFD)}
+    except Image.DecompressionBombError as exc:
+        raise FrameError(f"{exc}; not decoded", path) from None
+    except (UnidentifiedImageError, OSError, ValueError):
+        return {}
+    found = {}
+    for name, tag in EXPOSURE_TAGS.items():
+        v = tags.get(tag)
+        try:
+            v = float(v[0] if isinstance(v, tuple) else v)
+        except (TypeError, ValueError, ZeroDivisionError):
+            continue
+        if np.isfinite(v) and v > 0:
+            found[name] = v
+    return found
 
 
 def read_exposure(path) -> Exposure | None:
-    """The EXIF exposure (time, ISO, f-number) of an image file, read with Pillow; None when the
-    file has no such tags (PNG, ``.npy``, or a JPEG/TIFF/DNG without all three).
+    """The EXIF exposure (time, ISO, f-number) of an image file (:func:`read_exposure_tags`); None
+    when the file lacks any of the three (PNG, ``.npy``, or a JPEG/TIFF/DNG without all three).
 
     Example:
         >>> import tempfile, pathlib
         >>> read_exposure(write_npy(pathlib.Path(tempfile.mkdtemp()) / "a.npy", np.zeros((2, 2)))) is None
         True
     """
-    path = require_file(path, "image")
-    if path.suffix.lower() == ".npy":
-        return None
-    from PIL import Image, UnidentifiedImageError
-
-    try:
-        with Image.open(io.BytesIO(path.read_bytes())) as img:
-            exif = img.getexif()
-            tags = {**exif, **exif.get_ifd(_EXIF_IFD)}
-    except (UnidentifiedImageError, OSError, ValueError):
-        return None
-    values = [tags.get(t) for t in (_EXPOSURE_TIME, _ISO, _F_NUMBER)]
-    values = [v[0] if isinstance(v, tuple) else v for v in values]
-    try:
-        time, iso, f = (float(v) for v in values)
-    except (TypeError, ValueError, ZeroDivisionError):
-        return None
-    if not all(np.isfinite(v) and v > 0 for v in (time, iso, f)):
-        return None
-    return Exposure(time, iso, f)
+    tags = read_exposure_tags(path)
+    return Exposure(**tags) if len(tags) == len(EXPOSURE_TAGS) else None
 
 
 def _encoded(path: Path, arr: np.ndarray) -> bytes:

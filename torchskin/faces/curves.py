@@ -191,8 +191,8 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
         progress: a progress bar over subjects (default: on a TTY).
 
     Subjects whose frames fail to load or to align (a frame align_capture flags as failed is never
-    used), whose face is not found, or whose flash frame has another channel count than the first
-    subject's are left out and listed in ``skipped``.
+    used), whose face is not found, or whose flash frame has another channel count than most
+    subjects' (RGB on a tie) are left out and listed in ``skipped``.
 
     Returns:
         :class:`FaceCurves`.
@@ -211,8 +211,7 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
     retro = bool(torch.allclose(flash_dir, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64), atol=1e-6))
     sampling = _Sampling(mode, K, edges_rad, math.radians(max_angle_deg), max_angle_deg, min_pixels, min_bin_count,
                          flash_dir, retro, torch.Generator().manual_seed(seed))
-    kept, rows, skipped, maps, saturated = [], [], [], {}, {}
-    channels = None
+    kept, rows, skipped, maps, saturated, layouts = [], [], [], {}, {}, {}
     for sid in tqdm(names, desc="curves", unit="subject", disable=not show):
         try:
             frames, normals, valid, regions = _subject_inputs(dataset.load(sid), align, align_options)
@@ -224,12 +223,7 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
         clipped = (flash >= 1.0).any(0) & valid[0]
         saturated[sid] = int(clipped.sum())
         flash = torch.where(clipped, torch.full_like(flash, math.nan), flash)
-        ch = RGB if flash.shape[0] == 3 else ("gray",)
-        if channels is None:
-            channels = ch
-        elif ch != channels:
-            skipped.append(Skip(sid, None, f"flash frame has {len(ch)} channel(s), the cohort {len(channels)}"))
-            continue
+        layouts[sid] = RGB if flash.shape[0] == 3 else ("gray",)
         rows.append(_subject_curves(sid, flash, normals, valid, frames.mask, regions.labels, sampling, skipped))
         maps[sid] = FaceRegions(regions.labels.to(torch.uint8), regions.source, regions.box, regions.nose_tip,
                                 regions.brow_row, regions.half_size, regions.notes)
@@ -237,6 +231,7 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
     if not kept:
         reasons = "; ".join(f"{s.subject}: {s.reason}" for s in skipped[:3])
         raise ValueError(f"extract_curves: no subject gave curves ({reasons})")
+    channels, kept, rows = _keep_cohort_layout(layouts, kept, rows, maps, skipped)
     rad, se, th_i, th_s, counts, usable = (torch.stack([r[k] for r in rows]) for k in range(6))
     w = _curve_weights(weights, rad, se, counts)
     if bin_angle == "center":
@@ -247,6 +242,20 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
     covariates = {k: [v[i] for i in idx] for k, v in dataset.covariates.items()}
     return FaceCurves(meas, tuple(kept), dataset.ages[idx].clone(), covariates, REGION_NAMES, channels, counts,
                       se.to(dtype), usable, skipped, maps, mode, edges, {k: saturated[k] for k in kept})
+
+
+def _keep_cohort_layout(layouts: Mapping[str, tuple[str, ...]], kept: list, rows: list, maps: dict, skipped: list):
+    """The channels most subjects' flash frames have (RGB on a tie), and ``kept``/``rows`` without the
+    subjects whose frames have others (dropped from ``maps``, recorded in ``skipped``)."""
+    counts = {ch: sum(1 for v in layouts.values() if v == ch) for ch in set(layouts.values())}
+    channels = max(counts, key=lambda ch: (counts[ch], ch == RGB))
+    odd = {sid for sid, ch in layouts.items() if ch != channels}
+    for sid in kept:
+        if sid in odd:
+            skipped.append(Skip(sid, None, f"flash frame has {len(layouts[sid])} channel(s), the cohort's "
+                                           f"{len(channels)} ({counts[channels]} of {len(kept)} subjects)"))
+            del maps[sid]
+    return channels, [sid for sid in kept if sid not in odd], [r for sid, r in zip(kept, rows) if sid not in odd]
 
 
 def _check_options(mode, weights, max_angle_deg, bin_width_deg, bin_angle, pixels, align, align_options) -> None:

@@ -9,7 +9,8 @@
                      encoding srgb | linear | gamma:<g>, or a mapping frame name → encoding with
                      an optional ``default`` (default: srgb for 8-bit files, linear for 16-bit and float),
                      exposure normalize | refuse (frames whose EXIF exposures differ: scaled to
-                     flash_cross's, or refused; default normalize), synthetic (a cohort's settings)
+                     flash_cross's, or refused; default normalize; a tag one frame carries and
+                     another lacks is refused), synthetic (a cohort's settings)
       <subject>/X Y Z Xc Yc Zc C      gradient frames (required unless normals is given)
       <subject>/flash_cross           cross-polarized flash frame (required)
       <subject>/flash_co              optional co-polarized flash frame
@@ -42,8 +43,10 @@ from torch import Tensor
 
 from ..capture.stage import GRADIENTS
 from ..data.images import (RAW_SUFFIXES, FrameError, UndecodableImageError, check_encoding, decode_frame,
-                           from_linear, read_array, read_exposure, write_array, write_npy)
+                           from_linear, read_array, write_array, write_npy)
 from ..errors import DatasetError
+from .dataset_exposure import EXPOSURE_MODES, exposure_factors
+from .dataset_files import find_frames, missing_subjects_csv, nfc, require_regular, subject_folders
 
 FLASH = ("flash_cross", "flash_co")
 MAPS = ("normals", "mask", "regions")
@@ -119,15 +122,8 @@ def _decode(name: str, arr: np.ndarray, path: Path, subject: str, dtype, encodin
     return _to_image(arr, path, subject, dtype, (1, 3), encoding)
 
 
-def _find(folder: Path, name: str) -> Path | None:
-    hits = [folder / f"{name}{ext}" for ext in EXTENSIONS if (folder / f"{name}{ext}").is_file()]
-    if len(hits) > 1:
-        raise DatasetError(f"frame {name!r} is stored twice: {', '.join(p.name for p in hits)}", folder.name, folder)
-    return hits[0] if hits else None
-
-
 def _subject_files(folder: Path, subject: str) -> dict[str, Path]:
-    files = {name: p for name in FILE_NAMES if (p := _find(folder, name)) is not None}
+    files = find_frames(folder, FILE_NAMES, EXTENSIONS, subject)
     if "flash_cross" not in files:
         raise DatasetError(f"missing frame 'flash_cross' (one of {', '.join('flash_cross' + e for e in EXTENSIONS)})",
                            subject, folder)
@@ -139,28 +135,11 @@ def _subject_files(folder: Path, subject: str) -> dict[str, Path]:
     return files
 
 
-def _exposure_factors(subject: str, files: Mapping[str, Path], mode: str) -> dict[str, float]:
-    """Frame name → the factor that brings it to one exposure (flash_cross's, else the first frame's
-    with EXIF tags); frames without tags keep 1. ``mode`` ``"refuse"``: differing exposures are an error."""
-    exposures = {n: e for n, p in files.items() if n not in MAPS and (e := read_exposure(p)) is not None}
-    if not exposures:
-        return {}
-    ref_name = "flash_cross" if "flash_cross" in exposures else next(iter(exposures))
-    ref = exposures[ref_name]
-    factors = {n: ref.value / e.value for n, e in exposures.items()}
-    differ = {n: e for n, e in exposures.items() if abs(factors[n] - 1) > 1e-6}
-    if differ and mode == "refuse":
-        listed = ", ".join(f"{n} {e.time:g} s ISO {e.iso:g} f/{e.f_number:g}" for n, e in differ.items())
-        raise DatasetError(f"frames of differing EXIF exposure ({listed}; {ref_name}: {ref.time:g} s ISO "
-                           f"{ref.iso:g} f/{ref.f_number:g}) and dataset.yaml says exposure: refuse",
-                           subject, files[next(iter(differ))])
-    return factors
-
-
 def _load_subject(subject: str, files: Mapping[str, Path], dtype, meta: Mapping | None = None) -> SubjectFrames:
     meta = meta or {}
     encodings = meta.get("encoding", {})
-    factors = _exposure_factors(subject, files, meta.get("exposure", "normalize"))
+    factors = exposure_factors(subject, {n: p for n, p in files.items() if n not in MAPS},
+                               meta.get("exposure", "normalize"))
     images, maps, size, ref = {}, {}, None, None
     for name, path in files.items():
         try:
@@ -269,6 +248,7 @@ def _check_encodings(v, path: Path) -> dict[str, str]:
 
 
 def _read_meta(path: Path) -> dict:
+    require_regular(path, "dataset.yaml")
     if not path.is_file():
         return {}
     import yaml
@@ -290,7 +270,7 @@ def _read_meta(path: Path) -> dict:
         raise DatasetError(f"bit_depth: expected 8, 16 or npy, got {meta['bit_depth']!r}", file=path)
     if "encoding" in meta:
         meta["encoding"] = _check_encodings(meta["encoding"], path)
-    if meta.get("exposure", "normalize") not in ("normalize", "refuse"):
+    if meta.get("exposure", "normalize") not in EXPOSURE_MODES:
         raise DatasetError(f"exposure: expected normalize or refuse, got {meta['exposure']!r}", file=path)
     return meta
 
@@ -373,8 +353,9 @@ def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch
     if not root.is_dir():
         raise DatasetError("no such dataset folder", file=root)
     csv_path = root / "subjects.csv"
+    require_regular(csv_path, "subjects.csv")
     if not csv_path.is_file():
-        raise DatasetError("missing subjects.csv", file=root)
+        raise missing_subjects_csv(root)
     meta = _read_meta(root / "dataset.yaml")
     rows = _parse_rows(csv_path)
     seen: dict[str, int] = {}
@@ -385,7 +366,7 @@ def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch
         if sid in seen:
             raise DatasetError(f"duplicate subject id {sid!r} on lines {seen[sid]} and {line}", sid, csv_path)
         seen[sid] = line
-    folders = {p.name for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")}
+    folders = subject_folders(root)
     skipped: list[tuple[str, str]] = []
 
     def problem(exc: DatasetError):
@@ -393,16 +374,16 @@ def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch
             raise exc
         skipped.append((exc.subject, str(exc)))
 
-    for name in sorted(folders - set(seen)):
-        problem(DatasetError("folder has no row in subjects.csv", name, root / name))
+    for name in sorted(set(folders) - {nfc(sid) for sid in seen}):
+        problem(DatasetError("folder has no row in subjects.csv", folders[name].name, folders[name]))
     parsed, files = [], {}
     for line, row in enumerate(rows, 2):
         sid = row["subject"]
         try:
             entry = parse_row(row, line, csv_path)
-            if sid not in folders:
+            if nfc(sid) not in folders:
                 raise DatasetError(f"line {line}: listed in subjects.csv but there is no folder {sid}/", sid, csv_path)
-            found = _subject_files(root / sid, sid)
+            found = _subject_files(folders[nfc(sid)], sid)
             if verify:
                 _load_subject(sid, found, dtype, meta)
         except DatasetError as exc:
