@@ -232,7 +232,7 @@ def test_checkpoint_loads_alone_and_predicts(cohort, tmp_path):
     path, _ = cohort
     assert main(["predict", "--checkpoint", ckpt, "--data", str(path), "--out", str(tmp_path / "p")]) == 0
     rows = list(csv.DictReader((tmp_path / "p" / "predictions.csv").open()))
-    assert list(rows[0]) == ["subject", "age_group", "p_20", "p_30", "p_40", "p_50"]
+    assert list(rows[0]) == ["subject", "age_group", "p_20", "p_30", "p_40", "p_50", "without_data"]
     assert [r["subject"] for r in rows] == list(dm.subjects)
     groups = module.predict_groups(held)
     assert [int(rows[i]["age_group"]) for i in held.tolist()] == [(20, 30, 40, 50)[g] for g in groups.tolist()]

@@ -4,8 +4,9 @@ The checkpoint brings the head, the feature normalization and the fit settings; 
 subjects' physics are fitted to their own curves with those settings (they are not in the
 checkpoint), then the trained head, frozen, predicts. ``predictions.csv`` (written
 atomically into ``--out``) has one row per subject: ``subject``, ``age_group`` (conventions: Faces and age:
-20, 30, 40 or 50), ``p_20`` … ``p_50`` (the group probabilities) and, where the head
-regresses age (``age_loss: mse``), ``predicted_age``.
+20, 30, 40 or 50), ``p_20`` … ``p_50`` (the group probabilities), ``without_data`` (the regions,
+or ``region:channel`` curves, that had no data to fit: the head left their features out) and, where
+the head regresses age (``age_loss: mse``), ``predicted_age``.
 """
 from __future__ import annotations
 
@@ -26,27 +27,42 @@ def register(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def prediction_rows(subjects, outputs: list[dict], regresses: bool) -> list[dict]:
-    """One row per subject from :meth:`~torchskin.training.JointAgeModule.predict_step` outputs.
+def prediction_rows(subjects, outputs: list[dict], layout: dict, *, regresses: bool) -> list[dict]:
+    """One row per subject from :meth:`~torchskin.training.JointAgeModule.predict_step` outputs
+    (``layout``: the module's, naming the regions and channels of ``missing``).
 
     Example:
         >>> out = [{"index": torch.tensor([1]), "group": torch.tensor([2]),
-        ...         "probabilities": torch.tensor([[0.1, 0.2, 0.6, 0.1]]), "age": torch.tensor([43.5])}]
-        >>> prediction_rows(["S1", "S2"], out, regresses=False)
-        [{'subject': 'S2', 'age_group': 40, 'p_20': 0.1, 'p_30': 0.2, 'p_40': 0.6, 'p_50': 0.1}]
+        ...         "probabilities": torch.tensor([[0.1, 0.2, 0.6, 0.1]]), "age": torch.tensor([43.5]),
+        ...         "missing": torch.tensor([[[False, False], [True, True]]])}]
+        >>> prediction_rows(["S1", "S2"], out, {"regions": ["forehead", "nose"], "channels": ["R", "G"]},
+        ...                 regresses=False)
+        [{'subject': 'S2', 'age_group': 40, 'p_20': 0.1, 'p_30': 0.2, 'p_40': 0.6, 'p_50': 0.1, 'without_data': 'nose'}]
     """
     from ..faces.age_groups import AGE_GROUPS
 
     rows = []
     for out in outputs:
-        for i, g, p, age in zip(out["index"].tolist(), out["group"].tolist(), out["probabilities"].tolist(),
-                                out["age"].tolist()):
+        for i, g, p, age, missing in zip(out["index"].tolist(), out["group"].tolist(), out["probabilities"].tolist(),
+                                         out["age"].tolist(), out["missing"]):
             row = {"subject": subjects[i], "age_group": AGE_GROUPS[g],
-                   **{f"p_{k}": round(v, 6) for k, v in zip(AGE_GROUPS, p)}}
+                   **{f"p_{k}": round(v, 6) for k, v in zip(AGE_GROUPS, p)},
+                   "without_data": _without_data(missing, layout["regions"], layout["channels"])}
             if regresses:
                 row["predicted_age"] = round(age, 3)
             rows.append(row)
     return rows
+
+
+def _without_data(missing, regions, channels) -> str:
+    """``missing (R, C)`` → ``"nose"`` for a region with no curve, ``"nose:B"`` for some of its channels."""
+    names = []
+    for region, row in zip(regions, missing.tolist()):
+        if all(row):
+            names.append(region)
+        else:
+            names += [f"{region}:{c}" for c, m in zip(channels, row) if m]
+    return " ".join(names)
 
 
 
@@ -54,16 +70,21 @@ def run(args) -> int:
     import pytorch_lightning as pl
 
     from ..io import csv_text, prepare_output_dir, write_text
+    from ..errors import InputError
+    from ..faces.dataset_files import missing_subjects_csv
     from ..training import FaceCurvesDataModule, JointAgeModule
-    from ..training.run import checkpoint_file, interrupts_raised
+    from ..training.module import read_checkpoint
+    from ..training.run import interrupts_raised
 
     if args.batch_size < 1:
-        raise ValueError(f"--batch-size: expected at least 1, got {args.batch_size}")
-    ckpt = checkpoint_file(args.checkpoint)
+        raise InputError(f"--batch-size: expected at least 1 subject, got {args.batch_size}")
+    read_checkpoint(args.checkpoint, "--checkpoint")
     if not Path(args.data).is_dir():
         raise FileNotFoundError(f"--data: {args.data}: no such dataset folder")
+    if not (Path(args.data) / "subjects.csv").exists():
+        raise missing_subjects_csv(Path(args.data), "--data")
     out = prepare_output_dir(args.out)
-    module = JointAgeModule.load_from_checkpoint(ckpt, map_location="cpu")
+    module = JointAgeModule.load_from_checkpoint(args.checkpoint, map_location="cpu", weights_only=True)
     dm = FaceCurvesDataModule(dataset=str(args.data), regions=module.layout["regions"],
                               channels=module.layout["channels"], batch_size=args.batch_size)
     # Lightning's INFO notices (accelerators found, tips) are not this command's output
@@ -83,11 +104,13 @@ def run(args) -> int:
     finally:
         for log, level in zip(notices, levels):
             log.setLevel(level)
-    rows = prediction_rows(dm.subjects, outputs, module.hparams.age_loss == "mse")
+    rows = prediction_rows(dm.subjects, outputs, module.layout, regresses=module.hparams.age_loss == "mse")
     path = write_text(out / "predictions.csv", csv_text(rows))
     counts = {}
     for row in rows:
         counts[row["age_group"]] = counts.get(row["age_group"], 0) + 1
     groups = ", ".join(f"{n} in {g}" for g, n in sorted(counts.items()))
-    print(f"{len(rows)} subjects predicted ({groups}); predictions in {path}")
+    partial = sum(1 for row in rows if row["without_data"])
+    note = f"; {partial} with regions without data, left out of the head (column without_data)" if partial else ""
+    print(f"{len(rows)} subjects predicted ({groups}){note}; predictions in {path}")
     return 0

@@ -106,7 +106,7 @@ def run(args) -> int:
                 raise InputError(str(exc)) from None
             ckpt_path = checkpoint_file(cli.config.get("ckpt_path"))
             with interrupts_raised(cli.trainer):
-                cli.trainer.fit(cli.model, cli.datamodule, ckpt_path=ckpt_path)
+                cli.trainer.fit(cli.model, cli.datamodule, ckpt_path=ckpt_path, weights_only=True)
                 rows = cli.trainer.test(cli.model, cli.datamodule, verbose=False)
         for row in rows:
             print("  ".join(f"{k} {v:.4g}" for k, v in sorted(row.items())))

@@ -13,9 +13,17 @@ alone rebuilds it): the physics of the subjects trained on, the head, the featur
 normalization and the layout (subjects, regions, channels) they were built for. Predicting
 (:meth:`JointAgeModule.predict_step`) fits the physics of *new* subjects to their curves with
 the module's fit settings, head frozen; those physics are not stored in the checkpoint.
+
+A curve without the points to fit (:func:`~torchskin.fitting.coverage.no_signal`: a region with
+no data, or too few angle bins) has no physics: the model keeps its defaults there, and the head
+never sees them. Its features are masked (entered as the training mean, 0 once standardized),
+and :meth:`JointAgeModule.predict_step` reports them per subject (``missing``).
 """
 from __future__ import annotations
 
+import io
+import pickle
+from pathlib import Path
 from typing import Sequence
 
 import pytorch_lightning as pl
@@ -24,10 +32,13 @@ from torch import Tensor, nn
 from torchmetrics import MeanAbsoluteError, MeanMetric
 from torchmetrics.classification import MulticlassAccuracy
 
-from ..errors import ConfigError
+from ..errors import ConfigError, InputError
 from ..fitting import fit
+from ..fitting.coverage import no_signal
 from ..fitting.losses import CurveLoss, normalize, normalize_data
 from ..fitting.metrics import delta_rms
+from ..fitting.objective import Objective
+from ..fitting.space import SearchSpace
 from ..measurements import Measurements
 from ..models.registry import build_model
 from ..faces.age_groups import AGE_GROUPS
@@ -39,6 +50,7 @@ AGE_LOSSES = ("ce", "mse")
 
 LAYOUT_KEY = "joint_layout"
 STAGES = ("val", "test")
+CHECKPOINT_KEYS = ("state_dict", "hyper_parameters", LAYOUT_KEY)
 
 
 def stage_metrics() -> nn.ModuleDict:
@@ -89,6 +101,8 @@ class JointAgeModule(pl.LightningModule):
 
     Attributes:
         layout: ``{"subjects": S, "regions": [...], "channels": [...]}`` once built (None before).
+        has_curve: ``(S, R, C)`` bool buffer once built: the subjects' curves with data to fit; the
+            features of the others are masked in the head.
     """
 
     def __init__(self, model: str = "absorptive-exponential", features: list[str] = ("slope", "beta", "absorption"),
@@ -141,10 +155,23 @@ class JointAgeModule(pl.LightningModule):
 
     def fit_physics(self, tensors: dict[str, Tensor]):
         """The model fitted to curves ``tensors`` (radiance, angles, weight ``(B, R, C, K)``), with
-        :meth:`fit_settings`."""
-        data = Measurements(tensors["theta_i"], tensors["theta_s"], tensors["phi_s"], tensors["radiance"],
-                            tensors["weight"])
-        return fit(self.hparams.model, data, **self.fit_settings()).model
+        :meth:`fit_settings`; curves without data (:meth:`curves_with_data`) hold the model's defaults."""
+        return fit(self.hparams.model, _measurements(tensors), **self.fit_settings()).model
+
+    def curves_with_data(self, tensors: dict[str, Tensor]) -> Tensor:
+        """``(B, R, C)`` bool: the curves of ``tensors`` that carry the points a fit with
+        :meth:`fit_settings` needs (the fit's own rule, :func:`~torchskin.fitting.coverage.no_signal`)."""
+        settings = self.fit_settings()
+        data = _measurements(tensors)
+        model = build_model(self.hparams.model, batch_shape=data.batch_shape, dtype=torch.float64)
+        space = SearchSpace.build(model, settings["normalization"], settings["bounds"], settings["fixed"],
+                                  like=data.radiance.to(torch.float64))
+        obj = Objective(model, data, space, settings["normalization"])
+        return ~no_signal(obj, len(space.names)).reshape(data.batch_shape)
+
+    def feature_mask(self, has_curve: Tensor) -> Tensor:
+        """``(B, R·C·F)`` bool, the features that come from a fitted curve, from ``has_curve (B, R, C)``."""
+        return has_curve.unsqueeze(-1).expand(*has_curve.shape, len(self.features)).flatten(1)
 
     def build(self, tensors: dict[str, Tensor], train_index: Tensor, regions: Sequence[str],
               channels: Sequence[str], init_fit: bool | None = None) -> None:
@@ -162,10 +189,17 @@ class JointAgeModule(pl.LightningModule):
         held_out[train_index] = False
         fitted = self.fit_physics(tensors) if (hp.init_fit if init_fit is None else init_fit) else None
         self._assemble({"subjects": S, "regions": list(regions), "channels": list(channels)}, held_out, fitted)
+        self.has_curve.copy_(self.curves_with_data(tensors))
+        train_index = torch.as_tensor(train_index)
         with torch.no_grad():
-            f = self.raw_features(torch.as_tensor(train_index))
-        self.feature_mean.copy_(f.mean(0))
-        self.feature_std.copy_(f.std(0).clamp_min(1e-6))
+            f = self.raw_features(train_index)
+        present = self.feature_mask(self.has_curve[train_index]).to(f.dtype)
+        n = present.sum(0)
+        mean = (f * present).sum(0) / n.clamp_min(1)
+        var = (((f - mean) * present) ** 2).sum(0) / (n - 1).clamp_min(1)
+        self.feature_mean.copy_(mean)
+        # a feature fitted for fewer than two training subjects has no spread to standardize by
+        self.feature_std.copy_(torch.where(n >= 2, var.sqrt().clamp_min(1e-6), torch.ones_like(var)))
         ages, groups = tensors["age"][train_index], tensors["group"][train_index]
         self.group_ages.copy_(torch.tensor([float(ages[groups == k].mean()) if bool((groups == k).any()) else g + 5.0
                                             for k, g in enumerate(AGE_GROUPS)], dtype=torch.float64))
@@ -195,6 +229,7 @@ class JointAgeModule(pl.LightningModule):
                             ("group_ages", torch.zeros(groups)), ("class_weight", torch.ones(groups)),
                             ("age_mean", torch.tensor(0.0)), ("age_std", torch.tensor(1.0))):
             self.register_buffer(name, value.to(torch.float64))
+        self.register_buffer("has_curve", torch.ones(S, R, C, dtype=torch.bool))
         outputs = groups if hp.age_loss == "ce" else 1
         self.head = build_head(hp.head, F, outputs, hp.hidden, dtype=torch.float64)
 
@@ -205,6 +240,9 @@ class JointAgeModule(pl.LightningModule):
         layout = checkpoint.get(LAYOUT_KEY)
         if layout is None:
             raise ConfigError(f"checkpoint: no {LAYOUT_KEY!r} record; it was not written by JointAgeModule")
+        if "has_curve" not in checkpoint.get("state_dict", {}):
+            raise ConfigError("checkpoint: no record of which subjects' curves had data (has_curve); it was "
+                              "written by an earlier torchskin: train again")
         if self.physics is None:
             self._assemble(layout, torch.ones(layout["subjects"], dtype=torch.bool))
         elif layout != self.layout:
@@ -220,13 +258,15 @@ class JointAgeModule(pl.LightningModule):
         subjects ``index``, F = ``features``."""
         return self.features_of(self.physics.physical(index))
 
-    def head_outputs(self, features: Tensor) -> Tensor:
-        """Head outputs from raw features (standardized here with the training subjects' statistics)."""
-        return self.head((features - self.feature_mean) / self.feature_std)
+    def head_outputs(self, features: Tensor, has_curve: Tensor) -> Tensor:
+        """Head outputs from raw features ``(B, R·C·F)``, standardized here with the training subjects'
+        statistics; the features of curves without data (``has_curve (B, R, C)`` False) enter as 0."""
+        z = (features - self.feature_mean) / self.feature_std
+        return self.head(torch.where(self.feature_mask(has_curve), z, torch.zeros_like(z)))
 
     def forward(self, index: Tensor) -> Tensor:
         """Head outputs for subjects ``index``: group logits (``ce``), cumulative logits (ordinal) or age (``mse``)."""
-        return self.head_outputs(self.raw_features(index))
+        return self.head_outputs(self.raw_features(index), self.has_curve[index])
 
     def age_outputs(self, out: Tensor) -> tuple[Tensor, Tensor]:
         """(group log-probabilities, predicted age) from head outputs; a regressing head's
@@ -287,14 +327,18 @@ class JointAgeModule(pl.LightningModule):
         curves with :meth:`fit_settings` (not kept, and not in the checkpoint), the head is as trained.
 
         Returns:
-            ``index (B,)``, ``group (B,)`` (0–3, conventions: Faces and age), ``probabilities (B, 4)`` and ``age (B,)``
+            ``index (B,)``, ``group (B,)`` (0–3, conventions: Faces and age), ``probabilities (B, 4)``, ``age (B,)``
             (the head's regressed age with ``age_loss="mse"``, else the groups' mean training ages
-            weighted by the probabilities).
+            weighted by the probabilities) and ``missing (B, R, C)`` bool, the curves without data
+            whose features the head did not see.
         """
+        curves = {k: batch[k] for k in ("theta_i", "theta_s", "phi_s", "radiance", "weight")}
         with torch.no_grad():
-            physics = self.fit_physics({k: batch[k] for k in ("theta_i", "theta_s", "phi_s", "radiance", "weight")})
-            logp, age = self.age_outputs(self.head_outputs(self.features_of(physics.physical())))
-        return {"index": batch["index"], "group": logp.argmax(-1), "probabilities": logp.exp(), "age": age}
+            physics = self.fit_physics(curves)
+            has_curve = self.curves_with_data(curves)
+            logp, age = self.age_outputs(self.head_outputs(self.features_of(physics.physical()), has_curve))
+        return {"index": batch["index"], "group": logp.argmax(-1), "probabilities": logp.exp(), "age": age,
+                "missing": ~has_curve}
 
     def configure_optimizers(self):
         hp = self.hparams
@@ -307,3 +351,48 @@ class JointAgeModule(pl.LightningModule):
         with torch.no_grad():
             logp, _ = self.age_outputs(self(index))
         return logp.argmax(-1)
+
+
+def _measurements(tensors: dict[str, Tensor]) -> Measurements:
+    return Measurements(tensors["theta_i"], tensors["theta_s"], tensors["phi_s"], tensors["radiance"],
+                        tensors["weight"])
+
+
+def read_checkpoint(path, name: str = "checkpoint") -> dict:
+    """The checkpoint a :class:`JointAgeModule` was trained into, loaded weights-only (a pickle that
+    would build other Python objects, and run their code, is refused), on the CPU.
+
+    Raises:
+        FileNotFoundError: no file at ``path`` (or a folder).
+        InputError: naming ``name`` and ``path``: an empty file, a file that is no torch file (text,
+            an image), a truncated one, a pickle of other objects, or a torch file without the keys
+            of a ``torchskin train`` checkpoint (:data:`CHECKPOINT_KEYS`; a plain state dict has none).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{name}: {path}: " + ("is a folder, not a checkpoint file" if path.is_dir()
+                                                     else "no such checkpoint file"))
+    raw = path.read_bytes()
+    if not raw:
+        raise InputError(f"{name}: {path}: an empty file, not a checkpoint")
+    if not raw.startswith((b"PK\x03\x04", b"\x80")):       # torch's zip format, or a bare pickle
+        raise InputError(f"{name}: {path}: not a torch checkpoint (it starts with {raw[:8]!r}); expected a "
+                         "checkpoint file torchskin train wrote")
+    try:
+        checkpoint = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if "Weights only load failed" not in str(exc):
+            raise InputError(f"{name}: {path}: a damaged torch file ({' '.join(str(exc).split())[:120]})") from None
+        raise InputError(f"{name}: {path}: refused: it holds Python objects other than tensors and plain values, "
+                         "which a weights-only load does not build (their code could run); not a checkpoint of "
+                         "torchskin train") from None
+    except (RuntimeError, EOFError, KeyError, ValueError, OSError):
+        raise InputError(f"{name}: {path}: a truncated or damaged torch file ({len(raw)} bytes); expected a "
+                         "complete checkpoint file torchskin train wrote") from None
+    missing = [k for k in CHECKPOINT_KEYS if not isinstance(checkpoint, dict) or k not in checkpoint]
+    if missing:
+        held = f"a {type(checkpoint).__name__}" if not isinstance(checkpoint, dict) else \
+            f"keys {sorted(map(str, checkpoint))[:5]}"
+        raise InputError(f"{name}: {path}: a torch file holding {held}, not a checkpoint of torchskin train "
+                         f"(missing {', '.join(missing)}; a plain state dict is not enough)")
+    return checkpoint

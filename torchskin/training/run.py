@@ -90,7 +90,7 @@ def fit_and_test(config: dict) -> dict:
     module = JointAgeModule(**(config.get("model") or {}))
     trainer = pl.Trainer(**{**TRAINER_DEFAULTS, **(config.get("trainer") or {})})
     with interrupts_raised(trainer):
-        trainer.fit(module, dm, ckpt_path=ckpt_path)
+        trainer.fit(module, dm, ckpt_path=ckpt_path, weights_only=True)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val_")}
         rows = trainer.test(module, dm, verbose=False)
     for row in rows:
