@@ -204,7 +204,7 @@ def test_subject_ids_match_their_folders_in_either_unicode_normalization(tmp_pat
 def test_a_folder_of_datasets_names_the_datasets_inside(tmp_path):
     for name in ("subjects12-effect0.02-size48-seed0", "subjects24-effect0.02-size48-seed0"):
         write_dataset(tmp_path / "cohort" / name, [_row("a")], {"a": _frames()})
-    with pytest.raises(DatasetError, match=r"missing subjects.csv: this folder holds datasets "
-                                           r"\(subjects12-effect0.02-size48-seed0, subjects24-effect0.02-size48-seed0\); "
-                                           r"pass one of them, e.g. .*cohort/subjects12"):
+    with pytest.raises(DatasetError, match=r"missing subjects.csv: this folder holds datasets \(subjects12-effect"
+                                           r"0.02-size48-seed0, subjects24-effect0.02-size48-seed0\); pass one of "
+                                           r"them, e.g. .*cohort/subjects12"):
         load_dataset(tmp_path / "cohort")
