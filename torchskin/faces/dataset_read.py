@@ -195,6 +195,19 @@ class FaceDataset:
         return {"subject": subject, "age": float(self.ages[i]), **{k: v[i] for k, v in self.covariates.items()}}
 
 
+def _subject_lines(rows: list[dict[str, str]], csv_path: Path) -> dict[str, int]:
+    """Subject id → its line in ``subjects.csv``; an empty or repeated id is a :class:`DatasetError`."""
+    seen: dict[str, int] = {}
+    for line, row in enumerate(rows, 2):
+        sid = row["subject"]
+        if not sid:
+            raise DatasetError(f"line {line}: empty subject id", file=csv_path)
+        if sid in seen:
+            raise DatasetError(f"duplicate subject id {sid!r} on lines {seen[sid]} and {line}", sid, csv_path)
+        seen[sid] = line
+    return seen
+
+
 def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch.float32) -> FaceDataset:
     """Open and validate a capture dataset.
 
@@ -229,14 +242,7 @@ def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch
         raise missing_subjects_csv(root)
     meta = _read_meta(root / "dataset.yaml")
     rows = _parse_rows(csv_path)
-    seen: dict[str, int] = {}
-    for line, row in enumerate(rows, 2):
-        sid = row["subject"]
-        if not sid:
-            raise DatasetError(f"line {line}: empty subject id", file=csv_path)
-        if sid in seen:
-            raise DatasetError(f"duplicate subject id {sid!r} on lines {seen[sid]} and {line}", sid, csv_path)
-        seen[sid] = line
+    seen = _subject_lines(rows, csv_path)
     folders = subject_folders(root)
     skipped: list[tuple[str, str]] = []
 
