@@ -118,6 +118,18 @@ def test_a_frame_declaring_too_many_pixels_is_refused_before_decoding(tmp_path):
     (tmp_path / "big.jpg").write_bytes(bytes(raw))
     with pytest.raises(FrameError, match="declares 30000 × 30000 pixels"):
         read_exposure(tmp_path / "big.jpg")
+    # a TIFF's from its first image directory (Pillow reads it without decoding)
+    Image.new("L", (4, 4)).save(tmp_path / "small.tif", compression=None)
+    raw = bytearray((tmp_path / "small.tif").read_bytes())
+    start = struct.unpack("<I", raw[4:8])[0]
+    for k in range(struct.unpack("<H", raw[start:start + 2])[0]):
+        entry = start + 2 + 12 * k
+        tag, kind = struct.unpack("<HH", raw[entry:entry + 4])
+        if tag in (256, 257):                               # ImageWidth, ImageLength
+            raw[entry + 8:entry + (10 if kind == 3 else 12)] = struct.pack("<H" if kind == 3 else "<I", 13000)
+    (tmp_path / "big.tif").write_bytes(bytes(raw))
+    with pytest.raises(FrameError, match=r"declares 13000 × 13000 pixels \(169 megapixels\)"):
+        read_array(tmp_path / "big.tif")
     # in a dataset: that subject is the one skipped
     root = write_dataset(tmp_path / "d", [_row("a"), _row("b")], {"a": _frames(), "b": _frames()})
     (root / "b" / "flash_cross.png").write_bytes(bomb.read_bytes())

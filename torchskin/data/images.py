@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import io
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -185,7 +186,7 @@ def read_array(path) -> np.ndarray:
     import cv2
 
     raw = np.fromfile(path, dtype=np.uint8)
-    check_frame_size(raw.tobytes()[:_HEADER_BYTES], path)
+    check_frame_size(raw, path)
     img = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
     if img is None:
         raise UndecodableImageError(f"not a decodable image ({raw.size} bytes, starting {raw[:8].tobytes()!r})", path)
@@ -223,11 +224,33 @@ def _jpeg_size(head: bytes) -> tuple[int, int] | None:
     return None
 
 
-def check_frame_size(head: bytes, path) -> None:
-    """Refuse an image whose header (``head``, the file's first bytes) declares more than
-    :data:`MAX_FRAME_PIXELS` pixels, with a :class:`FrameError` naming the size (PNG and JPEG;
-    other formats are decoded by a codec with limits of its own)."""
-    size = _png_size(head) or _jpeg_size(head)
+def _codec_size(data, path) -> tuple[int, int] | None:
+    """(W, H) from the header of another format (TIFF, …) as Pillow reads it, without decoding."""
+    try:
+        from PIL import Image, UnidentifiedImageError
+    except ImportError:
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(io.BytesIO(data)) as img:
+                return img.size
+    except Image.DecompressionBombError as exc:
+        raise FrameError(f"{exc}; not decoded", path) from None
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError):
+        return None
+
+
+def check_frame_size(data, path) -> None:
+    """Refuse an image file whose header declares more than :data:`MAX_FRAME_PIXELS` pixels, with a
+    :class:`FrameError` naming the size, before anything is decoded.
+
+    Args:
+        data: the file's bytes (a bytes-like object).
+        path: the file, for the message.
+    """
+    head = bytes(data[:_HEADER_BYTES])
+    size = _png_size(head) or _jpeg_size(head) or _codec_size(data, path)
     if size is not None and size[0] * size[1] > MAX_FRAME_PIXELS:
         raise FrameError(f"declares {size[0]} × {size[1]} pixels ({size[0] * size[1] / 1e6:.0f} megapixels), more "
                          f"than the {MAX_FRAME_PIXELS / 1e6:.0f} megapixels a frame may have; not decoded", path)
@@ -312,20 +335,16 @@ def read_exposure_tags(path) -> dict[str, float]:
     path = require_file(path, "image")
     if path.suffix.lower() == ".npy":
         return {}
-    import warnings
-
     from PIL import Image, UnidentifiedImageError
 
     data = path.read_bytes()
-    check_frame_size(data[:_HEADER_BYTES], path)
+    check_frame_size(data, path)
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)     # the header only is read
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)     # within MAX_FRAME_PIXELS
             with Image.open(io.BytesIO(data)) as img:
                 exif = img.getexif()
                 tags = {**exif, **exif.get_ifd(_EXIF_IFD)}
-    except Image.DecompressionBombError as exc:
-        raise FrameError(f"{exc}; not decoded", path) from None
     except (UnidentifiedImageError, OSError, ValueError):
         return {}
     found = {}
