@@ -83,7 +83,8 @@ def test_curves_without_data_are_masked_in_the_head_not_passed_off_as_defaults()
     tensors = _curves(points)
     module = JointAgeModule(lam=0.5)
     train = torch.arange(8)
-    module.build(tensors, train, REGION_NAMES, ("R", "G", "B"))
+    with pytest.warns(UserWarning, match="curves without data, left out of the head: nose in 10 of 12 subjects"):
+        module.build(tensors, train, REGION_NAMES, ("R", "G", "B"))
     fitted = torch.tensor([n >= 4 for n in points])       # 3 free parameters: 4 points at least
     assert torch.equal(module.has_curve[:, 3], fitted[:, None].expand(-1, 3))
     assert bool(module.has_curve[:, :3].all())
