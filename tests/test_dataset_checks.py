@@ -163,7 +163,7 @@ def test_a_dataset_yaml_that_is_a_folder_is_named(tmp_path):
     root = write_dataset(tmp_path / "d", [_row("a")], {"a": _frames()})
     (root / "dataset.yaml").unlink()
     (root / "dataset.yaml").mkdir()
-    with pytest.raises(DatasetError, match=r"dataset.yaml: dataset.yaml is a folder; expected a file"):
+    with pytest.raises(DatasetError, match=r"dataset.yaml: dataset.yaml is a folder, not a file"):
         load_dataset(root)
 
 
@@ -185,7 +185,7 @@ def test_dangling_links_and_fifos_are_named_not_missing_and_never_read(tmp_path)
     frame.unlink()
     frame.symlink_to(tmp_path / "gone.png")
     with pytest.raises(DatasetError, match=r"frame flash_cross.png is a symbolic link to .*gone.png, which does "
-                                           r"not exist; expected a file"):
+                                           r"not exist"):
         load_dataset(root)
     frame.unlink()
     os.mkfifo(frame)

@@ -13,13 +13,13 @@ from ..errors import DatasetError
 
 
 def not_a_file(path: Path) -> str | None:
-    """What ``path`` is when something is there but not a regular file to read (``"a folder"``,
-    ``"a FIFO (named pipe)"``, …); None for a regular file, or for nothing at all.
+    """What ``path`` is when something is there but not a regular file to read (``"a folder, not a
+    file"``, ``"a FIFO (named pipe), not a file"``, …); None for a regular file, or for nothing at all.
 
     Example:
         >>> import tempfile
         >>> not_a_file(Path(tempfile.mkdtemp())), not_a_file(Path(tempfile.mkdtemp()) / "none")
-        ('a folder', None)
+        ('a folder, not a file', None)
     """
     if path.is_symlink() and not path.exists():
         return f"a symbolic link to {os.readlink(path)}, which does not exist"
@@ -31,15 +31,14 @@ def not_a_file(path: Path) -> str | None:
         return None
     kinds = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"),
              (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
-    return next((f"{what}, not a file" if what != "a folder" else what for test, what in kinds if test(mode)),
-                "not a regular file")
+    return next((f"{what}, not a file" for test, what in kinds if test(mode)), "not a regular file")
 
 
 def require_regular(path: Path, what: str, subject: str | None = None) -> None:
     """A :class:`DatasetError` when ``path`` exists but is no regular file (``what`` names it)."""
     problem = not_a_file(path)
     if problem is not None:
-        raise DatasetError(f"{what} is {problem}; expected a file", subject, path)
+        raise DatasetError(f"{what} is {problem}", subject, path)
 
 
 def find_frames(folder: Path, names: Iterable[str], extensions: Iterable[str], subject: str) -> dict[str, Path]:
