@@ -187,3 +187,21 @@ def test_checkpoints_load_weights_only_even_when_the_environment_says_otherwise(
     finally:
         del os.environ["TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD"]
     assert not marker.exists()
+
+
+@pytest.mark.slow
+def test_the_demo_size_cohort_passes_no_default_physics_to_the_head(tmp_path):
+    from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
+
+    path = synthetic_cohort(tmp_path / "c", subjects=12, size=48, progress=False)
+    dm = FaceCurvesDataModule(dataset=str(path), batch_size=4, fractions=(0.5, 0.25, 0.25))
+    dm.load_curves(extract_curves(load_dataset(path), progress=False))
+    module = JointAgeModule()
+    with pytest.warns(UserWarning, match="curves without data, left out of the head: nose in"):
+        module.build(dm.tensors, dm.train_index, dm.regions, dm.channels)
+    params = module.physics.physical()
+    at_default = (params["slope"] == 0.5) & (params["beta"] == 0.5)
+    print("curves at the defaults", int(at_default.sum()), "without data", int((~module.has_curve).sum()))
+    assert bool((~module.has_curve).any())
+    # every curve still at the model's defaults is one the head does not see
+    assert not bool((at_default & module.has_curve).any())
