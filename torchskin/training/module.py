@@ -16,9 +16,8 @@ the module's fit settings, head frozen; those physics are not stored in the chec
 
 A curve without the points to fit (:func:`~torchskin.fitting.coverage.no_signal`: a region with
 no data, or too few angle bins) has no physics: the model keeps its defaults there, and the head
-never sees them. Its features are masked (entered as the training mean, 0 once standardized);
-:meth:`JointAgeModule.build` warns in how many subjects each region has such curves, and
-:meth:`JointAgeModule.predict_step` reports them per subject (``missing``).
+never sees them. Its features are masked (entered as the training mean, 0 once standardized),
+and :meth:`JointAgeModule.predict_step` reports them per subject (``missing``).
 """
 from __future__ import annotations
 
@@ -29,7 +28,6 @@ from typing import Sequence
 
 import pytorch_lightning as pl
 import torch
-from pytorch_lightning.utilities import rank_zero_warn
 from torch import Tensor, nn
 from torchmetrics import MeanAbsoluteError, MeanMetric
 from torchmetrics.classification import MulticlassAccuracy
@@ -192,7 +190,6 @@ class JointAgeModule(pl.LightningModule):
         fitted = self.fit_physics(tensors) if (hp.init_fit if init_fit is None else init_fit) else None
         self._assemble({"subjects": S, "regions": list(regions), "channels": list(channels)}, held_out, fitted)
         self.has_curve.copy_(self.curves_with_data(tensors))
-        _warn_without_data(self.has_curve, regions)
         train_index = torch.as_tensor(train_index)
         with torch.no_grad():
             f = self.raw_features(train_index)
@@ -399,11 +396,3 @@ def read_checkpoint(path, name: str = "checkpoint") -> dict:
         raise InputError(f"{name}: {path}: a torch file holding {held}, not a checkpoint of torchskin train "
                          f"(missing {', '.join(missing)}; a plain state dict is not enough)")
     return checkpoint
-
-
-def _warn_without_data(has_curve: Tensor, regions: Sequence[str]) -> None:
-    """Say, once (rank 0), in how many subjects each region has curves without data ``(S, R, C)``."""
-    counts = (~has_curve).any(-1).sum(0).tolist()
-    if any(counts):
-        listed = ", ".join(f"{r} in {n}" for r, n in zip(regions, counts) if n)
-        rank_zero_warn(f"curves without data, left out of the head: {listed} of {has_curve.shape[0]} subjects")
