@@ -65,10 +65,11 @@ def expand_grid(base: Mapping, grid: Mapping[str, list]) -> list[Trial]:
     keys = list(grid)
     trials = []
     for combo in itertools.product(*(grid[k] for k in keys)):
-        overrides = dict(zip(keys, combo))
+        # every trial owns its values: a mapping from the grid, set into, must not reach another trial
+        overrides = copy.deepcopy(dict(zip(keys, combo)))
         config = copy.deepcopy(dict(base))
         for k, v in overrides.items():
-            set_dotted(config, k, v)
+            set_dotted(config, k, copy.deepcopy(v))
         trials.append(Trial(trial_id(overrides, config), overrides, config))
     ids = [t.id for t in trials]
     if len(set(ids)) != len(ids):
