@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import os
 import types
 import typing
@@ -103,7 +104,7 @@ def _type_ok(value, hint) -> bool:
     if hint is int:
         return isinstance(value, int) and not isinstance(value, bool)
     if hint is float:
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
     if origin in (list, tuple):
         # a YAML sequence is a list: either fits either, element by element
         items = typing.get_args(hint)
@@ -127,7 +128,7 @@ def _type_name(hint) -> str:
 
 
 def check_value(where: str, value, hint, meta) -> None:
-    """Refuse ``value`` unless it is of type ``hint`` and within ``meta`` (:func:`field_range`).
+    """Refuse ``value`` unless it is of type ``hint``, finite and within ``meta`` (:func:`field_range`).
 
     Raises:
         ConfigError: ``"<where>: expected …, got …"``, naming the nearest allowed value of a choice.
@@ -136,11 +137,13 @@ def check_value(where: str, value, hint, meta) -> None:
         raise ConfigError(f"{where}: expected {_type_name(hint)}, got {value!r}")
     lo, hi, choices = meta.get("min"), meta.get("max"), meta.get("choices")
     for v in value if isinstance(value, (list, tuple)) else [value]:
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ConfigError(f"{where}: expected a finite number, got {v!r}")
         if isinstance(v, (int, float)) and not isinstance(v, bool) and \
                 ((lo is not None and v < lo) or (hi is not None and v > hi)):
             bound = f"≥ {lo}" if hi is None else f"≤ {hi}" if lo is None else f"in [{lo}, {hi}]"
             raise ConfigError(f"{where}: expected a value {bound}, got {v!r}")
-    if choices is not None:
+    if choices is not None and value is not None:       # None passes where the type allows it
         bad = [v for v in (value if isinstance(value, (list, tuple)) else [value]) if v not in choices]
         if bad:
             raise ConfigError(f"{where}: unknown {', '.join(map(repr, bad))}; {nearest(bad[0], choices)}"

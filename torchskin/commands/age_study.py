@@ -64,6 +64,7 @@ def run(args) -> int:
     from ..config import resolve_path
     from ..studies.age import age_study
     from ..studies.age.pipeline import config_text
+    from ..studies.age.references import check_subject
     from ..studies.age.summary import terminal_summary
 
     cfg, path = resolved_config(args)
@@ -73,6 +74,7 @@ def run(args) -> int:
         data = resolve_path(cfg["data"], path.parent)
     else:
         data = None
+    check_subject(cfg, data, str(path) if path else "defaults")
     if args.print_config:
         print(config_text({**cfg, "data": None if data is None else str(data)}), end="")
         return 0

@@ -14,16 +14,22 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Optional, Union
 
+from ...capture.motion import KINDS as MOTIONS
 from ...config import check_fields, field_range, nearest
 from ...errors import ConfigError
 from ...faces import check_render_memory
+from ...faces.curves import RGB
+from ...faces.face_shape import REGION_NAMES
 from ...models import available_models
 from . import classification, statistics
 from .fits import STUDY_MODELS
+from .references import check_references
 
 # bytes per pixel of one subject while rendering and extracting curves (frames, normals,
 # intermediates): about 3000 measured (peak RSS, 192 px, batch 2), doubled for margin
 FIT_METHODS = ("grid", "gradient", "grid+gradient")
+# the seeds reach numpy and scikit-learn, whose seeds are 32-bit
+SEED = field_range(0, 2 ** 32 - 1)
 
 
 @dataclass
@@ -32,17 +38,19 @@ class CohortSection:
 
     subjects: int = field(default=48, metadata=field_range(2))
     age_effect: Union[float, dict] = 0.02
-    size: int = field(default=112, metadata=field_range(16))
-    seed: int = field(default=0, metadata=field_range(0))
+    # below 32 px no region of the synthetic face holds curves.min_pixels (20) usable pixels, and no
+    # curve can be fitted (at 32 px about a fifth of the regions do, at 64 px all)
+    size: int = field(default=112, metadata=field_range(32))
+    seed: int = field(default=0, metadata=SEED)
     model: str = "absorptive-exponential"
     cosmetics_smoothing: float = field(default=0.15, metadata=field_range(0.0))
     face: str = field(default="analytic", metadata=field_range(choices=("analytic", "yaleB02")))
     read_noise: float = field(default=2e-4, metadata=field_range(0.0))
     shot_noise: float = field(default=2e-6, metadata=field_range(0.0))
     flash_falloff: float = field(default=0.02, metadata=field_range(0.0))
-    motion: Optional[str] = "rigid"
+    motion: Optional[str] = field(default="rigid", metadata=field_range(choices=(*MOTIONS, None)))
     motion_pixels: float = field(default=1.0, metadata=field_range(0.0))
-    bits: Union[int, str] = 16
+    bits: Union[int, str] = field(default=16, metadata=field_range(choices=(8, 16, "npy")))
     batch: int = field(default=8, metadata=field_range(1))
 
 
@@ -56,11 +64,11 @@ class CurvesSection:
     pixels: int = field(default=1000, metadata=field_range(1))
     min_pixels: int = field(default=20, metadata=field_range(1))
     min_bin_count: int = field(default=3, metadata=field_range(1))
-    weights: str = "counts"
-    bin_angle: str = "mean"
-    align: Union[bool, str] = "auto"
+    weights: str = field(default="counts", metadata=field_range(choices=("counts", "stderr", "none")))
+    bin_angle: str = field(default="mean", metadata=field_range(choices=("mean", "center")))
+    align: Union[bool, str] = field(default="auto", metadata=field_range(choices=("auto", True, False)))
     align_options: Optional[dict] = None
-    seed: int = field(default=0, metadata=field_range(0))
+    seed: int = field(default=0, metadata=SEED)
 
 
 @dataclass
@@ -80,15 +88,15 @@ class StatisticsSection:
 @dataclass
 class ClassificationSection:
     parameters: list = field(default_factory=lambda: list(classification.DEFAULT_FEATURES))
-    regions: Optional[list] = None
-    channels: Optional[list] = None
+    regions: Optional[list] = field(default=None, metadata=field_range(choices=REGION_NAMES))
+    channels: Optional[list] = field(default=None, metadata=field_range(choices=(*RGB, "gray")))
     pairs: list = field(default_factory=lambda: [list(p) for p in classification.PAIRS])
     folds: int = field(default=5, metadata=field_range(2))
     permutations: int = field(default=99, metadata=field_range(19))
     stop_after: int = field(default=10, metadata=field_range(1))
     repeats: int = field(default=10, metadata=field_range(1))
     test_size: float = field(default=0.1, metadata=field_range(0.01, 0.9))
-    seed: int = field(default=0, metadata=field_range(0))
+    seed: int = field(default=0, metadata=SEED)
 
 
 @dataclass
@@ -99,7 +107,7 @@ class RecoverySection:
 
 @dataclass
 class FiguresSection:
-    subject: Union[int, str] = 0
+    subject: Union[int, str] = field(default=0, metadata=field_range(0))
 
 
 SECTIONS = {"cohort": CohortSection, "curves": CurvesSection, "fit": FitSection, "statistics": StatisticsSection,
@@ -154,13 +162,14 @@ def check_config(raw: dict | None = None, source: str = "config") -> dict:
         raise ConfigError(f"{source}: data: expected a folder path, got {data!r}")
     cfg = {"data": data, "models": _models(raw["models"], source) if "models" in raw else list(STUDY_MODELS)}
     cfg.update({name: _section(name, raw.get(name), source) for name in SECTIONS})
-    bad = [m for m in cfg["fit"]["bounds"] if m not in cfg["models"]]
-    if bad:
-        raise ConfigError(f"{source}: fit.bounds: {bad[0]!r} is not one of the study's models {cfg['models']}")
     if cfg["recovery"]["model"] is not None:
         _models([cfg["recovery"]["model"]], f"{source}: recovery.model")
     if cfg["cohort"]["model"] not in available_models():
         _models([cfg["cohort"]["model"]], f"{source}: cohort.model")
+    curves = cfg["curves"]
+    if curves["mode"] == "pixels" and curves["bin_angle"] == "center":
+        raise ConfigError(f"{source}: curves.bin_angle: 'center' needs curves.mode 'bins', got mode 'pixels'")
+    check_references(cfg, source)
     cohort = cfg["cohort"]
     check_render_memory(cohort["size"], cohort["subjects"], cohort["batch"], f"{source}: cohort.size")
     return cfg
