@@ -88,3 +88,65 @@ def test_age_study_checks_the_figure_subject_against_the_dataset(tmp_path, capsy
     assert "figures.subject: expected an index in [0, 1] (2 subjects)" in capsys.readouterr().err
     config.write_text("figures: {subject: b}\n")
     assert cli.main(argv) == 0
+
+
+# ---- sweeps: every trial's resolved config checked before the first trial runs -----------------------
+import yaml  # noqa: E402
+
+from torchskin.sweep import SweepConfig, run_sweep  # noqa: E402
+
+
+def _sweep(tmp_path, trial, base, grid) -> SweepConfig:
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump({"trial": trial, "out": "out", "base": base, "grid": grid}))
+    return SweepConfig.from_yaml(path)
+
+
+SWEEP_CASES = [
+    ("fit-recovery", {"method": "newton"}, {"seed": [0, 1]}, "fit-recovery: method: unknown 'newton'"),
+    ("fit-recovery", {"normalization": "weird"}, {"seed": [0]}, "fit-recovery: normalization: unknown 'weird'"),
+    ("fit-recovery", {"model": "rh-exponential"}, {"bounds": [{"slope": [0.1, 1.0]}, {"slop": [0.1, 1.0]}]},
+     "fit-recovery: bounds: unknown parameter 'slop'"),
+    ("joint", {"data": {"subjects": 8}}, {"model.fit_method": ["gradient", "newton"]},
+     "model.fit_method: unknown 'newton'"),
+    ("joint", {"data": {"subjects": 8}}, {"model.normalization": ["scale", "weird"]}, "model.normalization:"),
+    ("joint", {"data": {"subjects": 8}}, {"trainer.strategy": ["auto", "bogus"]},
+     "trainer: You selected an invalid strategy name: `strategy='bogus'`"),
+    ("joint", {"data": {"subjects": 8}}, {"trainer.max_epochs": [1, -5]}, "trainer: `max_epochs` must be"),
+    ("joint", {"data": {"subjects": 8}}, {"model.bounds": [None, {"slop": [0.1, 1.0]}]},
+     "model.bounds: unknown parameter 'slop'"),
+    ("joint", {"data": {"subjects": 8}}, {"seed_everything": [0, -1]}, "seed_everything: expected"),
+]
+
+
+@pytest.mark.parametrize("trial, base, grid, message", SWEEP_CASES, ids=[str(c[2]) for c in SWEEP_CASES])
+def test_sweep_checks_every_trial_before_the_first_runs(tmp_path, trial, base, grid, message):
+    from torchskin.errors import ConfigError
+
+    if trial == "joint":
+        base = {**base, "data": {**base["data"], "cohort_dir": str(tmp_path / "cohorts")}}
+    cfg = _sweep(tmp_path, trial, base, grid)
+    with pytest.raises(ConfigError, match="^trial ") as info:
+        run_sweep(cfg)
+    assert message in str(info.value) and "\n" not in str(info.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.yaml"]        # no trial ran, nothing written
+
+
+def test_sweep_on_an_unreachable_ray_address_fails_in_one_line_at_once(tmp_path, capsys):
+    import socket
+    import time
+
+    from torchskin import cli
+
+    with socket.socket() as s:            # a port that was free a moment ago: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    config = _sweep(tmp_path, "fit-recovery", {"curves": 4, "bins": 4}, {"seed": [0]})
+    start = time.monotonic()
+    argv = ["sweep", "--quiet", "--config", str(tmp_path / "sweep.yaml"), "--backend", "ray",
+            "--ray-address", f"127.0.0.1:{port}"]
+    assert cli.main(argv) == 2
+    assert time.monotonic() - start < 30
+    err = capsys.readouterr().err.strip()
+    assert f"ray address 127.0.0.1:{port}: no Ray cluster reachable" in err and len(err.splitlines()) == 1, err
+    assert not config.out.exists()

@@ -2,7 +2,9 @@
 
 ``load_config`` reads a YAML mapping with one-line errors naming the file (and the
 line of a syntax error); ``check_fields`` checks a config section against a dataclass
-schema (unknown keys with the nearest valid ones, types, ranges); ``resolve_path``
+schema (unknown keys with the nearest valid ones, types, ranges); ``check_model_bounds`` and
+``check_fixed`` check fit ranges and held values against the model registry's parameter
+tables; ``resolve_path``
 resolves a relative path in a config against the config file's folder; ``data_dir``
 finds a data set from an explicit path or ``$TORCHSKIN_DATA/<set>``.
 """
@@ -191,6 +193,74 @@ def check_keys(where: str, value, valid) -> None:
     for key in value:
         if key not in valid:
             raise ConfigError(f"{where}: unknown key {key!r}; {nearest(key, valid)}valid keys: {', '.join(valid)}")
+
+
+def _registry():
+    # the model registry, imported on first use: reading a config file needs no model
+    from .models import registry
+
+    return registry
+
+
+def finite_number(value) -> bool:
+    """Whether ``value`` is an int or float (not a bool) and finite."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def unknown_parameter(where: str, name, known) -> ConfigError:
+    """The error for a parameter name ``name`` not among ``known``, naming the nearest ones."""
+    return ConfigError(f"{where}: unknown parameter {name!r}; {nearest(name, known)}expected one of {list(known)}")
+
+
+def parameters_of(models) -> tuple[str, ...]:
+    """Every parameter name of the registry models ``models``, in their order, each once."""
+    return tuple(dict.fromkeys(p for m in models for p in _registry().build_model(m).parameter_names()))
+
+
+def check_fixed(fixed, models, where: str) -> None:
+    """Held values ``{parameter: value}``: each a parameter of one of the registry ``models`` at
+    least, its value finite and within the bounds of every model that has it.
+
+    Raises:
+        ConfigError: ``"<where>: unknown parameter …"`` or ``"<where>.<name>: expected …"``.
+
+    Example:
+        >>> check_fixed({"nn": 1.3}, ["rh-exponential"], "fit.fixed")
+        Traceback (most recent call last):
+        ...
+        torchskin.errors.ConfigError: fit.fixed: unknown parameter 'nn'; did you mean 'n'? expected one of ['slope', 'sub_slope', 'beta', 'n']
+    """
+    if fixed is None:
+        return
+    known = parameters_of(models)
+    for name, value in fixed.items():
+        if name not in known:
+            raise unknown_parameter(where, name, known)
+        if not finite_number(value):
+            raise ConfigError(f"{where}.{name}: expected a finite number, got {value!r}")
+        for m in models:
+            probe = _registry().build_model(m)
+            if name in probe.parameter_names():
+                spec = probe.spec(name)
+                if not spec.lower <= value <= spec.upper:
+                    raise ConfigError(f"{where}.{name}: expected a value in [{spec.lower}, {spec.upper}] "
+                                      f"({m}), got {value!r}")
+
+
+def check_model_bounds(model: str, ranges, where: str) -> None:
+    """``{parameter: [lo, hi]}`` of registry model ``model``: a parameter of it each, and
+    lo < hi within the parameter's bounds."""
+    if not isinstance(ranges, dict):
+        raise ConfigError(f"{where}: expected a mapping of parameter: [lower, upper], got {ranges!r}")
+    probe = _registry().build_model(model)
+    for name, pair in ranges.items():
+        if name not in probe.parameter_names():
+            raise unknown_parameter(where, name, probe.parameter_names())
+        spec = probe.spec(name)
+        ok = isinstance(pair, (list, tuple)) and len(pair) == 2 and all(finite_number(v) for v in pair)
+        if not ok or not spec.lower <= pair[0] < pair[1] <= spec.upper:
+            raise ConfigError(f"{where}.{name}: expected [lower, upper] with lower < upper within "
+                              f"[{spec.lower}, {spec.upper}], got {pair!r}")
 
 
 def resolve_path(value: str | os.PathLike, base_dir: str | os.PathLike) -> Path:

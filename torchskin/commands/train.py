@@ -17,7 +17,6 @@ import argparse
 import logging
 import warnings
 from pathlib import Path
-from typing import Optional
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -59,24 +58,13 @@ def _resolved_configs(args: list[str]) -> list[str]:
     return out
 
 
-def _train_cli():
-    """LightningCLI with ``--ckpt_path``."""
-    from pytorch_lightning.cli import LightningCLI
-
-    class TrainCLI(LightningCLI):
-        def add_arguments_to_parser(self, parser) -> None:
-            parser.add_argument("--ckpt_path", type=Optional[str], default=None,
-                                help="resume training from this checkpoint file")
-
-    return TrainCLI
-
-
 def run(args) -> int:
     from jsonargparse import ArgumentError
+    from lightning_fabric.utilities.exceptions import MisconfigurationException
 
     from ..errors import InputError
-
     from ..training import FaceCurvesDataModule, JointAgeModule
+    from ..training.lightning_cli import TrainCLI
     from ..training.run import checkpoint_file, interrupts_raised
 
     lightning_args = _resolved_configs(list(args.lightning_args))
@@ -95,15 +83,19 @@ def run(args) -> int:
             warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)` is deprecated")
             # resuming writes into a new version folder, as intended: the checkpoint callback's notice
             warnings.filterwarnings("ignore", message="The dirpath has changed from")
+            # seed_everything left at true draws a seed, and Lightning says so in a warning
+            warnings.filterwarnings("ignore", message="No seed found")
             try:
-                cli = _train_cli()(JointAgeModule, FaceCurvesDataModule, args=lightning_args, run=False,
-                                   parser_kwargs={"prog": "torchskin train", "exit_on_error": False},
-                                   save_config_kwargs={"overwrite": True},
-                                   trainer_defaults={"accelerator": "auto", "deterministic": True,
-                                                     "enable_model_summary": False,
-                                                     "enable_progress_bar": bool(args.progress)})
+                cli = TrainCLI(JointAgeModule, FaceCurvesDataModule, args=lightning_args, run=False,
+                               parser_kwargs={"prog": "torchskin train", "exit_on_error": False},
+                               save_config_kwargs={"overwrite": True},
+                               trainer_defaults={"accelerator": "auto", "deterministic": True,
+                                                 "enable_model_summary": False,
+                                                 "enable_progress_bar": bool(args.progress)})
             except ArgumentError as exc:
                 raise InputError(str(exc)) from None
+            except MisconfigurationException as exc:      # the Trainer refusing a value, before any work
+                raise InputError(f"trainer: {exc}") from None
             ckpt_path = checkpoint_file(cli.config.get("ckpt_path"))
             with interrupts_raised(cli.trainer):
                 cli.trainer.fit(cli.model, cli.datamodule, ckpt_path=ckpt_path)

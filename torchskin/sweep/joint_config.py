@@ -5,7 +5,8 @@ Every section is checked against what it configures: ``model`` against
 :class:`~torchskin.training.FaceCurvesDataModule`'s (keys with the nearest valid ones, types
 from their signatures, then their own value checks), ``trainer`` against
 ``pytorch_lightning.Trainer``'s (keys, then types as ``torchskin train`` parses them, with
-jsonargparse). So a typo in a grid key or a bad value in the last trial of a sweep fails at
+jsonargparse, then the Trainer built once from them), and the values the classes take unchecked
+(:func:`~torchskin.training.checks.check_training`: the seed, the physics, the paths). So a typo in a grid key or a bad value in the last trial of a sweep fails at
 once, in one line naming the key, and nothing is rendered, trained or written.
 """
 from __future__ import annotations
@@ -15,7 +16,6 @@ import inspect
 import json
 import re
 import typing
-from pathlib import Path
 
 from ..config import check_keys, check_value, field_range
 from ..errors import ConfigError
@@ -96,7 +96,8 @@ def check_joint(config: dict) -> None:
         torchskin.errors.ConfigError: model: unknown key 'lamm'; did you mean 'lam'? valid keys: model, ...
     """
     from ..training import FaceCurvesDataModule, JointAgeModule
-    from ..training.run import checkpoint_file
+    from ..training.checks import check_training
+    from ..training.run import TRAINER_DEFAULTS
 
     check_keys("joint config", config, SECTIONS)
     check_value("seed_everything", config.get("seed_everything", 0), int, field_range(0, 2 ** 32 - 1))
@@ -104,24 +105,23 @@ def check_joint(config: dict) -> None:
     data = _section("data", config.get("data"), FaceCurvesDataModule)
     if config.get("trainer") is not None:
         _check_trainer(json.dumps(config["trainer"], sort_keys=True, default=str))
-    if "fractions" in data:
-        import torch
-
-        from ..training.splits import stratified_split
-
-        try:
-            stratified_split(torch.zeros(0), data["fractions"])      # its own check of the shares, on no subject
-        except ValueError as exc:
-            raise ConfigError(f"data.{exc}") from None
-    dataset = data.get("dataset")
-    if dataset is None:
+    if data.get("dataset") is None:
         subjects = data.get("subjects", _arguments(FaceCurvesDataModule)["subjects"].default)
         if subjects < MIN_SUBJECTS:
             raise ConfigError(f"data.subjects: training, validation and testing need a subject each: "
                               f"expected a value ≥ {MIN_SUBJECTS}, got {subjects}")
-    elif not Path(dataset).is_dir():
-        raise ConfigError(f"data.dataset: no such folder {dataset}")
     try:
-        checkpoint_file(config.get("ckpt_path"))
+        check_training(config)          # the values the classes take unchecked: seed, physics, paths, checkpoint
     except FileNotFoundError as exc:
         raise ConfigError(str(exc)) from None
+    trainer = {**TRAINER_DEFAULTS, **(config.get("trainer") or {})}
+    _check_built_trainer(json.dumps(trainer, sort_keys=True, default=str))
+
+
+@functools.lru_cache(maxsize=256)
+def _check_built_trainer(text: str) -> None:
+    """The Trainer of a trial's options (JSON ``text``) built once, as the trial will build it
+    (:func:`~torchskin.training.checks.check_trainer`): trials sharing them are checked once."""
+    from ..training.checks import check_trainer
+
+    check_trainer(json.loads(text))

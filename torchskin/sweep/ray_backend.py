@@ -8,12 +8,16 @@ from __future__ import annotations
 
 import logging
 import signal
+import socket
 import threading
 import time
 
 from .grid import Trial
 from .store import save_result
 from .trials import run_trial
+
+# seconds to wait for a cluster's address to accept a connection before giving up
+CONNECT_TIMEOUT = 10.0
 
 
 def _remote_trial(kind: str, config: dict) -> tuple[dict, float]:
@@ -54,6 +58,27 @@ def run_on_ray(cfg, todo: list[Trial], bar, address: str | None = None, num_cpus
     finally:
         if started:
             ray.shutdown()
+
+
+def check_reachable(address: str | None, timeout: float = CONNECT_TIMEOUT) -> None:
+    """Refuse, within ``timeout`` seconds, a cluster ``address`` (``host:port`` or
+    ``ray://host:port``) where nothing accepts a connection: Ray's own connect retries for minutes.
+    ``None`` (a new local instance) and ``"auto"``/``"local"`` (found by Ray on this machine) pass.
+
+    Raises:
+        ConnectionError: naming the address and why it cannot be reached.
+    """
+    if address is None or address in ("auto", "local"):
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise ConnectionError(f"ray address {address!r}: expected host:port, ray://host:port or 'auto'")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise ConnectionError(f"ray address {address}: no Ray cluster reachable within {timeout:g} s "
+                              f"({exc.strerror or exc}); start one with 'ray start --head', or leave "
+                              "--ray-address out for a local instance") from None
 
 
 def _init_keeping_sigterm(ray, address: str | None, num_cpus: int | None) -> None:

@@ -90,6 +90,11 @@ def run_sweep(cfg: SweepConfig, backend: str = "local", progress: bool = False, 
             check(t.config)
         except (ValueError, TypeError, KeyError) as exc:
             raise ConfigError(f"trial {t.id}: {exc}") from None
+    address = ray_address or cfg.ray.get("address")
+    if backend == "ray":
+        from .ray_backend import check_reachable
+
+        check_reachable(address)
     check_output_dir(cfg.out)
     todo = [t for t in trials if not is_done(cfg.out, t)]
     with tqdm(total=len(trials), initial=len(trials) - len(todo), disable=not progress, desc="sweep",
@@ -100,7 +105,7 @@ def run_sweep(cfg: SweepConfig, backend: str = "local", progress: bool = False, 
             else:
                 from .ray_backend import run_on_ray
 
-                run_on_ray(cfg, todo, bar, address=ray_address or cfg.ray.get("address"),
+                run_on_ray(cfg, todo, bar, address=address,
                            num_cpus=num_cpus or cfg.ray.get("num_cpus"))
         finally:
             records = [load_result(cfg.out, t) for t in trials if is_done(cfg.out, t)]

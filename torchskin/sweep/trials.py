@@ -8,10 +8,12 @@ from typing import Callable
 
 import torch
 
-from ..config import check_keys
+from ..config import check_fixed, check_keys, check_model_bounds, check_value, field_range
+from ..fitting.api import METHODS
+from ..fitting.losses import MODES
 from ..layers import FitSettings
 from ..measurements import Measurements
-from ..models.registry import build_model
+from ..models.registry import available_models, build_model
 from .joint_config import check_joint
 
 
@@ -49,6 +51,12 @@ def check_fit_recovery(config: dict) -> tuple[FitSettings, int, int, float]:
     a one-line error for an unknown key or a bad value (run on every trial before the first)."""
     check_keys("fit-recovery", config, ("model", "normalization", "method", "curves", "bins", "noise", "seed",
                                         "bounds", "fixed", "max_iter"))
+    model = config.get("model", "absorptive-exponential")
+    for key, value, choices in (("model", model, available_models()), ("method", config.get("method", "gradient"),
+                                METHODS), ("normalization", config.get("normalization", "scale"), MODES)):
+        check_value(f"fit-recovery: {key}", value, str, field_range(choices=choices))
+    check_model_bounds(model, dict(config.get("bounds") or {}), "fit-recovery: bounds")
+    check_fixed(config.get("fixed"), [model], "fit-recovery: fixed")
     settings = FitSettings(config.get("model", "absorptive-exponential"), config.get("normalization", "scale"),
                            config.get("method", "gradient"), dict(config.get("bounds") or {}),
                            dict(config.get("fixed") or {}), max_iter=_count(config, "max_iter", 50, 1))

@@ -10,8 +10,9 @@ from torch.utils.data import DataLoader, Dataset
 
 from ..errors import ConfigError
 from ..faces import extract_curves, load_dataset
+from .checks import check_data_paths
 from .cohorts import cohort_folder, ensure_cohort
-from .splits import age_group_index, stratified_split
+from .splits import age_group_index, check_fractions, stratified_split
 
 
 class SubjectCurves(Dataset):
@@ -62,8 +63,10 @@ class FaceCurvesDataModule(pl.LightningDataModule):
             raise ConfigError(f"batch_size: expected at least 1, got {batch_size}")
         if num_workers < 0:
             raise ConfigError(f"num_workers: expected at least 0, got {num_workers}")
+        check_fractions(fractions)
         if dataset is None:
             cohort_folder(cohort_dir, subjects, age_effect, size, cohort_seed)  # the settings, checked now
+        check_data_paths(dataset, cohort_dir)
         self.tensors: dict[str, Tensor] | None = None
         self.generator = torch.Generator().manual_seed(seed)
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import os
-from pathlib import Path
 
 import pytorch_lightning as pl
 from pytorch_lightning.trainer.states import TrainerStatus
@@ -12,6 +11,7 @@ from pytorch_lightning.trainer.states import TrainerStatus
 from ..config import resolve_path
 from ..errors import ConfigError
 
+from .checks import check_checkpoint, check_training
 from .data import FaceCurvesDataModule
 from .module import JointAgeModule
 
@@ -42,17 +42,14 @@ def resolve_config_paths(config: dict, base_dir: str | os.PathLike) -> dict:
 
 
 def checkpoint_file(path: str | os.PathLike | None) -> str | None:
-    """``path`` as a string after checking that it is a checkpoint file (None passes).
+    """``path`` as a string after checking that it is a checkpoint file (None passes):
+    :func:`~torchskin.training.checks.check_checkpoint`.
 
     Raises:
         FileNotFoundError: no file at ``path``.
+        ConfigError: a folder, or a file that is not a torch checkpoint.
     """
-    if path is None:
-        return None
-    if not Path(path).is_file():
-        what = "is a folder, not a checkpoint file" if Path(path).is_dir() else "no such checkpoint file"
-        raise FileNotFoundError(f"ckpt_path: {path}: {what}")
-    return str(path)
+    return check_checkpoint(path)
 
 
 @contextlib.contextmanager
@@ -84,6 +81,7 @@ def fit_and_test(config: dict) -> dict:
     if unknown:
         raise ConfigError(f"joint config: unknown sections {sorted(unknown)}; expected seed_everything, trainer, "
                           f"model, data")
+    check_training(config)
     ckpt_path = checkpoint_file(config.get("ckpt_path"))
     pl.seed_everything(int(config.get("seed_everything", 0)), workers=True, verbose=False)
     dm = FaceCurvesDataModule(**(config.get("data") or {}))

@@ -1,10 +1,13 @@
 """Age-group class indices (conventions: Faces and age) and subject-level, age-stratified train/val/test splits."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 from torch import Tensor
 
+from ..errors import ConfigError
 from ..faces.age_groups import AGE_GROUPS, age_group
 
 
@@ -21,6 +24,18 @@ def age_group_index(ages: Tensor) -> Tensor:
     return groups.to(ages.device)
 
 
+def check_fractions(fractions) -> None:
+    """Refuse train / val / test ``fractions`` that are not three finite numbers ≥ 0 summing to 1.
+
+    Raises:
+        ConfigError: ``"fractions: expected …, got …"``.
+    """
+    numbers = isinstance(fractions, (list, tuple)) and len(fractions) == 3 and \
+        all(isinstance(f, (int, float)) and not isinstance(f, bool) and math.isfinite(f) for f in fractions)
+    if not numbers or any(f < 0 for f in fractions) or abs(sum(fractions) - 1) > 1e-6:
+        raise ConfigError(f"fractions: expected three non-negative numbers summing to 1, got {fractions}")
+
+
 def stratified_split(ages: Tensor, fractions=(0.6, 0.2, 0.2), seed: int = 0) -> tuple[Tensor, Tensor, Tensor]:
     """Subject indices of train / val / test: every age group split in ``fractions`` (seeded).
 
@@ -33,8 +48,7 @@ def stratified_split(ages: Tensor, fractions=(0.6, 0.2, 0.2), seed: int = 0) -> 
         >>> len(tr), len(va), len(te), len(set(tr.tolist()) & set(te.tolist()))
         (6, 2, 2, 0)
     """
-    if len(fractions) != 3 or any(f < 0 for f in fractions) or abs(sum(fractions) - 1) > 1e-6:
-        raise ValueError(f"fractions: expected three non-negative numbers summing to 1, got {fractions}")
+    check_fractions(fractions)
     groups = age_group_index(ages)
     g = torch.Generator().manual_seed(seed)
     sides: list[list[int]] = [[], [], []]

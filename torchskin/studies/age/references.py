@@ -8,65 +8,21 @@ with a value the model accepts. Each refusal is one line naming the key and the 
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
-from ...config import nearest
+from ...config import check_fixed, check_model_bounds, finite_number, nearest, parameters_of, unknown_parameter
 from ...errors import ConfigError
 from ...faces.age_groups import AGE_GROUPS
 from ...models import available_models, build_model
 
 
-def _number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _unknown(where: str, name, known) -> ConfigError:
-    return ConfigError(f"{where}: unknown parameter {name!r}; {nearest(name, known)}expected one of {list(known)}")
-
-
-def parameters_of(models) -> tuple[str, ...]:
-    """Every parameter name of the registry models ``models``, in their order, each once."""
-    return tuple(dict.fromkeys(p for m in models for p in build_model(m).parameter_names()))
-
-
-def check_fixed(fixed, models, where: str) -> None:
-    """``fit.fixed``: ``{parameter: value}``, each a parameter of one of ``models`` at least, its
-    value finite and within the bounds of every model that has it."""
-    if fixed is None:
-        return
-    known = parameters_of(models)
-    for name, value in fixed.items():
-        if name not in known:
-            raise _unknown(where, name, known)
-        if not _number(value):
-            raise ConfigError(f"{where}.{name}: expected a finite number, got {value!r}")
-        for m in models:
-            probe = build_model(m)
-            if name in probe.parameter_names():
-                spec = probe.spec(name)
-                if not spec.lower <= value <= spec.upper:
-                    raise ConfigError(f"{where}.{name}: expected a value in [{spec.lower}, {spec.upper}] "
-                                      f"({m}), got {value!r}")
-
-
 def check_bounds(bounds: dict, models, where: str) -> None:
-    """``fit.bounds``: ``{model: {parameter: [lo, hi]}}``, a model of the study, a parameter of it
-    and lo < hi within the parameter's bounds."""
+    """``fit.bounds``: ``{model: {parameter: [lo, hi]}}`` over the study's ``models``
+    (:func:`check_model_bounds`)."""
     for model, ranges in bounds.items():
         if model not in models:
             raise ConfigError(f"{where}: {model!r} is not one of the study's models {list(models)}")
-        if not isinstance(ranges, dict):
-            raise ConfigError(f"{where}.{model}: expected a mapping of parameter: [lower, upper], got {ranges!r}")
-        probe = build_model(model)
-        for name, pair in ranges.items():
-            if name not in probe.parameter_names():
-                raise _unknown(f"{where}.{model}", name, probe.parameter_names())
-            spec = probe.spec(name)
-            ok = isinstance(pair, (list, tuple)) and len(pair) == 2 and all(_number(v) for v in pair)
-            if not ok or not spec.lower <= pair[0] < pair[1] <= spec.upper:
-                raise ConfigError(f"{where}.{model}.{name}: expected [lower, upper] with lower < upper within "
-                                  f"[{spec.lower}, {spec.upper}], got {pair!r}")
+        check_model_bounds(model, ranges, f"{where}.{model}")
 
 
 def check_age_effect(cohort: dict, where: str) -> None:
@@ -75,7 +31,7 @@ def check_age_effect(cohort: dict, where: str) -> None:
     effect, model = cohort["age_effect"], cohort["model"]
     probe = build_model(model)
     if not isinstance(effect, dict):
-        if not _number(effect):
+        if not finite_number(effect):
             raise ConfigError(f"{where}: expected a finite number, got {effect!r}")
         if effect and probe.roughness_parameter is None:
             raise ConfigError(f"{where}: cohort.model {model!r} has no roughness parameter for a number to "
@@ -83,8 +39,8 @@ def check_age_effect(cohort: dict, where: str) -> None:
         return
     for name, value in effect.items():
         if name not in probe.free_names():
-            raise _unknown(f"{where} ({model})", name, probe.free_names())
-        if not _number(value):
+            raise unknown_parameter(f"{where} ({model})", name, probe.free_names())
+        if not finite_number(value):
             raise ConfigError(f"{where}.{name}: expected a finite number, got {value!r}")
 
 
