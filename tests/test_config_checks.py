@@ -32,6 +32,7 @@ AGE_STUDY_CASES = [
     ("recovery: {parameters: [bogus]}", "recovery.parameters: unknown parameter 'bogus'"),
     ("recovery: {model: oren-nayar, parameters: [beta]}", "recovery.parameters: none of ['beta'] is a parameter"),
     ("models: [lambertian]\nclassification: {parameters: [beta]}", "classification.parameters: none of ['beta']"),
+    ("models: [lambertian]\nrecovery: {model: jensen}", "recovery.model: 'jensen' is not one of the study's models"),
     ("figures: {subject: 999}", "figures.subject: expected an index in [0, 47] (48 subjects)"),
     ("figures: {subject: S999}", "figures.subject: 'S999' is not a subject of the study"),
     ("cohort: {read_noise: .inf}", "cohort.read_noise: expected a finite number, got inf"),

@@ -59,3 +59,34 @@ def test_fit_and_test_checks_the_config_first(tmp_path):
     with pytest.raises(ConfigError, match="model.fit_method: unknown 'newton'"):
         fit_and_test({"model": {"fit_method": "newton"}, "data": {"cohort_dir": str(tmp_path / "c")}})
     assert not (tmp_path / "c").exists()
+
+
+@pytest.fixture(scope="module")
+def tiny_cohorts(tmp_path_factory):
+    from torchskin.training.cohorts import ensure_cohort
+
+    root = tmp_path_factory.mktemp("ddp") / "cohorts"
+    ensure_cohort(root, 8, 0.02, 40, 0)
+    return root
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", ["ddp", "ddp_spawn"])
+def test_train_runs_under_ddp_with_two_processes_and_reports_once(tiny_cohorts, tmp_path, strategy):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": str(repo), "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torchskin.cli", "train", "--quiet", "--data.cohort_dir", str(tiny_cohorts),
+           "--data.subjects", "8", "--data.size", "40", "--data.fractions", "[0.5, 0.25, 0.25]",
+           "--data.batch_size", "2", "--trainer.max_epochs", "1", "--trainer.default_root_dir", str(tmp_path),
+           "--trainer.accelerator", "cpu", "--trainer.devices", "2", "--trainer.strategy", strategy]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=400)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    assert sum(line.startswith("test_balanced_accuracy ") for line in lines) == 1, out.stdout
+    (ckpt,) = [line for line in lines if line.startswith("checkpoint ")]
+    assert Path(ckpt.split(" ", 1)[1]).is_file()

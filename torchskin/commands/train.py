@@ -100,11 +100,12 @@ def run(args) -> int:
             with interrupts_raised(cli.trainer):
                 cli.trainer.fit(cli.model, cli.datamodule, ckpt_path=ckpt_path)
                 rows = cli.trainer.test(cli.model, cli.datamodule, verbose=False)
-        for row in rows:
-            print("  ".join(f"{k} {v:.4g}" for k, v in sorted(row.items())))
-        callback = cli.trainer.checkpoint_callback
-        if callback is not None and callback.best_model_path:
-            print(f"checkpoint {callback.best_model_path}")
+        if cli.trainer.is_global_zero:      # under DDP every rank runs this command: one report
+            for row in rows:
+                print("  ".join(f"{k} {v:.4g}" for k, v in sorted(row.items())))
+            callback = cli.trainer.checkpoint_callback
+            if callback is not None and callback.best_model_path:
+                print(f"checkpoint {callback.best_model_path}")
     finally:
         for log, level in zip(notices, levels):
             log.setLevel(level)

@@ -84,6 +84,9 @@ def check_references(cfg: dict, source: str) -> None:
                 used=("slope", *parameters_of(models)))
     check_pairs(classification["pairs"], f"{source}: classification.pairs")
     recovery = cfg["recovery"]
+    if recovery["model"] is not None and recovery["model"] not in models:
+        raise ConfigError(f"{source}: recovery.model: {recovery['model']!r} is not one of the study's models "
+                          f"{list(models)}, so no fit of it is checked")
     planted = [recovery["model"]] if recovery["model"] else [cfg["cohort"]["model"], *models]
     check_names(recovery["parameters"], known, f"{source}: recovery.parameters", used=parameters_of(planted))
 
