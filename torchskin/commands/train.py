@@ -8,7 +8,11 @@ are taken against its folder, those on the command line against the working fold
 ``--ckpt_path CKPT`` resumes from a checkpoint (e.g. the last one written before a Ctrl-C).
 All arguments after ``train`` go to LightningCLI, whose ``--help`` lists them.
 
-It prints the test metrics and the checkpoint written (for ``torchskin predict``). Ctrl-C or
+Every value is checked before anything is seeded, rendered or written: a bad one stops it with one
+line naming the option (exit status 2).
+
+It prints the test metrics and the checkpoint written (for ``torchskin predict``), once, from rank 0
+under DDP (``--trainer.strategy ddp`` or ``ddp_spawn``). Ctrl-C or
 SIGTERM stops it with one line and exit status 130 or 143; the checkpoints of finished epochs stay.
 """
 from __future__ import annotations

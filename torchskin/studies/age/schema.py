@@ -142,7 +142,11 @@ def check_config(raw: dict | None = None, source: str = "config") -> dict:
     Raises:
         ConfigError: an unknown section or key (with the nearest valid ones), a value of the wrong
             type or out of range (e.g. ``classification.folds`` < 2, ``permutations`` < 19,
-            ``cohort.subjects`` < 2), an unknown model, or a cohort too large for memory.
+            ``cohort.subjects`` < 2), an unknown model, a name inside a section that the models,
+            the age groups, the regions or the channels lack, or a value the named model refuses
+            (:func:`~torchskin.studies.age.references.check_references`), or a cohort too large
+            for memory. ``figures.subject`` is checked against the subjects once the data are
+            known (:func:`~torchskin.studies.age.references.check_subject`).
 
     Example:
         >>> check_config({"classification": {"folds": 3}})["classification"]["folds"]
