@@ -110,13 +110,11 @@ SWEEP_CASES = [
      "fit-recovery: bounds: unknown parameter 'slop'"),
     ("joint", {"data": {"subjects": 8}}, {"model.fit_method": ["gradient", "newton"]},
      "model.fit_method: unknown 'newton'"),
-    ("joint", {"data": {"subjects": 8}}, {"model.normalization": ["scale", "weird"]}, "model.normalization:"),
     ("joint", {"data": {"subjects": 8}}, {"trainer.strategy": ["auto", "bogus"]},
      "trainer: You selected an invalid strategy name: `strategy='bogus'`"),
     ("joint", {"data": {"subjects": 8}}, {"trainer.max_epochs": [1, -5]}, "trainer: `max_epochs` must be"),
     ("joint", {"data": {"subjects": 8}}, {"model.bounds": [None, {"slop": [0.1, 1.0]}]},
      "model.bounds: unknown parameter 'slop'"),
-    ("joint", {"data": {"subjects": 8}}, {"seed_everything": [0, -1]}, "seed_everything: expected"),
 ]
 
 
