@@ -38,8 +38,8 @@ class CohortSection:
 
     subjects: int = field(default=48, metadata=field_range(2))
     age_effect: Union[float, dict] = 0.02
-    # below 32 px no region of the synthetic face holds curves.min_pixels (20) usable pixels, and no
-    # curve can be fitted (at 32 px about a fifth of the regions do, at 64 px all)
+    # below 32 px no region of the synthetic face holds curves.min_pixels (20) usable pixels, so no
+    # curve could be fitted; from 64 px every region does
     size: int = field(default=112, metadata=field_range(32))
     seed: int = field(default=0, metadata=SEED)
     model: str = "absorptive-exponential"
