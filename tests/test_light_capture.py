@@ -130,6 +130,19 @@ def test_an_out_inside_the_capture_is_refused(tmp_path, capsys):
     assert sorted(p.name for p in folder.iterdir()) == before
 
 
+def test_an_unreachable_ray_address_is_refused_at_once(tmp_path, capsys):
+    import socket
+
+    with socket.socket() as s:            # a port that was free a moment ago: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    folder, _ = _capture(tmp_path)
+    code, err = _run(["fit-maps", "--data", str(folder), "--out", str(tmp_path / "o"), "--quiet", "--backend", "ray",
+                      "--address", f"127.0.0.1:{port}"], capsys)
+    assert code == 2 and "no Ray cluster reachable" in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_folder_of_no_known_kind_is_refused(tmp_path):
     (tmp_path / "x.txt").write_text("")
     with pytest.raises(InputError, match="has no lights.csv"):

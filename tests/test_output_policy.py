@@ -258,7 +258,7 @@ def test_predict_creates_no_output_folder_before_the_input_is_read(cohort, tmp_p
     ckpt.write_bytes(b"not a checkpoint")
     out = tmp_path / "preds"
     assert cli.main(["predict", "--checkpoint", str(ckpt), "--data", str(cohort), "--out", str(out)]) == 2
-    _one_line_error(capsys, "not a checkpoint")
+    _one_line_error(capsys, "--checkpoint", "not a torch checkpoint")
     assert not out.exists()
 
 

@@ -65,6 +65,7 @@ def run(args) -> int:
     from ..io import check_apart
     from ..studies.age import age_study
     from ..studies.age.pipeline import config_text
+    from ..studies.age.references import check_subject
     from ..studies.age.summary import terminal_summary
 
     cfg, path = resolved_config(args)
@@ -74,6 +75,7 @@ def run(args) -> int:
         data = resolve_path(cfg["data"], path.parent)
     else:
         data = None
+    check_subject(cfg, data, str(path) if path else "defaults")
     if args.print_config:
         print(config_text({**cfg, "data": None if data is None else str(data)}), end="")
         return 0

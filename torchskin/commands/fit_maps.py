@@ -132,6 +132,10 @@ def run(args) -> int:
     from ..maps import fit_maps
 
     check_apart(args.out, {"--data": args.data})
+    if args.backend == "ray":
+        from ..sweep.ray_backend import check_reachable
+
+        check_reachable(args.address)
     options = _options(args)
     _check_parameters(args.model, options)
     with staged_output(args.out, owned=OWNED, overwrite=args.overwrite, command="torchskin fit-maps") as folder:

@@ -8,7 +8,11 @@ are taken against its folder, those on the command line against the working fold
 ``--ckpt_path CKPT`` resumes from a checkpoint (e.g. the last one written before a Ctrl-C).
 All arguments after ``train`` go to LightningCLI, whose ``--help`` lists them.
 
-It prints the test metrics and the checkpoint written (for ``torchskin predict``). Ctrl-C or
+Every value is checked before anything is seeded, rendered or written: a bad one stops it with one
+line naming the option (exit status 2).
+
+It prints the test metrics and the checkpoint written (for ``torchskin predict``), once, from rank 0
+under DDP (``--trainer.strategy ddp`` or ``ddp_spawn``). Ctrl-C or
 SIGTERM stops it with one line and exit status 130 or 143; the checkpoints of finished epochs stay.
 """
 from __future__ import annotations
@@ -17,7 +21,6 @@ import argparse
 import logging
 import warnings
 from pathlib import Path
-from typing import Optional
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -59,24 +62,13 @@ def _resolved_configs(args: list[str]) -> list[str]:
     return out
 
 
-def _train_cli():
-    """LightningCLI with ``--ckpt_path``."""
-    from pytorch_lightning.cli import LightningCLI
-
-    class TrainCLI(LightningCLI):
-        def add_arguments_to_parser(self, parser) -> None:
-            parser.add_argument("--ckpt_path", type=Optional[str], default=None,
-                                help="resume training from this checkpoint file")
-
-    return TrainCLI
-
-
 def run(args) -> int:
     from jsonargparse import ArgumentError
+    from lightning_fabric.utilities.exceptions import MisconfigurationException
 
     from ..errors import InputError
-
     from ..training import FaceCurvesDataModule, JointAgeModule
+    from ..training.lightning_cli import TrainCLI
     from ..training.run import checkpoint_file, interrupts_raised
 
     lightning_args = _resolved_configs(list(args.lightning_args))
@@ -95,24 +87,29 @@ def run(args) -> int:
             warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)` is deprecated")
             # resuming writes into a new version folder, as intended: the checkpoint callback's notice
             warnings.filterwarnings("ignore", message="The dirpath has changed from")
+            # seed_everything left at true draws a seed, and Lightning says so in a warning
+            warnings.filterwarnings("ignore", message="No seed found")
             try:
-                cli = _train_cli()(JointAgeModule, FaceCurvesDataModule, args=lightning_args, run=False,
-                                   parser_kwargs={"prog": "torchskin train", "exit_on_error": False},
-                                   save_config_kwargs={"overwrite": True},
-                                   trainer_defaults={"accelerator": "auto", "deterministic": True,
-                                                     "enable_model_summary": False,
-                                                     "enable_progress_bar": bool(args.progress)})
+                cli = TrainCLI(JointAgeModule, FaceCurvesDataModule, args=lightning_args, run=False,
+                               parser_kwargs={"prog": "torchskin train", "exit_on_error": False},
+                               save_config_kwargs={"overwrite": True},
+                               trainer_defaults={"accelerator": "auto", "deterministic": True,
+                                                 "enable_model_summary": False,
+                                                 "enable_progress_bar": bool(args.progress)})
             except ArgumentError as exc:
                 raise InputError(str(exc)) from None
+            except MisconfigurationException as exc:      # the Trainer refusing a value, before any work
+                raise InputError(f"trainer: {exc}") from None
             ckpt_path = checkpoint_file(cli.config.get("ckpt_path"))
             with interrupts_raised(cli.trainer):
                 cli.trainer.fit(cli.model, cli.datamodule, ckpt_path=ckpt_path, weights_only=True)
                 rows = cli.trainer.test(cli.model, cli.datamodule, verbose=False)
-        for row in rows:
-            print("  ".join(f"{k} {v:.4g}" for k, v in sorted(row.items())))
-        callback = cli.trainer.checkpoint_callback
-        if callback is not None and callback.best_model_path:
-            print(f"checkpoint {callback.best_model_path}")
+        if cli.trainer.is_global_zero:      # under DDP every rank runs this command: one report
+            for row in rows:
+                print("  ".join(f"{k} {v:.4g}" for k, v in sorted(row.items())))
+            callback = cli.trainer.checkpoint_callback
+            if callback is not None and callback.best_model_path:
+                print(f"checkpoint {callback.best_model_path}")
     finally:
         for log, level in zip(notices, levels):
             log.setLevel(level)

@@ -7,7 +7,7 @@ the driver places each result as it arrives. Ray is started and joined as the sw
 """
 from __future__ import annotations
 
-from ..sweep.ray_backend import init_keeping_sigterm
+from ..sweep.ray_backend import ray_session
 
 
 def _fit_remote(worker, angles, radiance, usable):
@@ -18,15 +18,7 @@ def fit_on_ray(worker, chunks: list, curves_of, bar, address: str | None = None,
     """Fit ``chunks`` (pixel indices) as tasks; ``curves_of(chunk)`` gives a task's arguments; returns
     the chunks' results in order. A local instance of ``workers`` CPUs unless ``address`` names a
     cluster (or Ray is already running); a local instance is shut down at the end, Ctrl-C included."""
-    try:
-        import ray
-    except ImportError as exc:
-        raise ImportError("backend 'ray' needs Ray: pip install 'torchskin[distributed]'") from exc
-    started = not ray.is_initialized()
-    if started:
-        init_keeping_sigterm(ray, address, workers)
-    pending: dict = {}
-    try:
+    with ray_session(address, workers) as (ray, pending):
         task = ray.remote(num_cpus=worker.threads)(_fit_remote)
         shared = ray.put(worker)
         # two chunks in flight per CPU: the workers never wait, and the curves sent stay a few chunks' worth
@@ -44,11 +36,3 @@ def fit_on_ray(worker, chunks: list, curves_of, bar, address: str | None = None,
                 results[i] = ray.get(ready[0])
                 bar.update(size)
         return results
-    except KeyboardInterrupt:
-        if not started:
-            for ref in pending:
-                ray.cancel(ref, force=True)
-        raise
-    finally:
-        if started:
-            ray.shutdown()

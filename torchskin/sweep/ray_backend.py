@@ -6,14 +6,19 @@ scheduling (one CPU per trial by default, ``ray.num_cpus_per_trial`` in the conf
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import signal
+import socket
 import threading
 import time
 
 from .grid import Trial
 from .store import save_result
 from .trials import run_trial
+
+# seconds to wait for a cluster's address to accept a connection before giving up
+CONNECT_TIMEOUT = 10.0
 
 
 def _remote_trial(kind: str, config: dict) -> tuple[dict, float]:
@@ -22,7 +27,13 @@ def _remote_trial(kind: str, config: dict) -> tuple[dict, float]:
     return metrics, time.perf_counter() - t
 
 
-def run_on_ray(cfg, todo: list[Trial], bar, address: str | None = None, num_cpus: int | None = None) -> None:
+@contextlib.contextmanager
+def ray_session(address: str | None = None, num_cpus: int | None = None):
+    """Ray for one run: ``(ray, pending)``, where the caller keeps its submitted tasks in ``pending``
+    (a dict keyed by object ref). A local instance of ``num_cpus`` CPUs is started unless
+    ``address`` names a cluster or Ray is already running, and shut down at the end. On Ctrl-C a
+    cluster's pending tasks are cancelled (they would outlive this driver; a local instance goes
+    down whole at shutdown, and cancelling there can trip Ray's core on a task that just finished)."""
     try:
         import ray
     except ImportError as exc:
@@ -32,8 +43,21 @@ def run_on_ray(cfg, todo: list[Trial], bar, address: str | None = None, num_cpus
         init_keeping_sigterm(ray, address, num_cpus)
     pending: dict = {}
     try:
+        yield ray, pending
+    except KeyboardInterrupt:
+        if not started:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_on_ray(cfg, todo: list[Trial], bar, address: str | None = None, num_cpus: int | None = None) -> None:
+    with ray_session(address, num_cpus) as (ray, pending):
         task = ray.remote(num_cpus=float(cfg.ray.get("num_cpus_per_trial", 1)))(_remote_trial)
-        pending = {task.remote(cfg.trial, t.config): t for t in todo}
+        pending.update({task.remote(cfg.trial, t.config): t for t in todo})
         while pending:
             # a timeout: the main thread comes back to Python, where a SIGTERM's handler runs
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
@@ -44,16 +68,27 @@ def run_on_ray(cfg, todo: list[Trial], bar, address: str | None = None, num_cpus
             save_result(cfg.out, trial, metrics, seconds)
             bar.set_postfix_str(trial.id[:40])
             bar.update(1)
-    except KeyboardInterrupt:
-        if not started:
-            # a cluster's tasks outlive this driver: stop them (a local instance goes down whole
-            # at shutdown; cancelling there can trip Ray's core on a task that just finished)
-            for ref in pending:
-                ray.cancel(ref, force=True)
-        raise
-    finally:
-        if started:
-            ray.shutdown()
+
+
+def check_reachable(address: str | None, timeout: float = CONNECT_TIMEOUT) -> None:
+    """Refuse, within ``timeout`` seconds, a cluster ``address`` (``host:port`` or
+    ``ray://host:port``) where nothing accepts a connection: Ray's own connect retries for minutes.
+    ``None`` (a new local instance) and ``"auto"``/``"local"`` (found by Ray on this machine) pass.
+
+    Raises:
+        ConnectionError: naming the address and why it cannot be reached.
+    """
+    if address is None or address in ("auto", "local"):
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise ConnectionError(f"ray address {address!r}: expected host:port, ray://host:port or 'auto'")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise ConnectionError(f"ray address {address}: no Ray cluster reachable within {timeout:g} s "
+                              f"({exc.strerror or exc}); start one with 'ray start --head', or leave "
+                              "--ray-address out for a local instance") from None
 
 
 def init_keeping_sigterm(ray, address: str | None, num_cpus: int | None) -> None:
