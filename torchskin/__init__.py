@@ -9,7 +9,7 @@ import importlib as _importlib
 __version__ = "0.2.0"
 
 _SUBPACKAGES = ("optics", "geometry", "models", "fitting", "data", "capture", "align", "faces", "figures",
-                "studies", "layers", "training", "sweep")
+                "studies", "layers", "training", "sweep", "maps")
 
 __all__ = ["__version__", *_SUBPACKAGES]
 
