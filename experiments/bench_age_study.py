@@ -132,9 +132,13 @@ def _stage_table(old, new) -> list[str]:
     for stage in new.seconds:
         if stage == "wall":
             continue
-        oc, nc = old.cpu_seconds.get(stage, float("nan")), new.cpu_seconds[stage]
+        nc = new.cpu_seconds[stage]
+        if stage not in old.cpu_seconds:        # a stage the old code does not have
+            rows.append(f"| {NAMES.get(stage, stage)} | — | {nc:.1f} | — | — | {new.seconds[stage]:.1f} |")
+            continue
+        oc = old.cpu_seconds[stage]
         rows.append(f"| {NAMES.get(stage, stage)} | {oc:.1f} | {nc:.1f} | {nc / oc:.2f} | "
-                    f"{old.seconds.get(stage, float('nan')):.1f} | {new.seconds[stage]:.1f} |")
+                    f"{old.seconds[stage]:.1f} | {new.seconds[stage]:.1f} |")
     oc, nc = sum(old.cpu_seconds.values()), sum(new.cpu_seconds.values())
     rows.append(f"| **total** | {oc:.1f} | {nc:.1f} | {nc / oc:.2f} | {old.seconds['wall']:.1f} | "
                 f"{new.seconds['wall']:.1f} |")
