@@ -1,6 +1,5 @@
 """Alignment and capture input checked at the door (one line naming the frame or option), hand-placed
 charts of any size, tone-mapped gradient pairs flagged, and EXIF exposures read by ``load_capture``."""
-import io
 
 import numpy as np
 import pytest
@@ -8,9 +7,10 @@ import torch
 import torch.nn.functional as F
 
 from conftest import require_data
-from rig_frames import B, M, NOISE, pigment
+from exif_frames import exif_jpeg
+from rig_frames import B, M, NOISE, pigment, yale_face
 from torchskin.align import align_capture
-from torchskin.capture import LightStage, photometric_stereo, render_capture
+from torchskin.capture import LightStage, render_capture
 from torchskin.capture.color_chart import patch_means
 from torchskin.capture.files import load_capture
 from torchskin.capture.motion import move_capture
@@ -159,17 +159,8 @@ def _reinhard(img, top):
 
 
 def _face_frames():
-    from torchskin.data.photometric import load_yale
-
-    root = require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent
-    ys = load_yale(root, torch.float64)
-    n, gray, valid = photometric_stereo(ys.images[None], ys.lights, shadow=0.05, highlight=0.99)
-    n, gray, valid = (F.avg_pool2d(t.double(), 2) for t in (n, gray, valid))
-    n = n / n.norm(dim=1, keepdim=True).clamp_min(1e-12)
-    n, gray, valid = (F.pad(t, (20,) * 4) for t in (n, gray, valid))
-    mask = (valid > 0.99) & (n[:, 2:3] > 0.2)
-    albedo = pigment_albedo(-torch.log((gray / gray[mask].quantile(0.9)).clamp(0.05, 1.0))) * mask
-    cap = render_capture(LightStage.dome(), n * mask, albedo, mask)
+    n, mask, albedo = yale_face(require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent)
+    cap = render_capture(LightStage.dome(), n, albedo, mask)
     return dict(move_capture(cap, "rigid", magnitude=4.0, seed=3, **NOISE).images), mask
 
 
@@ -210,25 +201,13 @@ def test_tone_mapped_gradient_frames_are_flagged_and_linear_ones_pass(subject):
 
 # ---- load_capture: sizes and EXIF exposure ----------------------------------------------------
 
-def _jpeg(path, value, time, iso=100, f_number=4.0):
-    from PIL import Image
-
-    img = Image.new("RGB", (12, 10), value)
-    exif = Image.Exif()
-    ifd = exif.get_ifd(0x8769)
-    ifd[0x829A], ifd[0x8827], ifd[0x829D] = time, iso, f_number
-    buf = io.BytesIO()
-    img.save(buf, "JPEG", quality=100, exif=exif)
-    path.write_bytes(buf.getvalue())
-    return path
-
-
 def test_load_capture_scales_frames_to_one_exif_exposure(tmp_path):
     from torchskin.data.images import read_image
 
     names = ("X", "Y", "Z", "Xc", "Yc", "Zc", "C", "flash_cross")
     for name in names:
-        _jpeg(tmp_path / f"{name}.jpg", (120, 90, 60), 0.02 if name == "Z" else 0.01)
+        exif_jpeg(tmp_path / f"{name}.jpg", (120, 90, 60), size=(12, 10), time=0.02 if name == "Z" else 0.01, iso=100,
+                  f_number=4.0)
     frames = load_capture(tmp_path)
     print("exposure factors", frames.exposure_factors)
     assert frames.exposure_factors == {**{n: 1.0 for n in names}, "Z": 0.5}

@@ -7,12 +7,12 @@ from torchskin.align.color import fit_color_transform
 import torch.nn.functional as F
 
 from conftest import require_data
-from rig_frames import B, M, NOISE, pigment
+from rig_frames import B, M, NOISE, pigment, yale_face
 from torchskin.align.metrics import endpoint_error
 from torchskin.capture.motion import move_capture
 from torchskin.align import AlignedCapture, align_capture, align_pair
 from torchskin.data.photometric import sphere_normals
-from torchskin.capture import LightStage, photometric_stereo, render_capture
+from torchskin.capture import LightStage, render_capture
 from torchskin.capture.skin_color import pigment_albedo
 
 
@@ -27,17 +27,7 @@ def _sphere_subject(size=48, pad=20):
 @pytest.fixture(scope="module")
 def face():
     """The Yale B02 face (photometric-stereo normals and albedo) at half resolution, padded."""
-    root = require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent
-    from torchskin.data.photometric import load_yale
-
-    ys = load_yale(root, torch.float64)
-    n, gray, valid = photometric_stereo(ys.images[None], ys.lights, shadow=0.05, highlight=0.99)
-    n, gray, valid = (F.avg_pool2d(t.double(), 2) for t in (n, gray, valid))
-    n = n / n.norm(dim=1, keepdim=True).clamp_min(1e-12)
-    n, gray, valid = (F.pad(t, (20,) * 4) for t in (n, gray, valid))
-    mask = (valid > 0.99) & (n[:, 2:3] > 0.2)
-    pigment = -torch.log((gray / gray[mask].quantile(0.9)).clamp(0.05, 1.0))
-    return n * mask, mask, pigment_albedo(pigment) * mask
+    return yale_face(require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent)
 
 
 # ---- gradient pairs ------------------------------------------------------------------------

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from exif_frames import exif_jpeg
 from torchskin.data import images
 from torchskin.data.images import FrameError, read_array, read_exposure
 from torchskin.faces import DatasetError, extract_curves, load_dataset, write_dataset
@@ -26,30 +27,14 @@ def _frames(H=6, W=5, value=0.5):
     return {"flash_cross": torch.full((3, H, W), value), "normals": n}
 
 
-def _jpeg(path, value, **tags):
-    """A 5 × 6 JPEG with the EXIF exposure tags given (time, iso, f_number)."""
-    from PIL import Image
-
-    img = Image.new("RGB", (5, 6), (value,) * 3)
-    exif = Image.Exif()
-    ifd = exif.get_ifd(0x8769)
-    for name, tag in (("time", 0x829A), ("iso", 0x8827), ("f_number", 0x829D)):
-        if name in tags:
-            ifd[tag] = tags[name]
-    buf = io.BytesIO()
-    img.save(buf, "JPEG", quality=100, exif=exif)
-    path.write_bytes(buf.getvalue())
-    return path
-
-
 def _jpeg_dataset(tmp_path, flash, z, yaml_text=None):
     """flash_cross and Z as JPEGs of the same pixels with the tags given (None: a PNG flash_cross)."""
     root = write_dataset(tmp_path / "d", [_row("a")], {"a": {**_frames(), "Z": torch.full((3, 6, 5), 0.5)}})
     (root / "a" / "Z.png").unlink()
-    _jpeg(root / "a" / "Z.jpg", 128, **z)
+    exif_jpeg(root / "a" / "Z.jpg", 128, **z)
     if flash is not None:
         (root / "a" / "flash_cross.png").unlink()
-        _jpeg(root / "a" / "flash_cross.jpg", 128, **flash)
+        exif_jpeg(root / "a" / "flash_cross.jpg", 128, **flash)
     if yaml_text is not None:
         (root / "dataset.yaml").write_text(yaml_text)
     return root

@@ -1,5 +1,4 @@
 """The frame reader's encodings, EXIF exposure and RAW path, and the dataset checks that rest on them."""
-import io
 import sys
 import types
 
@@ -7,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from exif_frames import exif_jpeg
 from torchskin.data.images import (FrameError, check_encoding, read_exposure, read_image, to_linear, write_array,
                                    write_png)
 from torchskin.faces import DatasetError, load_dataset, write_dataset
@@ -131,25 +131,12 @@ def test_integer_npy_refused(tmp_path):
         load_dataset(root)
 
 
-def _jpeg_with_exposure(path, value, time, iso, f_number):
-    from PIL import Image
-
-    img = Image.new("RGB", (5, 6), (value,) * 3)
-    exif = Image.Exif()
-    ifd = exif.get_ifd(0x8769)
-    ifd[0x829A], ifd[0x8827], ifd[0x829D] = time, iso, f_number
-    buf = io.BytesIO()
-    img.save(buf, "JPEG", quality=100, exif=exif)
-    path.write_bytes(buf.getvalue())
-    return path
-
-
 def test_exif_exposure_normalized_or_refused(tmp_path):
     root = write_dataset(tmp_path / "d", [_row("a")], {"a": {**_frames(), "flash_co": torch.rand(3, 6, 5)}})
     for name in ("flash_cross", "flash_co"):
         (root / "a" / f"{name}.png").unlink()
-    _jpeg_with_exposure(root / "a" / "flash_cross.jpg", 128, 1 / 100, 100, 4.0)
-    _jpeg_with_exposure(root / "a" / "flash_co.jpg", 128, 1 / 50, 200, 4.0)      # 4× the exposure
+    exif_jpeg(root / "a" / "flash_cross.jpg", 128, time=1 / 100, iso=100, f_number=4.0)
+    exif_jpeg(root / "a" / "flash_co.jpg", 128, time=1 / 50, iso=200, f_number=4.0)      # 4× the exposure
     e = read_exposure(root / "a" / "flash_co.jpg")
     assert (round(e.time, 6), e.iso, e.f_number) == (0.02, 200.0, 4.0)
     got = load_dataset(root).load("a")
