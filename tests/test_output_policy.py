@@ -157,6 +157,10 @@ def test_another_commands_output_is_refused_without_overwrite(tmp_path):
         (tmp / "report.md").write_text("alignment")
         (tmp / "C.npy").write_text("frame")
     assert _tree(out).keys() == {MANIFEST, "report.md", "C.npy"}           # the comparison's files removed
+    # the same file names, another command: not its previous output either
+    with pytest.raises(FileExistsError, match="lists the output of torchskin align"):
+        with staged_output(out, ("report.md", "C.npy"), command="torchskin fit-maps"):
+            pytest.fail("entered another command's output of the same names")
 
 
 # ---- --overwrite writes beside a user's files, never over them -------------------------

@@ -189,17 +189,18 @@ def _output_target(out) -> Path:
     return final
 
 
-def _previous_files(final: Path, owned, *, overwrite: bool) -> frozenset[str]:
+def _previous_files(final: Path, owned, *, overwrite: bool, command: str | None = None) -> frozenset[str]:
     """The files of ``final``'s previous output (its manifest's list) that the run may replace or
-    remove; refused where ``final`` holds anything but such an output (without ``overwrite``), or
-    where a file the command always writes (``owned``) would replace one no manifest lists."""
+    remove; refused where ``final`` holds anything but such an output of ``command`` (without
+    ``overwrite``), or where a file the command always writes (``owned``) would replace one no
+    manifest lists."""
     if not final.is_dir() or not any(final.iterdir()):
         return frozenset()
     try:
         manifest, problem = read_manifest(final), f"it holds no {MANIFEST}"
     except ValueError as exc:
         manifest, problem = None, str(exc)
-    if manifest is not None and set(owned) <= manifest.files:
+    if manifest is not None and set(owned) <= manifest.files and (command is None or manifest.command == command):
         return manifest.files
     if manifest is not None:
         problem = f"its {MANIFEST} lists the output of {manifest.command or 'another command'}"
@@ -323,7 +324,7 @@ def staged_output(out: str | os.PathLike, owned=("report.md",), overwrite: bool 
     import shutil
 
     final = _output_target(out)
-    previous = _previous_files(final, owned, overwrite=overwrite)
+    previous = _previous_files(final, owned, overwrite=overwrite, command=command)
     created = _missing_ancestor(final)
     try:
         staging = _staging_beside(final)
