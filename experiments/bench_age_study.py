@@ -192,9 +192,9 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     from torchskin.config import load_config
-    from torchskin.studies.age import study_config
+    from torchskin.studies.age import check_config
 
-    cfg = study_config(load_config(args.config), args.config)
+    cfg = check_config(load_config(args.config), args.config)
     cfg["cohort"]["subjects"] = args.subjects
     print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}")
     with tempfile.TemporaryDirectory() as scratch:

@@ -10,7 +10,8 @@ from study_curves import CHANNELS, REGIONS, planted_curves
 from torchskin.measurements import Measurements
 from torchskin.faces import age_group
 from torchskin.models import build_model
-from torchskin.studies.age import (classification, fit_cohort, identifiability, pearson, p_from_r, recovery, study_config,
+from torchskin.correlation import pearson
+from torchskin.studies.age import (classification, fit_cohort, identifiability, p_from_r, recovery, check_config,
                                    study_settings)
 from torchskin.studies.age import statistics as st
 from torchskin.studies.age.fits import CohortFits
@@ -221,15 +222,15 @@ def test_thesis_protocol_and_regression_rows():
 
 
 def test_study_config_validation():
-    cfg = study_config({"classification": {"permutations": 19}, "cohort": {"size": 40}, "models": ["lambertian"]})
+    cfg = check_config({"classification": {"permutations": 19}, "cohort": {"size": 40}, "models": ["lambertian"]})
     assert cfg["classification"]["permutations"] == 19 and cfg["classification"]["folds"] == 5
     assert cfg["cohort"]["size"] == 40 and cfg["cohort"]["subjects"] == 48 and cfg["models"] == ["lambertian"]
     with pytest.raises(ValueError, match="unknown section 'fitting'; did you mean 'fit'"):
-        study_config({"fitting": {}}, source="x.yaml")
+        check_config({"fitting": {}}, source="x.yaml")
     with pytest.raises(ValueError, match="classification: unknown key 'perms'; did you mean 'permutations'"):
-        study_config({"classification": {"perms": 3}})
+        check_config({"classification": {"perms": 3}})
     with pytest.raises(ValueError, match="models"):
-        study_config({"models": []})
+        check_config({"models": []})
     for raw, message in ((({"cohort": {"subjets": 4}}), "did you mean 'subjects'"),
                          ({"models": ["nosuch"]}, "unknown model 'nosuch'; the registry has lambertian"),
                          ({"fit": {"method": "fast"}}, "fit.method: unknown 'fast'"),
@@ -240,7 +241,7 @@ def test_study_config_validation():
                          ({"cohort": {"size": 100000}}, "GiB to render"),
                          ({"curves": {"bin_width_deg": "2"}}, "expected float")):
         with pytest.raises(ValueError, match=message):
-            study_config(raw)
+            check_config(raw)
 
 
 def test_parameter_age_panels_say_the_held_value_and_fit_the_figure(tmp_path, monkeypatch):

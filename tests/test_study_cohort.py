@@ -9,7 +9,8 @@ import pytest
 
 from torchskin import cli
 from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
-from torchskin.studies.age import classification, fit_cohort, pearson, read_truth, statistics, study_config
+from torchskin.correlation import pearson
+from torchskin.studies.age import classification, fit_cohort, read_truth, statistics, check_config
 from torchskin.studies.age.workflow import age_study
 
 pytestmark = pytest.mark.slow  # 48-subject cohort renders
@@ -159,7 +160,7 @@ def test_bad_subject_is_skipped_and_reported(command_run, tmp_path):
     data = tmp_path / "cohort"
     shutil.copytree(run / "cohort", data)
     (data / "S002" / "flash_cross.png").write_bytes(b"not a png")
-    cfg = study_config({"models": ["rh-exponential", "lambertian"],
+    cfg = check_config({"models": ["rh-exponential", "lambertian"],
                         "classification": {"permutations": 19, "repeats": 1}})
     study, files = age_study(cfg, data, tmp_path / "out")
     assert "S002" not in study.fits.subjects and len(study.fits.subjects) == 7

@@ -205,7 +205,7 @@ def test_saturated_pixels_are_masked_and_a_dark_subject_is_skipped_by_name(cohor
     cv2.imwrite(str(bright), img)
     dark = data / "S002" / "flash_cross.png"
     cv2.imwrite(str(dark), np.zeros_like(cv2.imread(str(dark), cv2.IMREAD_UNCHANGED)))
-    cfg = pipeline.study_config(yaml.safe_load(SMALL))
+    cfg = pipeline.check_config(yaml.safe_load(SMALL))
     study, files = workflow.age_study(cfg, data, tmp_path / "out")
     print(study.curves.saturated, study.skipped)
     assert study.curves.saturated["S001"] > 0.2 * img.shape[0] * img.shape[1] and study.curves.saturated["S003"] == 0

@@ -46,7 +46,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 def resolved_config(args) -> tuple[dict, Path | None]:
     """The checked config of ``args`` (config file, then the override flags) and the config file's path."""
     from ..config import load_config
-    from ..studies.age import study_config
+    from ..studies.age import check_config
 
     path = Path(args.config) if args.config else (DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
     raw = load_config(path) if path is not None else {}
@@ -57,7 +57,7 @@ def resolved_config(args) -> tuple[dict, Path | None]:
     if args.models is not None:
         raw["models"] = args.models
     source = str(path) if path else "defaults"
-    return study_config(raw, source=source + (" with the command-line flags" if overrides or args.models else "")), path
+    return check_config(raw, source=source + (" with the command-line flags" if overrides or args.models else "")), path
 
 
 def run(args) -> int:

@@ -5,13 +5,13 @@ from .classification import PAIRS, FeatureSet, age_regression, feature_set, hone
 from .fits import STUDY_MODELS, CohortFits, fit_cohort, study_settings
 from .identifiability import identifiability
 from .recovery import read_truth, recovery
-from .pipeline import DEFAULTS, Study, analyze, study_config
+from .pipeline import Study, analyze
 from .report import write_outputs
 from .schema import check_config
-from .statistics import CATEGORIES, correlations, p_from_r, pearson
+from .statistics import CATEGORIES, correlations, p_from_r
 from .workflow import age_study
 
 __all__ = ["fit_cohort", "CohortFits", "STUDY_MODELS", "study_settings", "recovery", "read_truth",
-           "pearson", "correlations", "p_from_r", "CATEGORIES", "feature_set", "FeatureSet",
+           "correlations", "p_from_r", "CATEGORIES", "feature_set", "FeatureSet",
            "thesis_protocol", "honest_classification", "age_regression", "PAIRS",
-           "study_config", "check_config", "identifiability", "DEFAULTS", "analyze", "Study", "write_outputs", "age_study"]
+           "check_config", "identifiability", "analyze", "Study", "write_outputs", "age_study"]

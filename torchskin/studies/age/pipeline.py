@@ -29,15 +29,6 @@ STAGE_COST = {"cohort": 2.4, "load": 0.1, "curves": 0.8, "fits": 3.1, "recovery"
               "classification": 0.8, "report": 20.0}
 
 
-def study_config(raw: dict | None = None, source: str = "config") -> dict:
-    """The resolved config: :func:`~torchskin.studies.age.schema.check_config` (every section's
-    defaults updated from ``raw``, the whole checked before any work)."""
-    return check_config(raw, source)
-
-
-DEFAULTS = study_config()
-
-
 def config_text(cfg: dict) -> str:
     """The resolved config as YAML (``--print-config``, and ``config.yaml`` in the output)."""
     import yaml
@@ -137,11 +128,11 @@ def analyze(curves, config: dict | None = None, truth=None, progress: bool = Fal
     """Fits, statistics and classification of ``curves`` (a :class:`torchskin.faces.FaceCurves`).
 
     Args:
-        config: as :func:`study_config` returns (default: :data:`DEFAULTS`).
+        config: as :func:`~torchskin.studies.age.schema.check_config` returns (default: its defaults).
         truth: rows of a synthetic cohort's ``truth.csv`` (or its path) for the recovery check.
         timer: optional ``callable(stage_name)`` context manager used to time each stage.
     """
-    cfg = config if config is not None else study_config()
+    cfg = config if config is not None else check_config()
     timer = timer or (lambda name: contextlib.nullcontext())
     ages = _ages(curves)
     with timer("fits"):

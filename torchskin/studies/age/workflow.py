@@ -15,7 +15,8 @@ from ...errors import DatasetError
 from ...faces import extract_curves, load_dataset, synthetic_cohort
 from ...io import staged_output, write_text
 from .fits import no_data_skips
-from .pipeline import StageTimer, Study, analyze, config_text, study_config
+from .pipeline import StageTimer, Study, analyze, config_text
+from .schema import check_config
 from .report import figure_subject, write_outputs
 
 # what every study writes: a folder whose manifest lists them is a previous output, replaced without ``overwrite``
@@ -88,7 +89,7 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
     """Run the age study and write its outputs into ``out``.
 
     Args:
-        config: as :func:`~torchskin.studies.age.pipeline.study_config` returns (default: its defaults).
+        config: as :func:`~torchskin.studies.age.schema.check_config` returns (default: its defaults).
         data: a capture dataset folder; None generates the synthetic cohort (``config["cohort"]``
             options) into ``out/cohort`` first, and checks the fits against its ``truth.csv``. The
             cohort is reused from the previous output when its settings are the same; until the
@@ -109,7 +110,7 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
     Returns:
         the :class:`~torchskin.studies.age.pipeline.Study` and ``{output name: path}`` (paths in ``out``).
     """
-    cfg = config if config is not None else study_config()
+    cfg = config if config is not None else check_config()
     if data is not None:
         data = _check_data(Path(data))
     final = Path(out)
