@@ -11,7 +11,7 @@ from torchskin._checks import tiny
 from torchskin.align.invariants import specular_invariant
 from torchskin.align.metrics import AlignmentScores
 from torchskin.errors import InputError
-from torchskin.geometry.warp import check_image
+from torchskin.geometry.warp import check_image, check_mask
 
 PAIRS = (("X", "Xc"), ("Y", "Yc"), ("Z", "Zc"))
 REQUIRED = ("X", "Y", "Z", "Xc", "Yc", "Zc", "C")
@@ -97,17 +97,14 @@ def _check_texture(img: Tensor, name: str) -> None:
 
 
 def _mask(ref: Tensor, mask: Tensor | None) -> Tensor:
-    B, _, H, W = ref.shape
     if mask is None:
         gray = ref.mean(1, keepdim=True)
         mask = gray > 0.05 * gray.flatten(1).amax(1)[:, None, None, None]
     else:
-        if not isinstance(mask, Tensor) or mask.dim() != 4 or mask.shape[1] != 1 or mask.shape[2:] != (H, W) \
-                or mask.shape[0] not in (1, B):
-            batch = "1" if B == 1 else f"{B} or 1"
-            raise InputError(f"mask: expected shape ({batch}, 1, {H}, {W}) like C, got "
-                             f"{tuple(mask.shape) if isinstance(mask, Tensor) else type(mask).__name__}")
-        mask = mask.to(ref.device).bool().expand(B, 1, H, W)
+        try:
+            mask = check_mask(mask, ref, like=" like C")
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
     if not bool(mask.flatten(1).any(1).all()):
         raise InputError("mask: empty (no pixel of the subject)")
     if not bool((mask & (ref.mean(1, keepdim=True) > 0)).flatten(1).any(1).all()):

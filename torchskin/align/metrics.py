@@ -7,7 +7,7 @@ import torch
 from torch import Tensor, nn
 
 from torchskin._checks import tiny
-from torchskin.geometry.warp import check_image
+from torchskin.geometry.warp import check_image, check_mask
 
 
 @dataclass(frozen=True)
@@ -27,19 +27,12 @@ class AlignmentScores:
     ep: Tensor
 
 
-def _mask(mask: Tensor | None, ref: Tensor, name: str = "mask") -> Tensor:
-    B, _, H, W = ref.shape
+def _mask(mask: Tensor | None, ref: Tensor) -> Tensor:
+    """``(B, 1, H, W)`` bool: the checked, non-empty ``mask``, or every pixel of ``ref``."""
     if mask is None:
+        B, _, H, W = ref.shape
         return torch.ones(B, 1, H, W, dtype=torch.bool, device=ref.device)
-    if not isinstance(mask, Tensor) or mask.dim() != 4 or mask.shape[1] != 1 or \
-            mask.shape[2:] != ref.shape[2:] or mask.shape[0] not in (1, B):
-        raise ValueError(f"{name}: expected shape ({B} or 1, 1, {H}, {W}), "
-                         f"got {tuple(mask.shape) if isinstance(mask, Tensor) else type(mask).__name__}")
-    mask = mask.to(device=ref.device).bool().expand(B, 1, H, W)
-    empty = ~mask.flatten(1).any(1)
-    if bool(empty.any()):
-        raise ValueError(f"{name}: empty for batch item(s) {empty.nonzero().flatten().tolist()}")
-    return mask
+    return check_mask(mask, ref, nonempty=True)
 
 
 def alignment_error(reference: Tensor, aligned: Tensor, mask: Tensor | None = None,

@@ -41,6 +41,23 @@ def check_flow(flow: Tensor, img: Tensor, name: str = "flow") -> Tensor:
     return flow
 
 
+def check_mask(mask, img: Tensor, name: str = "mask", *, like: str = "", nonempty: bool = False) -> Tensor:
+    """``mask``, a ``(B or 1, 1, H, W)`` tensor matching ``img`` ``(B, ch, H, W)``, as a bool
+    ``(B, 1, H, W)`` on ``img``'s device; ``nonempty`` refuses a batch item with no pixel set.
+    ``like`` is added to the expected shape in the error (e.g. ``" like C"``)."""
+    B, _, H, W = img.shape
+    if not isinstance(mask, Tensor) or mask.dim() != 4 or mask.shape[1] != 1 or \
+            mask.shape[2:] != img.shape[2:] or mask.shape[0] not in (1, B):
+        batch = "1" if B == 1 else f"{B} or 1"
+        raise ValueError(f"{name}: expected shape ({batch}, 1, {H}, {W}){like}, "
+                         f"got {tuple(mask.shape) if isinstance(mask, Tensor) else type(mask).__name__}")
+    mask = mask.to(device=img.device).bool().expand(B, 1, H, W)
+    empty = ~mask.flatten(1).any(1)
+    if nonempty and bool(empty.any()):
+        raise ValueError(f"{name}: empty for batch item(s) {empty.nonzero().flatten().tolist()}")
+    return mask
+
+
 def pixel_grid(flow: Tensor) -> tuple[Tensor, Tensor]:
     """Pixel coordinates ``(xs, ys)``, each ``(H, W)``, in ``flow``'s dtype and device."""
     H, W = flow.shape[-2:]
