@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from bench_align import measure
 from bench_options import experiment_parser
 from torchskin.align import global_flow, warp
-from torchskin.align.flow import _compose
+from torchskin.align.flow.api import _compose
 from torchskin.data.photometric import load_yale
 
 TEST_PAIRS = 8

@@ -304,3 +304,30 @@ def test_find_color_checker_says_when_there_is_none():
         find_color_checker(img[:, :1])
     with pytest.raises(ValueError, match="rows, cols"):
         find_color_checker(img, rows=5, cols=5)
+
+
+def test_every_mask_is_checked_by_one_rule_with_the_callers_error():
+    import numpy as np
+
+    from torchskin.align import optical_flow
+    from torchskin.align.frames import check_frames
+    from torchskin.errors import InputError
+    from torchskin.geometry.warp import check_mask
+
+    img = torch.rand(2, 3, 8, 8)
+    m = check_mask(torch.tensor([True, False]).repeat(32).reshape(1, 1, 8, 8), img)
+    assert m.shape == (2, 1, 8, 8) and m.dtype == torch.bool and int(m.sum()) == 64
+    with pytest.raises(ValueError, match=r"mask: expected shape \(2 or 1, 1, 8, 8\), got \(2, 1, 8, 7\)"):
+        check_mask(torch.ones(2, 1, 8, 7), img)
+    with pytest.raises(ValueError, match=r"region: expected shape \(2 or 1, 1, 8, 8\), got ndarray"):
+        check_mask(np.ones((2, 1, 8, 8)), img, "region")
+    with pytest.raises(ValueError, match=r"mask: empty for batch item\(s\) \[1\]"):
+        check_mask(torch.tensor([1, 0]).reshape(2, 1, 1, 1).expand(2, 1, 8, 8), img, nonempty=True)
+    one = torch.rand(1, 3, 8, 8)
+    with pytest.raises(ValueError, match=r"mask: expected shape \(1, 1, 8, 8\), got \(3, 1, 8, 8\)"):
+        optical_flow(one, one, mask=torch.ones(3, 1, 8, 8))
+    with pytest.raises(ValueError, match=r"mask: expected shape \(1, 1, 8, 8\), got \(1, 1, 4, 4\)"):
+        endpoint_error(torch.zeros(1, 2, 8, 8), torch.zeros(1, 2, 8, 8), torch.ones(1, 1, 4, 4))
+    frames = {n: torch.rand(1, 3, 8, 8) for n in ("X", "Y", "Z", "Xc", "Yc", "Zc", "C")}
+    with pytest.raises(InputError, match=r"mask: expected shape \(1, 1, 8, 8\) like C, got \(1, 2, 8, 8\)"):
+        check_frames(frames, torch.ones(1, 2, 8, 8), "skip")
