@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from bench_align import measure
 from bench_options import experiment_parser
 from torchskin.align import global_flow, warp
-from torchskin.align.flow.api import _compose
+from torchskin.geometry.warp import compose_flows
 from torchskin.data.photometric import load_yale
 
 TEST_PAIRS = 8
@@ -54,7 +54,7 @@ def relit_pairs(root: Path, count: int | None = None):
         known = F.interpolate(torch.rand(1, 2, 4, 4, generator=torch.Generator().manual_seed(k)) * 2 - 1,
                               size=(H, W), mode="bicubic", align_corners=True)
         known = known * (5.0 / known.norm(dim=1).amax())
-        out.append((warp(a, known), b, _compose(own, known), face))
+        out.append((warp(a, known), b, compose_flows(own, known), face))
     return out
 
 

@@ -145,3 +145,14 @@ class Warp(nn.Module):
 
     def forward(self, img: Tensor, flow: Tensor) -> Tensor:
         return warp(img, flow, padding=self.padding, mode=self.mode)
+
+
+def compose_flows(first: Tensor, second: Tensor) -> Tensor:
+    """The flow ``(B, 2, H, W)`` of ``warp(warp(m, first), second)``: ``second(x) + first(x + second(x))``.
+
+    Example:
+        >>> a, b = torch.full((1, 2, 4, 4), 1.0), torch.full((1, 2, 4, 4), 0.5)
+        >>> compose_flows(a, b)[0, :, 1, 1].tolist()
+        [1.5, 1.5]
+    """
+    return second + warp(first, second)

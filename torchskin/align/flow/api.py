@@ -8,7 +8,7 @@ from torchskin.align.flow.checks import check_method, check_pair
 from torchskin.align.flow.global_stage import global_flow
 from torchskin.align.flow.opencv import opencv_flow
 from torchskin.align.flow.solver import variational_flow
-from torchskin.geometry.warp import check_flow, warp
+from torchskin.geometry.warp import check_flow, compose_flows, warp
 
 
 def optical_flow(reference: Tensor, moving: Tensor, method: str = "variational", global_motion: str | None = None,
@@ -69,18 +69,13 @@ def optical_flow(reference: Tensor, moving: Tensor, method: str = "variational",
     # lowered for large motion in small frames (alpha_size), keeps the noise out of it
     if method == "variational" and init is not None:
         options = {"alpha_size": None, **options}
-    return _compose(start, _local_flow(reference, warp(moving, start), method, mask, options))
+    return compose_flows(start, _local_flow(reference, warp(moving, start), method, mask, options))
 
 
 def _local_flow(reference: Tensor, moving: Tensor, method: str, mask: Tensor | None, options: dict) -> Tensor:
     if method == "variational":
         return variational_flow(reference, moving, mask=mask, **options)
     return opencv_flow(reference, moving, method, dict(options))
-
-
-def _compose(first: Tensor, second: Tensor) -> Tensor:
-    """Flow of ``warp(warp(m, first), second)``: ``second(x) + first(x + second(x))``."""
-    return second + warp(first, second)
 
 
 class OpticalFlow(nn.Module):
