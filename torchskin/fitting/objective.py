@@ -5,6 +5,7 @@ import copy
 
 import torch
 from torch import Tensor
+from torch.autograd import forward_ad
 
 from ..models.base import ScatteringModel
 from ..models.directions import Directions
@@ -122,7 +123,8 @@ class Objective:
         :func:`~torchskin.fitting.levenberg_marquardt.jacobian_step`). The Levenberg–Marquardt
         takes forward steps (it judges each step on the exact loss, so the Jacobian only
         steers it: the 61 CUReT curves fit 1.6× faster than with central differences, to the
-        same Δ_RMS); the standard errors take central ones, which float32 needs. The model
+        same Δ_RMS, and the exact Jacobian, :meth:`residuals_and_exact_jacobian`, costs more than
+        the stencil); central differences remain the standard errors' alternative to the exact one. The model
         evaluates each side as one stencil (``evaluate_perturbed``), reusing what a step does
         not change; points a step outside the bounds are fine, the formulas extend smoothly.
         """
@@ -136,6 +138,32 @@ class Objective:
         else:
             J = (plus[:, :, 1:] - plus[:, :, :1]) / h[:, None]
         return plus[:, :, 0], J.transpose(-1, -2)
+
+    def residuals_and_exact_jacobian(self, x: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """Residuals ``(C, S, K)`` at ``x`` and their exact Jacobian ``(C, S, K, P)`` in physical units
+        (``space.names`` order), by forward-mode automatic differentiation.
+
+        One batched pass with P slots per start, like the stencil's 1 + P points: slot j carries
+        the parameters as dual numbers with tangent 1 on the j-th free one, so the tangents of
+        the residuals (the "scale" normalization's closed-form k included) are the columns of J.
+        Tied parameters follow their sources through the model's ``complete``.
+        """
+        names = self.space.names
+        if not names:
+            r = self.residuals(x)
+            return r, r.new_zeros(r.shape + (0,))
+        P = len(names)
+        C, S = x[names[0]].shape
+        eye = torch.eye(P, dtype=x[names[0]].dtype, device=x[names[0]].device)
+        with forward_ad.dual_level():
+            # the slots ride on the starts' dim, (C, S·P), so per-curve angles (C, 1, K) broadcast as they do
+            dual = {n: forward_ad.make_dual(x[n].repeat_interleave(P, -1), eye[j].repeat(C, S))
+                    for j, n in enumerate(names)}
+            pred = self.predict(dual).reshape(C, S, P, self.K)
+            value, tangent = forward_ad.unpack_dual(self.residuals_of(pred, 2))
+        if tangent is None:                      # residuals that depend on no free parameter
+            tangent = torch.zeros_like(value)
+        return value[:, :, 0], tangent.transpose(-1, -2)
 
     def loss(self, x: dict[str, Tensor]) -> Tensor:
         r = self.residuals(x)

@@ -8,17 +8,24 @@ from .levenberg_marquardt import jacobian_step, widths
 from .objective import Objective
 
 
-def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10) -> tuple[Tensor, Tensor]:
+def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10, *, exact: bool = True
+                    ) -> tuple[Tensor, Tensor]:
     """Per-parameter standard errors ``(C, P)`` and the condition number ``(C,)``.
 
-    cov = s² (JᵀJ)⁻¹ with J the Jacobian of the residuals in physical units
-    (central differences, steps ε^(1/3) of each parameter's fit range, so float32
-    gives the errors of float64) and s² = SSE / (K − p). A parameter that loads on a direction the data do not
+    cov = s² (JᵀJ)⁻¹ with J the Jacobian of the residuals in physical units at ``values`` ``(C, P)``
+    and s² = SSE / (K − p). J is exact (forward-mode automatic differentiation,
+    :meth:`~Objective.residuals_and_exact_jacobian`), or with ``exact=False`` taken by central
+    differences (steps ε^(1/3) of each parameter's fit range, so float32 gives the errors of
+    float64 to ~ε^(2/3)). A parameter that loads on a direction the data do not
     constrain (eigenvalue below ``rcond`` of the largest) gets an infinite error.
     """
     names = obj.space.names
-    steps = {n: jacobian_step(values.dtype, central=True) * float(w) for n, w in zip(names, widths(obj, values))}
-    r, J = obj.residuals_and_jacobian({n: values[:, j:j + 1] for j, n in enumerate(names)}, steps, central=True)
+    x = {n: values[:, j:j + 1] for j, n in enumerate(names)}
+    if exact:
+        r, J = obj.residuals_and_exact_jacobian(x)
+    else:
+        steps = {n: jacobian_step(values.dtype, central=True) * float(w) for n, w in zip(names, widths(obj, values))}
+        r, J = obj.residuals_and_jacobian(x, steps, central=True)
     r, J = r[:, 0], J[:, 0]
     J = J * ~obj.held.unsqueeze(1)                                # held parameters are not estimated
     P = len(names)
