@@ -101,8 +101,9 @@ def _assert_matches(obj, x, side=None):
 @pytest.mark.parametrize("name", available_models())
 def test_interior_points(name, normalization):
     obj = _objective(name, "interior", normalization)
-    if obj.space.names:
-        _assert_matches(obj, _point(obj))
+    if not obj.space.names:
+        pytest.skip("no free parameter")
+    _assert_matches(obj, _point(obj))
 
 
 @pytest.mark.parametrize("normalization", ("scale", "none"))
@@ -111,7 +112,7 @@ def test_interior_points(name, normalization):
 def test_at_the_bounds(name, where, normalization):
     obj = _objective(name, "interior", normalization)
     if not obj.space.names:
-        return
+        pytest.skip("no free parameter")
     x = _point(obj, where)
     if normalization == "scale" and not bool(obj.predict(x).abs().amax(-1).gt(0).all()):
         # a prediction that vanishes (albedo 0) has no direction to scale: the "scale" residuals jump
@@ -125,8 +126,9 @@ def test_at_the_bounds(name, where, normalization):
 @pytest.mark.parametrize("name", available_models())
 def test_normal_incidence_and_grazing_angles(name, kind):
     obj = _objective(name, kind)
-    if obj.space.names:
-        _assert_matches(obj, _point(obj))
+    if not obj.space.names:
+        pytest.skip("no free parameter")
+    _assert_matches(obj, _point(obj))
 
 
 @pytest.mark.parametrize("name", LAYERED)
@@ -151,7 +153,7 @@ def test_gradcheck_of_the_model_in_forward_mode(name):
     obj = _objective(name, "interior", curves=2)
     names = obj.space.names
     if not names:
-        return
+        pytest.skip("no free parameter")
     x = _point(obj)
 
     def residuals(*values):
@@ -160,6 +162,12 @@ def test_gradcheck_of_the_model_in_forward_mode(name):
     inputs = tuple(x[n].clone().requires_grad_(True) for n in names)
     assert torch.autograd.gradcheck(residuals, inputs, check_forward_ad=True, check_backward_ad=False,
                                     check_batched_grad=False, atol=1e-6, rtol=1e-4)
+
+
+def test_no_free_parameter_gives_an_empty_jacobian():
+    obj = _objective("lambertian", "interior")
+    r, J = obj.residuals_and_exact_jacobian({})
+    assert J.shape == r.shape + (0,) and torch.equal(r, obj.residuals({}))
 
 
 def test_fixed_untied_per_curve_angles_and_several_starts():
