@@ -121,10 +121,11 @@ class Objective:
         Forward differences (1 + P points) err by ~h + ε/h, ~√ε at h = √ε of the range; central
         differences (twice the points) by ~h² + ε/h, ~ε^(2/3) at h = ε^(1/3) (see
         :func:`~torchskin.fitting.levenberg_marquardt.jacobian_step`). The Levenberg–Marquardt
-        takes forward steps (it judges each step on the exact loss, so the Jacobian only
-        steers it: the 61 CUReT curves fit 1.6× faster than with central differences, to the
-        same Δ_RMS, and the exact Jacobian, :meth:`residuals_and_exact_jacobian`, costs more than
-        the stencil); central differences remain the standard errors' alternative to the exact one. The model
+        takes forward steps: it judges each step on the exact loss, so the Jacobian only steers
+        it, and forward steps fit faster than central ones or the exact Jacobian
+        (:meth:`residuals_and_exact_jacobian`, which the standard errors take) to the same Δ_RMS
+        (experiments/bench_jacobian.py); central differences remain the standard errors'
+        alternative to the exact one. The model
         evaluates each side as one stencil (``evaluate_perturbed``), reusing what a step does
         not change; points a step outside the bounds are fine, the formulas extend smoothly.
         """
