@@ -6,9 +6,12 @@ import contextlib
 import csv
 import glob
 import io
+import math
 import os
 import secrets
 from pathlib import Path
+
+import numpy as np
 
 from .output_manifest import MANIFEST, clashes, holds_only, listed_files, manifest_text, merge, read_manifest
 
@@ -56,19 +59,54 @@ def atomic_path(path: str | os.PathLike):
             os.unlink(tmp)
 
 
-def csv_text(rows) -> str:
-    r"""Rows (dicts sharing the first row's keys) as CSV text with a header, ``\n`` line ends.
+def csv_cell(v) -> str:
+    """A CSV cell: a float to 6 significant digits (``nan`` for NaN), ``None`` empty, anything else ``str``."""
+    if isinstance(v, (bool, np.bool_)):
+        return str(bool(v))
+    if isinstance(v, (float, np.floating)):
+        return "nan" if math.isnan(v) else f"{float(v):.6g}"
+    return "" if v is None else str(v)
+
+
+def csv_text(rows, columns=(), *, cell=None, line_end: str = "\n", header=None) -> str:
+    r"""Rows (dicts) as CSV text: ``columns`` then every other key in order of appearance, a missing
+    key an empty cell; ``cell`` (e.g. :func:`csv_cell`) turns each value into its text (default: the
+    ``csv`` module's own), ``line_end`` ends every line, ``header`` names the columns (default: their keys).
 
     Example:
-        >>> csv_text([{"a": 1, "b": 2}])
-        'a,b\n1,2\n'
+        >>> csv_text([{"a": 1, "b": 2.0}, {"a": 3}], cell=csv_cell)
+        'a,b\n1,2\n3,\n'
     """
     rows = list(rows)
+    keys = list(columns)
+    for r in rows:
+        keys += [k for k in r if k not in keys]
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, list(rows[0]), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
+    writer = csv.writer(buf, lineterminator=line_end)
+    writer.writerow(keys if header is None else header)
+    for r in rows:
+        writer.writerow([r.get(k, "") if cell is None else cell(r.get(k, "")) for k in keys])
     return buf.getvalue()
+
+
+def write_csv(path, rows, columns=(), *, cell=None, line_end: str = "\n", header=None) -> Path:
+    """:func:`csv_text` of ``rows`` written to ``path``, atomically."""
+    return write_text(path, csv_text(rows, columns, cell=cell, line_end=line_end, header=header))
+
+
+def markdown_table(header, body, *, cell=str) -> str:
+    """A Markdown table (no final line end): ``header`` names the columns, each row of ``body`` is
+    one line, its values turned into text by ``cell``.
+
+    Example:
+        >>> print(markdown_table(["a", "b"], [[1, 2]]))
+        | a | b |
+        |---|---|
+        | 1 | 2 |
+    """
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in body]
+    return "\n".join(lines)
 
 
 def write_text(path, text: str) -> Path:

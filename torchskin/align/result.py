@@ -8,6 +8,7 @@ from torch import Tensor
 
 from torchskin.align.frames import PAIRS, uv_norm
 from torchskin.align.metrics import AlignmentScores, alignment_error
+from torchskin.io import markdown_table
 
 # a pair whose median relative residual of C ≈ a X + b X̂ exceeds this is not a complementary pair
 MAX_PATTERN_RESIDUAL = 0.25
@@ -103,8 +104,7 @@ class AlignedCapture:
     def report(self, item: int = 0) -> str:
         """A Markdown table of E_align (μ and σ of eq 4.18) before/after for batch ``item``: one row per
         gradient pair (a gradient and its complement share the pair's E_align) and per flash frame."""
-        lines = ["| frame | E_align before (μ ± σ) | E_align after (μ ± σ) | aligned |",
-                 "|---|---|---|---|"]
+        body = []
         complements = {c: g for g, c in PAIRS}
         for name, after in self.after.items():
             if name in complements:
@@ -112,10 +112,11 @@ class AlignedCapture:
             b = self.before[name]
             pair = name + "c" if name + "c" in self.after else None
             bad = bool(self.failed[name][item]) or (pair is not None and bool(self.failed[pair][item]))
-            label = f"{name}, {pair} (pair)" if pair else name
-            ok = "**failed**" if bad else "yes"
-            lines.append(f"| {label} | {float(b.e_align[item]):.4f} ± {float(b.e_align_std[item]):.4f} | "
-                         f"{float(after.e_align[item]):.4f} ± {float(after.e_align_std[item]):.4f} | {ok} |")
+            body.append([f"{name}, {pair} (pair)" if pair else name,
+                         f"{float(b.e_align[item]):.4f} ± {float(b.e_align_std[item]):.4f}",
+                         f"{float(after.e_align[item]):.4f} ± {float(after.e_align_std[item]):.4f}",
+                         "**failed**" if bad else "yes"])
+        lines = [markdown_table(["frame", "E_align before (μ ± σ)", "E_align after (μ ± σ)", "aligned"], body)]
         notes = []
         for name in self.flash_scale:
             notes.append(f"- {name}: scale {float(self.flash_scale[name][item]):.4g}, "

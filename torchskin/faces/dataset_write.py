@@ -1,9 +1,7 @@
 """Writing a capture dataset (:mod:`~torchskin.faces.dataset_format`) atomically, subject by subject."""
 from __future__ import annotations
 
-import csv
 import glob
-import io
 import os
 import shutil
 import tempfile
@@ -15,6 +13,7 @@ import torch
 from torch import Tensor
 
 from ..data.images import from_linear, write_array, write_npy
+from ..io import csv_text
 from .dataset_format import FILE_NAMES, MAX_LABEL, REQUIRED_COLUMNS, parse_row
 
 
@@ -46,18 +45,6 @@ def _encode(name: str, t: Tensor, bits: int) -> np.ndarray:
     v = from_linear(v.clamp(0, 1).numpy(), "srgb" if bits == 8 and name != "normals" else "linear")
     arr = np.round(v * top).astype(np.uint8 if bits == 8 else np.uint16)
     return arr[0] if arr.shape[0] == 1 else arr.transpose(1, 2, 0)
-
-
-def _csv_text(rows: Sequence[Mapping]) -> str:
-    columns = list(REQUIRED_COLUMNS)
-    for r in rows:
-        columns += [k for k in r if k not in columns]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, columns, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: r.get(k, "") for k in columns})
-    return buf.getvalue()
 
 
 class DatasetWriter:
@@ -148,7 +135,7 @@ class DatasetWriter:
         try:
             import yaml
 
-            (tmp / "subjects.csv").write_text(_csv_text(self.rows), encoding="utf-8")
+            (tmp / "subjects.csv").write_text(csv_text(self.rows, REQUIRED_COLUMNS), encoding="utf-8")
             (tmp / "dataset.yaml").write_text(yaml.safe_dump(self.meta, sort_keys=False), encoding="utf-8")
             if self.path.exists():
                 old = self.path.with_name(f".{self.path.name}.old")

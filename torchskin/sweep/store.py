@@ -1,13 +1,11 @@
 """Where a sweep keeps its results: one atomically written JSON per finished trial, and the tables."""
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from pathlib import Path
 
-from ..io import write_text
+from ..io import markdown_table, write_csv, write_text
 from .grid import Trial
 
 RESULT = "result.json"
@@ -50,12 +48,9 @@ def write_tables(out: Path, records: list[dict]) -> tuple[Path, Path]:
     header = ["trial"] + keys + metrics + ["seconds"]
     rows = [[r["id"]] + [r["overrides"].get(k, "") for k in keys] + [r["metrics"].get(m, "") for m in metrics]
             + [r["seconds"]] for r in records]
-    buf = io.StringIO()
-    writer = csv.writer(buf)
-    writer.writerow(header)
-    writer.writerows(rows)
-    csv_path = write_text(Path(out) / "results.csv", buf.getvalue())
-    md = ["| " + " | ".join(header[1:]) + " |", "|" + "---|" * (len(header) - 1)]
-    md += ["| " + " | ".join(_cell(v) for v in row[1:]) + " |" for row in rows]
-    md_path = write_text(Path(out) / "results.md", "\n".join(md) + "\n")
+    # cells by position: an override and a metric may share a name
+    csv_path = write_csv(Path(out) / "results.csv", [dict(enumerate(row)) for row in rows], range(len(header)),
+                         line_end="\r\n", header=header)
+    md = markdown_table(header[1:], [row[1:] for row in rows], cell=_cell)
+    md_path = write_text(Path(out) / "results.md", md + "\n")
     return csv_path, md_path
