@@ -277,6 +277,18 @@ def test_compare_curet_resolves_paths_against_the_config_folder(tmp_path, monkey
     assert "fitted 2 models to 3 samples" in capsys.readouterr().out
 
 
+def test_compare_curet_reports_table_3_2_without_the_gaussian_models(tmp_path, capsys, no_data_env):
+    data = _tiny_curet(tmp_path / "curet")
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text("models: [absorptive-exponential, lambertian]\ntable_samples: [1]\nextra_samples: []\n"
+                   "figure_samples: []\nsphere_samples: []\n")
+    assert cli.main(["compare-curet", "--config", str(cfg), "--data", str(data), "--out", str(tmp_path / "o")]) == 0
+    text = (tmp_path / "o" / "report.md").read_text()
+    table = text.split("## Table 3.2")[1].split("##")[0]
+    assert "| Felt (1) |" in table and "## All samples" in text
+    assert "Table 3.3" not in text and "Table 3.4" not in text     # they need all four of the new and R–H models
+
+
 def test_experiment_script_shares_the_command(tmp_path, capsys, no_data_env):
     spec = importlib.util.spec_from_file_location("curet_comparison", REPO / "experiments" / "curet_comparison.py")
     script = importlib.util.module_from_spec(spec)

@@ -4,8 +4,6 @@ Conventions: Angles and frames, The comparison models, Fit metrics.
 """
 from __future__ import annotations
 
-import csv
-import io
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -22,7 +20,7 @@ from ..figures.curet import figure_prediction, figure_spheres
 from ..fitting import FitResult, fit
 from ..fitting.api import METHODS
 from ..fitting.objective import NORMALIZATIONS
-from ..io import write_text
+from ..io import csv_cell, markdown_table, write_csv, write_text
 from ..models import MODEL_LABELS, THESIS_MODELS, available_models
 from .thesis import curet_tables as thesis_tables
 
@@ -171,23 +169,16 @@ def rows(cmp: Comparison) -> list[dict]:
     return out
 
 
-def write_csv(path, records: list[dict]) -> Path:
-    keys: list[str] = []
-    for r in records:
-        keys += [k for k in r if k not in keys]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys)
-    w.writeheader()
-    for r in records:
-        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-    return write_text(path, buf.getvalue())
+def _cell(v) -> str:
+    return f"{v:.4f}" if isinstance(v, float) else str(v)
 
 
-def _md_table(header: list[str], body: list[list]) -> str:
-    fmt = lambda v: f"{v:.4f}" if isinstance(v, float) else str(v)
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in body]
-    return "\n".join(lines)
+def _table(header: list[str], body: list[list]) -> str:
+    return markdown_table(header, body, cell=_cell)
+
+
+def _mean(xs) -> float:
+    return float(np.mean(xs))
 
 
 def _param(cmp: Comparison, model: str, key: str, sample: int) -> float:
@@ -198,12 +189,19 @@ def _chi(cmp: Comparison, model: str, sample: int) -> float:
     return float(cmp.results[model].chi2_dof[cmp.dataset.index(sample)].mean())
 
 
-def report(cmp: Comparison) -> str:
+def _label(s: int) -> str:
+    return f"{thesis_tables.SAMPLES[s]} ({s})"
+
+
+def _fitted(cmp: Comparison) -> list[str]:
+    return [m for m in MODELS if m in cmp.results]
+
+
+def _setup(cmp: Comparison) -> list[str]:
+    """The title and the set-up: data, normalization, ranges, fit times."""
     ds, cfg = cmp.dataset, cmp.config
-    have = [m for m in MODELS if m in cmp.results]
-    mean = lambda xs: float(np.mean(xs))
     gray = ds.channels == ("gray",)
-    parts = [
+    return [
         "# CUReT comparison (thesis chapter 3)",
         "",
         f"Data: `{cfg.data}` — {len(ds.sample_ids)} samples, channels {', '.join(ds.channels)}, "
@@ -217,68 +215,94 @@ def report(cmp: Comparison) -> str:
            "below is the **mean of its three channels**, which is not the same as a fit to the gray average."
            if gray else "Values are means over the channels, beside the thesis's channel means."),
         "",
-        "Fit times: " + ", ".join(f"{MODEL_LABELS[m]} {cmp.seconds[m]:.1f} s" for m in have) + ".",
+        "Fit times: " + ", ".join(f"{MODEL_LABELS[m]} {cmp.seconds[m]:.1f} s" for m in _fitted(cmp)) + ".",
         "",
     ]
-    # Table 3.2
-    t32_models = [m for m in ("absorptive-exponential", "absorptive-gaussian", "jensen", "oren-nayar") if m in have]
-    header = ["Sample"] + [f"{MODEL_LABELS[m]} (ours)" for m in t32_models] + \
-             [f"{MODEL_LABELS[m]} (thesis)" for m in t32_models] + ["best (ours)", "best (thesis)"]
+
+
+def _table_3_2(cmp: Comparison) -> list[str]:
+    """Table 3.2: Δ_RMS per model beside the thesis's."""
+    cfg, have = cmp.config, _fitted(cmp)
+    models = [m for m in ("absorptive-exponential", "absorptive-gaussian", "jensen", "oren-nayar") if m in have]
+    header = ["Sample"] + [f"{MODEL_LABELS[m]} (ours)" for m in models] + \
+             [f"{MODEL_LABELS[m]} (thesis)" for m in models] + ["best (ours)", "best (thesis)"]
     body, matched = [], 0
     for s in cfg.table_samples:
-        ours = [cmp.delta(m, s) for m in t32_models]
-        th = [mean(thesis_tables.TABLE_3_2[s][m]) for m in t32_models]
-        if "absorptive-exponential" in t32_models and ours[0] <= th[0] + 1e-9:
+        ours = [cmp.delta(m, s) for m in models]
+        th = [_mean(thesis_tables.TABLE_3_2[s][m]) for m in models]
+        if "absorptive-exponential" in models and ours[0] <= th[0] + 1e-9:
             matched += 1
-        best_th = MODEL_LABELS[t32_models[int(np.argmin(th))]]
-        body.append([f"{thesis_tables.SAMPLES[s]} ({s})", *ours, *th, MODEL_LABELS[cmp.winner(s)], best_th])
-    parts += ["## Table 3.2 — Δ_RMS per model", "", _md_table(header, body), "",
-              f"The new Exponential model matches or beats the thesis's channel-mean Δ_RMS on **{matched} of "
-              f"{len(cfg.table_samples)}** samples. 'best (ours)' ranks all fitted models, Lambert and R–H included.",
-              ""]
-    # Table 3.3
+        best_th = MODEL_LABELS[models[int(np.argmin(th))]]
+        body.append([_label(s), *ours, *th, MODEL_LABELS[cmp.winner(s)], best_th])
+    return ["## Table 3.2 — Δ_RMS per model", "", _table(header, body), "",
+            f"The new Exponential model matches or beats the thesis's channel-mean Δ_RMS on **{matched} of "
+            f"{len(cfg.table_samples)}** samples. 'best (ours)' ranks all fitted models, Lambert and R–H included.",
+            ""]
+
+
+def _table_3_3(cmp: Comparison) -> list[str]:
+    """Table 3.3: the new model against R–H and its fitted absorption (needs all four of them)."""
+    ds, cfg = cmp.dataset, cmp.config
     body = []
     for s in cfg.table_samples:
-        row = [f"{thesis_tables.SAMPLES[s]} ({s})"]
+        row = [_label(s)]
         for corr in ("exponential", "gaussian"):
             new, rh = f"absorptive-{corr}", f"rh-{corr}"
             th = thesis_tables.TABLE_3_3[s][corr]
             row += [cmp.delta(new, s), cmp.delta(rh, s), _param(cmp, new, "absorption", s),
-                    mean(th["new"]), mean(th["rh"]), mean(th["a"])]
+                    _mean(th["new"]), _mean(th["rh"]), _mean(th["a"])]
         body.append(row)
     header = ["Sample"] + [f"{c} {k}" for c in ("Exp", "Gauss")
                            for k in ("new", "R–H", "a", "new (thesis)", "R–H (thesis)", "a (thesis)")]
-    if all(m in have for m in ("absorptive-exponential", "rh-exponential", "absorptive-gaussian", "rh-gaussian")):
-        parts += ["## Table 3.3 — new model against R–H, and the fitted absorption a", "", _md_table(header, body), ""]
-        worse = [(s, c) for s in ds.sample_ids for c in ("exponential", "gaussian")
-                 if cmp.delta(f"absorptive-{c}", s) > cmp.delta(f"rh-{c}", s) + 1e-6]
-        parts += [f"Over all {len(ds.sample_ids)} samples the new model is never worse than R–H it contains "
-                  f"(violations: {len(worse)}).", ""]
-        # Table 3.4
-        t34 = ("absorptive-exponential", "absorptive-gaussian", "rh-exponential", "rh-gaussian")
-        body = [[f"{thesis_tables.SAMPLES[s]} ({s})", *[_chi(cmp, m, s) for m in t34],
-                 *[mean(thesis_tables.TABLE_3_4[s][m]) for m in t34]] for s in cfg.table_samples]
-        header = ["Sample"] + [f"{MODEL_LABELS[m]} (ours)" for m in t34] + [f"{MODEL_LABELS[m]} (thesis)" for m in t34]
-        parts += ["## Table 3.4 — χ²/ν (eq 3.17, on normalized data)", "", _md_table(header, body), ""]
-    # extra samples
+    worse = [(s, c) for s in ds.sample_ids for c in ("exponential", "gaussian")
+             if cmp.delta(f"absorptive-{c}", s) > cmp.delta(f"rh-{c}", s) + 1e-6]
+    return ["## Table 3.3 — new model against R–H, and the fitted absorption a", "", _table(header, body), "",
+            f"Over all {len(ds.sample_ids)} samples the new model is never worse than R–H it contains "
+            f"(violations: {len(worse)}).", ""]
+
+
+def _table_3_4(cmp: Comparison) -> list[str]:
+    """Table 3.4: χ²/ν of the new and the R–H models."""
+    t34 = ("absorptive-exponential", "absorptive-gaussian", "rh-exponential", "rh-gaussian")
+    body = [[_label(s), *[_chi(cmp, m, s) for m in t34],
+             *[_mean(thesis_tables.TABLE_3_4[s][m]) for m in t34]] for s in cmp.config.table_samples]
+    header = ["Sample"] + [f"{MODEL_LABELS[m]} (ours)" for m in t34] + [f"{MODEL_LABELS[m]} (thesis)" for m in t34]
+    return ["## Table 3.4 — χ²/ν (eq 3.17, on normalized data)", "", _table(header, body), ""]
+
+
+def _extra_samples(cmp: Comparison) -> list[str]:
+    """The samples the thesis did not fit: Δ_RMS per model, and the new Exponential model's fit."""
+    ds, have = cmp.dataset, _fitted(cmp)
     body = [[f"{ds.names.get(s, '')} ({s})", *[cmp.delta(m, s) for m in have], MODEL_LABELS[cmp.winner(s)]]
-            for s in cfg.extra_samples if s in ds.sample_ids]
-    parts += ["## Samples the thesis did not fit", "", _md_table(["Sample"] + [MODEL_LABELS[m] for m in have] + ["best"], body),
-              ""]
-    for s in cfg.extra_samples:
+            for s in cmp.config.extra_samples if s in ds.sample_ids]
+    out = ["## Samples the thesis did not fit", "", _table(["Sample"] + [MODEL_LABELS[m] for m in have] + ["best"], body),
+           ""]
+    for s in cmp.config.extra_samples:
         if s in ds.sample_ids and "absorptive-exponential" in have:
             res = cmp.results["absorptive-exponential"]
-            parts += [f"```\n{ds.names.get(s, s)} ({s}): "
-                      + res.summary((ds.index(s), 0)) + "\n```", ""]
-    # all samples
+            out += [f"```\n{ds.names.get(s, s)} ({s}): " + res.summary((ds.index(s), 0)) + "\n```", ""]
+    return out
+
+
+def _all_samples(cmp: Comparison) -> list[str]:
+    """Δ_RMS of every model on every sample, and how often each model fits best."""
+    ds, have = cmp.dataset, _fitted(cmp)
     wins = {m: 0 for m in have}
     body = []
     for s in ds.sample_ids:
         w = cmp.winner(s)
         wins[w] += 1
         body.append([f"{ds.names.get(s, '')} ({s})", *[cmp.delta(m, s) for m in have], MODEL_LABELS[w]])
-    parts += ["## All samples — Δ_RMS", "", "Wins: " + ", ".join(f"{MODEL_LABELS[m]} {n}" for m, n in wins.items()), "",
-              _md_table(["Sample"] + [MODEL_LABELS[m] for m in have] + ["best"], body), ""]
+    return ["## All samples — Δ_RMS", "", "Wins: " + ", ".join(f"{MODEL_LABELS[m]} {n}" for m, n in wins.items()), "",
+            _table(["Sample"] + [MODEL_LABELS[m] for m in have] + ["best"], body), ""]
+
+
+def report(cmp: Comparison) -> str:
+    """The Markdown report: the set-up, Tables 3.2–3.4 beside the thesis's, the other samples."""
+    parts = _setup(cmp) + _table_3_2(cmp)
+    if all(m in cmp.results for m in ("absorptive-exponential", "rh-exponential", "absorptive-gaussian", "rh-gaussian")):
+        parts += _table_3_3(cmp) + _table_3_4(cmp)
+    parts += _extra_samples(cmp) + _all_samples(cmp)
     notes = sorted({n for r in cmp.results.values() for n in r.notes})
     if notes:
         parts += ["## Notes from the fits", ""] + [f"- {n}" for n in notes] + [""]
@@ -287,7 +311,8 @@ def report(cmp: Comparison) -> str:
 
 def write_outputs(cmp: Comparison) -> dict[str, Path]:
     out = Path(cmp.config.out)
-    files = {"csv": write_csv(out / "curet_fits.csv", rows(cmp)), "report": write_text(out / "report.md", report(cmp))}
+    files = {"csv": write_csv(out / "curet_fits.csv", rows(cmp), cell=csv_cell, line_end="\r\n"),
+             "report": write_text(out / "report.md", report(cmp))}
     for s in cmp.config.figure_samples:
         if s in cmp.dataset.sample_ids:
             files[f"fig_{s}"] = figure_prediction(cmp, s, out / f"prediction_sample_{s}.png")
