@@ -184,17 +184,18 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     ap.add_argument("--subjects", type=int, default=48, help="cohort size (default 48, Table 5.1)")
-    ap.add_argument("--config", default=str(REPO / "configs" / "age_study.yaml"), help="study config")
+    ap.add_argument("--config", default=None, help="study config (default: the packaged age_study.yaml)")
     ap.add_argument("--old", default=OLD, metavar="REF", help="the git commit whose code runs as the old one "
                                                               "(default: the last before the speed-ups)")
     ap.add_argument("--no-old", action="store_true", help="run this checkout's code only")
     ap.add_argument("--direct-fit", action="store_true", help="also the direct-fit baseline (~1–2 min)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    from torchskin.config import load_config
+    from torchskin.config import load_config, load_packaged_config
     from torchskin.studies.age import study_config
 
-    cfg = study_config(load_config(args.config), args.config)
+    raw = load_config(args.config) if args.config else load_packaged_config("age_study")
+    cfg = study_config(raw, args.config or "age_study.yaml (packaged)")
     cfg["cohort"]["subjects"] = args.subjects
     print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}")
     with tempfile.TemporaryDirectory() as scratch:

@@ -162,13 +162,15 @@ def test_module_errors():
 
 def test_train_command_runs_lightning_cli(cohort, tmp_path):
     path, _ = cohort
-    cmd = [sys.executable, "-m", "torchskin.cli", "train", "--config", str(REPO / "configs" / "joint.yaml"),
+    # no --config: the packaged joint.yaml, its relative paths against the working folder
+    cmd = [sys.executable, "-m", "torchskin.cli", "train",
            f"--data.dataset={path}", "--data.fractions=[0.5,0.25,0.25]", "--trainer.max_epochs=1",
            f"--trainer.default_root_dir={tmp_path}", "--model.lam=0.3"]
     env = {"PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
     printed = subprocess.run(cmd + ["--print_config"], capture_output=True, text=True, env=env, cwd=tmp_path)
     assert printed.returncode == 0, printed.stderr[-2000:]
     assert "lam: 0.3" in printed.stdout and "max_epochs: 1" in printed.stdout
+    assert "cohort_dir: out/cohort" in printed.stdout and "log_every_n_steps: 1" in printed.stdout
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "test_balanced_accuracy" in out.stdout
@@ -391,7 +393,7 @@ def _interrupt_after_a_checkpoint(cmd, env, cwd, root: Path, version: int, sig) 
 def test_train_command_interrupted_exits_with_one_line_and_resumes(cohort, tmp_path):
     path, _ = cohort
     env = {"PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
-    cmd = [sys.executable, "-m", "torchskin.cli", "train", "--config", str(REPO / "configs" / "joint.yaml"),
+    cmd = [sys.executable, "-m", "torchskin.cli", "train",
            f"--data.dataset={path}", "--data.fractions=[0.5,0.25,0.25]", "--trainer.max_epochs=100000",
            f"--trainer.default_root_dir={tmp_path}"]
     rc, stderr, first = _interrupt_after_a_checkpoint(cmd, env, tmp_path, tmp_path, 0, signal.SIGINT)

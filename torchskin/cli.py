@@ -27,6 +27,7 @@ COMMANDS = [
     "torchskin.commands.sweep",
     "torchskin.commands.train",
     "torchskin.commands.predict",
+    "torchskin.commands.config",
 ]
 
 EXIT_BAD_INPUT = 2

@@ -5,8 +5,11 @@ line of a syntax error); ``check_fields`` checks a config section against a data
 schema (unknown keys with the nearest valid ones, types, ranges); ``check_model_bounds`` and
 ``check_fixed`` check fit ranges and held values against the model registry's parameter
 tables; ``resolve_path``
-resolves a relative path in a config against the config file's folder; ``data_dir``
-finds a data set from an explicit path or ``$TORCHSKIN_DATA/<set>``.
+resolves a relative path in a config against its base folder (:func:`config_base_dir`: a config file's
+folder, the working folder for a packaged config); ``packaged_configs``, ``packaged_config_text``
+and ``load_packaged_config`` read the default configs that ship inside the package
+(``torchskin/configs/*.yaml``); ``data_dir`` finds a data set from an explicit path or
+``$TORCHSKIN_DATA/<set>``.
 """
 from __future__ import annotations
 
@@ -16,12 +19,61 @@ import math
 import os
 import types
 import typing
+from importlib import resources
 from pathlib import Path
 from typing import Union
 
 from .errors import ConfigError
 
 DATA_VARIABLE = "TORCHSKIN_DATA"
+
+
+def packaged_configs() -> tuple[str, ...]:
+    """The names of the configs that ship inside the package (``torchskin/configs/NAME.yaml``), sorted.
+
+    Example:
+        >>> packaged_configs()
+        ('age_study', 'curet', 'joint', 'sweep')
+    """
+    folder = resources.files("torchskin") / "configs"
+    return tuple(sorted(f.name[:-len(".yaml")] for f in folder.iterdir() if f.name.endswith(".yaml")))
+
+
+def _packaged(name: str):
+    if name not in packaged_configs():
+        raise ConfigError(f"config name: {name!r} is not a packaged config; "
+                          f"expected one of {', '.join(packaged_configs())}")
+    return resources.files("torchskin") / "configs" / f"{name}.yaml"
+
+
+def packaged_config_text(name: str) -> str:
+    """The text (comments included) of the packaged config ``name`` (one of :func:`packaged_configs`).
+
+    Raises:
+        ConfigError: ``name`` is not a packaged config (the names listed).
+    """
+    return _packaged(name).read_text(encoding="utf-8")
+
+
+def load_packaged_config(name: str) -> dict:
+    """The packaged config ``name`` as a dict (:func:`load_config`); its relative paths are
+    against the working folder (:func:`config_base_dir` of ``None``), never the package's."""
+    with resources.as_file(_packaged(name)) as path:
+        return load_config(path)
+
+
+def config_base_dir(path: str | os.PathLike | None) -> Path:
+    """The folder a config's relative paths are taken against: the folder of the config file ``path``,
+    or, for a packaged config (``path`` None), the working folder (as ``.``: its paths stay relative,
+    and are shown as written), so that nothing is written into the installed package.
+
+    Example:
+        >>> str(config_base_dir("/runs/configs/joint.yaml"))
+        '/runs/configs'
+        >>> str(config_base_dir(None))
+        '.'
+    """
+    return Path() if path is None else Path(path).parent
 
 
 def load_config(path: str | os.PathLike) -> dict:
@@ -264,7 +316,8 @@ def check_model_bounds(model: str, ranges, where: str) -> None:
 
 
 def resolve_path(value: str | os.PathLike, base_dir: str | os.PathLike) -> Path:
-    """``value`` with ``~`` expanded; a relative path is taken against ``base_dir`` (the config's folder).
+    """``value`` with ``~`` expanded; a relative path is taken against ``base_dir`` (the config's
+    :func:`config_base_dir`).
 
     Example:
         >>> str(resolve_path("data/curet", "/runs/configs"))

@@ -4,8 +4,9 @@ Fit every scattering model to each subject's forehead, cheek and nose curves (R,
 the parameters with age overall and by gender, section, skin type and cosmetics, classify age groups
 by the thesis's protocol and by a subject-grouped one with permutation tests, and write report.md,
 fits.csv, correlations.csv, classification.csv and figures. Without --data a synthetic cohort with a
-known answer is generated into the output folder first. A relative 'data' path in the config is
-taken against the config file's folder.
+known answer is generated into the output folder first. Without --config the packaged
+age_study.yaml is used (``torchskin config age_study`` prints it). A relative 'data' path in the
+config is taken against the config file's folder (the working folder for the packaged one).
 
 The whole config is checked before any work.
 """
@@ -16,7 +17,7 @@ from pathlib import Path
 
 from .output_options import add_output_options, swapped_output_policy
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "age_study.yaml"
+PACKAGED = "age_study"   # the packaged config used without --config
 
 
 def _models(text: str) -> list[str]:
@@ -31,8 +32,8 @@ def register(subparsers) -> argparse.ArgumentParser:
                                                      "subject); default: the config's 'data', else generate "
                                                      "the synthetic cohort")
     p.add_argument("--config", metavar="YAML", default=None,
-                   help=f"study config (default: {DEFAULT_CONFIG.relative_to(DEFAULT_CONFIG.parents[1])} "
-                        "when present, else the built-in defaults)")
+                   help=f"study config (default: the packaged {PACKAGED}.yaml; 'torchskin config {PACKAGED}' "
+                        "writes it out to start from)")
     add_output_options(p, "study", "output folder (default: out/age_study)", default="out/age_study")
     p.add_argument("--print-config", action="store_true", help="print the resolved config (YAML) and exit")
     over = p.add_argument_group("config overrides (each replaces its config key)")
@@ -44,24 +45,25 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 
 def resolved_config(args) -> tuple[dict, Path | None]:
-    """The checked config of ``args`` (config file, then the override flags) and the config file's path."""
-    from ..config import load_config
+    """The checked config of ``args`` (config file, then the override flags) and the config file's path
+    (None: the packaged one)."""
+    from ..config import load_config, load_packaged_config
     from ..studies.age import study_config
 
-    path = Path(args.config) if args.config else (DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
-    raw = load_config(path) if path is not None else {}
+    path = Path(args.config) if args.config else None
+    raw = load_config(path) if path is not None else load_packaged_config(PACKAGED)
     overrides = {f: getattr(args, f) for f in ("seed", "subjects", "size") if getattr(args, f) is not None}
     if overrides:
         cohort = raw.get("cohort")
         raw["cohort"] = {**cohort, **overrides} if isinstance(cohort, dict) else cohort or overrides
     if args.models is not None:
         raw["models"] = args.models
-    source = str(path) if path else "defaults"
+    source = str(path) if path else f"{PACKAGED}.yaml (packaged)"
     return study_config(raw, source=source + (" with the command-line flags" if overrides or args.models else "")), path
 
 
 def run(args) -> int:
-    from ..config import resolve_path
+    from ..config import config_base_dir, resolve_path
     from ..io import check_apart
     from ..studies.age import age_study
     from ..studies.age.pipeline import config_text
@@ -72,10 +74,10 @@ def run(args) -> int:
     if args.data is not None:
         data = Path(args.data)
     elif cfg["data"] is not None:
-        data = resolve_path(cfg["data"], path.parent)
+        data = resolve_path(cfg["data"], config_base_dir(path))
     else:
         data = None
-    check_subject(cfg, data, str(path) if path else "defaults")
+    check_subject(cfg, data, str(path) if path else f"{PACKAGED}.yaml (packaged)")
     if args.print_config:
         print(config_text({**cfg, "data": None if data is None else str(data)}), end="")
         return 0

@@ -20,7 +20,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "compare-curet", help="the thesis's chapter 3 comparison on CUReT (CSV, report, figures)",
         description=__doc__.split("\n\n", 1)[1].strip() + " " + swapped_output_policy("run", "comparison"))
-    p.add_argument("--config", required=True, help="YAML config, e.g. configs/curet.yaml")
+    p.add_argument("--config", required=True,
+                   help="YAML config, e.g. the packaged one written out by 'torchskin config curet --out curet.yaml'")
     p.add_argument("--data", metavar="DIR", help="CUReT folder; default the config's 'data', else $TORCHSKIN_DATA/curet")
     add_output_options(p, "comparison", "output folder; default the config's 'out', else out/curet_comparison")
     return p

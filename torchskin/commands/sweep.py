@@ -15,7 +15,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "sweep", help="run a grid of trials (model, λ, channels, regions, seed…) from a YAML config",
         description=__doc__.split("\n\n", 1)[1].strip())
-    p.add_argument("--config", required=True, help="sweep YAML, e.g. configs/sweep.yaml")
+    p.add_argument("--config", required=True,
+                   help="sweep YAML, e.g. the packaged one written out by 'torchskin config sweep --out sweep.yaml'")
     p.add_argument("--out", metavar="DIR", help="output folder; default the config's 'out' (relative to the config)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="run trials one after another here, or as Ray tasks (pip install 'torchskin[distributed]')")

@@ -3,8 +3,9 @@
 Every option of :class:`~torchskin.training.JointAgeModule` (``--model.*``),
 :class:`~torchskin.training.FaceCurvesDataModule` (``--data.*``) and Lightning's
 ``Trainer`` (``--trainer.*``) can be set in the YAML and overridden on the command
-line; ``--print_config`` prints the resolved config. Relative paths in a config file
-are taken against its folder, those on the command line against the working folder.
+line; ``--print_config`` prints the resolved config. Without ``--config`` the packaged joint.yaml
+is used (``torchskin config joint`` prints it). Relative paths in a config file are taken against its
+folder, those of the packaged config and of the command line against the working folder.
 ``--ckpt_path CKPT`` resumes from a checkpoint (e.g. the last one written before a Ctrl-C).
 All arguments after ``train`` go to LightningCLI, whose ``--help`` lists them.
 
@@ -22,10 +23,13 @@ import logging
 import warnings
 from pathlib import Path
 
+PACKAGED = "joint"   # the packaged config used without --config
+
 
 def register(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        "train", help="joint physics + age training (LightningCLI: --config configs/joint.yaml, --print_config)",
+        "train", help="joint physics + age training (LightningCLI; default config: the packaged joint.yaml; "
+                      "--print_config)",
         description=__doc__.split("\n\n")[1], add_help=False, allow_abbrev=False)
     parse = p.parse_known_args
 
@@ -41,11 +45,15 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def _resolved_configs(args: list[str]) -> list[str]:
     """``args`` with each ``--config FILE`` read here (one-line errors naming the file) and passed
-    on as YAML text whose relative paths are resolved against FILE's folder."""
+    on as YAML text whose relative paths are resolved against FILE's folder; without any, the packaged
+    joint.yaml goes first, its relative paths resolved against the working folder."""
     import yaml
 
-    from ..config import load_config
+    from ..config import config_base_dir, load_config, load_packaged_config
     from ..training.run import resolve_config_paths
+
+    def text(config: dict, path: Path | None) -> str:
+        return yaml.safe_dump(resolve_config_paths(config, config_base_dir(path)), sort_keys=False)
 
     out, i = [], 0
     while i < len(args):
@@ -55,10 +63,12 @@ def _resolved_configs(args: list[str]) -> list[str]:
             if not eq:
                 i, value = i + 1, args[i + 1]
             path = Path(value)
-            out += ["--config", yaml.safe_dump(resolve_config_paths(load_config(path), path.parent), sort_keys=False)]
+            out += ["--config", text(load_config(path), path)]
         else:
             out.append(arg)
         i += 1
+    if "--config" not in out:
+        out = ["--config", text(load_packaged_config(PACKAGED), None), *out]
     return out
 
 

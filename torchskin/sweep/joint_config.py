@@ -1,4 +1,4 @@
-"""A ``joint`` trial's config (the layout of ``configs/joint.yaml``), checked before any trial runs.
+"""A ``joint`` trial's config (the layout of the packaged joint.yaml), checked before any trial runs.
 
 Every section is checked against what it configures: ``model`` against
 :class:`~torchskin.training.JointAgeModule`'s arguments and ``data`` against

@@ -77,7 +77,7 @@ def _count(config: dict, key: str, default: int, minimum: int) -> int:
 
 
 def joint(config: dict) -> dict:
-    """Train :class:`~torchskin.training.JointAgeModule` from a joint config (as ``configs/joint.yaml``)."""
+    """Train :class:`~torchskin.training.JointAgeModule` from a joint config (as the packaged joint.yaml)."""
     from ..training.run import fit_and_test
 
     return fit_and_test(config)

@@ -54,7 +54,7 @@ def check_physics(model: str, normalization: str, fit_method: str, bounds: dict 
 
 
 def check_training(config: dict) -> None:
-    """The values of a joint config (the layout of ``configs/joint.yaml``) that its classes take
+    """The values of a joint config (the layout of the packaged joint.yaml) that its classes take
     without checking, before any work: ``seed_everything``, the module's physics options
     (:func:`check_physics`) and ``ckpt_path`` (:func:`check_checkpoint`).
 

@@ -1,4 +1,4 @@
-"""Train and test a joint model from a config dict (the layout of ``configs/joint.yaml``), without the CLI."""
+"""Train and test a joint model from a config dict (the layout of the packaged joint.yaml), without the CLI."""
 from __future__ import annotations
 
 import contextlib
@@ -19,7 +19,8 @@ TRAINER_DEFAULTS = {"max_epochs": 30, "accelerator": "auto", "devices": 1, "logg
                     "enable_checkpointing": False, "enable_progress_bar": False, "enable_model_summary": False,
                     "deterministic": True}
 
-# the paths of a joint config, (section, key); a relative one is against the config file's folder
+# the paths of a joint config, (section, key); a relative one is against the config's base folder
+# (torchskin.config.config_base_dir: the file's folder; the working folder for the packaged one)
 PATH_KEYS = (("trainer", "default_root_dir"), ("data", "cohort_dir"), ("data", "dataset"))
 
 

@@ -1,6 +1,7 @@
-# The thesis's chapter 5 age study (torchskin age-study; experiments/bench_age_study.py).
-# Without --data (or a 'data: FOLDER' line here, relative to this file) the synthetic cohort
-# below is generated into <out>/cohort first.
+# The thesis's chapter 5 age study: the default of `torchskin age-study` (a copy to edit:
+# `torchskin config age_study --out age_study.yaml`). Without --data (or a 'data: FOLDER' line here;
+# relative paths are against this file's folder, or the working folder for the packaged copy)
+# the synthetic cohort below is generated into <out>/cohort first.
 cohort:                  # torchskin.faces.synthetic_cohort options
   subjects: 48           # Table 5.1's cohort
   age_effect: 0.02       # planted: slope rises by this per decade (0: a null cohort)

@@ -1,8 +1,9 @@
-# The thesis's chapter 3 comparison on CUReT: `torchskin compare-curet --config configs/curet.yaml`
-# (or experiments/curet_comparison.py). Relative paths are taken against this file's folder.
+# The thesis's chapter 3 comparison on CUReT: `torchskin config curet --out curet.yaml`, then
+# `torchskin compare-curet --config curet.yaml` (or experiments/curet_comparison.py).
+# Relative paths are taken against this file's folder (the working folder for the packaged copy).
 # data: /path/to/curet           # a CUReT folder (table.txt + abrdf.dat or r/g/bbrdf.dat);
 #                                 # without it (and without --data): $TORCHSKIN_DATA/curet
-out: ../out/curet_comparison
+out: out/curet_comparison
 normalization: max                # thesis ch. 3: data and prediction over their own maxima
 tie_slopes: true                  # s = s' in every fit, as the thesis did
 models: [absorptive-exponential, absorptive-gaussian, rh-exponential, rh-gaussian, jensen, oren-nayar, lambertian]

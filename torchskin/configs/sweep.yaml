@@ -1,8 +1,9 @@
-# torchskin sweep --config configs/sweep.yaml  (relative paths are against this file's folder)
+# `torchskin config sweep --out sweep.yaml`, then `torchskin sweep --config sweep.yaml`
+# (relative paths are against this file's folder)
 # Every combination of the grid's values is one trial; each trial's config is `base` with the
 # grid's values set at their (dotted) keys. Finished trials are skipped when the sweep is rerun.
-trial: fit-recovery          # fit-recovery (fitting engine on planted curves) | joint (configs/joint.yaml)
-out: ../out/sweep
+trial: fit-recovery          # fit-recovery (fitting engine on planted curves) | joint (a joint.yaml: torchskin config joint)
+out: out/sweep
 base:
   model: absorptive-exponential
   normalization: scale

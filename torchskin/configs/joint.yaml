@@ -1,12 +1,14 @@
-# torchskin train --config configs/joint.yaml   (LightningCLI: any key can be overridden, e.g.
-#   --model.lam 0.5 --trainer.max_epochs 10; --print_config shows the resolved config)
+# The default of `torchskin train` (LightningCLI: any key can be overridden, e.g. --model.lam 0.5
+#   --trainer.max_epochs 10; --print_config shows the resolved config). A copy to edit:
+#   `torchskin config joint --out joint.yaml`, then `torchskin train --config joint.yaml`.
+# Relative paths are against this file's folder, or the working folder for the packaged copy.
 seed_everything: 0
 trainer:
   accelerator: auto          # CPU here; a GPU when there is one
   devices: 1                 # DDP: --trainer.devices 4 --trainer.strategy ddp (each rank gets its share of subjects)
   max_epochs: 30
   deterministic: true
-  default_root_dir: ../out/joint  # (relative to this file, as every path here) checkpoints in lightning_logs/version_*/checkpoints
+  default_root_dir: out/joint    # checkpoints in lightning_logs/version_*/checkpoints
   log_every_n_steps: 1
 model:
   model: absorptive-exponential
@@ -26,7 +28,7 @@ model:
   balanced: true             # inverse-frequency weights of the age groups
 data:
   dataset: null              # a capture dataset folder; null renders the synthetic cohort
-  cohort_dir: ../out/cohort  # one folder per cohort setting below it, rendered once, then reused
+  cohort_dir: out/cohort     # one folder per cohort setting below it, rendered once, then reused
   subjects: 48
   age_effect: 0.02           # slope rises by this per decade; 0 is a null cohort
   size: 64
