@@ -3,7 +3,7 @@
 Runnable blocks:
 
 - a ```` ```console ```` block: each ``$ torchskin …`` line runs (as ``python -m torchskin.cli …``,
-  in a scratch folder where ``configs/`` is this repository's); the lines up to the next ``$``
+  in an empty scratch folder: the default configs come from the package); the lines up to the next ``$``
   are its standard output;
 - a ```` ```python ```` block followed by a ```` ```text ```` block: the code runs in a fresh
   interpreter, and the text block is its standard output.
@@ -101,7 +101,6 @@ def run_block(block: Block) -> str:
     env = _environment()
     with tempfile.TemporaryDirectory() as scratch:
         cwd = Path(scratch)
-        (cwd / "configs").symlink_to(REPO / "configs")
         if block.kind == "python":
             return _run([sys.executable, "-"], cwd, env, stdin=block.code)
         lines = []
