@@ -221,7 +221,7 @@ def test_thesis_protocol_and_regression_rows():
     assert reg["mae_ridge"]["value"] < reg["mae_ridge"]["baseline"]
 
 
-def test_study_config_validation():
+def test_check_config_validation():
     cfg = check_config({"classification": {"permutations": 19}, "cohort": {"size": 40}, "models": ["lambertian"]})
     assert cfg["classification"]["permutations"] == 19 and cfg["classification"]["folds"] == 5
     assert cfg["cohort"]["size"] == 40 and cfg["cohort"]["subjects"] == 48 and cfg["models"] == ["lambertian"]
