@@ -1,6 +1,6 @@
 """Parameter maps: recovery on synthetic captures of real shapes, the Yale B02 face, time, Ray.
 
-    python experiments/bench_maps.py [--threads 1] [--data DIR] [--stride 2] [--figure docs/maps_yaleB02.png]
+    python experiments/bench_maps.py [--threads 1] [--data DIR] [--stride 2] [--figure maps_yaleB02.png]
 
 1. Synthetic captures: the DiLiGenT normal maps (bear, buddha, cat; every ``stride``-th pixel), a
    smooth planted slope map (0.2–0.6, β 0.7, a 0.3, n 1.37), the absorptive-exponential model, the 40
@@ -139,7 +139,7 @@ def memory() -> None:
 def main() -> None:
     args = experiment_parser(__doc__, data=(None, "data root (default $TORCHSKIN_DATA)"),
                              stride=(2, "every stride-th pixel of the DiLiGenT maps"),
-                             figure=("docs/maps_yaleB02.png", "the Yale B02 figure ('' for none)"),
+                             figure=("maps_yaleB02.png", "the Yale B02 figure ('' for none)"),
                              part=("all", "synthetic, yale, memory or all")).parse_args()
     torch.set_num_threads(args.threads)
     if args.part in ("synthetic", "all"):
