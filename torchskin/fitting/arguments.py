@@ -19,10 +19,10 @@ def check_choice(name: str, value, choices: tuple) -> None:
         raise ValueError(f"{name}: expected one of {choices}, got {value!r}")
 
 
-def check_count(name: str, value, least: int) -> None:
-    """Refuse anything but an integer ``≥ least`` (``True`` is not a count)."""
+def check_count(name: str, value, least: int, expected: str = "an integer") -> None:
+    """Refuse anything but an integer ``≥ least`` (``True`` is not a count); ``expected`` says what it counts."""
     if isinstance(value, bool) or not isinstance(value, Integral) or value < least:
-        raise ValueError(f"{name}: expected an integer ≥ {least}, got {value!r}")
+        raise ValueError(f"{name}: expected {expected} ≥ {least}, got {value!r}")
 
 
 def check_seed(seed) -> None:

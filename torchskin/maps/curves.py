@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 
 from ..capture.light_capture import LightCapture
+from ..fitting.arguments import check_count
 from ..capture.photometry import photometric_stereo
 from ..geometry import beckmann_angles
 
@@ -47,8 +48,7 @@ class CurveOptions:
             raise ValueError(f"saturation: expected a positive linear value, got {self.saturation!r}")
         if not 0 <= self.shadow < 1:
             raise ValueError(f"shadow: expected a fraction in [0, 1), got {self.shadow!r}")
-        if isinstance(self.min_lights, bool) or not isinstance(self.min_lights, int) or self.min_lights < 1:
-            raise ValueError(f"min_lights: expected a whole number ≥ 1, got {self.min_lights!r}")
+        check_count("min_lights", self.min_lights, 1, "a whole number")
         if self.channel not in CHANNELS:
             raise ValueError(f"channel: expected one of {', '.join(CHANNELS)}, got {self.channel!r}")
         if self.noise not in NOISE:

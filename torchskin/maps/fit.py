@@ -18,6 +18,7 @@ from tqdm.auto import tqdm
 from ..capture.light_capture import LightCapture
 from ..fitting import fit
 from ..fitting.api import METHODS
+from ..fitting.arguments import check_count
 from ..measurements import Measurements
 from ..studies.age.fits import study_settings
 from ..fitting.space import SearchSpace
@@ -59,14 +60,12 @@ class MapOptions:
     dtype: torch.dtype = torch.float64
 
     def __post_init__(self):
-        if isinstance(self.chunk, bool) or not isinstance(self.chunk, int) or self.chunk < 1:
-            raise ValueError(f"chunk: expected a whole number of pixels ≥ 1, got {self.chunk!r}")
+        check_count("chunk", self.chunk, 1, "a whole number of pixels")
         if self.method not in METHODS:
             raise ValueError(f"method: expected one of {METHODS}, got {self.method!r}")
         if self.prior not in PRIORS:
             raise ValueError(f"prior: expected None or 'pool', got {self.prior!r}")
-        if isinstance(self.prior_radius, bool) or not isinstance(self.prior_radius, int) or self.prior_radius < 1:
-            raise ValueError(f"prior_radius: expected a whole number of pixels ≥ 1, got {self.prior_radius!r}")
+        check_count("prior_radius", self.prior_radius, 1, "a whole number of pixels")
 
 
 @dataclass(frozen=True)
