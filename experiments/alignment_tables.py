@@ -31,7 +31,7 @@ import torch.nn.functional as F
 from torchskin.align.metrics import alignment_error, endpoint_error
 from torchskin.capture.motion import move_capture
 from torchskin.align import align_capture, align_pair
-from torchskin.capture import LightStage, photometric_stereo, render_capture
+from torchskin.capture import Flash, LightStage, Materials, photometric_stereo, render_capture
 from torchskin.capture.skin_color import pigment_albedo
 from torchskin.data.photometric import load_diligent_normals, load_yale
 from torchskin.io import write_text
@@ -122,13 +122,13 @@ def camera_capture(stage, normals, mask, albedo, supersample: int = SUPERSAMPLE)
     neighbor) and averaged back, so silhouettes and creases are band-limited as in a photograph.
     The mask is the pixels the subject covers by more than half."""
     if supersample == 1:
-        return render_capture(stage, normals, albedo, mask, specular=None)
+        return render_capture(stage, normals, albedo, mask, materials=Materials(specular=None))
     f = supersample
     up_mask = F.interpolate(mask.to(normals.dtype), scale_factor=f, mode="nearest") > 0.5
     up = F.interpolate(normals, scale_factor=f, mode="bilinear", align_corners=False)
     up = up / torch.linalg.vector_norm(up, dim=1, keepdim=True).clamp_min(1e-12) * up_mask
     up_albedo = F.interpolate(albedo, scale_factor=f, mode="bilinear", align_corners=False) * up_mask
-    fine = render_capture(stage, up, up_albedo, up_mask, specular=None)
+    fine = render_capture(stage, up, up_albedo, up_mask, materials=Materials(specular=None))
     cover = F.avg_pool2d(up_mask.to(normals.dtype), f)
     images = {k: F.avg_pool2d(v, f) for k, v in fine.images.items()}
     flows = {k: torch.zeros(v.shape[0], 2, *cover.shape[-2:], dtype=normals.dtype) for k, v in fine.flow.items()}
@@ -204,8 +204,8 @@ def flash_experiment(name, n, mask, albedo, stage, checker: bool, exposure: floa
                      progress=False):
     """Align a moved capture with flash color transform and fall-off 0.3; EPE and E_align per frame."""
     M, b = torch.tensor(FLASH_M, dtype=n.dtype), torch.tensor(FLASH_B, dtype=n.dtype)
-    cap = render_capture(stage, n, albedo, mask, flash_transform=(M, b), flash_falloff=0.3,
-                         flash_exposure=exposure, checker="top-left" if checker else None)
+    cap = render_capture(stage, n, albedo, mask, flash=Flash(transform=(M, b), falloff=0.3, exposure=exposure),
+                         checker="top-left" if checker else None)
     moved = move_capture(cap, "rigid", magnitude=(3.0, 8.0), seed=seed, read_noise=READ_NOISE,
                          shot_noise=SHOT_NOISE)
     t0 = time.perf_counter()

@@ -23,7 +23,8 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from torchskin.capture import LightStage, angular_error, photometric_stereo, render_capture, spherical_gradient_normals
+from torchskin.capture import (LightStage, Materials, angular_error, photometric_stereo, render_capture,
+                               spherical_gradient_normals)
 from torchskin.capture import polarization as pol
 from torchskin.config import DATA_VARIABLE
 from torchskin.data.images import read_image, write_png
@@ -76,7 +77,7 @@ def diligent(data: Path, out: Path, stride: int):
             for name, stage in stages.items():
                 if model is not None and name == "ideal sphere":
                     stage = LightStage.ideal(samples=600)
-                cap = render_capture(stage, normals, albedo, mask, model=model)
+                cap = render_capture(stage, normals, albedo, mask, materials=Materials(model=model))
                 im = cap.images
                 n, _, valid = spherical_gradient_normals(im["X"], im["Y"], im["Z"], im["Xc"], im["Yc"], im["Zc"],
                                                          mask=mask)

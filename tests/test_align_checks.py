@@ -10,7 +10,7 @@ from conftest import require_data
 from exif_frames import exif_jpeg
 from rig_frames import B, M, NOISE, pigment, yale_face
 from torchskin.align import align_capture
-from torchskin.capture import LightStage, render_capture
+from torchskin.capture import Flash, LightStage, render_capture
 from torchskin.capture.color_chart import patch_means
 from torchskin.capture.files import load_capture
 from torchskin.capture.motion import move_capture
@@ -29,7 +29,7 @@ def _sphere(size=24, pad=4):
 
 def _frames(stage=None, size=24, pad=4, magnitude=0.0, seed=1):
     n, mask, albedo = _sphere(size, pad)
-    cap = render_capture(stage or LightStage.ideal(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3)
+    cap = render_capture(stage or LightStage.ideal(), n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.3))
     cap = move_capture(cap, "rigid", magnitude=magnitude, seed=seed, **NOISE)
     return dict(cap.images), cap.mask
 
@@ -63,7 +63,7 @@ def test_a_checker_yaml_of_five_patches_gives_the_falloff_and_four_are_refused(t
     from torchskin.align import read_checker_file
 
     n, mask, albedo = _sphere(24, 40)
-    cap = render_capture(LightStage.dome(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.45,
+    cap = render_capture(LightStage.dome(), n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.45),
                          checker="top-left")
     labels = cap.truth["checker"]
     res = align_capture(cap.images, mask=mask, checker=_checker_yaml(tmp_path, labels, range(5)), joint_steps=20,

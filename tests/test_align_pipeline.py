@@ -12,7 +12,7 @@ from torchskin.align.metrics import endpoint_error
 from torchskin.capture.motion import move_capture
 from torchskin.align import AlignedCapture, align_capture, align_pair
 from torchskin.data.photometric import sphere_normals
-from torchskin.capture import LightStage, render_capture
+from torchskin.capture import Flash, LightStage, Materials, render_capture
 from torchskin.capture.skin_color import pigment_albedo
 
 
@@ -36,7 +36,7 @@ def face():
 @pytest.mark.parametrize("angle, brightness, thesis", [(20.0, 1.0, 0.0803), (8.0, 1.3, 0.1188)])
 def test_rotated_complement_on_the_face_beats_the_thesis(face, angle, brightness, thesis):
     n, mask, albedo = face
-    cap = render_capture(LightStage.dome(), n, albedo, mask, specular=None)
+    cap = render_capture(LightStage.dome(), n, albedo, mask, materials=Materials(specular=None))
     moved = move_capture(cap, "rigid", angle=angle, frames=["Xc"], seed=1, **NOISE)
     im = moved.images
     pair = align_pair(im["C"], im["X"], brightness * im["Xc"], mask=mask)
@@ -49,7 +49,7 @@ def test_rotated_complement_on_the_face_beats_the_thesis(face, angle, brightness
 
 def test_pair_without_motion_is_left_alone():
     n, mask, albedo = _sphere_subject()
-    cap = render_capture(LightStage.ideal(), n, albedo, mask, specular=None)
+    cap = render_capture(LightStage.ideal(), n, albedo, mask, materials=Materials(specular=None))
     im = cap.images
     pair = align_pair(im["C"], im["Y"], im["Yc"], mask=mask, global_motion=None, refine=0)
     assert float(pair.after.e_align) < 0.01 and float(pair.flow.abs().max()) < 0.2
@@ -64,7 +64,7 @@ def test_capture_flows_are_not_blurred_unless_asked():
     assert capture_flow_options("variational", {"blur": None}) == {"method": "variational", "blur": 0.0}
     assert capture_flow_options("dis", {"preset": "fast"}) == {"method": "dis", "preset": "fast"}
     n, mask, albedo = _sphere_subject()
-    cap = render_capture(LightStage.ideal(), n, albedo, mask, specular=None)
+    cap = render_capture(LightStage.ideal(), n, albedo, mask, materials=Materials(specular=None))
     im = move_capture(cap, "rigid", angle=3.0, frames=["Yc"], seed=2, **NOISE).images
     pair = lambda **kw: align_pair(im["C"], im["Y"], im["Yc"], mask=mask, global_motion=None, refine=0, **kw)
     plain = pair()
@@ -79,7 +79,7 @@ def aligned_face(face):
     """The 40-LED dome, its geometry given to align_capture (the flash rendering's normals invert it)."""
     n, mask, albedo = face
     stage = LightStage.dome()
-    cap = render_capture(stage, n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3, checker="top-left")
+    cap = render_capture(stage, n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.3), checker="top-left")
     moved = move_capture(cap, "rigid", magnitude=(3.0, 8.0), seed=4, **NOISE)
     images = {k: v.clone() for k, v in moved.images.items()}
     res = align_capture(images, mask=mask, checker=cap.truth["checker"], joint_steps=100, progress=False,
@@ -124,7 +124,7 @@ def test_chart_gives_the_falloff_and_the_color_transform():
     from torchskin.capture.color_chart import patch_means
 
     n, mask, albedo = _sphere_subject(24, 40)
-    cap = render_capture(LightStage.dome(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.45,
+    cap = render_capture(LightStage.dome(), n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.45),
                          checker="top-left")
     labels = cap.truth["checker"]
     flash, led = patch_means(cap.images["flash_cross"], labels)[0], patch_means(cap.images["C"], labels)[0]
@@ -138,7 +138,7 @@ def test_chart_gives_the_falloff_and_the_color_transform():
 @pytest.mark.slow
 def test_flash_without_checker_estimates_the_color_transform():
     n, mask, albedo = _sphere_subject()
-    cap = render_capture(LightStage.ideal(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3)
+    cap = render_capture(LightStage.ideal(), n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.3))
     moved = move_capture(cap, "rigid", magnitude=4.0, seed=2, **NOISE)
     images = {k: v for k, v in moved.images.items() if k != "flash_co"}
     res = align_capture(images, mask=mask, joint_steps=80, progress=False,
@@ -175,7 +175,7 @@ def test_bad_input_named_errors():
 
 def test_stage_checked_first_and_a_batch_with_one_chart_refused():
     n, mask, albedo = _sphere_subject(24, 24)
-    cap = render_capture(LightStage.dome(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3,
+    cap = render_capture(LightStage.dome(), n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.3),
                          checker="top-left")
     with pytest.raises(TypeError, match="stage: expected a LightStage or None, got str"):
         align_capture(cap.images, mask=mask, stage="dome")
@@ -189,7 +189,7 @@ def test_stage_checked_first_and_a_batch_with_one_chart_refused():
 def _capture_folder(tmp_path, name="capture"):
     """A moved sphere capture written as ``(H, W, 3)`` float .npy frames (no flash_co)."""
     n, mask, albedo = _sphere_subject(40, 12)
-    cap = render_capture(LightStage.ideal(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.3)
+    cap = render_capture(LightStage.ideal(), n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.3))
     moved = move_capture(cap, "rigid", magnitude=3.0, seed=1, **NOISE)
     src = tmp_path / name
     src.mkdir()
@@ -375,7 +375,7 @@ def test_checker_yaml_gives_the_chart_labels(tmp_path):
     from torchskin.capture.color_chart import patch_means
 
     n, mask, albedo = _sphere_subject(24, 40)
-    cap = render_capture(LightStage.dome(), n, albedo, mask, flash_transform=(M, B), flash_falloff=0.45,
+    cap = render_capture(LightStage.dome(), n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.45),
                          checker="top-left")
     labels = cap.truth["checker"]
     rows = []

@@ -5,8 +5,8 @@ import pytest
 import torch
 from torch.autograd import gradcheck
 
-from torchskin.capture import (LightStage, angular_error, photometric_stereo, render_capture, render_diffuse,
-                               spherical_gradient_normals)
+from torchskin.capture import (Flash, LightStage, Materials, SensorNoise, angular_error, photometric_stereo,
+                               render_capture, render_diffuse, spherical_gradient_normals)
 from torchskin.capture import polarization as pol
 from torchskin.capture.dop_fit import fit_dop
 from torchskin.capture.dop_statistics import average_in_ranges, correlate
@@ -117,8 +117,8 @@ def test_rig_options_are_deterministic_and_reported():
     regions = (n[:, 0] > 0).long()                                        # two regions: left, right
     model = build_model("absorptive-exponential", batch_shape=(2,), dtype=torch.float64)
     model.set(slope=torch.tensor([0.3, 0.6]), beta=0.8, n=1.38, absorption=torch.tensor([0.1, 0.6]))
-    kw = dict(model=model, regions=regions, flash_transform=(M, b), flash_falloff=0.5, read_noise=0.002,
-              shot_noise=1e-4, seed=7)
+    kw = dict(materials=Materials(model=model, regions=regions), flash=Flash(transform=(M, b), falloff=0.5),
+              noise=SensorNoise(read=0.002, shot=1e-4, seed=7))
     a = render_capture(LightStage.dome(), n, alb, mask, **kw)
     c = render_capture(LightStage.dome(), n, alb, mask, **kw)
     for k in a.images:
@@ -135,8 +135,8 @@ def test_rig_specular_is_the_registered_model():
     alb = 0.5 * mask.to(torch.float64).expand(1, 3, 32, 32)
     default = render_capture(LightStage.ideal(), n, alb, mask)
     shiny = build_model("beckmann-specular", albedo=0.3, roughness=0.1, dtype=torch.float64)
-    glossy = render_capture(LightStage.ideal(), n, alb, mask, specular=shiny)
-    none = render_capture(LightStage.ideal(), n, alb, mask, specular=None)
+    glossy = render_capture(LightStage.ideal(), n, alb, mask, materials=Materials(specular=shiny))
+    none = render_capture(LightStage.ideal(), n, alb, mask, materials=Materials(specular=None))
     torch.testing.assert_close(none.images["flash_co"], none.images["flash_cross"])
     lobe = default.images["flash_co"] - default.images["flash_cross"]
     sharp = glossy.images["flash_co"] - glossy.images["flash_cross"]
@@ -154,7 +154,7 @@ def test_rig_color_checker_ground_truth():
     alb = 0.5 * small.to(torch.float64).expand(1, 3, 64, 64)
     M = torch.tensor([[1.1, 0.05, 0.0], [0.0, 0.95, 0.02], [0.0, 0.0, 0.9]], dtype=torch.float64)
     b = torch.tensor([0.01, 0.0, 0.02], dtype=torch.float64)
-    cap = render_capture(LightStage.ideal(), n, alb, small, flash_transform=(M, b), checker="top-left")
+    cap = render_capture(LightStage.ideal(), n, alb, small, flash=Flash(transform=(M, b)), checker="top-left")
     labels = cap.truth["checker"]
     assert labels.shape == (64, 64) and int(labels.max()) == 23 and not bool((small[0, 0] & (labels != -1)).any())
     led = patch_means(cap.images["C"], labels)[0]                           # C lights a flat card with ρ

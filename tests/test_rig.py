@@ -8,7 +8,7 @@ from torch.autograd import gradcheck
 from torchskin.capture.motion import invert_flow, motion_flow, move_capture
 from torchskin.geometry.warp import warp
 from torchskin.data.photometric import sphere_normals
-from torchskin.capture import LightStage, flash_falloff_map, render_capture
+from torchskin.capture import Flash, LightStage, Materials, flash_falloff_map, render_capture
 from torchskin.capture.sphere_points import fibonacci_sphere, icosphere
 from torchskin.capture.skin_color import pigment_albedo
 from torchskin.models import BeckmannSpecular, Directions, beckmann_specular_radiance, build_model
@@ -99,7 +99,7 @@ def test_motion_flow_magnitude_and_inverse(kind):
 def test_move_capture_flow_is_the_warp_convention():
     n, mask = sphere_normals(48, dtype=torch.float64)
     n, mask = n[None], mask[None, None]
-    still = render_capture(LightStage.ideal(), n, _smooth_image() * 0.2, None, specular=None)
+    still = render_capture(LightStage.ideal(), n, _smooth_image() * 0.2, None, materials=Materials(specular=None))
     for kind in ("rigid", "nonrigid"):
         moved = move_capture(still, kind, magnitude=3.0, seed=2)
         assert float(moved.flow["C"].abs().max()) == 0 and torch.equal(moved.images["C"], still.images["C"])
@@ -129,9 +129,10 @@ def test_flash_falloff_stays_in_the_camera_frame_when_the_subject_moves():
     albedo = torch.stack([_smooth_image()[0, 0] * 0.2 + 0.3] * 3)[None]
     M = torch.tensor([[1.1, 0.05, 0.0], [0.0, 0.9, 0.1], [0.05, 0.0, 0.8]], dtype=torch.float64)
     b = torch.tensor([0.01, 0.0, 0.02], dtype=torch.float64)
-    flat = render_capture(LightStage.ideal(), n, albedo, mask, specular=None, flash_transform=(M, b))
-    lit = render_capture(LightStage.ideal(), n, albedo, mask, specular=None, flash_transform=(M, b),
-                         flash_falloff=0.8)
+    flat = render_capture(LightStage.ideal(), n, albedo, mask, materials=Materials(specular=None),
+                          flash=Flash(transform=(M, b)))
+    lit = render_capture(LightStage.ideal(), n, albedo, mask, materials=Materials(specular=None),
+                         flash=Flash(transform=(M, b), falloff=0.8))
     moved_flat = move_capture(flat, "rigid", magnitude=6.0, seed=3)
     moved_lit = move_capture(lit, "rigid", magnitude=6.0, seed=3)
     fall = flash_falloff_map(48, 48, 0.8)
@@ -147,8 +148,8 @@ def test_flash_exposure_scales_the_flash_frames_only():
     n, mask = sphere_normals(16, dtype=torch.float64)
     n, mask = n[None], mask[None, None]
     albedo = torch.full((1, 3, 16, 16), 0.4, dtype=torch.float64) * mask
-    one = render_capture(LightStage.dome(), n, albedo, mask, flash_falloff=0.3).images
-    pi = render_capture(LightStage.dome(), n, albedo, mask, flash_falloff=0.3, flash_exposure=math.pi).images
+    one = render_capture(LightStage.dome(), n, albedo, mask, flash=Flash(falloff=0.3)).images
+    pi = render_capture(LightStage.dome(), n, albedo, mask, flash=Flash(falloff=0.3, exposure=math.pi)).images
     for name in one:
         factor = math.pi if name.startswith("flash") else 1.0
         torch.testing.assert_close(pi[name], factor * one[name], rtol=1e-14, atol=0)
@@ -157,12 +158,12 @@ def test_flash_exposure_scales_the_flash_frames_only():
     import numpy as np
 
     for good in (np.float32(math.pi), torch.tensor(math.pi), 3):
-        assert torch.allclose(render_capture(LightStage.dome(), n, albedo, mask, flash_falloff=0.3,
-                                             flash_exposure=good).images["flash_cross"],
+        assert torch.allclose(render_capture(LightStage.dome(), n, albedo, mask,
+                                             flash=Flash(falloff=0.3, exposure=good)).images["flash_cross"],
                               float(good) * one["flash_cross"], rtol=1e-6, atol=0)
     for bad in (0.0, -1.0, math.nan, math.inf, "2", True, None):
         with pytest.raises(ValueError, match="flash_exposure: expected a finite number > 0"):
-            render_capture(LightStage.dome(), n, albedo, mask, flash_exposure=bad)
+            render_capture(LightStage.dome(), n, albedo, mask, flash=Flash(exposure=bad))
 
 
 def test_chart_stays_still_and_pigment_albedo():
@@ -196,16 +197,17 @@ def _region_scene(size=12):
 def test_render_capture_per_region_per_pixel_and_global_agree():
     n, mask, alb, regions, model = _region_scene()
     stage = LightStage.dome()
-    by_region = render_capture(stage, n, alb, mask, model=model, regions=regions, flash_falloff=0.2)
-    graph = render_capture(stage, n, alb, mask, model=model, regions=regions, flash_falloff=0.2,
-                           differentiable=True)
+    by_region = render_capture(stage, n, alb, mask, materials=Materials(model=model, regions=regions),
+                               flash=Flash(falloff=0.2))
+    graph = render_capture(stage, n, alb, mask, materials=Materials(model=model, regions=regions),
+                           flash=Flash(falloff=0.2), differentiable=True)
     # the same parameters per pixel (batch shape (B, H, W)) and, for one region, globally
     per_pixel = build_model("absorptive-gaussian", batch_shape=(2, 12, 12), dtype=torch.float64)
     per_pixel.set(**{k: v.detach()[regions] for k, v in model.physical().items() if k != "sub_slope"})
-    pixels = render_capture(stage, n, alb, mask, model=per_pixel, flash_falloff=0.2)
+    pixels = render_capture(stage, n, alb, mask, materials=Materials(model=per_pixel), flash=Flash(falloff=0.2))
     one = build_model("absorptive-gaussian", dtype=torch.float64)
     one.set(**{k: v.detach()[1] for k, v in model.physical().items() if k != "sub_slope"})
-    single = render_capture(stage, n, alb, mask, model=one, regions=None, flash_falloff=0.2)
+    single = render_capture(stage, n, alb, mask, materials=Materials(model=one, regions=None), flash=Flash(falloff=0.2))
     in_one = (regions == 1)[:, None].expand_as(alb) & mask.expand_as(alb)
     for name in by_region.images:
         assert not by_region.images[name].requires_grad and graph.images[name].requires_grad
@@ -214,17 +216,17 @@ def test_render_capture_per_region_per_pixel_and_global_agree():
         torch.testing.assert_close(single.images[name][in_one], by_region.images[name][in_one], rtol=0, atol=1e-12)
         assert float(by_region.images[name].abs().max()) > 0
     with pytest.raises(ValueError, match="regions"):
-        render_capture(stage, n, alb, mask, model=model, regions=regions + 2)
+        render_capture(stage, n, alb, mask, materials=Materials(model=model, regions=regions + 2))
     with pytest.raises(ValueError, match="regions"):
-        render_capture(stage, n, alb, mask, model=model, regions=regions[:1])
+        render_capture(stage, n, alb, mask, materials=Materials(model=model, regions=regions[:1]))
     with pytest.raises(ValueError, match="batch_shape"):
-        render_capture(stage, n, alb, mask, model=build_model("lambertian", batch_shape=(3, 2)))
+        render_capture(stage, n, alb, mask, materials=Materials(model=build_model("lambertian", batch_shape=(3, 2))))
 
 
 def test_render_capture_differentiable_in_the_model_parameters():
     n, mask, alb, regions, model = _region_scene()
     stage = LightStage.dome(count=12, subdivisions=1)
-    cap = render_capture(stage, n, alb, mask, model=model, regions=regions, differentiable=True)
+    cap = render_capture(stage, n, alb, mask, materials=Materials(model=model, regions=regions), differentiable=True)
     sum(img.sum() for img in cap.images.values()).backward()
     for name, raw in model.named_parameters():
         assert raw.grad is not None and torch.isfinite(raw.grad).all(), name
@@ -238,21 +240,21 @@ def test_render_capture_differentiable_in_the_model_parameters():
         values = []
         for step in (h, -h):
             raw[1] += step
-            c = render_capture(stage, n, alb, mask, model=model, regions=regions)
+            c = render_capture(stage, n, alb, mask, materials=Materials(model=model, regions=regions))
             values.append(float(sum(img.sum() for img in c.images.values())))
             raw[1] -= step
     assert analytic == pytest.approx((values[0] - values[1]) / (2 * h), rel=1e-5)
     # per pixel (B, H, W) and global () models, and a specular model passed in, get gradients too
     per_pixel = build_model("lambertian", batch_shape=(2, 12, 12), albedo=0.5, dtype=torch.float64)
     shiny = build_model("beckmann-specular", dtype=torch.float64)
-    cap = render_capture(stage, n, alb, mask, model=per_pixel, specular=shiny, differentiable=True)
+    cap = render_capture(stage, n, alb, mask, materials=Materials(model=per_pixel, specular=shiny), differentiable=True)
     cap.images["flash_co"].sum().backward()
     g = per_pixel.raw_albedo.grad
     assert bool((g[mask[:, 0]] != 0).all()) and float(g[~mask[:, 0]].abs().max()) == 0.0
     assert all(p.grad is not None and float(p.grad.abs()) > 0 for p in shiny.parameters())
     # off by default: no graph to the parameters
     plain = build_model("lambertian", albedo=0.5, dtype=torch.float64)
-    assert not render_capture(stage, n, alb, mask, model=plain).images["X"].requires_grad
+    assert not render_capture(stage, n, alb, mask, materials=Materials(model=plain)).images["X"].requires_grad
 
 
 def test_shading_chunks_checkpointed_give_the_same_values_and_gradients():
@@ -321,3 +323,30 @@ def test_stage_and_capture_move_between_dtypes_and_index():
         LightStage.dome(flash_falloff=-1.0)
     with pytest.raises(ValueError, match="disagree"):
         LightStage(torch.zeros(2, 4, 3), 1.0, flash_falloff=torch.zeros(3))
+
+
+def test_render_options_are_checked_when_made_and_at_the_door():
+    import dataclasses
+
+    from torchskin.capture import SensorNoise
+
+    n, mask = sphere_normals(8, dtype=torch.float64)
+    n, mask = n[None], mask[None, None]
+    albedo = torch.full((1, 3, 8, 8), 0.4, dtype=torch.float64) * mask
+    plain = render_capture(LightStage.dome(), n, albedo, mask).images
+    spelled = render_capture(LightStage.dome(), n, albedo, mask, materials=Materials(specular="beckmann-specular"),
+                             flash=Flash(exposure=1.0), noise=SensorNoise(read=0.0, shot=0.0, seed=0)).images
+    assert all(torch.equal(plain[k], spelled[k]) for k in plain)
+    noisy = render_capture(LightStage.dome(), n, albedo, mask, noise=SensorNoise(read=0.01, seed=3))
+    assert noisy.truth["read_noise"] == 0.01 and noisy.truth["seed"] == 3
+    assert not torch.equal(noisy.images["C"], plain["C"])
+    with pytest.raises(ValueError, match="read_noise, shot_noise: expected ≥ 0, got 0.0, -1"):
+        SensorNoise(shot=-1)
+    with pytest.raises(TypeError, match="materials: expected a Materials, got dict"):
+        render_capture(LightStage.dome(), n, albedo, mask, materials={"specular": None})
+    with pytest.raises(TypeError, match="noise: expected a SensorNoise, got float"):
+        render_capture(LightStage.dome(), n, albedo, mask, noise=0.01)
+    with pytest.raises(TypeError):
+        render_capture(LightStage.dome(), n, albedo, mask, Materials())          # the options are keyword-only
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        Flash().exposure = 2.0

@@ -4,7 +4,8 @@ import math
 import pytest
 import torch
 
-from torchskin.capture import LightStage, angular_error, render_capture, spherical_gradient_normals
+from torchskin.capture import (LightStage, Materials, SensorNoise, angular_error, render_capture,
+                               spherical_gradient_normals)
 from torchskin.capture.stage_normals import stage_gradient_normals
 from torchskin.data.photometric import sphere_normals
 
@@ -24,7 +25,7 @@ def _closed_form(im, mask):
 def test_dome_gradients_inverted_exactly_where_the_closed_form_is_biased():
     n, mask, albedo = _sphere()
     stage = LightStage.dome()
-    im = render_capture(stage, n, albedo, mask, specular=None).images
+    im = render_capture(stage, n, albedo, mask, materials=Materials(specular=None)).images
     normals, rho, valid = stage_gradient_normals(im, stage, mask=mask)
     closed, closed_rho, closed_valid = _closed_form(im, mask)
     err, closed_err = angular_error(normals, n, valid), angular_error(closed, n, closed_valid)
@@ -42,7 +43,7 @@ def test_dome_gradients_inverted_exactly_where_the_closed_form_is_biased():
 def test_ideal_stage_is_the_closed_form():
     n, mask, albedo = _sphere(24)
     stage = LightStage.ideal()
-    im = render_capture(stage, n, albedo, mask, specular=None).images
+    im = render_capture(stage, n, albedo, mask, materials=Materials(specular=None)).images
     for ours, theirs in zip(stage_gradient_normals(im, stage, mask=mask), _closed_form(im, mask)):
         assert torch.equal(ours, theirs)
 
@@ -50,7 +51,8 @@ def test_ideal_stage_is_the_closed_form():
 def test_float32_and_noise():
     n, mask, albedo = _sphere(32, torch.float32)
     stage = LightStage.dome()
-    im = render_capture(stage, n, albedo, mask, specular=None, read_noise=0.002, shot_noise=5e-5).images
+    im = render_capture(stage, n, albedo, mask, materials=Materials(specular=None),
+                        noise=SensorNoise(read=0.002, shot=5e-5)).images
     normals, rho, valid = stage_gradient_normals(im, stage, mask=mask)
     closed, _, closed_valid = _closed_form(im, mask)
     assert normals.dtype == torch.float32 and torch.isfinite(normals).all() and torch.isfinite(rho).all()
@@ -61,7 +63,7 @@ def test_float32_and_noise():
 def test_bad_input_named_errors():
     n, mask, albedo = _sphere(8)
     stage = LightStage.dome()
-    im = render_capture(stage, n, albedo, mask, specular=None).images
+    im = render_capture(stage, n, albedo, mask, materials=Materials(specular=None)).images
     with pytest.raises(TypeError, match="images: expected a dict"):
         stage_gradient_normals([im["X"]], stage)
     with pytest.raises(ValueError, match=r"missing gradient frame\(s\) \['Yc'\]"):
@@ -82,7 +84,8 @@ def test_bad_input_named_errors():
 def test_cuda():
     n, mask, albedo = _sphere(16)
     stage = LightStage.dome()
-    im = {k: v.cuda() for k, v in render_capture(stage, n, albedo, mask, specular=None).images.items()}
+    cap = render_capture(stage, n, albedo, mask, materials=Materials(specular=None))
+    im = {k: v.cuda() for k, v in cap.images.items()}
     normals, _, valid = stage_gradient_normals(im, stage, mask=mask.cuda())
     assert normals.is_cuda and float(angular_error(normals.cpu(), n, valid.cpu()).max()) < 1e-3
 
@@ -95,7 +98,7 @@ def test_per_item_stages_invert_each_item_as_alone():
     stages = [dome, LightStage(dome.led_directions @ R.T, dome.solid_angle)]
     n2, mask2 = n.expand(2, -1, -1, -1), mask.expand(2, -1, -1, -1)
     im = render_capture(LightStage.stack(stages), n2, 0.5 * mask2.double().expand(-1, 3, -1, -1), mask2,
-                        specular=None).images
+                        materials=Materials(specular=None)).images
     normals, albedo, valid = stage_gradient_normals(im, LightStage.stack(stages), mask=mask2)
     for i, stage in enumerate(stages):
         one = stage_gradient_normals({k: v[i:i + 1] for k, v in im.items()}, stage, mask=mask2[i:i + 1])

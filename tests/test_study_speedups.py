@@ -121,31 +121,33 @@ def _channel_scene(batch: int = 2, size: int = 24):
 def test_render_with_a_model_per_channel_is_each_channel_rendered_apart():
     import torch
 
-    from torchskin.capture import LightStage, render_capture
+    from torchskin.capture import Flash, LightStage, Materials, render_capture
 
     normals, head, labels, models, albedo = _channel_scene()
     stage = LightStage.dome(flash_offset=(0.0, 0.0))
-    together = render_capture(stage, normals, albedo, head, model=models, regions=labels, specular=None,
-                              flash_falloff=0.02)
+    together = render_capture(stage, normals, albedo, head,
+                              materials=Materials(model=models, regions=labels, specular=None),
+                              flash=Flash(falloff=0.02))
     for c, m in enumerate(models):
-        alone = render_capture(stage, normals, albedo[:, c:c + 1], head, model=m, regions=labels, specular=None,
-                               flash_falloff=0.02)
+        alone = render_capture(stage, normals, albedo[:, c:c + 1], head,
+                               materials=Materials(model=m, regions=labels, specular=None), flash=Flash(falloff=0.02))
         for name, img in alone.images.items():
             assert torch.equal(together.images[name][:, c:c + 1], img), (name, c)
     assert together.truth["params"]["slope"].shape == (8, 3)
 
 
 def test_render_refuses_a_model_list_that_does_not_match_the_channels():
-    from torchskin.capture import LightStage, render_capture
+    from torchskin.capture import LightStage, Materials, render_capture
     from torchskin.models import build_model
 
     normals, head, labels, models, albedo = _channel_scene()
     with pytest.raises(ValueError, match="model: one model per channel needs 3 models"):
-        render_capture(LightStage.dome(), normals, albedo, head, model=models[:2], regions=labels, specular=None)
+        render_capture(LightStage.dome(), normals, albedo, head,
+                       materials=Materials(model=models[:2], regions=labels, specular=None))
     other = build_model("rh-gaussian", batch_shape=(8,), dtype=normals.dtype)
     with pytest.raises(ValueError, match="must be of one kind"):
-        render_capture(LightStage.dome(), normals, albedo, head, model=[models[0], models[1], other], regions=labels,
-                       specular=None)
+        render_capture(LightStage.dome(), normals, albedo, head,
+                       materials=Materials(model=[models[0], models[1], other], regions=labels, specular=None))
 
 
 def test_invert_flow_checks_its_flow_once_and_gives_the_checked_answer():

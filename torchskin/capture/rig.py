@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Sequence
 
 import torch
 from torch import Tensor
@@ -18,10 +17,11 @@ from .._checks import check_finite, check_shape
 from ..models import Lambertian, build_model
 from ..models.base import ScatteringModel
 from .color_chart import chart_labels, macbeth_reflectance
+from .render_options import Flash, Materials, SensorNoise, check_noise
 from .shading import channel_parameters, pixel_parameters, pixel_shading
 from .stage import FRAMES, GRADIENTS, LightStage, flash_falloff_map
 
-__all__ = ["Capture", "sensor_noise", "render_capture"]
+__all__ = ["Capture", "sensor_noise", "render_capture", "Materials", "Flash", "SensorNoise"]
 
 # truth entries that hold one slice per batch item, with their number of dimensions when they do
 _PER_ITEM = {"normals": 4, "albedo": 4, "mask": 4, "regions": 3, "led_directions": 3, "flash_direction": 2,
@@ -79,8 +79,7 @@ class Capture:
 def sensor_noise(images: dict[str, Tensor], read_noise: float, shot_noise: float,
                  generator: torch.Generator) -> dict[str, Tensor]:
     """Gaussian sensor noise σ² = read² + shot · I added to each frame (a new dict; inputs kept)."""
-    if read_noise < 0 or shot_noise < 0:
-        raise ValueError(f"read_noise, shot_noise: expected ≥ 0, got {read_noise}, {shot_noise}")
+    check_noise(read_noise, shot_noise)
     if not (read_noise or shot_noise):
         return dict(images)
     out = {}
@@ -129,24 +128,20 @@ def _chart_frames(stage: LightStage, corner: str, H: int, W: int, channels: int,
     return card[None], shade, labels
 
 
-def _check_inputs(stage, normals: Tensor, albedo: Tensor, flash_exposure) -> float:
+def _check_inputs(stage, normals: Tensor, albedo: Tensor, options: tuple) -> None:
     if not isinstance(stage, LightStage):
         raise TypeError(f"stage: expected a LightStage, got {type(stage).__name__}")
+    for name, kind, given in zip(("materials", "flash", "noise"), (Materials, Flash, SensorNoise), options):
+        if not isinstance(given, kind):
+            raise TypeError(f"{name}: expected a {kind.__name__}, got {type(given).__name__}")
     check_shape(normals, "normals", ndim=4, last=(3, None, None))
     check_finite(normals, "normals")
     check_shape(albedo, "albedo", ndim=4)
-    try:
-        exposure = float(flash_exposure)
-    except (TypeError, ValueError):
-        exposure = math.nan
-    if isinstance(flash_exposure, (bool, str)) or not (math.isfinite(exposure) and exposure > 0):
-        raise ValueError(f"flash_exposure: expected a finite number > 0, got {flash_exposure!r}")
     B, _, H, W = normals.shape
     if albedo.shape[0] != B or albedo.shape[-2:] != (H, W):
         raise ValueError(f"albedo: expected (B={B}, ch, {H}, {W}), got {tuple(albedo.shape)}")
     if stage.batch_shape not in ((), (B,)):
         raise ValueError(f"stage: batch_shape {stage.batch_shape} does not match the {B} subjects of normals")
-    return exposure
 
 
 @dataclass
@@ -256,12 +251,61 @@ def _truth_params(models: list) -> dict[str, Tensor]:
     return per[0] if len(per) == 1 else {k: torch.stack([p[k] for p in per], -1) for k in per[0]}
 
 
-def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Tensor | None = None,
-                   model: ScatteringModel | Sequence[ScatteringModel] | None = None, regions: Tensor | None = None,
-                   specular: ScatteringModel | str | None = "beckmann-specular",
-                   flash_transform: tuple[Tensor, Tensor] | None = None, flash_falloff=None,
-                   flash_exposure: float = 1.0,
-                   read_noise: float = 0.0, shot_noise: float = 0.0, seed: int = 0,
+@dataclass
+class _Shading:
+    """The materials as one render uses them: the diffuse models (one, or one per channel), their
+    regions and per-pixel parameters, the specular model and its parameters, and whether the closed
+    form of a white Lambertian surface under the ideal stage replaces the shading."""
+
+    models: list
+    regions: Tensor | None
+    params: dict
+    specular: ScatteringModel | None
+    spec_params: dict | None
+    closed_form: bool
+
+
+def _shading(scene: _Scene, materials: Materials, *, differentiable: bool) -> _Shading:
+    dtype, mask = scene.normals.dtype, scene.mask
+    specular = materials.specular
+    if isinstance(specular, str):
+        specular = build_model(specular, dtype=dtype)
+    model, regions = materials.model, materials.regions
+    closed_form = model is None and scene.stage.ideal_lambertian
+    if model is None:
+        model, regions = Lambertian(albedo=1.0, dtype=dtype), None
+    models = _per_channel(model, scene.albedo.shape[1])
+    with torch.set_grad_enabled(differentiable and torch.is_grad_enabled()):
+        params = channel_parameters(models, regions, mask) if len(models) > 1 else \
+            pixel_parameters(models[0], regions, mask)
+        spec_params = None if specular is None else pixel_parameters(specular, None, mask)
+    return _Shading(models, regions, params, specular, spec_params, closed_form)
+
+
+def _flash_light(scene: _Scene, frames: tuple[Tensor, Tensor], flash: Flash, labels: Tensor | None
+                 ) -> tuple[Tensor, Tensor]:
+    """The flash frames under the stage's fall-off, the flash's exposure and its color transform."""
+    normals, mask = scene.normals, scene.mask
+    gain = scene.stage.falloff_map(*normals.shape[-2:], normals.dtype, normals.device) * flash.exposure
+    frames = tuple(f * gain for f in frames)
+    if flash.transform is not None:
+        frames = _color_matrix(frames, flash.transform, mask if labels is None else mask | (labels != -1))
+    return frames
+
+
+def _truth(scene: _Scene, shading: _Shading, flash: Flash, noise: SensorNoise, labels: Tensor | None) -> dict:
+    stage, dtype, device = scene.stage, scene.normals.dtype, scene.normals.device
+    return {"normals": scene.normals, "albedo": scene.albedo, "mask": scene.mask,
+            "led_directions": stage.led_directions, "flash_direction": stage.flash_direction, "stage": stage,
+            "params": _truth_params(shading.models), "regions": shading.regions, "specular": shading.specular,
+            "flash_transform": flash.transform, "flash_falloff": stage.flash_falloff,
+            "flash_exposure": flash.exposure, "read_noise": noise.read, "shot_noise": noise.shot,
+            "seed": noise.seed, "checker": labels,
+            "checker_reflectance": None if labels is None else macbeth_reflectance(dtype).to(device)}
+
+
+def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Tensor | None = None, *,
+                   materials: Materials = Materials(), flash: Flash = Flash(), noise: SensorNoise = SensorNoise(),
                    checker: str | None = None, differentiable: bool = False) -> Capture:
     """Render a static light-stage capture of ``B`` subjects.
 
@@ -270,83 +314,45 @@ def render_capture(stage: LightStage, normals: Tensor, albedo: Tensor, mask: Ten
     give the noise to ``move_capture``, so that the moved frames carry fresh, unwarped noise.
 
     Args:
+        stage: shared by the batch, or per subject (``stage.batch_shape == (B,)``: its own LED
+            directions, flash offset and fall-off each).
         normals: ``(B, 3, H, W)`` unit normals (camera frame).
         albedo: ``(B, ch, H, W)`` color that multiplies the model's shading.
         mask: ``(B, 1, H, W)``; default: pixels with a unit normal facing the camera.
-        model: scattering model for the diffuse (cross-polarized) shading; default
-            Lambertian (albedo 1). Parameters: ``batch_shape ()`` everywhere,
-            ``(R,)`` with ``regions (B, H, W)`` labels, or ``(B, H, W)`` per pixel. A list
-            of models of one kind, one per channel of ``albedo``, shades each channel with its
-            own parameters, the angles computed once for all (the same images as rendering
-            each channel apart).
-        specular: the lobe added to the co-polarized flash image: a scattering model of
-            ``batch_shape ()`` or a registry name (default ``"beckmann-specular"`` at its
-            defaults: albedo 0.08, roughness 0.3, n 1.38); None for none.
-        flash_transform: ``(M (3, 3), b (3,))``: flash images become M·I + b
-            (the LED-to-flash color difference; eq 4.9 recovers T = M⁻¹, c = −M⁻¹b).
-        flash_falloff: flash intensity × 1/(1 + k r²) (:func:`flash_falloff_map`), a number or
-            ``(B,)`` per subject; None: the stage's ``flash_falloff``.
-        flash_exposure: the flash frames' exposure (flash power × shutter) relative to the LED
-            frames'. At 1 a white Lambertian surface facing the flash reads 1/π while it reads
-            1 in C (the flash is one light, C the whole sphere); π exposes the flash frame like
-            C, as a photographer would, and so at π times the signal over the read noise.
-        read_noise, shot_noise: Gaussian noise σ² = read² + shot·I (:func:`sensor_noise`).
-        seed: the noise.
+        materials: the diffuse model (default Lambertian), its regions and the specular lobe
+            (:class:`~torchskin.capture.render_options.Materials`).
+        flash: the flash frames' color transform, fall-off and exposure
+            (:class:`~torchskin.capture.render_options.Flash`).
+        noise: the sensor noise (:class:`~torchskin.capture.render_options.SensorNoise`; default none).
         checker: a corner (``"top-left"``, ``"top-right"``, ``"bottom-left"``,
             ``"bottom-right"``) for a 24-patch color chart (:mod:`~torchskin.capture.color_chart`):
             a flat matte card facing the camera, lit by every pattern and by the flash (with its
             fall-off and color transform); it must not overlap the mask. Its patch labels
             ``(H, W)`` are ``truth["checker"]``, its reflectances ``truth["checker_reflectance"]``.
-        differentiable: keep the autograd graph from the images to the raw parameters of
-            ``model`` (and of a ``specular`` model passed in), through the models' indexed
-            evaluation (``model.physical(index=...)``: per region, per pixel, or global), so
-            ``render_capture(...).images[name].sum().backward()`` fills their ``.grad`` —
-            only the elements that some masked pixel uses get a non-zero one. Off by default:
-            the model's parameters are then evaluated under :func:`torch.no_grad` and the images
-            carry no graph to them (as for data generation; the values are the same either way).
-            When on, the shading is checkpointed per chunk, so memory stays bounded.
-            Gradients with respect to ``normals``, ``albedo`` or a tensor ``flash_falloff``
-            flow either way.
-
-        stage: shared by the batch, or per subject (``stage.batch_shape == (B,)``: its own LED
-            directions, flash offset and fall-off each).
+        differentiable: keep the autograd graph from the images to the raw parameters of the
+            materials' models through their indexed evaluation (``model.physical(index=...)``:
+            per region, per pixel, or global), so ``render_capture(...).images[name].sum().backward()``
+            fills their ``.grad`` — only the elements that some masked pixel uses get a non-zero
+            one. Off by default: the parameters are then evaluated under :func:`torch.no_grad` (as
+            for data generation; the values are the same either way). When on, the shading is
+            checkpointed per chunk, so memory stays bounded. Gradients with respect to
+            ``normals``, ``albedo`` or a tensor ``flash.falloff`` flow either way.
 
     Returns:
         :class:`Capture` with zero flows; ``truth["stage"]`` is the stage used.
     """
-    exposure = _check_inputs(stage, normals, albedo, flash_exposure)
-    if flash_falloff is not None:
-        stage = replace(stage, flash_falloff=flash_falloff)
+    _check_inputs(stage, normals, albedo, (materials, flash, noise))
+    if flash.falloff is not None:
+        stage = replace(stage, flash_falloff=flash.falloff)
     scene = _scene(stage, normals, albedo, mask)
-    stage, mask, dtype = scene.stage, scene.mask, normals.dtype
-    if isinstance(specular, str):
-        specular = build_model(specular, dtype=dtype)
-    closed_form = model is None and stage.ideal_lambertian
-    if model is None:
-        model, regions = Lambertian(albedo=1.0, dtype=dtype), None
-    models = _per_channel(model, albedo.shape[1])
-    model = models[0]
-    with torch.set_grad_enabled(differentiable and torch.is_grad_enabled()):
-        params = channel_parameters(models, regions, mask) if len(models) > 1 else pixel_parameters(model, regions, mask)
-        spec_params = None if specular is None else pixel_parameters(specular, None, mask)
-    images = _gradient_frames(scene, model, params, closed_form)
-    cross, co = _flash_frames(scene, model, params, specular, spec_params)
+    shading = _shading(scene, materials, differentiable=differentiable)
+    images = _gradient_frames(scene, shading.models[0], shading.params, shading.closed_form)
+    cross, co = _flash_frames(scene, shading.models[0], shading.params, shading.specular, shading.spec_params)
     labels = None
     if checker is not None:
         images, cross, co, labels = _add_chart(images, cross, co, scene, checker)
-    gain = stage.falloff_map(*normals.shape[-2:], dtype, normals.device) * exposure
-    cross, co = cross * gain, co * gain
-    if flash_transform is not None:
-        cross, co = _color_matrix((cross, co), flash_transform, mask if labels is None else mask | (labels != -1))
-    images["flash_cross"], images["flash_co"] = cross, co
-    images = sensor_noise(images, read_noise, shot_noise, torch.Generator().manual_seed(seed))
-    flows = {name: torch.zeros(normals.shape[0], 2, *normals.shape[-2:], dtype=dtype, device=normals.device)
-             for name in FRAMES}
-    truth = {"normals": normals, "albedo": albedo, "mask": mask, "led_directions": stage.led_directions,
-             "flash_direction": stage.flash_direction, "stage": stage,
-             "params": _truth_params(models),
-             "regions": regions, "specular": specular, "flash_transform": flash_transform,
-             "flash_falloff": stage.flash_falloff, "flash_exposure": exposure, "read_noise": read_noise,
-             "shot_noise": shot_noise, "seed": seed, "checker": labels,
-             "checker_reflectance": None if labels is None else macbeth_reflectance(dtype).to(normals.device)}
-    return Capture(images, flows, mask, truth)
+    images["flash_cross"], images["flash_co"] = _flash_light(scene, (cross, co), flash, labels)
+    images = sensor_noise(images, noise.read, noise.shot, torch.Generator().manual_seed(noise.seed))
+    B, _, H, W = normals.shape
+    flows = {name: torch.zeros(B, 2, H, W, dtype=normals.dtype, device=normals.device) for name in FRAMES}
+    return Capture(images, flows, scene.mask, _truth(scene, shading, flash, noise, labels))

@@ -46,8 +46,9 @@ def stage_gradient_normals(images: dict, stage: LightStage, mask: Tensor | None 
     Example:
         >>> stage = LightStage.dome()
         >>> n = torch.tensor([0.6, 0.0, 0.8], dtype=torch.float64).view(1, 3, 1, 1)
-        >>> from torchskin.capture.rig import render_capture
-        >>> cap = render_capture(stage, n, torch.full((1, 1, 1, 1), 0.5, dtype=torch.float64), specular=None)
+        >>> from torchskin.capture.rig import Materials, render_capture
+        >>> cap = render_capture(stage, n, torch.full((1, 1, 1, 1), 0.5, dtype=torch.float64),
+        ...                      materials=Materials(specular=None))
         >>> normals, albedo, valid = stage_gradient_normals(cap.images, stage)
         >>> [round(v, 6) for v in normals.flatten().tolist()], round(float(albedo), 6)
         ([0.6, 0.0, 0.8], 0.5)

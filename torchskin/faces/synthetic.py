@@ -15,7 +15,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from ..capture.motion import move_capture
-from ..capture import LightStage, render_capture
+from ..capture import Flash, LightStage, Materials, render_capture
 from ..capture.rig import sensor_noise
 from ..capture.stage import GRADIENTS
 from ..capture.skin_color import pigment_albedo
@@ -345,8 +345,8 @@ def _render_chunk(stage: LightStage, geos, models, colors: Tensor, exposure: Ten
     labels = labels + torch.arange(len(geos))[:, None, None] * (len(REGION_NAMES) + 1)
     albedo = torch.cat([torch.stack([x[4][c:c + 1] for x in geos]) * (colors[:, c] * exposure)[:, None, None, None]
                         for c in range(len(models))], 1)
-    cap = render_capture(stage, normals, albedo.float(), head, model=models, regions=labels, specular=None,
-                         flash_falloff=flash_falloff)
+    cap = render_capture(stage, normals, albedo.float(), head, materials=Materials(model=models, regions=labels,
+                         specular=None), flash=Flash(falloff=flash_falloff))
     # the channels are one color frame: moved together, then the sensor noise is added
     return replace(cap, images={k: cap.images[k].double() for k in GRADIENTS + ("flash_cross",)})
 
