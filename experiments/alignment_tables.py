@@ -30,7 +30,7 @@ import torch.nn.functional as F
 
 from torchskin.align.metrics import alignment_error, endpoint_error
 from torchskin.capture.motion import move_capture
-from torchskin.align import align_capture, align_pair
+from torchskin.align import FlashOptions, align_capture, align_pair
 from torchskin.capture import Flash, LightStage, Materials, photometric_stereo, render_capture
 from torchskin.capture.skin_color import pigment_albedo
 from torchskin.data.photometric import load_diligent_normals, load_yale
@@ -209,8 +209,8 @@ def flash_experiment(name, n, mask, albedo, stage, checker: bool, exposure: floa
     moved = move_capture(cap, "rigid", magnitude=(3.0, 8.0), seed=seed, read_noise=READ_NOISE,
                          shot_noise=SHOT_NOISE)
     t0 = time.perf_counter()
-    res = align_capture(moved.images, mask=mask, checker=cap.truth["checker"] if checker else None,
-                        flash_direction=stage.flash_direction, stage=stage, progress=progress)
+    res = align_capture(moved.images, mask=mask, flash=FlashOptions(direction=stage.flash_direction),
+                        checker=cap.truth["checker"] if checker else None, stage=stage, progress=progress)
     seconds = time.perf_counter() - t0
     epe = {k: float(endpoint_error(res.flows[k], moved.flow[k], mask)[0]) for k in res.flows if k != "C"}
     pair = sum(float(res.after[a].e_align[0]) for a in "XYZ") / 3

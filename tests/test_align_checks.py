@@ -9,7 +9,7 @@ import torch.nn.functional as F
 from conftest import require_data
 from exif_frames import exif_jpeg
 from rig_frames import B, M, NOISE, pigment, yale_face
-from torchskin.align import align_capture
+from torchskin.align import FlashOptions, PairOptions, align_capture
 from torchskin.capture import Flash, LightStage, render_capture
 from torchskin.capture.color_chart import patch_means
 from torchskin.capture.files import load_capture
@@ -18,7 +18,7 @@ from torchskin.capture.skin_color import pigment_albedo
 from torchskin.data.photometric import sphere_normals
 from torchskin.errors import InputError
 
-QUICK = dict(method="dis", global_motion=None, progress=False)
+QUICK = dict(pairs=PairOptions(method="dis", global_motion=None), progress=False)
 
 
 def _sphere(size=24, pad=4):
@@ -66,8 +66,9 @@ def test_a_checker_yaml_of_five_patches_gives_the_falloff_and_four_are_refused(t
     cap = render_capture(LightStage.dome(), n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.45),
                          checker="top-left")
     labels = cap.truth["checker"]
-    res = align_capture(cap.images, mask=mask, checker=_checker_yaml(tmp_path, labels, range(5)), joint_steps=20,
-                        stage=LightStage.dome(), flash_direction=LightStage.dome().flash_direction, **QUICK)
+    res = align_capture(cap.images, mask=mask, checker=_checker_yaml(tmp_path, labels, range(5)),
+                        stage=LightStage.dome(),
+                        flash=FlashOptions(joint_steps=20, direction=LightStage.dome().flash_direction), **QUICK)
     T, _ = res.color_transform
     print("fall-off", float(res.flash_falloff["flash_cross"]), "T M", (T @ M).tolist())
     assert float(res.flash_falloff["flash_cross"]) == pytest.approx(0.45, abs=0.01)
@@ -75,12 +76,13 @@ def test_a_checker_yaml_of_five_patches_gives_the_falloff_and_four_are_refused(t
     assert float((TM / TM[0, 0] - torch.eye(3, dtype=TM.dtype)).abs().max()) < 1e-3
     _checker_yaml(tmp_path, labels, range(18, 23))            # five grays: one line of RGB space
     with pytest.raises(InputError, match="degenerate patch colors"):
-        align_capture(cap.images, mask=mask, checker=tmp_path, joint_steps=0, **QUICK)
+        align_capture(cap.images, mask=mask, checker=tmp_path, flash=FlashOptions(joint_steps=0), **QUICK)
     _checker_yaml(tmp_path, labels, range(4))
     with pytest.raises(InputError, match=r"4 patch\(es\); a chart needs at least 5, 3 colors each"):
         read_checker_file(tmp_path, tuple(labels.shape))
     with pytest.raises(InputError, match=r"checker: 4 patch\(es\); a chart needs at least 5"):
-        align_capture(cap.images, mask=mask, checker=torch.where(labels < 4, labels, -1), joint_steps=0, **QUICK)
+        align_capture(cap.images, mask=mask, checker=torch.where(labels < 4, labels, -1),
+                      flash=FlashOptions(joint_steps=0), **QUICK)
 
 
 # ---- bad frames and options: one line at the door ----------------------------------------------
@@ -96,8 +98,8 @@ def _bad_inputs(im):
         (im, {"mask": torch.ones(1, 1, 10, 10, dtype=torch.bool)},
          r"mask: expected shape \(1, 1, 32, 32\) like C, got \(1, 1, 10, 10\)"),
         (im, {"mask": torch.zeros(1, 1, H, W, dtype=torch.bool)}, r"mask: empty"),
-        (im, {"flash_direction": (0, 0, -1)}, r"flash_direction: expected a direction towards the camera's side "
-                                              r"\(z > 0\), got \(0.0, 0.0, -1.0\)"),
+        (im, {"direction": (0, 0, -1)}, r"flash_direction: expected a direction towards the camera's side "
+                                        r"\(z > 0\), got \(0.0, 0.0, -1.0\)"),
         ({**im, "C": gray}, {}, r"images\['C'\]: a gray frame \(R = G = B in every pixel\)"),
         ({**im, "C": im["C"][..., :6, :6], **{k: v[..., :6, :6] for k, v in im.items()}}, {},
          r"images\['C'\]: expected frames of at least 8 × 8 pixels, got 6 × 6"),
@@ -107,8 +109,9 @@ def _bad_inputs(im):
 def test_bad_frames_and_options_are_refused_by_name():
     im, _ = _frames()
     for images, options, message in _bad_inputs(im):
+        mask = options.pop("mask", None)
         with pytest.raises(InputError, match=message):
-            align_capture(images, **{**QUICK, "joint_steps": 0, **options})
+            align_capture(images, mask=mask, flash=FlashOptions(joint_steps=0, **options), **QUICK)
     black = torch.zeros_like(im["C"])
     with pytest.raises(InputError, match="the mask covers only black pixels"):
         align_capture({**im, "C": torch.where(torch.arange(32)[:, None] < 16, black, im["C"])},
@@ -178,9 +181,10 @@ def test_tone_mapped_gradient_frames_are_flagged_and_linear_ones_pass(subject):
     if subject.endswith("bright-complements"):          # a complement brighter than its gradient is linear too
         linear = {k: 1.3 * v if k.endswith("c") else v for k, v in linear.items()}
     top = float(linear["C"].max())
-    results = {"linear": align_capture(linear, mask=mask, flash="skip", **QUICK)}
+    results = {"linear": align_capture(linear, mask=mask, flash=FlashOptions(mode="skip"), **QUICK)}
     for name, curve in (("gamma 1/2.2", _gamma), ("Reinhard", _reinhard)):
-        results[name] = align_capture({k: curve(v, top) for k, v in linear.items()}, mask=mask, flash="skip", **QUICK)
+        results[name] = align_capture({k: curve(v, top) for k, v in linear.items()}, mask=mask,
+                                      flash=FlashOptions(mode="skip"), **QUICK)
     for name, res in results.items():
         print(subject, name, {g: ([round(v, 3) for v in res.pattern_gains[g][0].tolist()],
                                   round(float(res.pattern_residual[g][0]), 3)) for g in "XYZ"})
@@ -219,3 +223,24 @@ def test_load_capture_scales_frames_to_one_exif_exposure(tmp_path):
     write_png(tmp_path / "Y.png", raw[0])
     with pytest.raises(InputError, match=r"carry EXIF exposure tags .* and Y do not: expected the tags on every"):
         load_capture(tmp_path)
+
+
+def test_align_options_are_checked_when_made_and_sorted_from_their_flat_names():
+    from torchskin.align.capture_options import from_flat
+
+    with pytest.raises(InputError, match=r"flash: expected one of \('render', 'skip'\), got 'ignore'"):
+        FlashOptions(mode="ignore")
+    with pytest.raises(InputError, match="flash_direction: expected three finite numbers, not all zero"):
+        FlashOptions(direction=(0, 0))
+    im, _ = _frames()
+    with pytest.raises(TypeError, match="pairs: expected a PairOptions, got dict"):
+        align_capture(im, pairs={"method": "dis"})
+    with pytest.raises(TypeError, match="flash: expected a FlashOptions, got str"):
+        align_capture(im, flash="skip")
+    flat = from_flat({"flash": "skip", "joint_steps": 0, "method": "dis", "global_motion": None, "refine": 0,
+                      "max_error": 0.2, "levels": 3})
+    assert flat == {"max_error": 0.2, "flash": FlashOptions(mode="skip", joint_steps=0),
+                    "pairs": PairOptions(method="dis", global_motion=None, refine=0, flow_options={"levels": 3})}
+    by_name = align_capture(im, **from_flat({"flash": "skip", "method": "dis", "global_motion": None}), progress=False)
+    by_object = align_capture(im, flash=FlashOptions(mode="skip"), **QUICK)
+    assert all(torch.equal(by_name.images[k], by_object.images[k]) for k in by_object.images)

@@ -10,7 +10,7 @@ from conftest import require_data
 from rig_frames import B, M, NOISE, pigment, yale_face
 from torchskin.align.metrics import endpoint_error
 from torchskin.capture.motion import move_capture
-from torchskin.align import AlignedCapture, align_capture, align_pair
+from torchskin.align import AlignedCapture, FlashOptions, PairOptions, align_capture, align_pair
 from torchskin.data.photometric import sphere_normals
 from torchskin.capture import Flash, LightStage, Materials, render_capture
 from torchskin.capture.skin_color import pigment_albedo
@@ -82,8 +82,8 @@ def aligned_face(face):
     cap = render_capture(stage, n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.3), checker="top-left")
     moved = move_capture(cap, "rigid", magnitude=(3.0, 8.0), seed=4, **NOISE)
     images = {k: v.clone() for k, v in moved.images.items()}
-    res = align_capture(images, mask=mask, checker=cap.truth["checker"], joint_steps=100, progress=False,
-                        flash_direction=stage.flash_direction, stage=stage)
+    res = align_capture(images, mask=mask, flash=FlashOptions(joint_steps=100, direction=stage.flash_direction),
+                        checker=cap.truth["checker"], progress=False, stage=stage)
     for k in images:                                                   # nothing modified in place
         assert torch.equal(images[k], moved.images[k])
     return cap, moved, res
@@ -141,8 +141,9 @@ def test_flash_without_checker_estimates_the_color_transform():
     cap = render_capture(LightStage.ideal(), n, albedo, mask, flash=Flash(transform=(M, B), falloff=0.3))
     moved = move_capture(cap, "rigid", magnitude=4.0, seed=2, **NOISE)
     images = {k: v for k, v in moved.images.items() if k != "flash_co"}
-    res = align_capture(images, mask=mask, joint_steps=80, progress=False,
-                        flash_direction=LightStage.ideal().flash_direction)
+    res = align_capture(images, mask=mask,
+                        flash=FlashOptions(joint_steps=80, direction=LightStage.ideal().flash_direction),
+                        progress=False)
     # a small, faintly textured sphere: the flash lands within 1.5 px (the face does better, above)
     assert float(endpoint_error(res.flows["flash_cross"], moved.flow["flash_cross"], mask)) < 1.5
     assert float(res.after["flash_cross"].e_align) < 0.7 * float(res.before["flash_cross"].e_align)
@@ -168,7 +169,7 @@ def test_bad_input_named_errors():
     with pytest.raises(ValueError, match="unknown frame"):
         align_capture({**im, "W": im["C"]})
     with pytest.raises(ValueError, match="flash"):
-        align_capture(im, flash="ignore")
+        align_capture(im, flash=FlashOptions(mode="ignore"))
     with pytest.raises(ValueError, match="mask"):
         align_capture(im, mask=torch.ones(1, 1, 5, 5, dtype=torch.bool))
 
@@ -336,7 +337,8 @@ def test_align_capture_with_each_opencv_method(tmp_path, method):
     # starts from rest over the whole frame
     _, moved = _capture_folder(tmp_path)
     frames = {k: v for k, v in moved.images.items() if k != "flash_co"}
-    res = align_capture(frames, method=method, joint_steps=10, global_motion=None, progress=False)
+    res = align_capture(frames, pairs=PairOptions(method=method, global_motion=None),
+                        flash=FlashOptions(joint_steps=10), progress=False)
     gains = {name: float(res.before[name].e_align / res.after[name].e_align) for name in ("X", "Y", "Z", "flash_cross")}
     print(method, {k: round(v, 2) for k, v in gains.items()})
     assert all(bool(torch.isfinite(f).all()) for f in res.flows.values())
@@ -355,9 +357,11 @@ def _tone_mapped(img, top):
 def test_a_capture_whose_c_is_tone_mapped_is_flagged(tmp_path):
     _, moved = _capture_folder(tmp_path)
     frames = {k: v for k, v in moved.images.items() if k != "flash_co"}
-    good = align_capture(frames, method="dis", flash="skip", global_motion=None, progress=False)
-    res = align_capture({**frames, "C": _tone_mapped(frames["C"], float(frames["C"].max()))}, method="dis",
-                        flash="skip", global_motion=None, progress=False)
+    good = align_capture(frames, pairs=PairOptions(method="dis", global_motion=None), flash=FlashOptions(mode="skip"),
+                         progress=False)
+    res = align_capture({**frames, "C": _tone_mapped(frames["C"], float(frames["C"].max()))},
+                        pairs=PairOptions(method="dis", global_motion=None), flash=FlashOptions(mode="skip"),
+                        progress=False)
     print({g: (round(float(good.pattern_residual[g]), 3), round(float(res.pattern_residual[g]), 3)) for g in "XYZ"})
     assert good.problems() == [] and all(float(r) < 0.08 for r in good.pattern_residual.values())
     print({g: [round(v, 3) for v in p[0].tolist()] for g, p in good.pattern_gains.items()})

@@ -17,6 +17,7 @@ from torchskin.align.frames import FLASH, INTERPOLATION, PAIRS
 from torchskin.align.result import AlignedCapture
 from torchskin.align.pairs import PairAlignment, align_pair
 from torchskin.align.flash import FlashSettings
+from torchskin.align.capture_options import FlashOptions, PairOptions
 from torchskin.align.pipeline import align_capture
 
 __all__ = ["Warp", "flow_valid_mask", "warp", "ColorTransform", "DegenerateColorsError", "apply_color_transform",
@@ -25,4 +26,4 @@ __all__ = ["Warp", "flow_valid_mask", "warp", "ColorTransform", "DegenerateColor
            "AlignmentScores", "AlignmentErrorMetric", "EndpointErrorMetric", "alignment_error", "endpoint_error",
            "ColorChecker", "ColorCheckerNotFoundError", "find_color_checker", "CheckerFile", "read_checker_file",
            "FLASH", "INTERPOLATION", "PAIRS", "AlignedCapture", "PairAlignment", "align_pair", "FlashSettings",
-           "align_capture"]
+           "FlashOptions", "PairOptions", "align_capture"]

@@ -27,6 +27,7 @@ import os
 import torch
 from torch import Tensor
 
+from torchskin.align.capture_options import FlashOptions, PairOptions
 from torchskin.align.chart import flash_color_transform, subject_color_transform
 from torchskin.align.checker_file import CheckerFile, read_checker_file
 from torchskin.align.color import apply_color_transform
@@ -55,20 +56,16 @@ def _chart(checker, size: tuple[int, int]):
     return checker.labels if isinstance(checker, CheckerFile) else checker
 
 
-def _check_arguments(frames: dict, flash: str, checker, stage, flash_direction) -> None:
-    try:
-        direction = [float(v) for v in flash_direction]
-    except (TypeError, ValueError):
-        direction = []
-    if len(direction) != 3 or not all(abs(v) < float("inf") for v in direction) or not any(direction):
-        raise InputError(f"flash_direction: expected three finite numbers, not all zero, got {flash_direction!r}")
-    if direction[2] <= 0:
-        # the camera frame has z towards the camera: such a flash lights no surface the camera sees
-        raise InputError(f"flash_direction: expected a direction towards the camera's side (z > 0), got "
-                         f"{tuple(direction)}")
+def _check_options(pairs, flash) -> None:
+    for name, kind, given in (("pairs", PairOptions, pairs), ("flash", FlashOptions, flash)):
+        if not isinstance(given, kind):
+            raise TypeError(f"{name}: expected a {kind.__name__}, got {type(given).__name__}")
+
+
+def _check_arguments(frames: dict, checker, stage, flash: FlashOptions) -> None:
     if stage is not None and not isinstance(stage, LightStage):
         raise TypeError(f"stage: expected a LightStage or None, got {type(stage).__name__}")
-    if isinstance(checker, Tensor) and frames["C"].shape[0] > 1 and flash == "render":
+    if isinstance(checker, Tensor) and frames["C"].shape[0] > 1 and flash.mode == "render":
         # one chart gives one color transform and fall-off; the batch items' flashes may differ
         raise ValueError(f"checker: chart labels give one color transform and fall-off per capture; align a "
                          f"batch of {frames['C'].shape[0]} captures with a chart one capture at a time")
@@ -160,11 +157,9 @@ def _align_flash_frames(result: AlignedCapture, frames: dict, names: list, check
     result.color_transform = (T, c)
 
 
-def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render", checker=None,
-                  method: str = "variational", global_motion: str | None = "rotation-search", refine: int = 1,
-                  flash_direction=(0.0, 0.0, 1.0), source_color=(1.0, 1.0, 1.0), joint_steps: int = 150,
-                  max_error: float = 0.5, stage: LightStage | None = None, progress: bool | None = None,
-                  **flow_options) -> AlignedCapture:
+def align_capture(images: dict, mask: Tensor | None = None, *, pairs: PairOptions = PairOptions(),
+                  flash: FlashOptions = FlashOptions(), checker=None, stage: LightStage | None = None,
+                  max_error: float = 0.5, progress: bool | None = None) -> AlignedCapture:
     """Align every frame of a light-stage capture onto its constant frame ``C``.
 
     Args:
@@ -172,8 +167,10 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
             ``flash_cross``, ``flash_co`` (linear RGB, same shape and dtype). Not modified.
         mask: ``(B or 1, 1, H, W)`` the subject in C's frame (default: C brighter than 5 % of
             its maximum).
-        flash: ``"render"`` (align the flash frames to a rendering of the flash view) or
-            ``"skip"`` (leave them out).
+        pairs: how each complement's flow starts, the alignment rounds and the optical flow
+            (:class:`~torchskin.align.capture_options.PairOptions`); the flash starts from rest in C's frame.
+        flash: whether and how the flash frames are aligned: the flash's direction and color, the
+            joint optimization's steps (:class:`~torchskin.align.capture_options.FlashOptions`).
         checker: a color checker for the flash's color transform and fall-off: patch labels
             ``(H, W)`` (long, −1 off the chart, at least 5 patches; e.g. ``capture.truth["checker"]``;
             the fall-off is read off the chart into :attr:`AlignedCapture.flash_falloff`; one
@@ -186,20 +183,12 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
             fall-off with the transform (flash_cross: k 0.22–0.23 for a true 0.3 on the Yale face,
             near 0 on a small sphere). Without labels the batch shares one color transform (one
             camera and flash).
-        method, **flow_options: for :func:`~torchskin.align.optical_flow` (the variational
-            method without its small-frame blur unless ``blur`` is given: ``CAPTURE_FLOW``).
-        global_motion, refine: how each complement's flow starts and how many alternation
-            rounds follow (see :func:`align_pair`); the flash starts from rest in C's frame.
-        flash_direction: direction towards the flash (camera frame; default along the view).
-        source_color: the flash's color in the LEDs' color space after the color transform
-            (the SUV source; white LEDs: (1, 1, 1)).
-        joint_steps: Adam steps of the joint flash optimization (0: flow only).
-        max_error: E_align above which a frame is flagged as failed.
         stage: the light stage that took the frames. Its LED directions invert the aligned
             gradients exactly (:func:`~torchskin.capture.stage_normals.stage_gradient_normals`)
             for the normals and albedo of the flash rendering; None: the closed form of Ma et al.
             (:func:`~torchskin.capture.spherical_gradient_normals`), which assumes gradients over
             the whole sphere and is biased on a dome (about 6° over a face on the 40-LED dome).
+        max_error: E_align above which a frame is flagged as failed.
         progress: a progress bar (default: on a terminal).
 
     Returns:
@@ -209,18 +198,19 @@ def align_capture(images: dict, mask: Tensor | None = None, flash: str = "render
         ValueError: missing or unknown frames, mismatched shapes or dtypes, non-RGB frames,
             NaN pixels, all-black frames, a bad mask or checker.
     """
-    frames, mask = check_frames(images, mask, flash)
+    _check_options(pairs, flash)
+    frames, mask = check_frames(images, mask, flash.mode)
     checker = _chart(checker, tuple(frames["C"].shape[-2:]))
-    _check_arguments(frames, flash, checker, stage, flash_direction)
-    flash_names = [n for n in FLASH if n in frames] if flash == "render" else []
-    opts = capture_flow_options(method, flow_options)
-    bar = progress_bar(2 * len(PAIRS) + len(flash_names) * (1 + joint_steps), progress)
+    _check_arguments(frames, checker, stage, flash)
+    flash_names = [n for n in FLASH if n in frames] if flash.mode == "render" else []
+    opts = capture_flow_options(pairs.method, pairs.flow_options)
+    bar = progress_bar(2 * len(PAIRS) + len(flash_names) * (1 + flash.joint_steps), progress)
     try:
-        result = _align_gradients(frames, mask, opts, global_motion, refine, max_error, bar)
+        result = _align_gradients(frames, mask, opts, pairs.global_motion, pairs.refine, max_error, bar)
         _gradient_normals(result, stage)
         if flash_names:
-            _align_flash_frames(result, frames, flash_names, checker, flash_direction, source_color,
-                                FlashSettings(steps=joint_steps, flow_options=opts), max_error, bar)
+            _align_flash_frames(result, frames, flash_names, checker, flash.direction, flash.source_color,
+                                FlashSettings(steps=flash.joint_steps, flow_options=opts), max_error, bar)
         return result
     finally:
         bar.close()

@@ -97,7 +97,7 @@ def _write_outputs(folder, res, capture: str) -> list[str]:
 def run(args) -> int:
     import torch
 
-    from torchskin.align import align_capture
+    from torchskin.align import FlashOptions, PairOptions, align_capture
     from torchskin.align.checker_file import read_checker_file
     from torchskin.capture.files import load_capture, load_stage
     from torchskin.data.images import read_image
@@ -107,7 +107,8 @@ def run(args) -> int:
     if args.joint_steps < 0:
         raise InputError(f"--joint-steps: expected 0 or more steps, got {args.joint_steps}")
     stage = load_stage(args.stage)
-    flash_direction = _flash_direction(args, stage)
+    flash = FlashOptions(mode="skip" if args.no_flash else "render", direction=_flash_direction(args, stage),
+                         joint_steps=args.joint_steps)
     # a bad output folder fails before the work
     with staged_output(args.out, owned=OWNED, overwrite=args.overwrite, command="torchskin align") as folder:
         frames = load_capture(args.capture)
@@ -119,8 +120,7 @@ def run(args) -> int:
             m = read_image(args.mask, torch.float64, encoding="linear")
             mask = (m.mean(0, keepdim=True) > 0.5).unsqueeze(0)
         checker = read_checker_file(args.capture, frames["C"].shape[-2:]) if not args.no_flash else None
-        res = align_capture(frames, mask=mask, flash="skip" if args.no_flash else "render", method=args.method,
-                            joint_steps=args.joint_steps, stage=stage, flash_direction=flash_direction,
+        res = align_capture(frames, mask=mask, pairs=PairOptions(method=args.method), flash=flash, stage=stage,
                             progress=args.progress, checker=checker)
         problems = _write_outputs(folder, res, args.capture)
     print(res.report(), end="")

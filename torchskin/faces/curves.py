@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from ..align import FLASH, INTERPOLATION, PAIRS, align_capture
+from ..align.capture_options import from_flat
 from ..geometry.warp import warp
 from ..capture.photometry import spherical_gradient_normals
 from ..capture.stage import GRADIENTS
@@ -124,7 +125,7 @@ def align_subject(frames: SubjectFrames, **options) -> SubjectFrames:
     batch = {n: im[n][None].to(dtype) for n in names}
     mask = None if frames.mask is None else frames.mask[None]
     try:
-        res = align_capture(batch, mask, progress=False, **options)
+        res = align_capture(batch, mask, progress=False, **from_flat(options))
     except ValueError as exc:
         raise DatasetError(f"alignment failed: {exc}", frames.subject) from None
     if res.problems(0):     # the cause, before its symptom (E_align that alignment cannot lower)
