@@ -9,6 +9,7 @@ import io
 import math
 import os
 import secrets
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -207,8 +208,6 @@ def _remove_empty(folder: Path, outermost: Path) -> None:
 
 def _clean_leftovers(final: Path) -> None:
     """Remove the staging and retired folders a killed run (SIGKILL) left beside ``final``."""
-    import shutil
-
     for pattern in (STAGING, RETIRED):
         for old in final.parent.glob(glob.escape(pattern.format(name=final.name)) + "*"):
             shutil.rmtree(old, ignore_errors=True)
@@ -262,8 +261,6 @@ def _refuse_clashes(final: Path, found: list[str]) -> None:
 def _staging_beside(final: Path) -> Path:
     """A fresh, writable staging folder beside ``final`` (its missing parents made), after removing
     the ones a killed run left."""
-    import shutil
-
     final.parent.mkdir(parents=True, exist_ok=True)
     _clean_leftovers(final)
     staging = Path(f"{final.parent / STAGING.format(name=final.name)}{secrets.token_hex(4)}")
@@ -280,7 +277,6 @@ def _staging_beside(final: Path) -> Path:
 def _put_in_place(staging: Path, final: Path, previous: frozenset[str], command: str | None) -> None:
     """Write the manifest of ``staging``'s files, then swap ``staging`` in for ``final`` whole
     where ``final`` holds only ``previous``'s files, else move the files in one by one."""
-    import shutil
     import signal
     import threading
 
@@ -359,25 +355,33 @@ def staged_output(out: str | os.PathLike, owned=("report.md",), overwrite: bool 
         >>> sorted(p.name for p in (root / "run").iterdir()), (root / "run" / "report.md").read_text()
         (['.torchskin-output.json', 'report.md'], 'new')
     """
-    import shutil
-
     final = _output_target(out)
     previous = _previous_files(final, owned, overwrite=overwrite, command=command)
-    created = _missing_ancestor(final)
-    try:
-        staging = _staging_beside(final)
-    except OSError as exc:
-        if created is not None:
-            _remove_empty(final.parent, created)
-        raise type(exc)(exc.errno, exc.strerror, str(final)) from None
+    staging, created = _staging_with_parents(final)
     try:
         yield staging
         _put_in_place(staging, final, previous, command)
     finally:
-        if staging.exists():
-            shutil.rmtree(staging, ignore_errors=True)
-        if created is not None and not final.exists():
+        _discard_staging(staging, final, created)
+
+
+def _staging_with_parents(final: Path) -> tuple[Path, Path | None]:
+    """The fresh folder beside ``final`` and the outermost parent made for it (None: none); errors name ``final``."""
+    created = _missing_ancestor(final)
+    try:
+        return _staging_beside(final), created
+    except OSError as exc:
+        if created is not None:
             _remove_empty(final.parent, created)
+        raise type(exc)(exc.errno, exc.strerror, str(final)) from None
+
+
+def _discard_staging(staging: Path, final: Path, created: Path | None) -> None:
+    """Remove what is left of the fresh folder, and the parents created for it while ``final`` is missing."""
+    if staging.exists():
+        shutil.rmtree(staging, ignore_errors=True)
+    if created is not None and not final.exists():
+        _remove_empty(final.parent, created)
 
 
 def check_apart(out, inputs: dict) -> None:

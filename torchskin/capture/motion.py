@@ -135,6 +135,31 @@ def move_capture(capture: Capture, kind: str = "rigid", magnitude: float | tuple
         >>> float(moved.flow["C"].abs().max()), round(float(moved.flow["X"].norm(dim=1).max()), 6)
         (0.0, 2.0)
     """
+    frames, (lo, hi) = _check_motion(capture, kind, magnitude, frames, angle)
+    g = torch.Generator().manual_seed(seed)
+    images, flows = dict(capture.images), {k: v.clone() for k, v in capture.flow.items()}
+    labels = capture.truth.get("checker")
+    chart = None if labels is None else (labels != -1)
+    for name in frames:
+        img = capture.images[name]
+        B, _, H, W = img.shape
+        if angle is not None:
+            a = torch.full((B,), math.radians(angle), dtype=img.dtype)
+            flow = _rigid(a, torch.zeros(B, 2, dtype=img.dtype), H, W, img.dtype)
+        else:
+            m = lo + (hi - lo) * float(torch.rand((), generator=g, dtype=torch.float64))
+            flow = motion_flow(kind, m, B, H, W, g, img.dtype)
+        flow = flow.to(img.device)
+        images[name], flows[name] = _moved_frame(capture, name, flow, chart), flow
+    images = sensor_noise(images, read_noise, shot_noise, g)
+    truth = dict(capture.truth)
+    truth["motion"] = {"kind": kind, "magnitude": magnitude, "seed": seed, "frames": frames, "angle": angle,
+                       "read_noise": read_noise, "shot_noise": shot_noise}
+    return dataclasses.replace(capture, images=images, flow=flows, truth=truth)
+
+
+def _check_motion(capture, kind: str, magnitude, frames, angle) -> tuple[tuple[str, ...], tuple[float, float]]:
+    """The names of the frames to move and the range of their displacements, checked."""
     if not isinstance(capture, Capture):
         raise TypeError(f"capture: expected a Capture, got {type(capture).__name__}")
     frames = tuple(n for n in capture.images if n != "C") if frames is None else tuple(frames)
@@ -144,33 +169,20 @@ def move_capture(capture: Capture, kind: str = "rigid", magnitude: float | tuple
     lo, hi = (magnitude, magnitude) if isinstance(magnitude, (int, float)) else map(float, magnitude)
     if not 0 <= lo <= hi:
         raise ValueError(f"magnitude: expected pixels ≥ 0 or a range (lo ≤ hi), got {magnitude}")
-    g = torch.Generator().manual_seed(seed)
-    images, flows = dict(capture.images), {k: v.clone() for k, v in capture.flow.items()}
-    labels = capture.truth.get("checker")
-    chart = None if labels is None else (labels != -1)
+    if angle is not None and kind != "rigid" and frames:
+        raise ValueError(f"angle: a fixed rotation needs kind='rigid', got {kind!r}")
+    return frames, (lo, hi)
+
+
+def _moved_frame(capture: Capture, name: str, flow: Tensor, chart: Tensor | None) -> Tensor:
+    """The frame ``name`` moved along ``flow`` (flash frames under the rest fall-off); a chart stays still."""
+    img = capture.images[name]
+    inverse = invert_flow(flow)
     falloff = capture.truth.get("flash_falloff", 0.0)
-    for name in frames:
-        img = capture.images[name]
-        B, _, H, W = img.shape
-        if angle is not None:
-            if kind != "rigid":
-                raise ValueError(f"angle: a fixed rotation needs kind='rigid', got {kind!r}")
-            a = torch.full((B,), math.radians(angle), dtype=img.dtype)
-            flow = _rigid(a, torch.zeros(B, 2, dtype=img.dtype), H, W, img.dtype)
-        else:
-            m = lo + (hi - lo) * float(torch.rand((), generator=g, dtype=torch.float64))
-            flow = motion_flow(kind, m, B, H, W, g, img.dtype)
-        flow = flow.to(img.device)
-        inverse = invert_flow(flow)
-        if name.startswith("flash") and (isinstance(falloff, Tensor) or falloff != 0):
-            moved = _move_under_falloff(img, inverse, falloff, capture, chart)
-        else:
-            moved = warp(img, inverse, mode="bicubic")
-        if chart is not None:
-            moved = torch.where(chart.to(img.device), img, moved)
-        images[name], flows[name] = moved, flow
-    images = sensor_noise(images, read_noise, shot_noise, g)
-    truth = dict(capture.truth)
-    truth["motion"] = {"kind": kind, "magnitude": magnitude, "seed": seed, "frames": frames, "angle": angle,
-                       "read_noise": read_noise, "shot_noise": shot_noise}
-    return dataclasses.replace(capture, images=images, flow=flows, truth=truth)
+    if name.startswith("flash") and (isinstance(falloff, Tensor) or falloff != 0):
+        moved = _move_under_falloff(img, inverse, falloff, capture, chart)
+    else:
+        moved = warp(img, inverse, mode="bicubic")
+    if chart is not None:
+        moved = torch.where(chart.to(img.device), img, moved)
+    return moved

@@ -53,6 +53,15 @@ def stage_gradient_normals(images: dict, stage: LightStage, mask: Tensor | None 
         >>> [round(v, 6) for v in normals.flatten().tolist()], round(float(albedo), 6)
         ([0.6, 0.0, 0.8], 0.5)
     """
+    frames = _checked_frames(images, stage, iterations)
+    if stage.ideal_lambertian:
+        # continuous full-sphere gradients: the closed form is exact
+        return spherical_gradient_normals(*frames[:6], C=images["C"], mask=mask, min_intensity=min_intensity)
+    return _stage_solve(frames, stage, mask, iterations, min_intensity)
+
+
+def _checked_frames(images, stage, iterations: int) -> list[Tensor]:
+    """The seven gradient frames, in ``GRADIENTS`` order, checked (names, shapes, NaN) with the stage."""
     if not isinstance(images, dict):
         raise TypeError(f"images: expected a dict of frames by name, got {type(images).__name__}")
     missing = [g for g in GRADIENTS if g not in images]
@@ -70,10 +79,13 @@ def stage_gradient_normals(images: dict, stage: LightStage, mask: Tensor | None 
         if t.shape != images["C"].shape:
             raise ValueError(f"images[{g!r}]: expected C's shape {tuple(images['C'].shape)}, got {tuple(t.shape)}")
         frames.append(t)
-    if stage.ideal_lambertian:
-        # continuous full-sphere gradients: the closed form is exact
-        return spherical_gradient_normals(*frames[:6], C=images["C"], mask=mask, min_intensity=min_intensity)
-    C = images["C"]
+    return frames
+
+
+def _stage_solve(frames: list[Tensor], stage: LightStage, mask: Tensor | None, iterations: int,
+                 min_intensity: float) -> tuple[Tensor, Tensor, Tensor]:
+    """:func:`stage_gradient_normals` on the seven frames ``(B, ch, H, W)`` of a discrete stage."""
+    C = frames[GRADIENTS.index("C")]
     dtype, dev = C.dtype, C.device
     B, ch, H, W = C.shape
     stack = torch.stack(frames, 1)                                         # (B, 7, ch, H, W)

@@ -234,12 +234,7 @@ def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch
     if on_error not in ("raise", "skip"):
         raise ValueError(f"on_error: expected 'raise' or 'skip', got {on_error!r}")
     root = Path(path)
-    if not root.is_dir():
-        raise DatasetError("no such dataset folder", file=root)
-    csv_path = root / "subjects.csv"
-    require_regular(csv_path, "subjects.csv")
-    if not csv_path.is_file():
-        raise missing_subjects_csv(root)
+    csv_path = _subjects_csv(root)
     meta = _read_meta(root / "dataset.yaml")
     rows = _parse_rows(csv_path)
     seen = _subject_lines(rows, csv_path)
@@ -253,6 +248,33 @@ def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch
 
     for name in sorted(set(folders) - {nfc(sid) for sid in seen}):
         problem(DatasetError("folder has no row in subjects.csv", folders[name].name, folders[name]))
+    decode = (lambda sid, found: _load_subject(sid, found, dtype, meta)) if verify else None
+    parsed, files = _usable_subjects(rows, csv_path, folders, problem, decode)
+    if not parsed:
+        raise DatasetError("no usable subjects" + (f" ({len(skipped)} skipped: {skipped[0][1]} …)" if skipped else ""),
+                           file=root)
+    covariates = {k: [p[k] for p in parsed] for k in parsed[0] if k not in ("subject", "age")}
+    flash = torch.tensor(meta.get("flash_direction", [0.0, 0.0, 1.0]), dtype=torch.float64)
+    return FaceDataset(root, tuple(p["subject"] for p in parsed), torch.tensor([p["age"] for p in parsed], dtype=torch.float64),
+                       covariates, flash / torch.linalg.vector_norm(flash), meta, files, skipped, dtype)
+
+
+def _subjects_csv(root: Path) -> Path:
+    """The dataset's ``subjects.csv``; no dataset folder, or none in it, is a :class:`DatasetError`."""
+    if not root.is_dir():
+        raise DatasetError("no such dataset folder", file=root)
+    csv_path = root / "subjects.csv"
+    require_regular(csv_path, "subjects.csv")
+    if not csv_path.is_file():
+        raise missing_subjects_csv(root)
+    return csv_path
+
+
+def _usable_subjects(rows: list[dict], csv_path: Path, folders: dict, problem, decode
+                     ) -> tuple[list[dict], dict[str, dict[str, Path]]]:
+    """The parsed rows of the subjects whose row, folder and files are good, and their files; each
+    problem is given to ``problem`` (which raises it or records the subject as skipped). ``decode``:
+    None, or reads a subject's files now (``decode(subject, files)``)."""
     parsed, files = [], {}
     for line, row in enumerate(rows, 2):
         sid = row["subject"]
@@ -261,17 +283,11 @@ def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch
             if nfc(sid) not in folders:
                 raise DatasetError(f"line {line}: listed in subjects.csv but there is no folder {sid}/", sid, csv_path)
             found = _subject_files(folders[nfc(sid)], sid)
-            if verify:
-                _load_subject(sid, found, dtype, meta)
+            if decode is not None:
+                decode(sid, found)
         except DatasetError as exc:
             problem(exc if exc.subject is not None else DatasetError(exc.problem, sid, exc.file))
             continue
         parsed.append(entry)
         files[sid] = found
-    if not parsed:
-        raise DatasetError("no usable subjects" + (f" ({len(skipped)} skipped: {skipped[0][1]} …)" if skipped else ""),
-                           file=root)
-    covariates = {k: [p[k] for p in parsed] for k in parsed[0] if k not in ("subject", "age")}
-    flash = torch.tensor(meta.get("flash_direction", [0.0, 0.0, 1.0]), dtype=torch.float64)
-    return FaceDataset(root, tuple(p["subject"] for p in parsed), torch.tensor([p["age"] for p in parsed], dtype=torch.float64),
-                       covariates, flash / torch.linalg.vector_norm(flash), meta, files, skipped, dtype)
+    return parsed, files

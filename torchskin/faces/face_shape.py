@@ -167,8 +167,22 @@ def render_face(shape: FaceShape, size: int | tuple[int, int], iterations: int =
     ys, xs = torch.meshgrid(torch.arange(H, dtype=dtype), torch.arange(W, dtype=dtype), indexing="ij")
     x = (xs - (W - 1) / 2) / half - shape.center[0]
     y = ((H - 1) / 2 - ys) / half - shape.center[1]
+    X, Y, step = _ray_cast(shape, x, y, iterations)
     a, b = shape.half_width, shape.half_height
-    R = shape.rotation(dtype)
+    _, hx, hy = face_height(shape, X, Y)
+    nf = torch.stack((-hx, -(a / b) * hy, torch.ones_like(hx)))
+    nf = nf / torch.linalg.vector_norm(nf, dim=0, keepdim=True)
+    n = torch.einsum("ij,jhw->ihw", shape.rotation(dtype), nf)
+    head = (X * X + Y * Y < 0.985) & (step < 1e-4) & (n[2] > 0.02)
+    albedo, skin = _albedo_and_skin(shape, X, Y, head)
+    return FaceGeometry(n * head, head[None], skin[None], _regions(X, Y, skin), albedo, X * head, Y * head)
+
+
+def _ray_cast(shape: FaceShape, x: Tensor, y: Tensor, iterations: int) -> tuple[Tensor, Tensor, Tensor]:
+    """Face coordinates ``X, Y (H, W)`` of the pixels at normalized image coordinates ``x, y``, by
+    fixed-point iteration on the depth, and the last iteration's depth change ``(H, W)``."""
+    a, b = shape.half_width, shape.half_height
+    R = shape.rotation(x.dtype)
     Rt = R.T
     t = torch.full_like(x, a * shape.depth)
     for _ in range(iterations):
@@ -179,13 +193,12 @@ def render_face(shape: FaceShape, size: int | tuple[int, int], iterations: int =
         step = (t_new - t).abs()
         t = t_new
     local = Rt[:, 0, None, None] * x + Rt[:, 1, None, None] * y + Rt[:, 2, None, None] * t
-    X, Y = local[0] / a, local[1] / b
-    _, hx, hy = face_height(shape, X, Y)
-    nf = torch.stack((-hx, -(a / b) * hy, torch.ones_like(hx)))
-    nf = nf / torch.linalg.vector_norm(nf, dim=0, keepdim=True)
-    n = torch.einsum("ij,jhw->ihw", R, nf)
-    head = (X * X + Y * Y < 0.985) & (step < 1e-4) & (n[2] > 0.02)
-    normals = n * head
+    return local[0] / a, local[1] / b, step
+
+
+def _albedo_and_skin(shape: FaceShape, X: Tensor, Y: Tensor, head: Tensor) -> tuple[Tensor, Tensor]:
+    """The face-like albedo ``(3, H, W)`` (eyes, brows, lips, nostrils and hair darker than the
+    skin) and the skin ``(H, W)``: the head less those features."""
     features = {
         "eyes": _ellipse(X, Y, -0.33, 0.13, 0.14, 0.055) | _ellipse(X, Y, 0.33, 0.13, 0.14, 0.055),
         "brows": ((Y - shape.brow_y + 0.01).abs() < 0.035) & (X.abs() > 0.12) & (X.abs() < 0.52),
@@ -194,17 +207,21 @@ def render_face(shape: FaceShape, size: int | tuple[int, int], iterations: int =
         | _ellipse(X, Y, 0.05, shape.nose_tip - 0.07, 0.035, 0.02),
         "hair": Y > shape.hairline,
     }
-    albedo = torch.ones(3, H, W, dtype=dtype)
+    albedo = torch.ones(3, *X.shape, dtype=X.dtype)
     for name, color in (("eyes", (0.12, 0.12, 0.14)), ("brows", (0.25, 0.22, 0.2)), ("lips", (0.75, 0.45, 0.5)),
                          ("nostrils", (0.2, 0.18, 0.18)), ("hair", (0.1, 0.09, 0.08))):
         m = features[name]
-        albedo = torch.where(m, torch.tensor(color, dtype=dtype)[:, None, None], albedo)
-    albedo = albedo * head
+        albedo = torch.where(m, torch.tensor(color, dtype=X.dtype)[:, None, None], albedo)
     skin = head.clone()
     for m in features.values():
         skin &= ~m
-    regions = torch.zeros(H, W, dtype=torch.int64)
+    return albedo * head, skin
+
+
+def _regions(X: Tensor, Y: Tensor, skin: Tensor) -> Tensor:
+    """Ground-truth region labels ``(H, W)`` int64 (:data:`REGION_LABELS`; 0 off the regions)."""
+    regions = torch.zeros(X.shape, dtype=torch.int64)
     for name, ((x0, x1), (y0, y1)) in REGION_BOXES.items():
         inside = (X >= x0) & (X <= x1) & (Y >= y0) & (Y <= y1) & skin
         regions[inside] = REGION_LABELS[name]
-    return FaceGeometry(normals, head[None], skin[None], regions, albedo, X * head, Y * head)
+    return regions
