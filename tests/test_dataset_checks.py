@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from exif_frames import exif_jpeg
+from exif_frames import check_exposure_normalized, exif_jpeg
 from torchskin.data import images
 from torchskin.data.images import FrameError, read_array, read_exposure
 from torchskin.faces import DatasetError, extract_curves, load_dataset, write_dataset
@@ -60,14 +60,7 @@ def test_an_untagged_flash_frame_beside_tagged_ones_is_refused(tmp_path):
 def test_exposures_normalized_by_the_tags_every_frame_carries_and_reported(tmp_path):
     # no FNumber on any frame (a lens that writes none): the same on all, time and ISO compared
     root = _jpeg_dataset(tmp_path, {"time": 0.01, "iso": 100}, {"time": 0.02, "iso": 100})
-    got = load_dataset(root).load("a")
-    print("exposure factors", got.exposure_factors)
-    assert got.exposure_factors == {"flash_cross": 1.0, "Z": 0.5}
-    ratio = float(got.images["Z"].mean() / got.images["flash_cross"].mean())
-    assert abs(ratio - 0.5) < 1e-3
-    (root / "dataset.yaml").write_text("exposure: refuse\n")
-    with pytest.raises(DatasetError, match=r"differing EXIF exposure \(Z 0.02 s ISO 100; flash_cross: 0.01 s"):
-        load_dataset(root)
+    check_exposure_normalized(root, "Z", 0.5, r"differing EXIF exposure \(Z 0.02 s ISO 100; flash_cross: 0.01 s")
 
 
 def _png_declaring(width, height) -> bytes:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from exif_frames import exif_jpeg
+from exif_frames import check_exposure_normalized, exif_jpeg
 from torchskin.data.images import (FrameError, check_encoding, read_exposure, read_image, to_linear, write_array,
                                    write_png)
 from torchskin.faces import DatasetError, load_dataset, write_dataset
@@ -139,14 +139,7 @@ def test_exif_exposure_normalized_or_refused(tmp_path):
     exif_jpeg(root / "a" / "flash_co.jpg", 128, time=1 / 50, iso=200, f_number=4.0)      # 4× the exposure
     e = read_exposure(root / "a" / "flash_co.jpg")
     assert (round(e.time, 6), e.iso, e.f_number) == (0.02, 200.0, 4.0)
-    got = load_dataset(root).load("a")
-    print("exposure factors", got.exposure_factors)
-    assert got.exposure_factors == {"flash_cross": 1.0, "flash_co": 0.25}
-    ratio = float(got.images["flash_co"].mean() / got.images["flash_cross"].mean())
-    assert abs(ratio - 0.25) < 1e-3
-    (root / "dataset.yaml").write_text("exposure: refuse\n")
-    with pytest.raises(DatasetError, match=r"differing EXIF exposure \(flash_co 0.02 s ISO 200 f/4"):
-        load_dataset(root)
+    check_exposure_normalized(root, "flash_co", 0.25, r"differing EXIF exposure \(flash_co 0.02 s ISO 200 f/4")
 
 
 def test_raw_path_on_a_synthetic_bayer_mosaic(tmp_path, monkeypatch):
