@@ -21,7 +21,7 @@ MIN_PATTERN_GAIN = 0.9
 
 @dataclass
 class AlignedCapture:
-    """What :func:`align_capture` returns; every tensor keeps the batch ``B`` of the input.
+    """What :func:`~torchskin.align.align_capture` returns; every tensor keeps the batch ``B`` of the input.
 
     - ``images``: the frames in C's frame. Flash frames are also color-corrected into the
       LEDs' color space (``T I + c``).
