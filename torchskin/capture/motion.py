@@ -84,8 +84,9 @@ def invert_flow(flow: Tensor, iterations: int = 40) -> Tensor:
 
 
 def _move_under_falloff(img: Tensor, inverse: Tensor, falloff, capture: Capture, chart: Tensor | None) -> Tensor:
-    """A flash frame ``img = M (I · fall) + b`` (b over the lit pixels, :func:`~torchskin.capture.render_capture`) moved
-    to ``M (warp(I) · fall) + b``: the fall-off is a scalar per pixel, so it commutes with M."""
+    """A flash frame ``img = M (I · fall) + b`` (b over the lit pixels,
+    :func:`~torchskin.capture.render_capture`) moved to ``M (warp(I) · fall) + b``: the fall-off is a
+    scalar per pixel, so it commutes with M."""
     _, ch, H, W = img.shape
     fall = flash_falloff_map(H, W, falloff, img.dtype, img.device)
     transform = capture.truth.get("flash_transform")
