@@ -1,11 +1,22 @@
 """The --write-docs plumbing of experiments/: a region of the results page is replaced, and only it."""
+import importlib.util
 import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
-from results_docs import RESULTS, region_body, regions, replace_region, run_with_docs, write_region  # noqa: E402
+
+def _script_module(name: str):
+    """An experiments/ script imported from its file, with no folder added to the import path."""
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().parents[1] / "experiments" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_docs = _script_module("results_docs")
+RESULTS, region_body, regions, replace_region, run_with_docs, write_region = (
+    _docs.RESULTS, _docs.region_body, _docs.regions, _docs.replace_region, _docs.run_with_docs, _docs.write_region)
 
 PAGE = "# Results\n\n<!-- BEGIN a -->\nold a\n<!-- END a -->\n\ntext\n<!-- BEGIN b -->\nold b\n<!-- END b -->\n"
 

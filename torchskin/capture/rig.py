@@ -19,7 +19,7 @@ from ..models.base import ScatteringModel
 from .color_chart import chart_labels, macbeth_reflectance
 from .render_options import Flash, Materials, SensorNoise, check_noise
 from .shading import channel_parameters, pixel_parameters, pixel_shading
-from .stage import FRAMES, GRADIENTS, LightStage, flash_falloff_map
+from .stage import FRAMES, GRADIENTS, LightStage
 
 __all__ = ["Capture", "sensor_noise", "render_capture", "Materials", "Flash", "SensorNoise"]
 
