@@ -21,7 +21,7 @@ from .render_options import Flash, Materials, SensorNoise, check_noise
 from .shading import channel_parameters, pixel_parameters, pixel_shading
 from .stage import FRAMES, GRADIENTS, LightStage
 
-__all__ = ["Capture", "sensor_noise", "render_capture", "Materials", "Flash", "SensorNoise"]
+__all__ = ["Capture", "sensor_noise", "render_capture"]
 
 # truth entries that hold one slice per batch item, with their number of dimensions when they do
 _PER_ITEM = {"normals": 4, "albedo": 4, "mask": 4, "regions": 3, "led_directions": 3, "flash_direction": 2,

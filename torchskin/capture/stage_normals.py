@@ -46,7 +46,7 @@ def stage_gradient_normals(images: dict, stage: LightStage, mask: Tensor | None 
     Example:
         >>> stage = LightStage.dome()
         >>> n = torch.tensor([0.6, 0.0, 0.8], dtype=torch.float64).view(1, 3, 1, 1)
-        >>> from torchskin.capture.rig import Materials, render_capture
+        >>> from torchskin.capture import Materials, render_capture
         >>> cap = render_capture(stage, n, torch.full((1, 1, 1, 1), 0.5, dtype=torch.float64),
         ...                      materials=Materials(specular=None))
         >>> normals, albedo, valid = stage_gradient_normals(cap.images, stage)
