@@ -198,3 +198,10 @@ def test_a_folder_of_datasets_names_the_datasets_inside(tmp_path):
                                            r"0.02-size48-seed0, subjects24-effect0.02-size48-seed0\); pass one of "
                                            r"them, e.g. .*cohort/subjects12"):
         load_dataset(tmp_path / "cohort")
+
+
+def test_verify_is_given_by_name(tmp_path):
+    root = write_dataset(tmp_path / "d", [_row("a")], {"a": _frames()})
+    with pytest.raises(TypeError):
+        load_dataset(root, "raise", False)
+    assert load_dataset(root, "raise", verify=False).subjects == ("a",)

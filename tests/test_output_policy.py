@@ -339,3 +339,11 @@ def test_signal_handlers_come_back_after_an_interrupted_command_called_from_pyth
     before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
     assert cli.main(["plot-model", "--out", str(tmp_path / "x.png")]) == 143
     assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+
+
+def test_overwrite_is_given_by_name(tmp_path):
+    from torchskin.io import staged_output
+
+    with pytest.raises(TypeError):
+        staged_output(tmp_path / "out", ("report.md",), True)
+    assert not (tmp_path / "out").exists()

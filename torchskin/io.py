@@ -307,7 +307,7 @@ def _put_in_place(staging: Path, final: Path, previous: frozenset[str], command:
 
 
 @contextlib.contextmanager
-def staged_output(out: str | os.PathLike, owned=("report.md",), overwrite: bool = False, *,
+def staged_output(out: str | os.PathLike, owned=("report.md",), *, overwrite: bool = False,
                   command: str | None = None):
     """Yield a fresh folder beside ``out`` to write a run's output into; when the block finishes
     its files go into ``out``, with a manifest (``.torchskin-output.json``: ``command``, the

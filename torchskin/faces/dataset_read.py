@@ -208,7 +208,7 @@ def _subject_lines(rows: list[dict[str, str]], csv_path: Path) -> dict[str, int]
     return seen
 
 
-def load_dataset(path, on_error: str = "raise", verify: bool = True, dtype=torch.float32) -> FaceDataset:
+def load_dataset(path, on_error: str = "raise", *, verify: bool = True, dtype=torch.float32) -> FaceDataset:
     """Open and validate a capture dataset.
 
     Checks ``subjects.csv`` (columns, ages that are numbers, M/F, skin type 1–6, yes/no,
