@@ -114,25 +114,30 @@ def test_pearson_matches_scipy_and_handles_degenerate():
 def test_correlations_rows_and_categories(small):
     data, names, ages, cov, truth, fits = small
     rows = st.correlations(fits, ages, cov)
-    assert set(rows[0]) == set(st.COLUMNS)
-    values = {(r["category"], r["value"]) for r in rows}
+    assert list(rows.records()[0]) == list(st.COLUMNS)
+    values = {(r.category, r.value) for r in rows}
     assert {("all", "all"), ("gender", "M"), ("gender", "F"), ("section", "cheeks"), ("section", "nose"),
             ("skin_type", "2"), ("cosmetics", "yes")} <= values
-    one = st.lookup(rows, "rh-exponential", "slope", "G")
+    one = rows.get("rh-exponential", "slope", "G")
     v = fits.values("rh-exponential", "slope")[:, :, 1]
     ref = stats.pearsonr(np.repeat(ages, 4), v.reshape(-1))
-    assert one["n"] == 32 and one["r"] == pytest.approx(ref[0]) and one["p"] == pytest.approx(ref[1])
-    cheeks = st.lookup(rows, "rh-exponential", "slope", "G", "section", "cheeks")
-    assert cheeks["n"] == 16
-    men = st.lookup(rows, "rh-exponential", "slope", "G", "gender", "M")
-    assert men["n"] == 4 * sum(g == "M" for g in cov["gender"])
+    assert one.n == 32 and one.r == pytest.approx(ref[0]) and one.p == pytest.approx(ref[1])
+    cheeks = rows.get("rh-exponential", "slope", "G", "section", "cheeks")
+    assert cheeks.n == 16
+    men = rows.get("rh-exponential", "slope", "G", "gender", "M")
+    assert men.n == 4 * sum(g == "M" for g in cov["gender"])
     # only the parameters a fit determined: no rows for the held σ_s of Jensen
-    assert not [r for r in rows if r["model"] == "jensen" and r["parameter"] == "sigma_s"]
+    assert not [r for r in rows if r.model == "jensen" and r.parameter == "sigma_s"]
+    # per subject (regions and channels averaged): the roughness of every model that fits one
+    mean = np.nanmean(fits.values("rh-exponential", "slope"), axis=(1, 2))
+    subject = rows.subjects["rh-exponential"]
+    assert subject.n == 8 and subject.r == pytest.approx(stats.pearsonr(ages, mean)[0])
+    assert set(rows.subjects) <= {"rh-exponential", "absorptive-exponential", "oren-nayar"}
     with pytest.raises(ValueError, match="ages"):
         st.correlations(fits, ages[:3], cov)
     with pytest.raises(ValueError, match="categories"):
         st.correlations(fits, ages, cov, categories=("weather",))
-    assert not [r for r in st.correlations(fits, ages, {}, ("gender",))]      # no covariate: no rows
+    assert not len(st.correlations(fits, ages, {}, ("gender",)))      # no covariate: no rows
 
 
 def test_age_groups():

@@ -60,8 +60,8 @@ def test_planted_slope_age_correlation_is_recovered(planted):
     rows = statistics.correlations(fits, ages, curves.covariates, categories=("all",))
     for k, ch in enumerate(curves.channels):
         per_curve = pearson(np.repeat(ages, len(curves.regions)), planted_slope[:, :, k].ravel())[0]
-        row = statistics.lookup(rows, "absorptive-exponential", "slope", ch)
-        assert row["p"] < 1e-6 and abs(row["r"] - per_curve) <= 0.15, (ch, per_curve, row["r"])
+        row = rows.get("absorptive-exponential", "slope", ch)
+        assert row.p < 1e-6 and abs(row.r - per_curve) <= 0.15, (ch, per_curve, row.r)
 
 
 def test_planted_effect_separates_20_from_50(planted):
@@ -77,7 +77,7 @@ def test_null_cohort_shows_no_effect(null):
     assert res["p_permutation"] > 0.05
     assert abs(res["balanced_accuracy"].mean() - 0.5) <= 0.1
     rows = statistics.correlations(fits, curves.ages.numpy(), curves.covariates, categories=("all",))
-    assert all(abs(statistics.lookup(rows, "absorptive-exponential", "slope", c)["r"]) < 0.25 for c in curves.channels)
+    assert all(abs(rows.get("absorptive-exponential", "slope", c).r) < 0.25 for c in curves.channels)
 
 
 @pytest.fixture(scope="module")

@@ -5,13 +5,16 @@ from .classification import PAIRS, FeatureSet, age_regression, feature_set, hone
 from .fits import STUDY_MODELS, CohortFits, fit_cohort, study_settings
 from .identifiability import identifiability
 from .recovery import read_truth, recovery
-from .pipeline import Study, analyze
+from .pipeline import analyze
 from .report import write_outputs
+from .results import Classification, ClassificationRow, Correlations, CorrelationRow, HonestFeatures
 from .schema import check_config
 from .statistics import CATEGORIES, correlations, p_from_r
+from .study import Study
 from .workflow import age_study
 
 __all__ = ["fit_cohort", "CohortFits", "STUDY_MODELS", "study_settings", "recovery", "read_truth",
            "correlations", "p_from_r", "CATEGORIES", "feature_set", "FeatureSet",
            "thesis_protocol", "honest_classification", "age_regression", "PAIRS",
-           "check_config", "identifiability", "analyze", "Study", "write_outputs", "age_study"]
+           "check_config", "identifiability", "analyze", "Study", "write_outputs", "age_study", "Correlations",
+           "CorrelationRow", "Classification", "ClassificationRow", "HonestFeatures"]

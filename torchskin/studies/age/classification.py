@@ -30,6 +30,7 @@ from ...faces.age_groups import age_group
 from ...models import build_model
 from .fits import CohortFits
 from .linear_svm import grouped_folds, holdout, majority_predict, svm_predict
+from .results import Classification, ClassificationRow, HonestFeatures
 
 PAIRS = ((20, 30), (20, 40), (20, 50), (30, 40), (30, 50), (40, 50))
 DEFAULT_FEATURES = ("slope", "beta", "absorption")
@@ -136,12 +137,12 @@ def thesis_protocol(fs: FeatureSet, pairs=PAIRS, repeats: int = 10, test_size: f
             base.append(float(np.mean(yte == majority)))
         if acc:
             rows.append({"protocol": "thesis", "task": task_name(pair), "metric": "accuracy",
-                         "value": float(np.mean(acc)), "baseline": float(np.mean(base)), "p_permutation": ""})
+                         "value": float(np.mean(acc)), "baseline": float(np.mean(base)), "p_permutation": None})
             accs.append(np.mean(acc))
             bases.append(np.mean(base))
     if accs:
         rows.append({"protocol": "thesis", "task": "mean", "metric": "accuracy", "value": float(np.mean(accs)),
-                     "baseline": float(np.mean(bases)), "p_permutation": ""})
+                     "baseline": float(np.mean(bases)), "p_permutation": None})
     return rows
 
 
@@ -227,12 +228,12 @@ def honest_rows(fs: FeatureSet, pairs=PAIRS, folds: int = 5, permutations: int =
             {"protocol": "honest", "task": t, "metric": "balanced_accuracy", "value": float(bal.mean()),
              "baseline": float(res["baseline_balanced_accuracy"].mean()), "p_permutation": res["p_permutation"]},
             {"protocol": "honest", "task": t, "metric": "balanced_accuracy_std", "value": float(bal.std(ddof=1)),
-             "baseline": float(res["baseline_balanced_accuracy"].std(ddof=1)), "p_permutation": ""},
+             "baseline": float(res["baseline_balanced_accuracy"].std(ddof=1)), "p_permutation": None},
             {"protocol": "honest", "task": t, "metric": "accuracy", "value": float(acc.mean()),
-             "baseline": float(res["baseline_accuracy"].mean()), "p_permutation": ""},
+             "baseline": float(res["baseline_accuracy"].mean()), "p_permutation": None},
         ]
         rows += [{"protocol": "honest", "task": t, "metric": f"balanced_accuracy_fold{i + 1}", "value": float(b),
-                  "baseline": float(res["baseline_balanced_accuracy"][i]), "p_permutation": ""}
+                  "baseline": float(res["baseline_balanced_accuracy"][i]), "p_permutation": None}
                  for i, b in enumerate(bal)]
     return rows
 
@@ -258,5 +259,68 @@ def age_regression(fs: FeatureSet) -> list[dict]:
     for name, est in regressors().items():
         pred = cross_val_predict(est, fs.X, fs.ages, groups=fs.groups, cv=cv)
         rows.append({"protocol": "honest", "task": "age_regression", "metric": f"mae_{name}",
-                     "value": float(np.mean(np.abs(pred - fs.ages))), "baseline": base_mae, "p_permutation": ""})
+                     "value": float(np.mean(np.abs(pred - fs.ages))), "baseline": base_mae, "p_permutation": None})
     return rows
+
+
+def honest_features(fits: CohortFits, model: str, wanted, ident: dict[str, dict]) -> HonestFeatures:
+    """The honest protocol's features of ``model``: the ``wanted`` parameters (``slope`` stands for
+    the model's roughness) that its fit determined and the data identify (``ident``:
+    :func:`~torchskin.studies.age.identifiability.identifiability` of ``model``), and
+    ``parameter: reason`` for each one left out."""
+    roughness = build_model(model).roughness_parameter or "slope"
+    chosen, excluded = [], []
+    for p in wanted:
+        p = roughness if p == "slope" else p
+        if p in chosen or p not in fits.fitted_parameters(model):
+            continue
+        if ident[p]["identifiable"]:
+            chosen.append(p)
+        else:
+            excluded.append(f"{p}: {ident[p]['reason']}")
+    return HonestFeatures(tuple(chosen), tuple(excluded))
+
+
+def _thesis_rows(fits: CohortFits, model: str, ages: np.ndarray, options: dict) -> list[ClassificationRow]:
+    """The thesis's protocol on each single fitted parameter and channel of ``model``."""
+    o, rows = options, []
+    for p in fits.fitted_parameters(model):
+        for ch in fits.channels:
+            fs = feature_set(fits, model, (p,), channels=(ch,), ages=ages)
+            if fs.names:
+                rows += [ClassificationRow(model=model, features=f"{p}:{ch}", **row) for row in
+                         thesis_protocol(fs, [tuple(q) for q in o["pairs"]], o["repeats"], o["test_size"], o["seed"])]
+    return rows
+
+
+def _honest_rows(fits: CohortFits, model: str, ages: np.ndarray, options: dict,
+                 chosen: HonestFeatures) -> list[ClassificationRow]:
+    """The honest protocol and the age regression on ``model``'s ``chosen`` features."""
+    o = options
+    fs = feature_set(fits, model, chosen.chosen, o["regions"], o["channels"], ages=ages)
+    if not fs.names:
+        return []
+    rows = honest_rows(fs, [tuple(q) for q in o["pairs"]], o["folds"], o["permutations"], o["seed"], o["stop_after"])
+    rows += age_regression(fs)
+    return [ClassificationRow(model=model, features=fs.label, excluded=chosen.excluded, **row) for row in rows]
+
+
+def classify(fits: CohortFits, ages: np.ndarray, options: dict, ident: dict[str, dict]) -> Classification:
+    """Both protocols for every model with fitted parameters: the thesis's on each single parameter
+    and channel (Tables 5.9–5.15), the honest one and age regression on the features the data
+    identify.
+
+    Args:
+        fits: the cohort's fits.
+        ages: one age per subject, ``(subjects,)``.
+        options: the config's ``classification`` section.
+        ident: ``{model: identifiability(fits, model)}``.
+    """
+    rows, features = [], {}
+    for model in fits.models:
+        if not fits.fitted_parameters(model):
+            continue
+        features[model] = honest_features(fits, model, options["parameters"], ident[model])
+        rows += _thesis_rows(fits, model, ages, options)
+        rows += _honest_rows(fits, model, ages, options, features[model])
+    return Classification(rows, features)

@@ -2,12 +2,15 @@
 from __future__ import annotations
 
 import csv
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ...correlation import pearson
 from ...fitting.profile import Interval, profile_intervals
 from ...measurements import Measurements
+from ...models import build_model
 from .fits import CohortFits, study_settings
 from .identifiability import identifiability
 
@@ -43,7 +46,7 @@ def planted_intervals(measurements: Measurements, fits: CohortFits, model: str, 
 
 def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope", "beta", "absorption"),
              relative_tolerance: dict | None = None, absolute_tolerance: dict | None = None,
-             intervals: dict[str, Interval] | None = None) -> list[dict]:
+             intervals: dict[str, Interval] | None = None, ident: dict[str, dict] | None = None) -> list[dict]:
     """How well ``model``'s fit recovers the planted parameters of ``truth`` (rows of ``truth.csv``),
     and whether the fit's stated uncertainty holds.
 
@@ -58,7 +61,7 @@ def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope
     parameter's spread across the cohort). With ``intervals``, a parameter passes when they hold at
     least :data:`MIN_COVERAGE` of the planted values: it comes back within its stated uncertainty.
     Without, it is held to a tolerance (default: 5 % median relative error for slope, 0.05 median
-    absolute error for β and a).
+    absolute error for β and a). ``ident``: ``identifiability(fits, model)`` when already known.
 
     Returns:
         one dict per parameter: ``parameter, n, median_relative_error, median_absolute_error,
@@ -71,7 +74,7 @@ def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope
     res = fits.results[model]
     index = {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
              for k, c in enumerate(fits.channels)}
-    ident = identifiability(fits, model)
+    ident = identifiability(fits, model) if ident is None else ident
     out = []
     for p in parameters:
         if p not in res.params:
@@ -95,6 +98,49 @@ def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope
                     "error_over_interval": float(np.median(abs_err / half)) if p in (intervals or {}) else float("nan"),
                     "tolerance": tol, "tolerance_kind": kind, "passed": passed if info["identifiable"] else None})
     return out
+
+
+@dataclass(frozen=True)
+class PlantedCorrelation:
+    """The roughness ``parameter``'s r with age as planted (truth) and as fitted, over the same curves:
+    per channel ``{channel: (planted r, fitted r)}``, and per subject (its regions and channels averaged)."""
+
+    parameter: str
+    channels: dict[str, tuple[float, float]]
+    subject: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class RecoveryCheck:
+    """The recovery check of a synthetic cohort: :func:`recovery`'s ``rows`` for the planted ``model``,
+    and its roughness's :class:`PlantedCorrelation` with age (None when it has no roughness)."""
+
+    model: str
+    rows: tuple[dict, ...]
+    planted_r: PlantedCorrelation | None
+
+
+def planted_correlation(fits: CohortFits, truth: list[dict], model: str, ages: np.ndarray) -> PlantedCorrelation | None:
+    """The planted and fitted r of ``model``'s roughness with ``ages`` (one per subject) over the
+    curves ``model`` fitted ``ok`` (None when it has no roughness or ``truth`` plants none)."""
+    p = build_model(model).roughness_parameter
+    if p not in truth[0]:
+        return None
+    index = {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
+             for k, c in enumerate(fits.channels)}
+    fitted = fits.values(model, p)
+    planted = np.full(fitted.shape, np.nan)
+    for row in truth:
+        key = (row["subject"], row["region"], row["channel"])
+        if key in index:
+            planted[index[key]] = float(row[p])
+    planted[~np.isfinite(fitted)] = np.nan
+    a = np.repeat(ages, len(fits.regions))
+    channels = {c: (pearson(a, planted[:, :, k].ravel())[0], pearson(a, fitted[:, :, k].ravel())[0])
+                for k, c in enumerate(fits.channels)}
+    with np.errstate(all="ignore"):
+        subject = (pearson(ages, np.nanmean(planted, axis=(1, 2)))[0], pearson(ages, np.nanmean(fitted, axis=(1, 2)))[0])
+    return PlantedCorrelation(p, channels, subject)
 
 
 def _matched(res, truth: list[dict], index: dict, p: str, interval: Interval | None):

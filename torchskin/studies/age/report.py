@@ -8,15 +8,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ...errors import ConfigError
 from ...figures import age as figures
 from ...io import csv_cell, write_csv, write_text
 from ...models import MODEL_LABELS
 from . import classification, statistics
-from .fits import study_settings
-from .pipeline import Study
 from .report_classification import classification_section, conclusions
 from .report_sections import categories, cohort, correlations, fit_quality, recovery
+from .study import Study
 
 FIT_COLUMNS = ("subject", "region", "channel", "model", "delta_rms", "status")
 RECOVERY_COLUMNS = ("parameter", "n", "median_relative_error", "median_absolute_error", "median_stderr", "spread",
@@ -29,7 +27,7 @@ def setup(study: Study) -> list[str]:
     fits, cfg = study.fits, study.config
     m = study.curves.measurements
     th = np.degrees(m.theta_i.detach().cpu().numpy())
-    settings = {k: study_settings(k, (cfg["fit"]["bounds"] or {}).get(k), cfg["fit"]["fixed"]) for k in fits.models}
+    settings = study.settings
     bounds = "; ".join(f"{MODEL_LABELS.get(k, k)} " + ", ".join(f"{p} ∈ [{lo:g}, {hi:g}]" for p, (lo, hi) in b.items())
                        for k, (b, _) in settings.items() if b)
     held: dict[str, list[str]] = {}
@@ -38,7 +36,7 @@ def setup(study: Study) -> list[str]:
             held.setdefault(f"{p} = {csv_cell(v)}", []).append(MODEL_LABELS.get(k, k))
     fixed = "; ".join(f"{pv} ({', '.join(ms)})" for pv, ms in held.items()) or "nothing"
     return ["# Age study (thesis chapter 5)", "",
-            f"Data: `{study.source}` — {len(fits.subjects)} subjects × {len(fits.regions)} regions "
+            f"Data: `{study.origin.source}` — {len(fits.subjects)} subjects × {len(fits.regions)} regions "
             f"({', '.join(fits.regions)}) × {len(fits.channels)} channels; {m.num_angles} points per curve, "
             f"θ {th.min():.0f}–{th.max():.0f}°.", "",
             f"Set-up (thesis §5.2; torchskin docs, Conventions › Faces and age): `scale` normalization (the thesis's k_model: one free positive scale "
@@ -51,7 +49,7 @@ def setup(study: Study) -> list[str]:
 def report(study: Study) -> str:
     """The Markdown report."""
     parts = setup(study) + cohort(study) + ["![ages](age_histogram.png)", ""]
-    if study.face is not None:
+    if study.origin.face is not None:
         parts += ["![regions](regions.png)", ""]
     parts += fit_quality(study) + ["![one subject](subject_fits.png)", ""]
     parts += recovery(study) + correlations(study) + categories(study) + classification_section(study)
@@ -72,43 +70,34 @@ def write_outputs(study: Study, out) -> dict[str, Path]:
         names += [n for n in res.params if n not in names]
     fit_cols = list(FIT_COLUMNS) + [c for n in names for c in (n, f"{n}_stderr")]
     files["fits.csv"] = write_csv(out / "fits.csv", fits.records(), fit_cols, cell=csv_cell)
-    files["correlations.csv"] = write_csv(out / "correlations.csv", study.correlations, statistics.COLUMNS, cell=csv_cell)
-    files["classification.csv"] = write_csv(out / "classification.csv", study.classification,
+    files["correlations.csv"] = write_csv(out / "correlations.csv", study.correlations.records(), statistics.COLUMNS,
+                                          cell=csv_cell)
+    files["classification.csv"] = write_csv(out / "classification.csv", study.classification.records(),
                                            classification.COLUMNS, cell=csv_cell)
-    if study.recovery:
-        files["recovery.csv"] = write_csv(out / "recovery.csv", study.recovery, RECOVERY_COLUMNS, cell=csv_cell)
-    cov = dict(getattr(study.curves, "covariates", {}) or {})
-    files["age_histogram.png"] = figures.age_histogram(study.ages, cov.get("gender"), out / "age_histogram.png")
+    if study.recovery is not None:
+        files["recovery.csv"] = write_csv(out / "recovery.csv", study.recovery.rows, RECOVERY_COLUMNS, cell=csv_cell)
+    files["age_histogram.png"] = figures.age_histogram(study.ages, study.covariates.get("gender"),
+                                                       out / "age_histogram.png")
     files["delta_rms_histogram.png"] = figures.delta_rms_histogram(fits, out / "delta_rms_histogram.png")
-    s = figure_subject(study)
+    s = study.subject
     m = study.curves.measurements
     theta = np.degrees(torch.broadcast_to(m.theta_i, m.radiance.shape).detach().cpu().numpy())
     files["subject_fits.png"] = figures.subject_fits(fits, theta, s, out / "subject_fits.png", _subject_title(study, s))
+    settings = study.settings
     for m in fits.models:
         if fits.fitted_parameters(m):
-            held = study_settings(m, (study.config["fit"]["bounds"] or {}).get(m), study.config["fit"]["fixed"])[1]
             files[f"parameters_age_{m}.png"] = figures.parameter_age(fits, study.ages, m, out / f"parameters_age_{m}.png",
-                                                                     held=held)
-    if study.face is not None:
-        image, labels, who = study.face
+                                                                     held=settings[m][1])
+    if study.origin.face is not None:
+        image, labels, who = study.origin.face
         files["regions.png"] = figures.regions_on_face(image, labels, fits.regions, out / "regions.png",
                                                        f"regions of {who}")
     files["report.md"] = write_text(out / "report.md", report(study))
     return files
 
 
-def figure_subject(study: Study) -> int:
-    """The index of the subject the per-subject figures show (``figures.subject``: an index or an id)."""
-    want = study.config["figures"]["subject"]
-    if isinstance(want, str):
-        if want not in study.fits.subjects:
-            raise ConfigError(f"figures.subject: {want!r} is not a subject of the study")
-        return study.fits.subjects.index(want)
-    return int(want) % len(study.fits.subjects)
-
-
 def _subject_title(study: Study, s: int) -> str:
-    cov = dict(getattr(study.curves, "covariates", {}) or {})
+    cov = study.covariates
     extra = ", ".join(f"{k} {cov[k][s]}" for k in ("gender", "skin_type", "cosmetics") if k in cov)
     return f"subject {study.fits.subjects[s]} (age {study.ages[s]:.0f}{', ' + extra if extra else ''}): " \
            "normalized data (dots) and fits (lines)"

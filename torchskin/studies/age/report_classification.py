@@ -7,10 +7,10 @@ import numpy as np
 from ...io import markdown_table
 from ...models import MODEL_LABELS
 from ..thesis import age_tables as thesis_tables
-from . import classification, statistics
-from .identifiability import identifiability
-from .pipeline import Study, honest_features
+from . import classification
 from .report_format import roughness
+from .statistics import SIGNIFICANCE
+from .study import Study
 
 
 def classification_section(study: Study) -> list[str]:
@@ -33,12 +33,11 @@ def thesis_protocol(study: Study) -> list[str]:
         for p in fits.fitted_parameters(m):
             cells, base = [], []
             for c in ch:
-                r = next((x for x in rows if x["protocol"] == "thesis" and x["task"] == "mean" and x["model"] == m
-                          and x["features"] == f"{p}:{c}"), None)
-                cells.append(f"{100 * r['value']:.1f}" if r else "–")
+                r = rows.thesis(m, f"{p}:{c}")
+                cells.append(f"{100 * r.value:.1f}" if r else "–")
                 if r:
-                    base.append(r["baseline"])
-                    gaps.append(r["value"] - r["baseline"])
+                    base.append(r.baseline)
+                    gaps.append(r.value - r.baseline)
             if not base:
                 continue
             th = thesis_tables.TABLE_5_9_TO_5_15.get((m, p))
@@ -72,15 +71,14 @@ def honest_protocol(study: Study) -> list[str]:
     for m in fits.models:
         for pair in o["pairs"]:
             t = classification.task_name(pair)
-            get = lambda metric: next((x for x in rows if x["protocol"] == "honest" and x["task"] == t
-                                       and x["model"] == m and x["metric"] == metric), None)
-            bal, sd, acc = get("balanced_accuracy"), get("balanced_accuracy_std"), get("accuracy")
+            bal, sd, acc = (rows.honest(m, t, metric) for metric in ("balanced_accuracy", "balanced_accuracy_std",
+                                                                      "accuracy"))
             if bal is None:
                 continue
-            p = bal["p_permutation"]
-            body.append([MODEL_LABELS.get(m, m), t, f"{bal['value']:.3f} ± {sd['value']:.3f}", f"{bal['baseline']:.3f}",
-                         f"{acc['value']:.3f}", f"{acc['baseline']:.3f}",
-                         f"**{p:.3f}**" if p < 0.05 else f"{p:.3f}"])
+            p = bal.p_permutation
+            body.append([MODEL_LABELS.get(m, m), t, f"{bal.value:.3f} ± {sd.value:.3f}", f"{bal.baseline:.3f}",
+                         f"{acc.value:.3f}", f"{acc.baseline:.3f}",
+                         f"**{p:.3f}**" if p < SIGNIFICANCE else f"{p:.3f}"])
     out += [markdown_table(["model", "task", "balanced acc.", "majority (balanced)", "accuracy", "majority accuracy",
                             "p (permutation)"], body), ""]
     return out
@@ -91,10 +89,9 @@ def age_regression(study: Study) -> list[str]:
     rows, fits = study.classification, study.fits
     out, body = [], []
     for m in fits.models:
-        reg = {x["metric"]: x for x in rows if x["task"] == "age_regression" and x["model"] == m}
-        if reg:
-            body.append([MODEL_LABELS.get(m, m), f"{reg['mae_svr']['value']:.2f}", f"{reg['mae_ridge']['value']:.2f}",
-                         f"{reg['mae_svr']['baseline']:.2f}"])
+        svr, ridge = rows.honest(m, "age_regression", "mae_svr"), rows.honest(m, "age_regression", "mae_ridge")
+        if svr is not None:
+            body.append([MODEL_LABELS.get(m, m), f"{svr.value:.2f}", f"{ridge.value:.2f}", f"{svr.baseline:.2f}"])
     if body:
         out += ["Age regression, leave one subject out (MAE in years over curves):", "",
                 markdown_table(["model", "SVR", "ridge", "predict the mean age"], body), ""]
@@ -104,11 +101,8 @@ def age_regression(study: Study) -> list[str]:
 def features(study: Study) -> list[str]:
     """One line per model: the honest protocol's features and the parameters left out, with why."""
     lines = []
-    for m in study.fits.models:
-        if not study.fits.fitted_parameters(m):
-            continue
-        chosen, excluded = honest_features(study.fits, m, study.config["classification"]["parameters"],
-                                           study.identifiability.get(m) or identifiability(study.fits, m))
+    for m, f in study.classification.features.items():
+        chosen, excluded = f.chosen, f.excluded
         if chosen:
             head = ", ".join(chosen)
         elif excluded:
@@ -156,36 +150,29 @@ def correlation_conclusions(study: Study) -> list[str]:
     """How many roughness and other parameter–age correlations are significant, and per subject."""
     fits, rows, out = study.fits, study.correlations, []
     rough_of = {m: roughness(m) for m in fits.models}
-    rough = [r for r in rows if r["category"] == "all" and r["parameter"] == rough_of.get(r["model"])]
-    sig = [r for r in rough if np.isfinite(r["p"]) and r["p"] < 0.05]
-    pos = [r for r in sig if r["r"] > 0]
+    rough = [r for r in rows if r.category == "all" and r.parameter == rough_of.get(r.model)]
+    sig = [r for r in rough if np.isfinite(r.p) and r.p < SIGNIFICANCE]
+    pos = [r for r in sig if r.r > 0]
     out.append(f"- **Roughness and age.** {len(sig)} of {len(rough)} model × channel roughness correlations have "
-               f"p < 0.05 ({len(pos)} of them positive, as the thesis found).")
-    ages = study.ages
-    for m in fits.models:
-        p = rough_of[m]
-        if p in fits.fitted_parameters(m):
-            v = np.nanmean(fits.values(m, p), axis=(1, 2))
-            r, pv = statistics.pearson(ages, v)
-            if np.isfinite(r):
-                out.append(f"  - {MODEL_LABELS.get(m, m)}: averaging each subject's regions and channels first "
-                           f"(n = {int(np.isfinite(v).sum())} subjects, the honest sample size) gives r = {r:+.3f}, "
-                           f"p = {pv:.2g}.")
-    others = [r for r in rows if r["category"] == "all" and r["parameter"] != rough_of.get(r["model"])]
-    osig = [r for r in others if np.isfinite(r["p"]) and r["p"] < 0.05]
+               f"p < {SIGNIFICANCE} ({len(pos)} of them positive, as the thesis found).")
+    for m, c in rows.subjects.items():
+        out.append(f"  - {MODEL_LABELS.get(m, m)}: averaging each subject's regions and channels first "
+                   f"(n = {c.n} subjects, the honest sample size) gives r = {c.r:+.3f}, p = {c.p:.2g}.")
+    others = [r for r in rows if r.category == "all" and r.parameter != rough_of.get(r.model)]
+    osig = [r for r in others if np.isfinite(r.p) and r.p < SIGNIFICANCE]
     if others:
         out.append(f"- **Other parameters.** {len(osig)} of {len(others)} correlations of β, a and the rest with "
-                   "age have p < 0.05.")
+                   f"age have p < {SIGNIFICANCE}.")
     return out
 
 
 def recovery_conclusion(study: Study) -> list[str]:
     """Whether the fit recovers a synthetic cohort's planted parameters (nothing for measured data)."""
     out = []
-    if study.recovery:
-        planted = study.planted_model
-        fails = [r["parameter"] for r in study.recovery if r["passed"] is False]
-        unident = [r["parameter"] for r in study.recovery if r["passed"] is None]
+    if study.recovery is not None:
+        planted = study.recovery.model
+        fails = [r["parameter"] for r in study.recovery.rows if r["passed"] is False]
+        unident = [r["parameter"] for r in study.recovery.rows if r["passed"] is None]
         out.append(f"- **Known answer.** On this synthetic cohort the fit of {MODEL_LABELS.get(planted, planted)} recovers "
                    + ("every identifiable planted parameter within its stated uncertainty" if not fails else
                       f"the planted parameters except {' and '.join(fails)}, which the curves tell apart across "
@@ -199,25 +186,25 @@ def recovery_conclusion(study: Study) -> list[str]:
 def classification_conclusions(study: Study) -> list[str]:
     """The two classification protocols and the age regression against their baselines."""
     cls, out = study.classification, []
-    thesis = [x for x in cls if x["protocol"] == "thesis" and x["task"] == "mean"]
+    thesis = cls.select("thesis", task="mean")
     if thesis:
-        gap = np.mean([x["value"] - x["baseline"] for x in thesis])
-        out.append(f"- **The thesis's classification protocol** scores {100 * np.mean([x['value'] for x in thesis]):.1f} % "
-                   f"mean accuracy, against {100 * np.mean([x['baseline'] for x in thesis]):.1f} % for always guessing "
+        gap = np.mean([x.value - x.baseline for x in thesis])
+        out.append(f"- **The thesis's classification protocol** scores {100 * np.mean([x.value for x in thesis]):.1f} % "
+                   f"mean accuracy, against {100 * np.mean([x.baseline for x in thesis]):.1f} % for always guessing "
                    f"the larger group ({100 * gap:+.1f} points). Plain accuracy under class imbalance, with regions "
                    "of one subject on both sides of the split, says little on its own.")
-    honest = [x for x in cls if x["protocol"] == "honest" and x["metric"] == "balanced_accuracy"]
+    honest = cls.select("honest", metric="balanced_accuracy")
     if honest:
-        good = [x for x in honest if x["p_permutation"] != "" and x["p_permutation"] < 0.05]
+        good = [x for x in honest if x.p_permutation < SIGNIFICANCE]
         out.append(f"- **The honest protocol.** {len(good)} of {len(honest)} model × age-pair tasks beat their "
-                   "permutation null at p < 0.05 with subjects kept apart"
-                   + (": " + ", ".join(f"{MODEL_LABELS.get(x['model'], x['model'])} {x['task']} "
-                                       f"({x['value']:.2f}, p = {x['p_permutation']:.3f})" for x in good[:8])
+                   f"permutation null at p < {SIGNIFICANCE} with subjects kept apart"
+                   + (": " + ", ".join(f"{MODEL_LABELS.get(x.model, x.model)} {x.task} "
+                                       f"({x.value:.2f}, p = {x.p_permutation:.3f})" for x in good[:8])
                       + (" …" if len(good) > 8 else "") if good else "")
-                   + f". With {len(honest)} tasks about {0.05 * len(honest):.1f} would pass by chance alone.")
-    reg = [x for x in cls if x["task"] == "age_regression"]
+                   + f". With {len(honest)} tasks about {SIGNIFICANCE * len(honest):.1f} would pass by chance alone.")
+    reg = cls.select("honest", task="age_regression")
     if reg:
-        b = min(reg, key=lambda x: x["value"])
-        out.append(f"- **Age regression.** The best is {MODEL_LABELS.get(b['model'], b['model'])} {b['metric'][4:]} with MAE "
-                   f"{b['value']:.1f} years against {b['baseline']:.1f} for predicting the mean age.")
+        b = min(reg, key=lambda x: x.value)
+        out.append(f"- **Age regression.** The best is {MODEL_LABELS.get(b.model, b.model)} {b.metric[4:]} with MAE "
+                   f"{b.value:.1f} years against {b.baseline:.1f} for predicting the mean age.")
     return out

@@ -6,7 +6,7 @@ import numpy as np
 
 from ...models import build_model
 from . import statistics
-from .pipeline import Study
+from .study import Study
 
 LEGEND = ("† not identifiable from these curves: the median fit stderr is not below the parameter's spread "
           "across the cohort, so its r reflects trade-offs with the other parameters, not a finding. "
@@ -29,15 +29,14 @@ def roughness(model: str) -> str | None:
 
 def not_recovered(study: Study, model: str) -> set[str]:
     """The parameters of ``model`` that the recovery check holds to a tolerance and that fail it."""
-    if model != study.planted_model or not study.recovery:
+    if study.recovery is None or model != study.recovery.model:
         return set()
-    return {r["parameter"] for r in study.recovery if r["passed"] is False}
+    return {r["parameter"] for r in study.recovery.rows if r["passed"] is False}
 
 
 def marked(study: Study, model: str, parameter: str) -> str:
     """``parameter``, with a † when the data do not identify it (see :data:`LEGEND`), a ‡ when
     the recovery check fails it (:data:`NOT_RECOVERED`)."""
-    ident = (study.identifiability.get(model) or {}).get(parameter, {"identifiable": True})
-    if not ident["identifiable"]:
+    if not study.identifiability[model][parameter]["identifiable"]:
         return f"{parameter} †"
     return f"{parameter} ‡" if parameter in not_recovered(study, model) else parameter

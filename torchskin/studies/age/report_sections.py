@@ -9,37 +9,22 @@ from ...io import markdown_table
 from ...models import MODEL_LABELS
 from ..thesis import age_tables as thesis_tables
 from . import statistics
-from .pipeline import Study
 from .recovery import MIN_COVERAGE
 from .report_format import LEGEND, NOT_RECOVERED, marked, r_cell, roughness
+from .statistics import SIGNIFICANCE
+from .study import Study
 
 
 def cohort(study: Study) -> list[str]:
     """The cohort (Table 5.1): subjects per gender and age group, skin type and cosmetics, saturation, skips."""
-    cov = dict(getattr(study.curves, "covariates", {}) or {})
-    ages = study.ages
-    groups = age_group(ages)
+    cov, ages = study.covariates, study.ages
     genders = [str(g) for g in cov.get("gender", ["?"] * len(ages))]
-    out = ["## Cohort (Table 5.1)", ""]
-    labels = {20: "19–29", 30: "30–39", 40: "40–49", 50: "50 +"}
-    body = []
-    for g in sorted(set(genders)):
-        counts = [int(np.sum((groups == a) & (np.asarray(genders) == g))) for a in AGE_GROUPS]
-        thesis = thesis_tables.TABLE_5_1_AGES.get(g)
-        body.append([g, *counts, sum(counts), " / ".join(map(str, thesis)) if thesis else "–"])
-    out += [markdown_table(["gender", *labels.values(), "total", "thesis (Table 5.1)"], body), ""]
+    out = ["## Cohort (Table 5.1)", "", age_group_table(ages, genders), ""]
     if {"skin_type", "cosmetics"} <= set(cov):
-        cosm = [str(c) for c in cov["cosmetics"]]
-        skins = [str(s) for s in cov["skin_type"]]
-        body = []
-        for s in sorted(set(skins)):
-            cells = [sum(1 for i in range(len(ages)) if skins[i] == s and genders[i] == g and cosm[i] == c)
-                     for g in ("M", "F") for c in ("no", "yes")]
-            body.append([s, *cells, sum(cells)])
-        out += [markdown_table(["skin type", "M", "M with cream", "F", "F with make-up/cream", "total"], body), ""]
+        out += [skin_table(genders, [str(s) for s in cov["skin_type"]], [str(c) for c in cov["cosmetics"]]), ""]
     out += [f"{len(ages)} subjects, ages {ages.min():.0f}–{ages.max():.0f} (median {np.median(ages):.0f}). "
             "Age groups: < 30 → 20, 30–39 → 30, 40–49 → 40, ≥ 50 → 50.", ""]
-    saturated = dict(getattr(study.curves, "saturated", {}) or {})
+    saturated = study.curves.saturated
     if sum(saturated.values()):
         worst = max(saturated, key=saturated.get)
         out += [f"Saturated pixels (at the file's maximum in a flash channel), left out of the curves: "
@@ -48,6 +33,28 @@ def cohort(study: Study) -> list[str]:
     if study.skipped:
         out += ["Skipped (reported, not fatal):", ""] + [f"- {s}" for s in study.skipped] + [""]
     return out
+
+
+def age_group_table(ages: np.ndarray, genders: list[str]) -> str:
+    """Subjects per gender and age group (``ages``, ``genders``: one per subject), beside Table 5.1's."""
+    groups = age_group(ages)
+    labels = {20: "19–29", 30: "30–39", 40: "40–49", 50: "50 +"}
+    body = []
+    for g in sorted(set(genders)):
+        counts = [int(np.sum((groups == a) & (np.asarray(genders) == g))) for a in AGE_GROUPS]
+        thesis = thesis_tables.TABLE_5_1_AGES.get(g)
+        body.append([g, *counts, sum(counts), " / ".join(map(str, thesis)) if thesis else "–"])
+    return markdown_table(["gender", *labels.values(), "total", "thesis (Table 5.1)"], body)
+
+
+def skin_table(genders: list[str], skins: list[str], cosmetics: list[str]) -> str:
+    """Subjects per skin type, gender and cosmetics (one value of each per subject)."""
+    body = []
+    for s in sorted(set(skins)):
+        cells = [sum(1 for i in range(len(skins)) if skins[i] == s and genders[i] == g and cosmetics[i] == c)
+                 for g in ("M", "F") for c in ("no", "yes")]
+        body.append([s, *cells, sum(cells)])
+    return markdown_table(["skin type", "M", "M with cream", "F", "F with make-up/cream", "total"], body)
 
 
 def fit_quality(study: Study) -> list[str]:
@@ -79,12 +86,12 @@ def fit_quality(study: Study) -> list[str]:
 
 def recovery(study: Study) -> list[str]:
     """The recovery of a synthetic cohort's planted parameters (nothing for measured data)."""
-    if not study.recovery:
+    if study.recovery is None:
         return []
-    planted = study.planted_model
-    intervals = all(np.isfinite(r.get("interval_coverage", np.nan)) for r in study.recovery)
+    planted, rows = study.recovery.model, study.recovery.rows
+    intervals = all(np.isfinite(r["interval_coverage"]) for r in rows)
     body = []
-    for r in study.recovery:
+    for r in rows:
         verdict = "not identifiable" if r["passed"] is None else ("pass" if r["passed"] else "FAIL")
         if intervals:
             criterion = [f"{100 * r['interval_coverage']:.0f} %", f"{r['error_over_interval']:.2f}"]
@@ -106,47 +113,19 @@ def recovery(study: Study) -> list[str]:
            "which understates the error where the valleys of β and a bend or come twice.", "",
            markdown_table(["parameter", "curves", "median rel. error", "median abs. error", "median fit stderr", "spread",
                    "median |error| / stderr", "within ±1.96 stderr", *judged, "verdict"], body), ""]
-    truth_r = planted_r(study, planted)
-    if truth_r:
-        subject = truth_r.pop("subject")
+    truth_r = study.recovery.planted_r
+    if truth_r is not None:
         out += ["Slope–age correlation planted (truth) and recovered (fit) over the same curves, per channel: "
-                + "; ".join(f"{c}: {a:+.3f} → {b:+.3f}" for c, (a, b) in truth_r.items())
-                + f"; per subject (its regions and channels averaged): {subject[0]:+.3f} → {subject[1]:+.3f}.", ""]
-    return out
-
-
-def planted_r(study: Study, model: str) -> dict:
-    """Planted and fitted r of the roughness with age: per channel over the fitted curves, and per subject."""
-    if not study.truth or model not in study.fits.results:
-        return {}
-    p = roughness(model)
-    if p not in study.truth[0]:
-        return {}
-    fits = study.fits
-    index = {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
-             for k, c in enumerate(fits.channels)}
-    fitted = fits.values(model, p)
-    planted = np.full(fitted.shape, np.nan)
-    for row in study.truth:
-        key = (row["subject"], row["region"], row["channel"])
-        if key in index:
-            planted[index[key]] = float(row[p])
-    planted[~np.isfinite(fitted)] = np.nan
-    ages = study.ages
-    out = {}
-    for k, c in enumerate(fits.channels):
-        a = np.repeat(ages, len(fits.regions))
-        out[c] = (statistics.pearson(a, planted[:, :, k].ravel())[0], statistics.pearson(a, fitted[:, :, k].ravel())[0])
-    with np.errstate(all="ignore"):
-        out["subject"] = (statistics.pearson(ages, np.nanmean(planted, axis=(1, 2)))[0],
-                          statistics.pearson(ages, np.nanmean(fitted, axis=(1, 2)))[0])
+                + "; ".join(f"{c}: {a:+.3f} → {b:+.3f}" for c, (a, b) in truth_r.channels.items())
+                + f"; per subject (its regions and channels averaged): {truth_r.subject[0]:+.3f} → "
+                  f"{truth_r.subject[1]:+.3f}.", ""]
     return out
 
 
 def planted_effects(study: Study) -> list[str]:
     """A line naming the age effects a synthetic cohort planted (none for measured data)."""
-    meta = getattr(getattr(study, "dataset", None), "meta", None) or {}
-    planted = meta.get("synthetic") or {}
+    dataset = study.origin.dataset
+    planted = (dataset.meta.get("synthetic") if dataset is not None else None) or {}
     if not planted:
         return []
     effects = {k: v for k, v in (planted.get("age_effect") or {}).items() if v}
@@ -163,17 +142,17 @@ def correlations(study: Study) -> list[str]:
     body, agree, cells = [], 0, 0
     for m in fits.models:
         for p in fits.fitted_parameters(m):
-            ours = [statistics.lookup(rows, m, p, c) for c in ch]
+            ours = [rows.get(m, p, c) for c in ch]
             th = thesis_tables.TABLE_5_2_TO_5_4.get((m, p))
-            cells_ours = [r_cell(o["r"], o["p"]) if o else "–" for o in ours]
-            n = ours[0]["n"] if ours[0] else 0
+            cells_ours = [r_cell(o.r, o.p) if o else "–" for o in ours]
+            n = ours[0].n if ours[0] else 0
             if th and tuple(ch) == ("R", "G", "B"):
                 th_p = [statistics.p_from_r(r, n_all) for r in th]
                 cells_th = [r_cell(r, q) for r, q in zip(th, th_p)]
                 for o, q in zip(ours, th_p):
-                    if o and np.isfinite(o["p"]):
+                    if o and np.isfinite(o.p):
                         cells += 1
-                        agree += (o["p"] < 0.05) == (q < 0.05)
+                        agree += (o.p < SIGNIFICANCE) == (q < SIGNIFICANCE)
             else:
                 cells_th = ["–"] * len(ch)
             body.append([MODEL_LABELS.get(m, m), marked(study, m, p), n, *cells_ours, *cells_th])
@@ -195,43 +174,52 @@ def correlations(study: Study) -> list[str]:
 
 def categories(study: Study) -> list[str]:
     """Roughness–age correlation by category (Tables 5.5–5.8), and by the categories the thesis did not tabulate."""
-    rows, fits = study.correlations, study.fits
-    ch = fits.channels
     out = ["## Roughness–age correlation by category (Tables 5.5–5.8)", ""]
     for value, title in (("M", "men (Table 5.5)"), ("F", "women (Table 5.6)"), ("forehead", "forehead (Table 5.7)"),
                          ("cheeks", "both cheeks (Table 5.8)")):
-        category = thesis_tables.CATEGORY_OF[value]
-        n_th = thesis_tables.SAMPLES[value]
-        body = []
-        for m in fits.models:
-            p = roughness(m)
-            if p not in fits.fitted_parameters(m):
-                continue
-            ours = [statistics.lookup(rows, m, p, c, category, value) for c in ch]
-            if not any(ours):
-                continue
-            th = thesis_tables.TABLE_5_5_TO_5_8[value].get(m)
-            th_cells = [r_cell(r, statistics.p_from_r(r, n_th)) for r in th] if th and len(th) == len(ch) else ["–"] * len(ch)
-            body.append([MODEL_LABELS.get(m, m), marked(study, m, p), ours[0]["n"] if ours[0] else 0,
-                         *[r_cell(o["r"], o["p"]) if o else "–" for o in ours], *th_cells])
-        if body:
-            out += [f"### {title}", "", markdown_table(["model", "parameter", "n", *[f"{c} (ours)" for c in ch],
-                                                *[f"{c} (thesis, n = {n_th})" for c in ch]], body), ""]
+        out += thesis_category_table(study, value, title)
     # the categories the thesis described but did not tabulate
     for category, title in (("skin_type", "skin type"), ("cosmetics", "cosmetics"), ("section", "every section")):
-        values = sorted({r["value"] for r in rows if r["category"] == category})
-        if not values:
-            continue
-        body = []
-        for m in fits.models:
-            p = roughness(m)
-            if p not in fits.fitted_parameters(m):
-                continue
-            cells = []
-            for v in values:
-                rs = [statistics.lookup(rows, m, p, c, category, v) for c in ch]
-                cells.append(" / ".join(r_cell(o["r"], o["p"]) if o else "–" for o in rs) + f" (n {rs[0]['n'] if rs[0] else 0})")
-            body.append([f"{MODEL_LABELS.get(m, m)} ({marked(study, m, p)})", *cells])
-        out += [f"### By {title} ({'/'.join(ch)}; the thesis gives no numbers)", "",
-                markdown_table(["model", *values], body), ""]
+        out += category_table(study, category, title)
     return out + [LEGEND, ""]
+
+
+def _roughness_models(study: Study) -> list[tuple[str, str]]:
+    """(model, its roughness parameter) for every model that fitted one."""
+    return [(m, roughness(m)) for m in study.fits.models if roughness(m) in study.fits.fitted_parameters(m)]
+
+
+def thesis_category_table(study: Study, value: str, title: str) -> list[str]:
+    """The roughness–age r of one category ``value`` the thesis tabulated (Tables 5.5–5.8), beside its r."""
+    rows, ch = study.correlations, study.fits.channels
+    category, n_th = thesis_tables.CATEGORY_OF[value], thesis_tables.SAMPLES[value]
+    body = []
+    for m, p in _roughness_models(study):
+        ours = [rows.get(m, p, c, category, value) for c in ch]
+        if not any(ours):
+            continue
+        th = thesis_tables.TABLE_5_5_TO_5_8[value].get(m)
+        th_cells = [r_cell(r, statistics.p_from_r(r, n_th)) for r in th] if th and len(th) == len(ch) else ["–"] * len(ch)
+        body.append([MODEL_LABELS.get(m, m), marked(study, m, p), ours[0].n if ours[0] else 0,
+                     *[r_cell(o.r, o.p) if o else "–" for o in ours], *th_cells])
+    if not body:
+        return []
+    return [f"### {title}", "", markdown_table(["model", "parameter", "n", *[f"{c} (ours)" for c in ch],
+                                                *[f"{c} (thesis, n = {n_th})" for c in ch]], body), ""]
+
+
+def category_table(study: Study, category: str, title: str) -> list[str]:
+    """The roughness–age r for every value of a ``category`` the thesis gives no numbers for."""
+    rows, ch = study.correlations, study.fits.channels
+    values = rows.values(category)
+    if not values:
+        return []
+    body = []
+    for m, p in _roughness_models(study):
+        cells = []
+        for v in values:
+            rs = [rows.get(m, p, c, category, v) for c in ch]
+            cells.append(" / ".join(r_cell(o.r, o.p) if o else "–" for o in rs) + f" (n {rs[0].n if rs[0] else 0})")
+        body.append([f"{MODEL_LABELS.get(m, m)} ({marked(study, m, p)})", *cells])
+    return [f"### By {title} ({'/'.join(ch)}; the thesis gives no numbers)", "",
+            markdown_table(["model", *values], body), ""]

@@ -11,7 +11,9 @@ import numpy as np
 from scipy import stats
 
 from ...correlation import pearson
+from ...models import build_model
 from .fits import CohortFits
+from .results import CorrelationRow, Correlations, SubjectCorrelation
 
 CATEGORIES = ("all", "gender", "section", "skin_type", "cosmetics")
 SIGNIFICANCE = 0.05
@@ -37,7 +39,7 @@ def _subsets(category: str, regions: tuple[str, ...], covariates: dict, n_subjec
 
 
 def correlations(fits: CohortFits, ages, covariates: dict | None = None, categories=CATEGORIES,
-                 parameters: dict | None = None) -> list[dict]:
+                 parameters: dict | None = None) -> Correlations:
     """Pearson r of every fitted parameter with age, per model, channel and category value.
 
     Args:
@@ -50,7 +52,9 @@ def correlations(fits: CohortFits, ages, covariates: dict | None = None, categor
         parameters: ``{model: [names]}`` (default: every parameter each fit determined).
 
     Returns:
-        rows with :data:`COLUMNS` (category ``all`` with value ``all`` for the whole cohort).
+        one row per model, parameter, channel and category value (category ``all`` with value
+        ``all`` for the whole cohort), in that order, r and p NaN where too few curves vary; and
+        per model its roughness's correlation over subjects (:func:`subject_correlations`).
     """
     ages = np.asarray(ages, dtype=float).ravel()
     n_subjects = len(fits.subjects)
@@ -73,19 +77,24 @@ def correlations(fits: CohortFits, ages, covariates: dict | None = None, categor
                         sel = s_mask[:, None] & r_mask[None, :]
                         x, y = v[sel], age_grid[sel]
                         r, pv = pearson(y, x)
-                        rows.append({"model": model, "parameter": p, "channel": channel, "category": category,
-                                     "value": value, "n": int(np.isfinite(x).sum()), "r": r, "p": pv})
-    return rows
+                        rows.append(CorrelationRow(model, p, channel, category, value, int(np.isfinite(x).sum()),
+                                                   r, pv))
+    return Correlations(rows, subject_correlations(fits, ages))
 
 
-def lookup(rows: list[dict], model: str, parameter: str, channel: str, category: str = "all",
-           value: str = "all") -> dict | None:
-    """The row of :func:`correlations` for one cell of a table, or None."""
-    for row in rows:
-        if (row["model"], row["parameter"], row["channel"], row["category"], row["value"]) == \
-                (model, parameter, channel, category, value):
-            return row
-    return None
+def subject_correlations(fits: CohortFits, ages: np.ndarray) -> dict[str, SubjectCorrelation]:
+    """Per model with a fitted roughness: its r with ``ages`` (one per subject) over subjects, each
+    subject's regions and channels averaged first; a model whose r is undefined is left out."""
+    out = {}
+    for model in fits.models:
+        p = build_model(model).roughness_parameter
+        if p not in fits.fitted_parameters(model):
+            continue
+        v = np.nanmean(fits.values(model, p), axis=(1, 2))
+        r, pv = pearson(ages, v)
+        if np.isfinite(r):
+            out[model] = SubjectCorrelation(model, p, int(np.isfinite(v).sum()), r, pv)
+    return out
 
 
 def p_from_r(r: float, n: int) -> float:

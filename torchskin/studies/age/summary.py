@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from ...models import MODEL_LABELS, build_model
-from .pipeline import Study
 from .statistics import SIGNIFICANCE
+from .study import Study
 
 
 def _label(model: str) -> str:
@@ -17,24 +17,24 @@ def _slopes(study: Study) -> str:
     found, total = [], 0
     for m in study.fits.models:
         p = build_model(m).roughness_parameter
-        rows = [r for r in study.correlations if r["model"] == m and r["parameter"] == p and r["category"] == "all"]
+        rows = [r for r in study.correlations if r.model == m and r.parameter == p and r.category == "all"]
         total += bool(rows)
-        sig = [r for r in rows if np.isfinite(r["p"]) and r["p"] < SIGNIFICANCE]
+        sig = [r for r in rows if np.isfinite(r.p) and r.p < SIGNIFICANCE]
         if sig:
-            best = min(sig, key=lambda r: r["p"])
-            found.append(f"{_label(m)} {p} {best['channel']} r = {best['r']:+.2f} (p = {best['p']:.2g})")
+            best = min(sig, key=lambda r: r.p)
+            found.append(f"{_label(m)} {p} {best.channel} r = {best.r:+.2f} (p = {best.p:.2g})")
     if not found:
         return f"roughness–age: no model's roughness correlates with age at p < {SIGNIFICANCE} ({total} models)"
     return f"roughness–age (p < {SIGNIFICANCE}, best channel): " + "; ".join(found)
 
 
 def _honest(study: Study) -> str:
-    honest = [x for x in study.classification if x["protocol"] == "honest" and x["metric"] == "balanced_accuracy"]
-    good = [x for x in honest if x["p_permutation"] != "" and x["p_permutation"] < SIGNIFICANCE]
+    honest = study.classification.select("honest", metric="balanced_accuracy")
+    good = [x for x in honest if x.p_permutation < SIGNIFICANCE]
     text = f"honest classification: {len(good)} of {len(honest)} model × age-pair tasks beat their permutation null"
     if good:
-        best = sorted(good, key=lambda x: -x["value"])[:3]
-        text += " (" + ", ".join(f"{_label(x['model'])} {x['task']} {x['value']:.2f}, p = {x['p_permutation']:.3f}"
+        best = sorted(good, key=lambda x: -x.value)[:3]
+        text += " (" + ", ".join(f"{_label(x.model)} {x.task} {x.value:.2f}, p = {x.p_permutation:.3f}"
                                  for x in best) + (" …" if len(good) > 3 else "") + ")"
     return text
 
@@ -42,13 +42,13 @@ def _honest(study: Study) -> str:
 def _recovery(study: Study) -> str | None:
     """The planted parameters' median errors, the share of planted values the fits' 95 % intervals and
     ±1.96 stderr hold, and the finding: each within its stated uncertainty, or which is not."""
-    if not study.recovery:
+    if study.recovery is None:
         return None
-    rows = study.recovery
+    rows = study.recovery.rows
     errors = ", ".join(f"{r['parameter']} {100 * r['median_relative_error']:.1f} %" if r["tolerance_kind"] == "relative"
                        else f"{r['parameter']} {r['median_absolute_error']:.3f}" for r in rows)
-    text = f"recovery of the planted {_label(study.planted_model)} parameters: median error {errors}"
-    intervals = all(np.isfinite(r.get("interval_coverage", np.nan)) for r in rows)
+    text = f"recovery of the planted {_label(study.recovery.model)} parameters: median error {errors}"
+    intervals = all(np.isfinite(r["interval_coverage"]) for r in rows)
     if intervals:
         text += (f"; their 95 % intervals hold {_shares(rows, 'interval_coverage')} of the planted values "
                  f"(±1.96 Gauss–Newton stderr: {_shares(rows, 'stderr_coverage')})")
@@ -66,7 +66,7 @@ def _recovery(study: Study) -> str | None:
     return f"{text} — {verdict}"
 
 
-def _shares(rows: list[dict], key: str) -> str:
+def _shares(rows, key: str) -> str:
     return ", ".join(f"{100 * r[key]:.0f} %" for r in rows)
 
 

@@ -2,6 +2,7 @@
 to its report, every stage timed under one progress bar."""
 from __future__ import annotations
 
+import dataclasses
 import glob
 import hashlib
 import json
@@ -12,18 +13,18 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import DatasetError
-from ...faces import extract_curves, load_dataset, synthetic_cohort
+from ...faces import FaceCurves, FaceDataset, extract_curves, load_dataset, synthetic_cohort
 from ...io import staged_output, write_text
-from .fits import no_data_skips
-from .pipeline import StageTimer, Study, analyze, config_text
+from .pipeline import StageTimer, analyze, config_text
+from .report import write_outputs
 from .schema import check_config
-from .report import figure_subject, write_outputs
+from .study import Origin, Study, Timings, figure_subject
 
 # what every study writes: a folder whose manifest lists them is a previous output, replaced without ``overwrite``
 OWNED = ("report.md", "config.yaml")
 
 
-def _face(dataset, curves, subject: int):
+def _face(dataset: FaceDataset, curves: FaceCurves, subject: int) -> tuple[np.ndarray, np.ndarray, str] | None:
     """(flash image (H, W, 3), region labels (H, W), subject id) of one subject, for the regions figure."""
     sid = curves.subjects[subject]
     if sid not in curves.face_regions:
@@ -84,7 +85,7 @@ def _cohort(cfg: dict, previous: Path, staging: Path, kept: Path) -> Path:
     return staging / "cohort"
 
 
-def age_study(config: dict | None = None, data=None, out="out/age_study", progress: bool = False,
+def age_study(config: dict | None = None, data=None, out="out/age_study", *, progress: bool = False,
               overwrite: bool = False) -> tuple[Study, dict[str, Path]]:
     """Run the age study and write its outputs into ``out``.
 
@@ -108,26 +109,26 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
     listed in the report; the study goes on without them.
 
     Returns:
-        the :class:`~torchskin.studies.age.pipeline.Study` and ``{output name: path}`` (paths in ``out``).
+        the :class:`~torchskin.studies.age.study.Study` and ``{output name: path}`` (paths in ``out``).
     """
     cfg = config if config is not None else check_config()
     if data is not None:
         data = _check_data(Path(data))
     final = Path(out)
-    timer = StageTimer(progress)
+    timer = StageTimer(progress=progress)
     kept = kept_cohort(cfg, final) if data is None else None
     try:
         with staged_output(final, owned=OWNED, overwrite=overwrite, command="torchskin age-study") as staging:
             with timer("cohort"):
                 if data is None:
                     data = _cohort(cfg, final, staging, kept)
-            study = _run(cfg, Path(data), timer)
-            if study.source.startswith(str(staging)):  # the report names where the cohort will be
-                study.source = str(final) + study.source[len(str(staging)):]
+            source = str(data)
+            if source.startswith(str(staging)):  # the report names where the cohort will be
+                source = str(final) + source[len(str(staging)):]
+            study = _run(cfg, Path(data), source, timer)
             with timer("report"):
                 write_text(staging / "config.yaml", config_text(cfg))
                 files = write_outputs(study, staging)
-            study.seconds, study.cpu_seconds = dict(timer.seconds), dict(timer.cpu_seconds)
     except KeyboardInterrupt as exc:
         if kept is not None and _complete(kept):
             exc.add_note(f"the rendered cohort is kept in {kept}; the next run with the same cohort "
@@ -140,22 +141,17 @@ def age_study(config: dict | None = None, data=None, out="out/age_study", progre
         for spare in final.parent.glob(f".{glob.escape(final.name)}.cohort-*"):
             shutil.rmtree(spare, ignore_errors=True)
     files = {name: final / p.relative_to(staging) for name, p in files.items()}
-    return study, files
+    # the study the report was written from, its times now with the report's own
+    return dataclasses.replace(study, timings=Timings(dict(timer.seconds), dict(timer.cpu_seconds))), files
 
 
-def _run(cfg: dict, data: Path, timer) -> Study:
-    """Load, extract curves and analyze them (every stage timed)."""
+def _run(cfg: dict, data: Path, source: str, timer: StageTimer) -> Study:
+    """Load ``data``, extract curves and analyze them (every stage timed); ``source``: the folder the
+    report names."""
     with timer("load"):
         dataset = load_dataset(data, on_error="skip")
     with timer("curves"):
         curves = extract_curves(dataset, **cfg["curves"], progress=False)
     truth = data / "truth.csv"
-    study = analyze(curves, cfg, truth if truth.is_file() else None, timer=timer)
-    study.dataset, study.source = dataset, str(data)
-    study.skipped = [f"{s}: {reason}" for s, reason in dataset.skipped]
-    study.skipped += [f"{k.subject}" + (f" ({k.region})" if k.region else "") + f": {k.reason}"
-                      for k in curves.skipped]
-    study.skipped += no_data_skips(study.fits, [(k.subject, k.region) for k in curves.skipped])
-    study.face = _face(dataset, curves, figure_subject(study))
-    study.seconds, study.cpu_seconds = dict(timer.seconds), dict(timer.cpu_seconds)
-    return study
+    origin = Origin(dataset, source, _face(dataset, curves, figure_subject(cfg, curves.subjects)))
+    return analyze(curves, cfg, truth if truth.is_file() else None, timer=timer, origin=origin)
