@@ -74,21 +74,21 @@ def test_fit_cohort_errors(small):
 
 def test_recovery_identifiable_and_not(small):
     *_, truth, fits = small
-    rows = {r["parameter"]: r for r in recovery(fits, truth, "absorptive-exponential")}
-    assert rows["slope"]["identifiable"] and rows["slope"]["passed"]
-    assert rows["slope"]["median_relative_error"] <= 0.05
+    rows = {r.parameter: r for r in recovery(fits, truth, "absorptive-exponential")}
+    assert rows["slope"].identifiable and rows["slope"].passed
+    assert rows["slope"].median_relative_error <= 0.05
     for p in ("beta", "absorption"):
-        assert rows[p]["identifiable"] and rows[p]["median_absolute_error"] <= 0.05
+        assert rows[p].identifiable and rows[p].median_absolute_error <= 0.05
     # noisy curves: the fit's own errors say β and a are not identified, and the check says so
     data, names, ages, cov, truth2 = planted_curves(subjects=4, noise=0.05, seed=1)
     noisy = fit_cohort(data, names, REGIONS, CHANNELS, models=("absorptive-exponential",))
-    rows = {r["parameter"]: r for r in recovery(noisy, truth2, "absorptive-exponential")}
-    print({p: (r["median_stderr"], r["spread"]) for p, r in rows.items()})
-    assert rows["absorption"]["identifiable"] is False and rows["absorption"]["passed"] is None
-    assert rows["absorption"]["median_stderr"] >= rows["absorption"]["spread"]
+    rows = {r.parameter: r for r in recovery(noisy, truth2, "absorptive-exponential")}
+    print({p: (r.median_stderr, r.spread) for p, r in rows.items()})
+    assert rows["absorption"].identifiable is False and rows["absorption"].passed is None
+    assert rows["absorption"].median_stderr >= rows["absorption"].spread
     # the one rule: recovery's verdict is identifiability's, which chooses the features
     ident = identifiability(noisy, "absorptive-exponential")
-    assert all(rows[p]["identifiable"] == ident[p]["identifiable"] for p in rows)
+    assert all(rows[p].identifiable == ident[p]["identifiable"] for p in rows)
     with pytest.raises(KeyError, match="no parameter"):
         recovery(fits, truth, "rh-exponential", ("absorption",))
     with pytest.raises(ValueError, match="no rows match"):

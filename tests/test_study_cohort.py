@@ -164,7 +164,7 @@ def test_bad_subject_is_skipped_and_reported(command_run, tmp_path):
                         "classification": {"permutations": 19, "repeats": 1}})
     study, files = age_study(cfg, data, tmp_path / "out")
     assert "S002" not in study.fits.subjects and len(study.fits.subjects) == 7
-    assert any(s.startswith("S002") for s in study.skipped)
+    assert any(s.startswith("S002") for s in study.origin.skipped)
     text = files["report.md"].read_text()
     assert "Skipped (reported, not fatal)" in text and "S002" in text
 

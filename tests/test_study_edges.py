@@ -207,10 +207,10 @@ def test_saturated_pixels_are_masked_and_a_dark_subject_is_skipped_by_name(cohor
     cv2.imwrite(str(dark), np.zeros_like(cv2.imread(str(dark), cv2.IMREAD_UNCHANGED)))
     cfg = pipeline.check_config(yaml.safe_load(SMALL))
     study, files = workflow.age_study(cfg, data, tmp_path / "out")
-    print(study.curves.saturated, study.skipped)
+    print(study.curves.saturated, study.origin.skipped)
     assert study.curves.saturated["S001"] > 0.2 * img.shape[0] * img.shape[1] and study.curves.saturated["S003"] == 0
     res = study.fits.results["lambertian"]
     assert (np.asarray(res.status)[study.fits.subjects.index("S002")] == "no_data").all()
-    assert any(s.startswith("S002 (forehead; R, G, B): no signal") for s in study.skipped)
+    assert any(s.startswith("S002 (forehead; R, G, B): no signal") for s in study.origin.skipped)
     text = files["report.md"].read_text()
     assert "Saturated pixels" in text and "S002 (forehead; R, G, B): no signal" in text

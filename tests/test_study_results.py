@@ -12,7 +12,8 @@ from torchskin.io import csv_cell, csv_text
 from torchskin.studies.age import check_config, classification, statistics
 from torchskin.studies.age import report_classification, report_sections
 from torchskin.studies.age.pipeline import analyze
-from torchskin.studies.age.report import report
+from torchskin.studies.age.recovery import RecoveryCheck, RecoveryRow
+from torchskin.studies.age.report import RECOVERY_COLUMNS, report
 from torchskin.studies.age.results import (Classification, ClassificationRow, CorrelationRow, Correlations,
                                            HonestFeatures)
 
@@ -49,6 +50,15 @@ def test_classification_rows_leave_what_does_not_apply_blank_in_the_csv():
         "honest,20v30,m,slope:R@forehead,accuracy,0.7,0.6,,"]
 
 
+def test_recovery_rows_leave_the_verdict_blank_where_not_identifiable():
+    nan = float("nan")
+    rows = (RecoveryRow("slope", 12, 0.02, 0.01, 0.005, 0.1, True, 0.6, 0.95, 0.9, 0.7, 0.05, "relative", True),
+            RecoveryRow("beta", 12, 0.1, 0.05, 0.2, 0.1, False, 0.25, 1.0, nan, nan, 0.05, "absolute", None))
+    assert csv_text(RecoveryCheck("m", rows, None).records(), RECOVERY_COLUMNS, cell=csv_cell).splitlines() == [
+        ",".join(RECOVERY_COLUMNS), "slope,12,0.02,0.01,0.005,0.1,True,0.6,0.95,0.9,0.7,0.05,relative,True",
+        "beta,12,0.1,0.05,0.2,0.1,False,0.25,1,nan,nan,0.05,absolute,"]
+
+
 @pytest.fixture(scope="module")
 def study():
     data, names, ages, cov, truth = planted_curves(subjects=8, noise=0.001, seed=3)
@@ -65,15 +75,16 @@ def study():
 def test_the_analysis_builds_one_frozen_study_of_typed_results(study):
     assert isinstance(study.correlations, Correlations) and isinstance(study.classification, Classification)
     assert study.recovery.model == "absorptive-exponential"
-    assert [r["parameter"] for r in study.recovery.rows] == ["slope", "beta", "absorption"]
+    assert [r.parameter for r in study.recovery.rows] == ["slope", "beta", "absorption"]
     assert set(study.recovery.planted_r.channels) == set(CHANNELS) and study.recovery.planted_r.parameter == "slope"
     assert set(study.identifiability) == {"absorptive-exponential", "jensen"}
     assert set(study.classification.features) == {"absorptive-exponential", "jensen"}
     assert study.classification.features["jensen"] == HonestFeatures((), ())
     assert {"fits", "statistics", "classification"} <= set(study.seconds)
-    assert study.skipped == () and study.origin.dataset is None
+    assert study.origin.skipped == () and study.origin.dataset is None
+    assert study.settings["absorptive-exponential"][1] == {"n": 1.37}
     with pytest.raises(dataclasses.FrozenInstanceError):
-        study.skipped = ("s00: changed later",)
+        study.origin = None
 
 
 def test_the_report_renders_the_study_without_computing(study, monkeypatch):

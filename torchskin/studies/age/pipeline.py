@@ -13,10 +13,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ...faces import FaceCurves, FaceDataset
 from . import statistics
 from .classification import classify
-from .fits import CohortFits, fit_cohort, no_data_skips
+from .fits import CohortFits, fit_cohort, no_data_skips, study_settings
 from .identifiability import identifiability
 from .recovery import RecoveryCheck, planted_correlation, planted_intervals, read_truth, recovery
 from .schema import check_config
@@ -50,7 +52,17 @@ def skipped_lines(dataset: FaceDataset | None, curves: FaceCurves, fits: CohortF
     return tuple(lines)
 
 
-def _recovery(curves: FaceCurves, fits: CohortFits, cfg: dict, truth, ident: dict,
+def _fits(curves: FaceCurves, cfg: dict, timer: StageTimer, *, progress: bool) -> tuple[CohortFits, dict]:
+    """Every configured model fitted to ``curves``, and ``{model: (bounds, held values)}`` it used."""
+    f = cfg["fit"]
+    with timer("fits"):
+        fits = fit_cohort(curves.measurements, curves.subjects, curves.regions, curves.channels, cfg["models"],
+                          method=f["method"], bounds=f["bounds"], fixed=f["fixed"], tie_slopes=f["tie_slopes"],
+                          progress=progress)
+    return fits, {m: study_settings(m, (f["bounds"] or {}).get(m), f["fixed"]) for m in fits.models}
+
+
+def _recovery(curves: FaceCurves, fits: CohortFits, cfg: dict, truth, held: dict, ident: dict,
               timer: StageTimer) -> RecoveryCheck | None:
     """The recovery check of ``truth`` (rows of ``truth.csv``, or its path; None: no check)."""
     if truth is None:
@@ -61,7 +73,8 @@ def _recovery(curves: FaceCurves, fits: CohortFits, cfg: dict, truth, ident: dic
         return None
     params = [p for p in cfg["recovery"]["parameters"] if p in fits.results[planted].params and p in rows[0]]
     with timer("recovery"):
-        intervals = planted_intervals(curves.measurements, fits, planted, cfg["fit"], params)
+        intervals = planted_intervals(curves.measurements, fits, planted, held[planted], params,
+                                      tie_slopes=cfg["fit"]["tie_slopes"])
     checked = recovery(fits, rows, planted, params, intervals=intervals, ident=ident[planted])
     if not checked:
         return None
@@ -69,9 +82,10 @@ def _recovery(curves: FaceCurves, fits: CohortFits, cfg: dict, truth, ident: dic
 
 
 def analyze(curves: FaceCurves, config: dict | None = None, truth=None, *, progress: bool = False,
-            timer: StageTimer | None = None, origin: Origin | None = None) -> Study:
+            timer: StageTimer | None = None, dataset: FaceDataset | None = None, source: str = "",
+            face: tuple[np.ndarray, np.ndarray, str] | None = None) -> Study:
     """Fits, identifiability, the recovery check, statistics and classification of ``curves``, in that
-    order, each once.
+    order, each once, and the :class:`~torchskin.studies.age.study.Study` of them.
 
     Args:
         curves: the cohort's curves.
@@ -79,26 +93,24 @@ def analyze(curves: FaceCurves, config: dict | None = None, truth=None, *, progr
         truth: rows of a synthetic cohort's ``truth.csv`` (or its path) for the recovery check.
         progress: a progress bar over the fits.
         timer: times each stage, and gives the study its times (default: a new one, without a bar).
-        origin: the dataset the curves were extracted from.
+        dataset, source, face: the capture dataset the curves were extracted from, its folder as the
+            report names it, and the face the regions figure shows (:class:`~torchskin.studies.age.study.Origin`).
     """
     cfg = config if config is not None else check_config()
     timer = timer or StageTimer()
-    origin = origin or Origin()
-    with timer("fits"):
-        f = cfg["fit"]
-        fits = fit_cohort(curves.measurements, curves.subjects, curves.regions, curves.channels, cfg["models"],
-                          method=f["method"], bounds=f["bounds"], fixed=f["fixed"], tie_slopes=f["tie_slopes"],
-                          progress=progress)
+    fits, settings = _fits(curves, cfg, timer, progress=progress)
+    origin = Origin(dataset, source, face, skipped_lines(dataset, curves, fits))
     ident = {m: identifiability(fits, m) for m in fits.models}
-    checked = _recovery(curves, fits, cfg, truth, ident, timer)
+    held = {m: fixed for m, (_, fixed) in settings.items()}
+    checked = _recovery(curves, fits, cfg, truth, held, ident, timer)
     ages = subject_ages(curves)
     with timer("statistics"):
         corr = statistics.correlations(fits, ages, dict(curves.covariates), cfg["statistics"]["categories"])
     with timer("classification"):
         cls = classify(fits, ages, cfg["classification"], ident)
-    times = Timings(dict(timer.seconds), dict(timer.cpu_seconds))
-    return Study(curves, cfg, fits, ident, corr, cls, checked, skipped_lines(origin.dataset, curves, fits), origin,
-                 times)
+    return Study(curves=curves, config=cfg, settings=settings, fits=fits, identifiability=ident, recovery=checked,
+                 correlations=corr, classification=cls, origin=origin,
+                 timings=Timings(dict(timer.seconds), dict(timer.cpu_seconds)))
 
 
 class StageTimer:

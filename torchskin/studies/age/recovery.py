@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,12 +12,37 @@ from ...correlation import pearson
 from ...fitting.profile import Interval, profile_intervals
 from ...measurements import Measurements
 from ...models import build_model
-from .fits import CohortFits, study_settings
+from .fits import CohortFits
 from .identifiability import identifiability
 
 # the least share of planted values that 95 % intervals must hold for the fit to state its uncertainty:
 # a Gaussian error whose stated size is 1.5× too small falls within its 95 % interval 81 % of the time
 MIN_COVERAGE = 0.80
+
+
+@dataclass(frozen=True)
+class RecoveryRow:
+    """How well the fit recovers one planted parameter over the ``n`` curves fitted ``ok`` that the
+    truth has: median errors, the fit's median stderr and the parameter's spread across the cohort,
+    the errors over the stderr (median, and the share within ±1.96 stderr) and over the profile
+    intervals (the share of planted values inside them, and the median |error| over their half-width
+    / 1.96; NaN without intervals), the tolerance it is held to without intervals (``relative`` or
+    ``absolute``), and the verdict (None when the data do not identify it)."""
+
+    parameter: str
+    n: int
+    median_relative_error: float
+    median_absolute_error: float
+    median_stderr: float
+    spread: float
+    identifiable: bool
+    error_over_stderr: float
+    stderr_coverage: float
+    interval_coverage: float
+    error_over_interval: float
+    tolerance: float
+    tolerance_kind: str
+    passed: bool | None
 
 
 def read_truth(path) -> list[dict]:
@@ -32,21 +58,19 @@ def read_truth(path) -> list[dict]:
     return rows
 
 
-def planted_intervals(measurements: Measurements, fits: CohortFits, model: str, fit_config: dict, parameters,
-                      level: float = 0.95) -> dict[str, Interval]:
+def planted_intervals(measurements: Measurements, fits: CohortFits, model: str, fixed: dict, parameters, *,
+                      tie_slopes: bool = True, level: float = 0.95) -> dict[str, Interval]:
     """The profile-likelihood intervals (:func:`~torchskin.fitting.profile.profile_intervals`) of
-    ``model``'s cohort fit for ``parameters`` (those it fitted), under the study's fit settings
-    ``fit_config`` (the config's ``fit`` section)."""
+    ``model``'s cohort fit for ``parameters`` (those it fitted), under the fit's held values
+    ``fixed`` and slope tie."""
     res = fits.results[model]
-    _, fixed = study_settings(model, (fit_config.get("bounds") or {}).get(model), fit_config.get("fixed"))
     return profile_intervals(model, measurements, res, fixed=fixed, level=level,
-                             parameters=[p for p in parameters if p in res.free],
-                             tie_slopes=fit_config.get("tie_slopes", True))
+                             parameters=[p for p in parameters if p in res.free], tie_slopes=tie_slopes)
 
 
 def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope", "beta", "absorption"),
              relative_tolerance: dict | None = None, absolute_tolerance: dict | None = None,
-             intervals: dict[str, Interval] | None = None, ident: dict[str, dict] | None = None) -> list[dict]:
+             intervals: dict[str, Interval] | None = None, ident: dict[str, dict] | None = None) -> list[RecoveryRow]:
     """How well ``model``'s fit recovers the planted parameters of ``truth`` (rows of ``truth.csv``),
     and whether the fit's stated uncertainty holds.
 
@@ -64,10 +88,7 @@ def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope
     absolute error for β and a). ``ident``: ``identifiability(fits, model)`` when already known.
 
     Returns:
-        one dict per parameter: ``parameter, n, median_relative_error, median_absolute_error,
-        median_stderr, spread, identifiable, error_over_stderr, stderr_coverage,
-        interval_coverage, error_over_interval, tolerance, tolerance_kind, passed``
-        (``passed`` is None when not identifiable; the interval columns NaN without ``intervals``).
+        one :class:`RecoveryRow` per parameter.
     """
     relative_tolerance = {"slope": 0.05, **(relative_tolerance or {})}
     absolute_tolerance = {"beta": 0.05, "absorption": 0.05, **(absolute_tolerance or {})}
@@ -90,13 +111,13 @@ def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope
         inside = float(np.mean((true >= lower) & (true <= upper))) if p in (intervals or {}) else float("nan")
         half = (upper - lower) / 2 / 1.96
         passed = inside >= MIN_COVERAGE if p in (intervals or {}) else achieved <= tol
-        out.append({"parameter": p, "n": int(true.size), "median_relative_error": float(np.median(rel_err)),
-                    "median_absolute_error": float(np.median(abs_err)), "median_stderr": info["median_stderr"],
-                    "spread": info["spread"], "identifiable": info["identifiable"],
-                    "error_over_stderr": float(np.median(abs_err / se)), "stderr_coverage": float(np.mean(abs_err <= 1.96 * se)),
-                    "interval_coverage": inside,
-                    "error_over_interval": float(np.median(abs_err / half)) if p in (intervals or {}) else float("nan"),
-                    "tolerance": tol, "tolerance_kind": kind, "passed": passed if info["identifiable"] else None})
+        out.append(RecoveryRow(
+            parameter=p, n=int(true.size), median_relative_error=float(np.median(rel_err)),
+            median_absolute_error=float(np.median(abs_err)), median_stderr=info["median_stderr"],
+            spread=info["spread"], identifiable=info["identifiable"], error_over_stderr=float(np.median(abs_err / se)),
+            stderr_coverage=float(np.mean(abs_err <= 1.96 * se)), interval_coverage=inside,
+            error_over_interval=float(np.median(abs_err / half)) if p in (intervals or {}) else float("nan"),
+            tolerance=tol, tolerance_kind=kind, passed=passed if info["identifiable"] else None))
     return out
 
 
@@ -116,8 +137,12 @@ class RecoveryCheck:
     and its roughness's :class:`PlantedCorrelation` with age (None when it has no roughness)."""
 
     model: str
-    rows: tuple[dict, ...]
+    rows: tuple[RecoveryRow, ...]
     planted_r: PlantedCorrelation | None
+
+    def records(self) -> list[dict]:
+        """The rows of ``recovery.csv``."""
+        return [dataclasses.asdict(r) for r in self.rows]
 
 
 def planted_correlation(fits: CohortFits, truth: list[dict], model: str, ages: np.ndarray) -> PlantedCorrelation | None:

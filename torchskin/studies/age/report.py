@@ -75,7 +75,7 @@ def write_outputs(study: Study, out) -> dict[str, Path]:
     files["classification.csv"] = write_csv(out / "classification.csv", study.classification.records(),
                                            classification.COLUMNS, cell=csv_cell)
     if study.recovery is not None:
-        files["recovery.csv"] = write_csv(out / "recovery.csv", study.recovery.rows, RECOVERY_COLUMNS, cell=csv_cell)
+        files["recovery.csv"] = write_csv(out / "recovery.csv", study.recovery.records(), RECOVERY_COLUMNS, cell=csv_cell)
     files["age_histogram.png"] = figures.age_histogram(study.ages, study.covariates.get("gender"),
                                                        out / "age_histogram.png")
     files["delta_rms_histogram.png"] = figures.delta_rms_histogram(fits, out / "delta_rms_histogram.png")

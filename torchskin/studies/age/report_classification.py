@@ -171,8 +171,8 @@ def recovery_conclusion(study: Study) -> list[str]:
     out = []
     if study.recovery is not None:
         planted = study.recovery.model
-        fails = [r["parameter"] for r in study.recovery.rows if r["passed"] is False]
-        unident = [r["parameter"] for r in study.recovery.rows if r["passed"] is None]
+        fails = [r.parameter for r in study.recovery.rows if r.passed is False]
+        unident = [r.parameter for r in study.recovery.rows if r.passed is None]
         out.append(f"- **Known answer.** On this synthetic cohort the fit of {MODEL_LABELS.get(planted, planted)} recovers "
                    + ("every identifiable planted parameter within its stated uncertainty" if not fails else
                       f"the planted parameters except {' and '.join(fails)}, which the curves tell apart across "

@@ -16,7 +16,7 @@ NOT_RECOVERED = ("‡ identifiable, but the fit of the planted model does not re
 
 
 def r_cell(r: float, p: float) -> str:
-    """r with its significance: **bold** and a star when p < 0.05."""
+    """r with its significance: **bold** and a star when p < :data:`~torchskin.studies.age.statistics.SIGNIFICANCE`."""
     if not np.isfinite(r):
         return "–"
     return f"**{r:+.3f}**\\*" if np.isfinite(p) and p < statistics.SIGNIFICANCE else f"{r:+.3f}"
@@ -31,7 +31,7 @@ def not_recovered(study: Study, model: str) -> set[str]:
     """The parameters of ``model`` that the recovery check holds to a tolerance and that fail it."""
     if study.recovery is None or model != study.recovery.model:
         return set()
-    return {r["parameter"] for r in study.recovery.rows if r["passed"] is False}
+    return {r.parameter for r in study.recovery.rows if r.passed is False}
 
 
 def marked(study: Study, model: str, parameter: str) -> str:

@@ -30,8 +30,8 @@ def cohort(study: Study) -> list[str]:
         out += [f"Saturated pixels (at the file's maximum in a flash channel), left out of the curves: "
                 f"{sum(saturated.values())} in {sum(v > 0 for v in saturated.values())} of {len(saturated)} subjects "
                 f"(most: {worst}, {saturated[worst]}).", ""]
-    if study.skipped:
-        out += ["Skipped (reported, not fatal):", ""] + [f"- {s}" for s in study.skipped] + [""]
+    if study.origin.skipped:
+        out += ["Skipped (reported, not fatal):", ""] + [f"- {s}" for s in study.origin.skipped] + [""]
     return out
 
 
@@ -89,18 +89,18 @@ def recovery(study: Study) -> list[str]:
     if study.recovery is None:
         return []
     planted, rows = study.recovery.model, study.recovery.rows
-    intervals = all(np.isfinite(r["interval_coverage"]) for r in rows)
+    intervals = all(np.isfinite(r.interval_coverage) for r in rows)
     body = []
     for r in rows:
-        verdict = "not identifiable" if r["passed"] is None else ("pass" if r["passed"] else "FAIL")
+        verdict = "not identifiable" if r.passed is None else ("pass" if r.passed else "FAIL")
         if intervals:
-            criterion = [f"{100 * r['interval_coverage']:.0f} %", f"{r['error_over_interval']:.2f}"]
+            criterion = [f"{100 * r.interval_coverage:.0f} %", f"{r.error_over_interval:.2f}"]
         else:
-            criterion = [f"{100 * r['tolerance']:.0f} % relative" if r["tolerance_kind"] == "relative"
-                         else f"{r['tolerance']:.2f} absolute"]
-        body.append([r["parameter"], r["n"], f"{100 * r['median_relative_error']:.2f} %",
-                     f"{r['median_absolute_error']:.4f}", f"{r['median_stderr']:.4f}", f"{r['spread']:.4f}",
-                     f"{r['error_over_stderr']:.2f}", f"{100 * r['stderr_coverage']:.0f} %", *criterion, verdict])
+            criterion = [f"{100 * r.tolerance:.0f} % relative" if r.tolerance_kind == "relative"
+                         else f"{r.tolerance:.2f} absolute"]
+        body.append([r.parameter, r.n, f"{100 * r.median_relative_error:.2f} %",
+                     f"{r.median_absolute_error:.4f}", f"{r.median_stderr:.4f}", f"{r.spread:.4f}",
+                     f"{r.error_over_stderr:.2f}", f"{100 * r.stderr_coverage:.0f} %", *criterion, verdict])
     judged = (["in 95 % profile intervals", "median |error| / (half-width / 1.96)"] if intervals else ["tolerance"])
     rule = (f"passes when its 95 % profile-likelihood intervals hold at least {100 * MIN_COVERAGE:.0f} % of the "
             "planted values (a stated uncertainty at most 1.5× too small)" if intervals else "is held to its tolerance")
@@ -157,7 +157,7 @@ def correlations(study: Study) -> list[str]:
                 cells_th = ["–"] * len(ch)
             body.append([MODEL_LABELS.get(m, m), marked(study, m, p), n, *cells_ours, *cells_th])
     out = ["## Parameter–age correlation, all samples (Tables 5.2–5.4)", "",
-           "Pearson r over (subject, region) curves per channel, two-tailed p; **bold**\\* marks p < 0.05. The "
+           f"Pearson r over (subject, region) curves per channel, two-tailed p; **bold**\\* marks p < {SIGNIFICANCE}. The "
            f"thesis prints r only: its p here is read off r with n = {n_all} (48 subjects × 4 regions).", "",
            markdown_table(["model", "parameter", "n", *[f"{c} (ours)" for c in ch], *[f"{c} (thesis)" for c in ch]], body),
            "", LEGEND, ""]
@@ -165,7 +165,7 @@ def correlations(study: Study) -> list[str]:
         out += [NOT_RECOVERED, ""]
     out += planted_effects(study)
     if cells:
-        out += [f"Significance pattern (p < 0.05 or not) agrees with the thesis's in **{agree} of {cells}** cells.",
+        out += [f"Significance pattern (p < {SIGNIFICANCE} or not) agrees with the thesis's in **{agree} of {cells}** cells.",
                 ""]
     out += [f"![{MODEL_LABELS.get(m, m)}](parameters_age_{m}.png)" for m in fits.models if fits.fitted_parameters(m)]
     out += [""]

@@ -4,8 +4,8 @@ number) or None (anything else); :meth:`records` gives the rows of the CSV files
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
-from typing import Iterator
+from dataclasses import dataclass, field
+from typing import Iterator, Sequence
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,7 @@ class SubjectCorrelation:
     p: float
 
 
+@dataclass(frozen=True)
 class Correlations:
     """The rows of :func:`~torchskin.studies.age.statistics.correlations`, in their order, looked
     up by (model, parameter, channel, category, value); ``subjects``: per model, its roughness's
@@ -46,10 +47,14 @@ class Correlations:
         (0.5, None)
     """
 
-    def __init__(self, rows, subjects: dict[str, SubjectCorrelation] | None = None):
-        self.rows: tuple[CorrelationRow, ...] = tuple(rows)
-        self.subjects: dict[str, SubjectCorrelation] = dict(subjects or {})
-        self._index = {(r.model, r.parameter, r.channel, r.category, r.value): r for r in self.rows}
+    rows: Sequence[CorrelationRow]
+    subjects: dict[str, SubjectCorrelation] = field(default_factory=dict)
+    _index: dict = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "rows", tuple(self.rows))
+        object.__setattr__(self, "_index", {(r.model, r.parameter, r.channel, r.category, r.value): r
+                                            for r in self.rows})
 
     def __iter__(self) -> Iterator[CorrelationRow]:
         return iter(self.rows)
@@ -106,6 +111,7 @@ class HonestFeatures:
     excluded: tuple[str, ...]
 
 
+@dataclass(frozen=True)
 class Classification:
     """The rows of :func:`~torchskin.studies.age.classification.classify`, in their order, looked up
     by protocol: the thesis's by (model, features, task), the honest one's by (model, task, metric);
@@ -117,11 +123,17 @@ class Classification:
         (0.7, None)
     """
 
-    def __init__(self, rows, features: dict[str, HonestFeatures] | None = None):
-        self.rows: tuple[ClassificationRow, ...] = tuple(rows)
-        self.features: dict[str, HonestFeatures] = dict(features or {})
-        self._thesis = {(r.model, r.features, r.task): r for r in self.rows if r.protocol == "thesis"}
-        self._honest = {(r.model, r.task, r.metric): r for r in self.rows if r.protocol == "honest"}
+    rows: Sequence[ClassificationRow]
+    features: dict[str, HonestFeatures] = field(default_factory=dict)
+    _thesis: dict = field(init=False, repr=False, compare=False)
+    _honest: dict = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "rows", tuple(self.rows))
+        object.__setattr__(self, "_thesis", {(r.model, r.features, r.task): r for r in self.rows
+                                             if r.protocol == "thesis"})
+        object.__setattr__(self, "_honest", {(r.model, r.task, r.metric): r for r in self.rows
+                                             if r.protocol == "honest"})
 
     def __iter__(self) -> Iterator[ClassificationRow]:
         return iter(self.rows)

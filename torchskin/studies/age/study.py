@@ -9,7 +9,7 @@ import numpy as np
 
 from ...errors import ConfigError
 from ...faces import FaceCurves, FaceDataset
-from .fits import CohortFits, study_settings
+from .fits import CohortFits
 from .recovery import RecoveryCheck
 from .results import Classification, Correlations
 
@@ -17,12 +17,14 @@ from .results import Classification, Correlations
 @dataclass(frozen=True)
 class Origin:
     """Where a study's curves came from: the capture ``dataset`` it loaded (None for curves given
-    directly), its folder ``source``, and the ``face`` the regions figure shows (image ``(H, W)`` or
-    ``(H, W, 3)``, region labels ``(H, W)``, subject id; None without one)."""
+    directly), its folder ``source``, the ``face`` the regions figure shows (image ``(H, W)`` or
+    ``(H, W, 3)``, region labels ``(H, W)``, subject id; None without one), and one line per
+    subject, region or curve ``skipped``, with why."""
 
     dataset: FaceDataset | None = None
     source: str = ""
     face: tuple[np.ndarray, np.ndarray, str] | None = None
+    skipped: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -40,25 +42,26 @@ class Study:
     Attributes:
         curves: the cohort's curves, batch ``(subjects, regions, channels)``.
         config: as :func:`~torchskin.studies.age.schema.check_config` returns.
+        settings: ``{model: (bounds, held values)}`` of its fit
+            (:func:`~torchskin.studies.age.fits.study_settings`).
         fits: every model's fits of ``curves``.
         identifiability: ``{model: identifiability(fits, model)}``.
-        correlations: the parameter–age correlations.
-        classification: both protocols' scores and the honest protocol's features.
         recovery: the recovery check of a synthetic cohort's planted parameters (None without truth,
             or when its planted model was not fitted).
-        skipped: one line per subject or region left out, and why.
-        origin: the dataset the curves came from.
+        correlations: the parameter–age correlations.
+        classification: both protocols' scores and the honest protocol's features.
+        origin: the dataset the curves came from, and what of it was skipped.
         timings: the stages' times.
     """
 
     curves: FaceCurves
     config: dict
+    settings: dict[str, tuple[dict, dict]]
     fits: CohortFits
     identifiability: dict[str, dict[str, dict]]
+    recovery: RecoveryCheck | None
     correlations: Correlations
     classification: Classification
-    recovery: RecoveryCheck | None = None
-    skipped: tuple[str, ...] = ()
     origin: Origin = field(default_factory=Origin)
     timings: Timings = field(default_factory=Timings)
 
@@ -71,12 +74,6 @@ class Study:
     def covariates(self) -> dict[str, list]:
         """Per-subject covariates by name (``gender``, ``skin_type``, ``cosmetics``…)."""
         return dict(self.curves.covariates)
-
-    @property
-    def settings(self) -> dict[str, tuple[dict, dict]]:
-        """``{model: (bounds, held values)}`` the fits used (:func:`~torchskin.studies.age.fits.study_settings`)."""
-        f = self.config["fit"]
-        return {m: study_settings(m, (f["bounds"] or {}).get(m), f["fixed"]) for m in self.fits.models}
 
     @property
     def subject(self) -> int:

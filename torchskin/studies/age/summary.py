@@ -45,15 +45,15 @@ def _recovery(study: Study) -> str | None:
     if study.recovery is None:
         return None
     rows = study.recovery.rows
-    errors = ", ".join(f"{r['parameter']} {100 * r['median_relative_error']:.1f} %" if r["tolerance_kind"] == "relative"
-                       else f"{r['parameter']} {r['median_absolute_error']:.3f}" for r in rows)
+    errors = ", ".join(f"{r.parameter} {100 * r.median_relative_error:.1f} %" if r.tolerance_kind == "relative"
+                       else f"{r.parameter} {r.median_absolute_error:.3f}" for r in rows)
     text = f"recovery of the planted {_label(study.recovery.model)} parameters: median error {errors}"
-    intervals = all(np.isfinite(r["interval_coverage"]) for r in rows)
+    intervals = all(np.isfinite(r.interval_coverage) for r in rows)
     if intervals:
-        text += (f"; their 95 % intervals hold {_shares(rows, 'interval_coverage')} of the planted values "
-                 f"(±1.96 Gauss–Newton stderr: {_shares(rows, 'stderr_coverage')})")
-    fails = [r["parameter"] for r in rows if r["passed"] is False]
-    unident = [r["parameter"] for r in rows if r["passed"] is None]
+        text += (f"; their 95 % intervals hold {_shares([r.interval_coverage for r in rows])} of the planted values "
+                 f"(±1.96 Gauss–Newton stderr: {_shares([r.stderr_coverage for r in rows])})")
+    fails = [r.parameter for r in rows if r.passed is False]
+    unident = [r.parameter for r in rows if r.passed is None]
     bound = "stated uncertainty" if intervals else "tolerance"
     if fails:
         verdict = f"FAIL: {' and '.join(fails)} outside {'their' if len(fails) > 1 else 'its'} {bound}"
@@ -66,8 +66,8 @@ def _recovery(study: Study) -> str | None:
     return f"{text} — {verdict}"
 
 
-def _shares(rows, key: str) -> str:
-    return ", ".join(f"{100 * r[key]:.0f} %" for r in rows)
+def _shares(shares: list[float]) -> str:
+    return ", ".join(f"{100 * v:.0f} %" for v in shares)
 
 
 def terminal_summary(study: Study, files: dict) -> str:
@@ -76,7 +76,7 @@ def terminal_summary(study: Study, files: dict) -> str:
     fits = study.fits
     lines = [f"age study: {len(fits.subjects)} subjects × {len(fits.regions)} regions × {len(fits.channels)} "
              f"channels, {len(fits.models)} models, {sum(study.seconds.values()):.0f} s"
-             + (f"; {len(study.skipped)} skipped (listed in the report)" if study.skipped else ""),
+             + (f"; {len(study.origin.skipped)} skipped (listed in the report)" if study.origin.skipped else ""),
              _slopes(study), _honest(study), _recovery(study),
              f"report: {files['report.md']} (tables, figures and CSVs beside it)"]
     return "\n".join(line for line in lines if line)

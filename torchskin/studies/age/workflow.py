@@ -18,7 +18,7 @@ from ...io import staged_output, write_text
 from .pipeline import StageTimer, analyze, config_text
 from .report import write_outputs
 from .schema import check_config
-from .study import Origin, Study, Timings, figure_subject
+from .study import Study, Timings, figure_subject
 
 # what every study writes: a folder whose manifest lists them is a previous output, replaced without ``overwrite``
 OWNED = ("report.md", "config.yaml")
@@ -153,5 +153,6 @@ def _run(cfg: dict, data: Path, source: str, timer: StageTimer) -> Study:
     with timer("curves"):
         curves = extract_curves(dataset, **cfg["curves"], progress=False)
     truth = data / "truth.csv"
-    origin = Origin(dataset, source, _face(dataset, curves, figure_subject(cfg, curves.subjects)))
-    return analyze(curves, cfg, truth if truth.is_file() else None, timer=timer, origin=origin)
+    face = _face(dataset, curves, figure_subject(cfg, curves.subjects))
+    return analyze(curves, cfg, truth if truth.is_file() else None, timer=timer, dataset=dataset, source=source,
+                   face=face)
