@@ -93,8 +93,7 @@ def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope
     relative_tolerance = {"slope": 0.05, **(relative_tolerance or {})}
     absolute_tolerance = {"beta": 0.05, "absorption": 0.05, **(absolute_tolerance or {})}
     res = fits.results[model]
-    index = {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
-             for k, c in enumerate(fits.channels)}
+    index = _curve_index(fits)
     ident = identifiability(fits, model) if ident is None else ident
     out = []
     for p in parameters:
@@ -151,8 +150,7 @@ def planted_correlation(fits: CohortFits, truth: list[dict], model: str, ages: n
     p = build_model(model).roughness_parameter
     if p not in truth[0]:
         return None
-    index = {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
-             for k, c in enumerate(fits.channels)}
+    index = _curve_index(fits)
     fitted = fits.values(model, p)
     planted = np.full(fitted.shape, np.nan)
     for row in truth:
@@ -166,6 +164,12 @@ def planted_correlation(fits: CohortFits, truth: list[dict], model: str, ages: n
     with np.errstate(all="ignore"):
         subject = (pearson(ages, np.nanmean(planted, axis=(1, 2)))[0], pearson(ages, np.nanmean(fitted, axis=(1, 2)))[0])
     return PlantedCorrelation(p, channels, subject)
+
+
+def _curve_index(fits: CohortFits) -> dict[tuple[str, str, str], tuple[int, int, int]]:
+    """``{(subject, region, channel): (i, j, k)}``: where each curve of ``truth.csv`` sits in the fits' batch."""
+    return {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
+            for k, c in enumerate(fits.channels)}
 
 
 def _matched(res, truth: list[dict], index: dict, p: str, interval: Interval | None):
