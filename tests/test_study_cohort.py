@@ -60,8 +60,8 @@ def test_planted_slope_age_correlation_is_recovered(planted):
     rows = statistics.correlations(fits, ages, curves.covariates, categories=("all",))
     for k, ch in enumerate(curves.channels):
         per_curve = pearson(np.repeat(ages, len(curves.regions)), planted_slope[:, :, k].ravel())[0]
-        row = statistics.lookup(rows, "absorptive-exponential", "slope", ch)
-        assert row["p"] < 1e-6 and abs(row["r"] - per_curve) <= 0.15, (ch, per_curve, row["r"])
+        row = rows.get("absorptive-exponential", "slope", ch)
+        assert row.p < 1e-6 and abs(row.r - per_curve) <= 0.15, (ch, per_curve, row.r)
 
 
 def test_planted_effect_separates_20_from_50(planted):
@@ -77,7 +77,7 @@ def test_null_cohort_shows_no_effect(null):
     assert res["p_permutation"] > 0.05
     assert abs(res["balanced_accuracy"].mean() - 0.5) <= 0.1
     rows = statistics.correlations(fits, curves.ages.numpy(), curves.covariates, categories=("all",))
-    assert all(abs(statistics.lookup(rows, "absorptive-exponential", "slope", c)["r"]) < 0.25 for c in curves.channels)
+    assert all(abs(rows.get("absorptive-exponential", "slope", c).r) < 0.25 for c in curves.channels)
 
 
 @pytest.fixture(scope="module")
@@ -164,7 +164,7 @@ def test_bad_subject_is_skipped_and_reported(command_run, tmp_path):
                         "classification": {"permutations": 19, "repeats": 1}})
     study, files = age_study(cfg, data, tmp_path / "out")
     assert "S002" not in study.fits.subjects and len(study.fits.subjects) == 7
-    assert any(s.startswith("S002") for s in study.skipped)
+    assert any(s.startswith("S002") for s in study.origin.skipped)
     text = files["report.md"].read_text()
     assert "Skipped (reported, not fatal)" in text and "S002" in text
 

@@ -2,18 +2,47 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ...correlation import pearson
 from ...fitting.profile import Interval, profile_intervals
 from ...measurements import Measurements
-from .fits import CohortFits, study_settings
+from ...models import build_model
+from .fits import CohortFits
 from .identifiability import identifiability
 
 # the least share of planted values that 95 % intervals must hold for the fit to state its uncertainty:
 # a Gaussian error whose stated size is 1.5× too small falls within its 95 % interval 81 % of the time
 MIN_COVERAGE = 0.80
+
+
+@dataclass(frozen=True)
+class RecoveryRow:
+    """How well the fit recovers one planted parameter over the ``n`` curves fitted ``ok`` that the
+    truth has: median errors, the fit's median stderr and the parameter's spread across the cohort,
+    the errors over the stderr (median, and the share within ±1.96 stderr) and over the profile
+    intervals (the share of planted values inside them, and the median |error| over their half-width
+    / 1.96; NaN without intervals), the tolerance it is held to without intervals (``relative`` or
+    ``absolute``), and the verdict (None when the data do not identify it)."""
+
+    parameter: str
+    n: int
+    median_relative_error: float
+    median_absolute_error: float
+    median_stderr: float
+    spread: float
+    identifiable: bool
+    error_over_stderr: float
+    stderr_coverage: float
+    interval_coverage: float
+    error_over_interval: float
+    tolerance: float
+    tolerance_kind: str
+    passed: bool | None
 
 
 def read_truth(path) -> list[dict]:
@@ -29,21 +58,19 @@ def read_truth(path) -> list[dict]:
     return rows
 
 
-def planted_intervals(measurements: Measurements, fits: CohortFits, model: str, fit_config: dict, parameters,
-                      level: float = 0.95) -> dict[str, Interval]:
+def planted_intervals(measurements: Measurements, fits: CohortFits, model: str, fixed: dict, parameters, *,
+                      tie_slopes: bool = True, level: float = 0.95) -> dict[str, Interval]:
     """The profile-likelihood intervals (:func:`~torchskin.fitting.profile.profile_intervals`) of
-    ``model``'s cohort fit for ``parameters`` (those it fitted), under the study's fit settings
-    ``fit_config`` (the config's ``fit`` section)."""
+    ``model``'s cohort fit for ``parameters`` (those it fitted), under the fit's held values
+    ``fixed`` and slope tie."""
     res = fits.results[model]
-    _, fixed = study_settings(model, (fit_config.get("bounds") or {}).get(model), fit_config.get("fixed"))
     return profile_intervals(model, measurements, res, fixed=fixed, level=level,
-                             parameters=[p for p in parameters if p in res.free],
-                             tie_slopes=fit_config.get("tie_slopes", True))
+                             parameters=[p for p in parameters if p in res.free], tie_slopes=tie_slopes)
 
 
 def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope", "beta", "absorption"),
              relative_tolerance: dict | None = None, absolute_tolerance: dict | None = None,
-             intervals: dict[str, Interval] | None = None) -> list[dict]:
+             intervals: dict[str, Interval] | None = None, ident: dict[str, dict] | None = None) -> list[RecoveryRow]:
     """How well ``model``'s fit recovers the planted parameters of ``truth`` (rows of ``truth.csv``),
     and whether the fit's stated uncertainty holds.
 
@@ -58,20 +85,16 @@ def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope
     parameter's spread across the cohort). With ``intervals``, a parameter passes when they hold at
     least :data:`MIN_COVERAGE` of the planted values: it comes back within its stated uncertainty.
     Without, it is held to a tolerance (default: 5 % median relative error for slope, 0.05 median
-    absolute error for β and a).
+    absolute error for β and a). ``ident``: ``identifiability(fits, model)`` when already known.
 
     Returns:
-        one dict per parameter: ``parameter, n, median_relative_error, median_absolute_error,
-        median_stderr, spread, identifiable, error_over_stderr, stderr_coverage,
-        interval_coverage, error_over_interval, tolerance, tolerance_kind, passed``
-        (``passed`` is None when not identifiable; the interval columns NaN without ``intervals``).
+        one :class:`RecoveryRow` per parameter.
     """
     relative_tolerance = {"slope": 0.05, **(relative_tolerance or {})}
     absolute_tolerance = {"beta": 0.05, "absorption": 0.05, **(absolute_tolerance or {})}
     res = fits.results[model]
-    index = {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
-             for k, c in enumerate(fits.channels)}
-    ident = identifiability(fits, model)
+    index = _curve_index(fits)
+    ident = identifiability(fits, model) if ident is None else ident
     out = []
     for p in parameters:
         if p not in res.params:
@@ -87,14 +110,66 @@ def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope
         inside = float(np.mean((true >= lower) & (true <= upper))) if p in (intervals or {}) else float("nan")
         half = (upper - lower) / 2 / 1.96
         passed = inside >= MIN_COVERAGE if p in (intervals or {}) else achieved <= tol
-        out.append({"parameter": p, "n": int(true.size), "median_relative_error": float(np.median(rel_err)),
-                    "median_absolute_error": float(np.median(abs_err)), "median_stderr": info["median_stderr"],
-                    "spread": info["spread"], "identifiable": info["identifiable"],
-                    "error_over_stderr": float(np.median(abs_err / se)), "stderr_coverage": float(np.mean(abs_err <= 1.96 * se)),
-                    "interval_coverage": inside,
-                    "error_over_interval": float(np.median(abs_err / half)) if p in (intervals or {}) else float("nan"),
-                    "tolerance": tol, "tolerance_kind": kind, "passed": passed if info["identifiable"] else None})
+        out.append(RecoveryRow(
+            parameter=p, n=int(true.size), median_relative_error=float(np.median(rel_err)),
+            median_absolute_error=float(np.median(abs_err)), median_stderr=info["median_stderr"],
+            spread=info["spread"], identifiable=info["identifiable"], error_over_stderr=float(np.median(abs_err / se)),
+            stderr_coverage=float(np.mean(abs_err <= 1.96 * se)), interval_coverage=inside,
+            error_over_interval=float(np.median(abs_err / half)) if p in (intervals or {}) else float("nan"),
+            tolerance=tol, tolerance_kind=kind, passed=passed if info["identifiable"] else None))
     return out
+
+
+@dataclass(frozen=True)
+class PlantedCorrelation:
+    """The roughness ``parameter``'s r with age as planted (truth) and as fitted, over the same curves:
+    per channel ``{channel: (planted r, fitted r)}``, and per subject (its regions and channels averaged)."""
+
+    parameter: str
+    channels: dict[str, tuple[float, float]]
+    subject: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class RecoveryCheck:
+    """The recovery check of a synthetic cohort: :func:`recovery`'s ``rows`` for the planted ``model``,
+    and its roughness's :class:`PlantedCorrelation` with age (None when it has no roughness)."""
+
+    model: str
+    rows: tuple[RecoveryRow, ...]
+    planted_r: PlantedCorrelation | None
+
+    def records(self) -> list[dict]:
+        """The rows of ``recovery.csv``."""
+        return [dataclasses.asdict(r) for r in self.rows]
+
+
+def planted_correlation(fits: CohortFits, truth: list[dict], model: str, ages: np.ndarray) -> PlantedCorrelation | None:
+    """The planted and fitted r of ``model``'s roughness with ``ages`` (one per subject) over the
+    curves ``model`` fitted ``ok`` (None when it has no roughness or ``truth`` plants none)."""
+    p = build_model(model).roughness_parameter
+    if p not in truth[0]:
+        return None
+    index = _curve_index(fits)
+    fitted = fits.values(model, p)
+    planted = np.full(fitted.shape, np.nan)
+    for row in truth:
+        key = (row["subject"], row["region"], row["channel"])
+        if key in index:
+            planted[index[key]] = float(row[p])
+    planted[~np.isfinite(fitted)] = np.nan
+    a = np.repeat(ages, len(fits.regions))
+    channels = {c: (pearson(a, planted[:, :, k].ravel())[0], pearson(a, fitted[:, :, k].ravel())[0])
+                for k, c in enumerate(fits.channels)}
+    with np.errstate(all="ignore"):
+        subject = (pearson(ages, np.nanmean(planted, axis=(1, 2)))[0], pearson(ages, np.nanmean(fitted, axis=(1, 2)))[0])
+    return PlantedCorrelation(p, channels, subject)
+
+
+def _curve_index(fits: CohortFits) -> dict[tuple[str, str, str], tuple[int, int, int]]:
+    """``{(subject, region, channel): (i, j, k)}``: where each curve of ``truth.csv`` sits in the fits' batch."""
+    return {(s, r, c): (i, j, k) for i, s in enumerate(fits.subjects) for j, r in enumerate(fits.regions)
+            for k, c in enumerate(fits.channels)}
 
 
 def _matched(res, truth: list[dict], index: dict, p: str, interval: Interval | None):

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from ...models import MODEL_LABELS, build_model
-from .pipeline import Study
 from .statistics import SIGNIFICANCE
+from .study import Study
 
 
 def _label(model: str) -> str:
@@ -17,24 +17,24 @@ def _slopes(study: Study) -> str:
     found, total = [], 0
     for m in study.fits.models:
         p = build_model(m).roughness_parameter
-        rows = [r for r in study.correlations if r["model"] == m and r["parameter"] == p and r["category"] == "all"]
+        rows = [r for r in study.correlations if r.model == m and r.parameter == p and r.category == "all"]
         total += bool(rows)
-        sig = [r for r in rows if np.isfinite(r["p"]) and r["p"] < SIGNIFICANCE]
+        sig = [r for r in rows if np.isfinite(r.p) and r.p < SIGNIFICANCE]
         if sig:
-            best = min(sig, key=lambda r: r["p"])
-            found.append(f"{_label(m)} {p} {best['channel']} r = {best['r']:+.2f} (p = {best['p']:.2g})")
+            best = min(sig, key=lambda r: r.p)
+            found.append(f"{_label(m)} {p} {best.channel} r = {best.r:+.2f} (p = {best.p:.2g})")
     if not found:
         return f"roughness–age: no model's roughness correlates with age at p < {SIGNIFICANCE} ({total} models)"
     return f"roughness–age (p < {SIGNIFICANCE}, best channel): " + "; ".join(found)
 
 
 def _honest(study: Study) -> str:
-    honest = [x for x in study.classification if x["protocol"] == "honest" and x["metric"] == "balanced_accuracy"]
-    good = [x for x in honest if x["p_permutation"] != "" and x["p_permutation"] < SIGNIFICANCE]
+    honest = study.classification.select("honest", metric="balanced_accuracy")
+    good = [x for x in honest if x.p_permutation < SIGNIFICANCE]
     text = f"honest classification: {len(good)} of {len(honest)} model × age-pair tasks beat their permutation null"
     if good:
-        best = sorted(good, key=lambda x: -x["value"])[:3]
-        text += " (" + ", ".join(f"{_label(x['model'])} {x['task']} {x['value']:.2f}, p = {x['p_permutation']:.3f}"
+        best = sorted(good, key=lambda x: -x.value)[:3]
+        text += " (" + ", ".join(f"{_label(x.model)} {x.task} {x.value:.2f}, p = {x.p_permutation:.3f}"
                                  for x in best) + (" …" if len(good) > 3 else "") + ")"
     return text
 
@@ -42,18 +42,18 @@ def _honest(study: Study) -> str:
 def _recovery(study: Study) -> str | None:
     """The planted parameters' median errors, the share of planted values the fits' 95 % intervals and
     ±1.96 stderr hold, and the finding: each within its stated uncertainty, or which is not."""
-    if not study.recovery:
+    if study.recovery is None:
         return None
-    rows = study.recovery
-    errors = ", ".join(f"{r['parameter']} {100 * r['median_relative_error']:.1f} %" if r["tolerance_kind"] == "relative"
-                       else f"{r['parameter']} {r['median_absolute_error']:.3f}" for r in rows)
-    text = f"recovery of the planted {_label(study.planted_model)} parameters: median error {errors}"
-    intervals = all(np.isfinite(r.get("interval_coverage", np.nan)) for r in rows)
+    rows = study.recovery.rows
+    errors = ", ".join(f"{r.parameter} {100 * r.median_relative_error:.1f} %" if r.tolerance_kind == "relative"
+                       else f"{r.parameter} {r.median_absolute_error:.3f}" for r in rows)
+    text = f"recovery of the planted {_label(study.recovery.model)} parameters: median error {errors}"
+    intervals = all(np.isfinite(r.interval_coverage) for r in rows)
     if intervals:
-        text += (f"; their 95 % intervals hold {_shares(rows, 'interval_coverage')} of the planted values "
-                 f"(±1.96 Gauss–Newton stderr: {_shares(rows, 'stderr_coverage')})")
-    fails = [r["parameter"] for r in rows if r["passed"] is False]
-    unident = [r["parameter"] for r in rows if r["passed"] is None]
+        text += (f"; their 95 % intervals hold {_shares([r.interval_coverage for r in rows])} of the planted values "
+                 f"(±1.96 Gauss–Newton stderr: {_shares([r.stderr_coverage for r in rows])})")
+    fails = [r.parameter for r in rows if r.passed is False]
+    unident = [r.parameter for r in rows if r.passed is None]
     bound = "stated uncertainty" if intervals else "tolerance"
     if fails:
         verdict = f"FAIL: {' and '.join(fails)} outside {'their' if len(fails) > 1 else 'its'} {bound}"
@@ -66,8 +66,8 @@ def _recovery(study: Study) -> str | None:
     return f"{text} — {verdict}"
 
 
-def _shares(rows: list[dict], key: str) -> str:
-    return ", ".join(f"{100 * r[key]:.0f} %" for r in rows)
+def _shares(shares: list[float]) -> str:
+    return ", ".join(f"{100 * v:.0f} %" for v in shares)
 
 
 def terminal_summary(study: Study, files: dict) -> str:
@@ -76,7 +76,7 @@ def terminal_summary(study: Study, files: dict) -> str:
     fits = study.fits
     lines = [f"age study: {len(fits.subjects)} subjects × {len(fits.regions)} regions × {len(fits.channels)} "
              f"channels, {len(fits.models)} models, {sum(study.seconds.values()):.0f} s"
-             + (f"; {len(study.skipped)} skipped (listed in the report)" if study.skipped else ""),
+             + (f"; {len(study.origin.skipped)} skipped (listed in the report)" if study.origin.skipped else ""),
              _slopes(study), _honest(study), _recovery(study),
              f"report: {files['report.md']} (tables, figures and CSVs beside it)"]
     return "\n".join(line for line in lines if line)
