@@ -313,11 +313,11 @@ def _noisy_face_curves(curves=48, seed=3):
 def test_the_rounding_test_ends_the_iterations_at_the_noise_floor_on_the_same_optimum():
     """MINPACK's ftol test at the loss's rounding (``rtol``) stops the iterations that a forward-difference
     gradient spends at its noise floor while the damping climbs, and lands where the long run does."""
-    from torchskin.fitting.levenberg_marquardt import LOSS_RESOLUTION, minimize, to_z
+    from torchskin.fitting.levenberg_marquardt import LOSS_RESOLUTION, minimize
 
     obj, model, _ = _noisy_face_curves()
     start = torch.tensor([model.spec(n).default for n in obj.space.names], dtype=torch.float64)
-    z0 = to_z(obj, start).expand(obj.C, 1, -1)
+    z0 = obj.space.to_z(start).expand(obj.C, 1, -1)
     opts = dict(max_iter=300, ftol=0.0, xtol=1e-9, gtol=1e-9)
     long, short = minimize(obj, z0, **opts), minimize(obj, z0, rtol=LOSS_RESOLUTION, **opts)
     saved = 1 - short.iterations.sum() / long.iterations.sum()
@@ -336,12 +336,12 @@ def test_nielsen_s_damping_update_saves_iterations_and_keeps_the_minima(monkeypa
     than Marquardt's λ/3, 10λ throughout, to the same minima."""
     import sys
 
-    from torchskin.fitting.levenberg_marquardt import LOSS_RESOLUTION, minimize, to_z
+    from torchskin.fitting.levenberg_marquardt import LOSS_RESOLUTION, minimize
 
     lm = sys.modules["torchskin.fitting.levenberg_marquardt"]
     obj, model, _ = _noisy_face_curves(curves=96)
     start = torch.tensor([model.spec(n).default for n in obj.space.names], dtype=torch.float64)
-    z0 = to_z(obj, start).expand(obj.C, 1, -1)
+    z0 = obj.space.to_z(start).expand(obj.C, 1, -1)
     opts = dict(max_iter=300, ftol=0.0, xtol=1e-9, gtol=1e-9, rtol=LOSS_RESOLUTION)
     nielsen = minimize(obj, z0, **opts)
     monkeypatch.setattr(lm, "GAIN_RATIO_AFTER", 10**9)

@@ -396,7 +396,7 @@ def test_newton_finish_reaches_the_levenberg_marquardt_optimum(monkeypatch):
 
     theta, y = noisy_flash_curves(96)
     settings = dict(bounds={"slope": (0.01, 2.0)}, fixed={"n": 1.38})
-    sf = sys.modules["torchskin.layers.scattering_features"]
+    sf = sys.modules["torchskin.fitting.converge"]
     # switched early, so that the curves this sample holds that are slow to finish reach Newton's method
     after = 15
     monkeypatch.setattr(sf, "NEWTON_AFTER", after)
@@ -419,7 +419,7 @@ def test_newton_finish_reaches_the_levenberg_marquardt_optimum(monkeypatch):
 
 def test_projected_objective_is_the_full_loss_minimized_over_beta():
     from torchskin.fitting.objective import Objective
-    from torchskin.layers.projection import ProjectedObjective, projectable
+    from torchskin.fitting.projection import ProjectedObjective, projectable
 
     theta, y = noisy_flash_curves(4)
     settings = FitSettings(bounds={"slope": (0.01, 2.0)})

@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass, replace
 
-import numpy as np
 import torch
 from tqdm.auto import tqdm
 
@@ -12,13 +12,11 @@ from ..models.base import ScatteringModel
 from ..models.registry import build_model
 from .arguments import DTYPES, METHODS, check_bounds, check_choice, check_count, check_seed
 from .grid import grid_search, shared_fixed
-from .levenberg_marquardt import levenberg_marquardt, polish, to_x, to_z
-from .coverage import no_signal
-from .metrics import chi2_per_dof, delta_rms, rmse
+from .levenberg_marquardt import levenberg_marquardt, polish
+from .collected import Collected
 from .objective import Objective
 from .result import FitResult
 from .space import COARSE_GRID, THESIS_GRID, SearchSpace
-from .uncertainty import standard_errors
 
 ON_INTERRUPT = ("raise", "return")
 # bytes held per (curve, start, stencil point, measurement) by the LM and the standard errors:
@@ -47,8 +45,9 @@ def _build(model, batch_shape, tie_slopes: bool, dtype, device) -> ScatteringMod
         raise
 
 
-def _check_arguments(method, data, starts, random_starts, max_iter, max_memory, dtype, seed, bounds):
+def _check_arguments(method, data, starts, random_starts, max_iter, max_memory, dtype, seed, bounds, on_interrupt):
     check_choice("method", method, METHODS)
+    check_choice("on_interrupt", on_interrupt, ON_INTERRUPT)
     if not isinstance(data, Measurements):
         raise TypeError(f"data: expected Measurements, got {type(data).__name__}")
     if dtype not in DTYPES:
@@ -78,11 +77,10 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
         normalization: ``"max"`` (each curve and prediction over its own max, thesis ch. 3),
             ``"scale"`` (a free positive scale per curve in closed form, ch. 5) or ``"none"``
             (see :mod:`torchskin.fitting.losses`).
-        method: ``"grid"`` (exhaustive, default the thesis's grid), ``"gradient"``
-            (multi-start bounded Levenberg–Marquardt with finite-difference Jacobians,
-            from seeded random starts) or ``"grid+gradient"`` (the LM from the best points
-            of a grid, default coarse; the LM only accepts improving steps, so it is
-            never worse than the grid).
+        method: ``"grid"`` (exhaustive, default the thesis's grid), ``"gradient"`` (multi-start
+            bounded Levenberg–Marquardt with finite-difference Jacobians, from seeded random starts)
+            or ``"grid+gradient"`` (the LM from the best points of a grid, default coarse; the LM
+            only accepts improving steps, so it is never worse than the grid).
         bounds: fit ranges per parameter (default: the thesis's ch. 3 ranges).
         fixed: values held fixed (finite floats or tensors broadcastable to the batch).
         grid: points per parameter axis.
@@ -92,9 +90,8 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
             (floats or tensors broadcastable to the batch; missing free parameters take
             their defaults) — e.g. an R–H fit with absorption 0 to seed the absorptive model.
         max_iter: LM iterations at most.
-        max_memory: bytes of working memory for the whole fit (grid, LM, standard
-            errors), beyond the data and the result; the curves are fitted in chunks
-            that fit it, with the same results as in one piece.
+        max_memory: bytes of working memory for the whole fit (grid, LM, standard errors), beyond the
+            data and the result; the curves are fitted in chunks that fit it, as they fit in one piece.
         progress: show progress bars (tqdm).
         dtype: ``torch.float32`` or ``torch.float64``.
         on_interrupt: what a Ctrl-C (``KeyboardInterrupt``) does: ``"raise"`` (default) passes
@@ -115,37 +112,62 @@ def fit(model, data: Measurements, normalization: str = "max", method: str = "gr
         >>> round(float(res.params["roughness"]), 4), round(float(res.params["albedo"]), 4)
         (0.4, 0.6)
     """
-    _check_arguments(method, data, starts, random_starts, max_iter, max_memory, dtype, seed, bounds)
-    if on_interrupt not in ON_INTERRUPT:
-        raise ValueError(f"on_interrupt: expected one of {ON_INTERRUPT}, got {on_interrupt!r}")
-    device = data.radiance.device
-    batch = data.batch_shape
+    _check_arguments(method, data, starts, random_starts, max_iter, max_memory, dtype, seed, bounds, on_interrupt)
+    obj, fitted_model, frozen = _objective(model, data, normalization, bounds, fixed, tie_slopes, dtype)
+    held_values = _hold_frozen(obj, frozen)
+    z0 = _extra_starts(obj, fitted_model, method, starts, random_starts, init, held_values, seed)
+    stages = _Stages(method, _grid_axes(obj, method, grid), 1 if method == "grid" else starts, z0, max_iter,
+                     max_memory, progress, held_values)
+    out = Collected(obj, len(obj.space.names), fitted_model)
+    return out.result(method, _fit_in_chunks(obj, out, stages, on_interrupt))
+
+
+def _objective(model, data: Measurements, normalization: str, bounds, fixed, tie_slopes: bool, dtype):
+    """The fit's :class:`Objective`, the model it fits (of the data's batch shape), and the partly frozen
+    elements of a model instance (:func:`_instance_settings`)."""
+    device, batch = data.radiance.device, data.batch_shape
     fitted_model = _build(model, batch, tie_slopes, dtype, device)
     bounds, fixed, frozen = _instance_settings(model, batch, bounds, fixed, dtype, device)
     space = SearchSpace.build(fitted_model, normalization, bounds, fixed, like=data.radiance.to(dtype))
     _check_fixed_shapes(space, batch)
-    obj = Objective(fitted_model, data, space, normalization, dtype)
-    P = len(space.names)
-    held_values = _hold_frozen(obj, frozen)
-    uses_grid = method != "gradient" and P > 0
-    if uses_grid and obj.shared:
+    return Objective(fitted_model, data, space, normalization, dtype), fitted_model, frozen
+
+
+def _grid_axes(obj: Objective, method: str, grid) -> dict:
+    """The grid's axes (none for ``"gradient"`` or without free parameters)."""
+    if method == "gradient" or not obj.space.names:
+        return {}
+    if obj.shared:
         shared_fixed(obj)                                   # refuse per-curve fixed values up front
-    axes = space.grid_axes(grid, THESIS_GRID if method == "grid" else COARSE_GRID, dtype, device) if uses_grid else {}
-    z0 = _extra_starts(obj, fitted_model, method, starts, random_starts, init, held_values, seed)
-    keep = 1 if method == "grid" else starts
-    n_starts = z0.shape[1] + (keep if uses_grid and method != "grid" else 0)
-    per_curve = _WORK_PER_VALUE * obj.D.element_size() * obj.K * max(1, n_starts * (1 + P), 2 * P + 1)
-    chunk = max(1, int(max_memory // per_curve))
-    out = _Collected(obj, P, fitted_model)
-    with warnings.catch_warnings():
-        if on_interrupt == "raise":
-            # the stages' own "interrupted" warnings describe a partial result that is not returned
-            warnings.filterwarnings("ignore", message=".*interrupted")
-        interrupted = _fit_in_chunks(obj, out, chunk, method, axes, keep, z0, max_iter, max_memory, progress,
-                                     held_values)
-    if interrupted and on_interrupt == "raise":
-        raise KeyboardInterrupt
-    return out.result(method, interrupted)
+    return obj.space.grid_axes(grid, THESIS_GRID if method == "grid" else COARSE_GRID, obj.dtype, obj.device)
+
+
+@dataclass
+class _Stages:
+    """How each chunk of curves is fitted: the method, the grid's ``axes``, the grid points kept as starts,
+    the other starts ``z0`` ``(C, N, P)``, the LM's cap, the memory, whether to show progress, and the
+    unit-box values ``(C, P)`` of the held elements (or None)."""
+
+    method: str
+    axes: dict
+    keep: int
+    z0: torch.Tensor
+    max_iter: int
+    max_memory: float
+    progress: bool
+    held_values: torch.Tensor | None
+
+    def chunk(self, obj: Objective) -> int:
+        """Curves per chunk that fit :attr:`max_memory`."""
+        P = len(obj.space.names)
+        n_starts = self.z0.shape[1] + (self.keep if self.axes and self.method != "grid" else 0)
+        per_curve = _WORK_PER_VALUE * obj.D.element_size() * obj.K * max(1, n_starts * (1 + P), 2 * P + 1)
+        return max(1, int(self.max_memory // per_curve))
+
+    def part(self, part: slice, *, progress: bool) -> "_Stages":
+        """These stages for the curves ``part``."""
+        held = None if self.held_values is None else self.held_values[part]
+        return replace(self, z0=self.z0[part], progress=progress, held_values=held)
 
 
 def _check_fixed_shapes(space: SearchSpace, batch) -> None:
@@ -162,16 +184,10 @@ def _extra_starts(obj: Objective, model: ScatteringModel, method: str, starts: i
 
     They are drawn here for all curves at once, so that a chunk's curves get the same starts as in one piece.
     """
-    names, P, dtype = obj.space.names, len(obj.space.names), obj.dtype
-    g = torch.Generator(device="cpu").manual_seed(seed)
-    if method == "gradient" and P:
-        z0 = torch.rand((obj.C, starts, P), generator=g, dtype=dtype)
-        defaults = torch.tensor([model.spec(n).default for n in names], dtype=dtype)
-        z0[:, 0] = to_z(obj, defaults)
-    else:
-        z0 = torch.rand((obj.C, random_starts if method == "grid+gradient" and P else 0, P), generator=g,
-                        dtype=dtype)
-    z0 = z0.to(obj.device)
+    P = len(obj.space.names)
+    gradient = method == "gradient" and P > 0
+    count = starts if gradient else random_starts if method == "grid+gradient" and P else 0
+    z0 = obj.space.seeded_starts(model, obj.C, count, seed, defaults_first=gradient, dtype=obj.dtype).to(obj.device)
     if init is not None and method != "grid":
         z0 = torch.cat([z0, _init_start(obj, model, init)], 1)
     if held_values is not None and z0.shape[1]:
@@ -179,24 +195,36 @@ def _extra_starts(obj: Objective, model: ScatteringModel, method: str, starts: i
     return z0
 
 
-def _fit_in_chunks(obj: Objective, out: "_Collected", chunk: int, method: str, axes, keep: int, z0, max_iter: int,
-                   max_memory: float, progress: bool, held_values) -> bool:
-    """Fit the curves ``chunk`` at a time into ``out``; whether the fit was interrupted (Ctrl-C)."""
+def _fit_in_chunks(obj: Objective, out: "Collected", stages: _Stages, on_interrupt: str) -> bool:
+    """Fit the curves a chunk at a time into ``out``; whether the fit was interrupted (Ctrl-C), which
+    is raised again with ``on_interrupt="raise"``."""
+    with warnings.catch_warnings():
+        if on_interrupt == "raise":
+            # the stages' own "interrupted" warnings describe a partial result that is not returned
+            warnings.filterwarnings("ignore", message=".*interrupted")
+        interrupted = _chunks(obj, out, stages)
+    if interrupted and on_interrupt == "raise":
+        raise KeyboardInterrupt
+    return interrupted
+
+
+def _chunks(obj: Objective, out: "Collected", stages: _Stages) -> bool:
+    """:func:`_fit_in_chunks` without the interrupt policy."""
+    chunk = stages.chunk(obj)
     many = obj.C > chunk
     try:
-        with tqdm(total=obj.C, disable=not (progress and many), desc="fit", unit="curve", leave=False) as bar:
+        with tqdm(total=obj.C, disable=not (stages.progress and many), desc="fit", unit="curve",
+                  leave=False) as bar:
             for start in range(0, obj.C, chunk):
                 part = slice(start, min(obj.C, start + chunk))
                 sub = obj.subset(part)
-                values, found, stopped = _fit_chunk(sub, method, axes, keep, z0[part], max_iter, max_memory,
-                                                    progress and not many,
-                                                    None if held_values is None else held_values[part])
+                values, found, stopped = _fit_chunk(sub, stages.part(part, progress=stages.progress and not many))
                 out.store(part, sub, values, found, stopped)
                 bar.update(sub.C)
                 if stopped:
                     return True
     except KeyboardInterrupt:
-        warnings.warn("fit interrupted: the curves not reached are marked 'interrupted'", stacklevel=3)
+        warnings.warn("fit interrupted: the curves not reached are marked 'interrupted'", stacklevel=4)
         return True
     return False
 
@@ -260,38 +288,39 @@ def _hold_frozen(obj: Objective, frozen: dict):
     return z
 
 
-def _fit_chunk(obj: Objective, method, axes, keep, z_extra, max_iter, max_memory, progress, held_values=None):
+def _fit_chunk(obj: Objective, stages: _Stages):
     """Fit the curves of ``obj``; returns physical values ``(C, P)``, which curves were reached, interrupted."""
     P = len(obj.space.names)
     if P == 0:
         return torch.zeros((obj.C, 0), dtype=obj.dtype, device=obj.device), \
             torch.ones(obj.C, dtype=torch.bool, device=obj.device), False
     found = torch.ones(obj.C, dtype=torch.bool, device=obj.device)
-    interrupted = False
-    if method == "gradient":
-        z0 = z_extra
+    interrupted, held_values, keep = False, stages.held_values, stages.keep
+    if stages.method == "gradient":
+        z0 = stages.z0
     else:
-        pool = keep if method == "grid" else keep * POOL
-        top, interrupted = grid_search(obj, axes, keep=pool, max_memory=max_memory, progress=progress)
+        pool = keep if stages.method == "grid" else keep * POOL
+        top, interrupted = grid_search(obj, stages.axes, keep=pool, max_memory=stages.max_memory,
+                                       progress=stages.progress)
         found = top.found
-        if method == "grid" or interrupted:
+        if stages.method == "grid" or interrupted:
             values = top.values[:, 0]
             if held_values is not None:
-                x = to_x(obj, held_values)
+                x = obj.space.to_x(held_values)
                 values = torch.where(obj.held, torch.stack([x[n] for n in obj.space.names], -1), values)
             return values, found, interrupted
-        z0 = _diverse(to_z(obj, top.values), keep)
+        z0 = _diverse(obj.space.to_z(top.values), keep)
         if held_values is not None:
             z0 = torch.where(obj.held.unsqueeze(1), held_values.unsqueeze(1), z0)
-        z0 = torch.cat([z0, z_extra], 1)
-    z, sse, stopped = levenberg_marquardt(obj, z0, max_iter=max_iter, progress=progress)
+        z0 = torch.cat([z0, stages.z0], 1)
+    z, sse, stopped = levenberg_marquardt(obj, z0, max_iter=stages.max_iter, progress=stages.progress)
     idx = torch.nan_to_num(sse, nan=torch.inf).argmin(1)
     rows = torch.arange(z.shape[0], device=z.device)
     zb, sb = z[rows, idx], sse[rows, idx]
     if not stopped and obj.normalization == "max":
         # only the max-normalized loss has the kinks the polish steps across ("scale" and "none" are smooth)
-        zb, sb, stopped = polish(obj, zb, sb, max_iter=max_iter, progress=progress)
-    x = to_x(obj, zb)
+        zb, sb, stopped = polish(obj, zb, sb, max_iter=stages.max_iter, progress=stages.progress)
+    x = obj.space.to_x(zb)
     return torch.stack([x[n] for n in obj.space.names], -1), found, interrupted or stopped
 
 
@@ -329,108 +358,4 @@ def _init_start(obj: Objective, model: ScatteringModel, init: dict):
             cols.append(torch.broadcast_to(v, batch).reshape(obj.C))
         except RuntimeError as exc:
             raise ValueError(f"init[{n!r}]: shape {tuple(v.shape)} does not broadcast to {tuple(batch)}") from exc
-    return to_z(obj, torch.stack(cols, -1)).unsqueeze(1)
-
-
-class _Collected:
-    """Per-curve outputs of the chunks, NaN until a chunk fills them."""
-
-    def __init__(self, obj: Objective, P: int, model: ScatteringModel):
-        self.obj, self.model = obj, model
-        nan = dict(dtype=obj.dtype, device=obj.device)
-        C, K = obj.C, obj.K
-        self.values = torch.full((C, P), torch.nan, **nan)
-        self.se = torch.full((C, P), torch.nan, **nan)
-        self.cond = torch.full((C,), torch.nan, **nan)
-        self.pred = torch.full((C, K), torch.nan, **nan)
-        self.scale = torch.full((C,), torch.nan, **nan)
-        self.fitted = torch.zeros(C, dtype=torch.bool, device=obj.device)
-        self.stopped = torch.ones(C, dtype=torch.bool, device=obj.device)
-
-    def store(self, part: slice, sub: Objective, values, found, stopped: bool) -> None:
-        names = sub.space.names
-        values = torch.where(found.unsqueeze(-1), values, torch.full_like(values, torch.nan))
-        x = {n: values[:, j:j + 1] for j, n in enumerate(names)}
-        with torch.no_grad():
-            safe = {n: torch.nan_to_num(v, nan=(sub.space.bounds[n][0] + sub.space.bounds[n][1]) / 2)
-                    for n, v in x.items()}
-            pred = sub.fitted(safe)[:, 0]
-            if sub.normalization == "scale" and names:
-                raw = sub.predict(safe)[:, 0]
-                self.scale[part] = pred.sum(-1) / raw.sum(-1).clamp_min(1e-300)
-            if names:
-                se, cond = standard_errors(sub, torch.where(found.unsqueeze(-1), values, torch.stack(
-                    [safe[n][:, 0] for n in names], -1)))
-            else:
-                se, cond = values, torch.ones(sub.C, dtype=values.dtype, device=values.device)
-        se = torch.where(found.unsqueeze(-1), se, torch.full_like(se, torch.nan))
-        self.values[part], self.se[part], self.cond[part] = values, se, cond
-        self.pred[part] = torch.where(found.unsqueeze(-1), pred, torch.full_like(pred, torch.nan))
-        self.fitted[part] = found
-        self.stopped[part] = stopped
-
-    def result(self, method: str, interrupted: bool) -> FitResult:
-        obj, model = self.obj, self.model
-        space, names, batch = obj.space, obj.space.names, model.batch_shape
-        P = len(names)
-        empty = no_signal(obj, P)
-        fitted = self.fitted
-        pred = torch.where(empty.unsqueeze(-1), torch.full_like(self.pred, torch.nan), self.pred)
-        reached = fitted & ~self.stopped
-        status = np.where(empty.cpu().numpy(), "no_data",
-                          np.where(reached.cpu().numpy(), "ok", "interrupted"))
-        positive = obj.valid & (obj.D > 0)
-        dr = delta_rms(obj.D, pred, obj.valid)
-        rm = rmse(obj.D, pred, obj.valid)
-        chi = chi2_per_dof(obj.D, pred, P, obj.valid)
-        r = torch.sqrt(obj.W) * (obj.D - pred)
-        sse = torch.where(obj.valid, r * r, torch.zeros_like(r)).sum(-1)
-        nan = torch.full_like(dr, torch.nan)
-        dr, rm, chi, sse = (torch.where(fitted & ~empty, t, nan) for t in (dr, rm, chi, sse))
-
-        def shaped(t):
-            return t.reshape(batch)
-
-        free_vals = {n: self.values[:, j] for j, n in enumerate(names)}
-        for n in names:
-            free_vals[n] = torch.where(empty, torch.full_like(free_vals[n], torch.nan), free_vals[n])
-        fixed_vals = {k: v[:, 0] for k, v in obj.fixed.items()}
-        params = model.complete({**fixed_vals, **free_vals})
-        stderr, at_bound = {}, {}
-        for k in params:
-            source = model.tied().get(k, k)
-            if source in names:
-                j = names.index(source)
-                lo, hi = space.bounds[source]
-                tol = 1e-6 * (hi - lo)
-                stderr[k] = shaped(torch.where(empty, nan, self.se[:, j]))
-                v = params[k]
-                at_bound[k] = shaped((v <= lo + tol) | (v >= hi - tol))
-            else:
-                unidentified = source in space.unidentified
-                stderr[k] = shaped(torch.where(fitted & ~empty, torch.full_like(dr, torch.inf if unidentified
-                                                                                else 0.0), nan))
-                at_bound[k] = shaped(torch.zeros_like(dr, dtype=torch.bool))
-        params = {k: shaped(v) for k, v in params.items()}
-        with torch.no_grad():
-            # the model holds the fitted values, and its defaults for curves not reached
-            model.set(**{n: torch.where(torch.isfinite(params[n]), params[n],
-                                        torch.full_like(params[n], model.spec(n).default))
-                         for n in model.free_names()})
-        notes = [f"{n} only scales the radiance and cannot be fitted with {obj.normalization!r} normalization: "
-                 f"held at {model.spec(n).default}" for n in space.unidentified]
-        notes += model.identifiability_notes(obj.normalization)
-        chi_points = positive.sum(-1)
-        if bool((chi_points < obj.count).any()):
-            notes.append("χ²/ν (eq 3.17) divides by the data: it uses only the points with data > 0 "
-                         "(chi2_points); Δ_RMS, RMSE and the fit use every valid point (num_points)")
-        scale = shaped(self.scale) if obj.normalization == "scale" and P else None
-        return FitResult(model_name=model.registry_name, method=method, normalization=obj.normalization,
-                         params=params, stderr=stderr, at_bound=at_bound, delta_rms=shaped(dr), rmse=shaped(rm),
-                         chi2_dof=shaped(chi), sse=shaped(sse), num_points=shaped(obj.count),
-                         chi2_points=shaped(chi_points), status=status.reshape(tuple(batch)), model=model,
-                         prediction=pred.reshape(*batch, obj.K), data=obj.D.reshape(*batch, obj.K),
-                         valid=obj.valid.reshape(*batch, obj.K), free=names, condition=shaped(self.cond),
-                         scale=scale, bounds={n: tuple(space.bounds[n]) for n in names},
-                         summaries={k: shaped(v) for k, v in model.summaries(params).items()},
-                         notes=notes, interrupted=interrupted)
+    return obj.space.to_z(torch.stack(cols, -1)).unsqueeze(1)

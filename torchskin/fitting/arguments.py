@@ -7,6 +7,8 @@ from numbers import Integral, Real
 
 import torch
 
+from .losses import MODES
+
 METHODS = ("grid", "gradient", "grid+gradient")
 DTYPES = (torch.float32, torch.float64)
 # what torch.Generator.manual_seed takes
@@ -61,3 +63,19 @@ def check_bounds(bounds) -> None:
             isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v) for v in values)
         if not ok:
             raise ValueError(f"bounds[{name!r}]: expected a pair (lower, upper) of finite numbers, got {pair!r}")
+
+
+def check_settings(settings) -> None:
+    """Refuse :class:`~torchskin.fitting.settings.FitSettings` the solve cannot use: an unknown method or
+    normalization, a count below 1, a seed out of range, bounds that are not pairs, a tolerance outside (0, 1)."""
+    check_choice("method", settings.method, METHODS)
+    check_choice("normalization", settings.normalization, tuple(MODES))
+    check_count("starts", settings.starts, 1)
+    check_count("max_iter", settings.max_iter, 1)
+    check_seed(settings.seed)
+    check_bounds(settings.bounds)
+    if not isinstance(settings.tie_slopes, bool):
+        raise TypeError(f"tie_slopes: expected True or False, got {settings.tie_slopes!r}")
+    tolerance = settings.tolerance
+    if isinstance(tolerance, bool) or not isinstance(tolerance, Real) or not 0 < tolerance < 1:
+        raise ValueError(f"tolerance: expected a number in (0, 1), got {tolerance!r}")

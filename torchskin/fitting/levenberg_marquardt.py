@@ -28,6 +28,7 @@ from dataclasses import dataclass, fields
 
 import torch
 from torch import Tensor
+from tqdm.auto import tqdm
 
 from .objective import Objective
 
@@ -50,36 +51,6 @@ def jacobian_step(dtype: torch.dtype, central: bool = False) -> float:
     4.9e-3, float64: 6.1e-6)."""
     eps = torch.finfo(dtype).eps
     return eps ** (1 / 3) if central else eps ** 0.5
-
-
-def to_x(obj: Objective, z: Tensor, box: tuple[Tensor, Tensor] | None = None) -> dict[str, Tensor]:
-    """Unit-box coordinates ``(..., P)`` → physical parameter dict; ``box``: :func:`lower_bounds` and
-    :func:`widths` of ``obj``, where a loop has them at hand."""
-    if z.shape[-1] != len(obj.space.names):
-        raise ValueError(f"z: expected {len(obj.space.names)} unit-box coordinates on the last dim, got "
-                         f"shape {tuple(z.shape)}")
-    lo, width = box or (lower_bounds(obj, z), widths(obj, z))
-    return dict(zip(obj.space.names, (lo + width * z).unbind(-1)))
-
-
-def to_z(obj: Objective, values: Tensor) -> Tensor:
-    """Physical parameter vectors ``(..., P)`` → unit-box coordinates."""
-    cols = []
-    for j, n in enumerate(obj.space.names):
-        lo, hi = obj.space.bounds[n]
-        cols.append(((values[..., j] - lo) / (hi - lo)).clamp(0.0, 1.0))
-    return torch.stack(cols, -1)
-
-
-def lower_bounds(obj: Objective, like: Tensor) -> Tensor:
-    """Each free parameter's lower bound ``(P,)``: the physical value at z = 0."""
-    return torch.tensor([obj.space.bounds[n][0] for n in obj.space.names], dtype=like.dtype, device=like.device)
-
-
-def widths(obj: Objective, like: Tensor) -> Tensor:
-    """Each free parameter's fit range ``(P,)``: physical units per unit-box unit."""
-    return torch.tensor([hi - lo for lo, hi in (obj.space.bounds[n] for n in obj.space.names)],
-                        dtype=like.dtype, device=like.device)
 
 
 @dataclass
@@ -120,56 +91,27 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
     """
     C, S, P = z0.shape
     N = C * S
-    opts = dict(dtype=z0.dtype, device=z0.device)
-    tiny = torch.finfo(z0.dtype).tiny
     z = z0.clamp(0.0, 1.0).reshape(N, P)
-    scale = widths(obj, z)
-    box = (lower_bounds(obj, z), scale)
     if P == 0:                                   # nothing to move: every start is the optimum
         return Solution(z.reshape(C, S, P), obj.loss({}).expand(C, S).clone(),
-                        torch.zeros((C, S), dtype=torch.long, device=z.device), torch.full((C, S), torch.nan, **opts),
+                        torch.zeros((C, S), dtype=torch.long, device=z.device),
+                        torch.full((C, S), torch.nan, dtype=z.dtype, device=z.device),
                         torch.ones((C, S), dtype=torch.bool, device=z.device))
-    sse = obj.loss(to_x(obj, z.reshape(C, S, P), box)).reshape(N)
+    box = (obj.space.lower_bounds(z), obj.space.widths(z))
+    sse = obj.loss(obj.space.to_x(z.reshape(C, S, P), box)).reshape(N)
     converged = torch.zeros(N, dtype=torch.bool, device=z.device)
     iterations = torch.zeros(N, dtype=torch.long, device=z.device)
-    last = torch.full((N,), torch.nan, **opts)
-    steps = {n: jacobian_step(z.dtype) * float(w) for n, w in zip(obj.space.names, scale)}
+    last = torch.full((N,), torch.nan, dtype=z.dtype, device=z.device)
+    steps = {n: jacobian_step(z.dtype) * float(w) for n, w in zip(obj.space.names, box[1])}
     w = _Moving.start(obj, z, sse, S)
+    tiny = torch.finfo(z.dtype).tiny
     completed, interrupted = 0, False
-    from tqdm.auto import tqdm
-
     try:
         for it in tqdm(range(max_iter), disable=not progress, desc="gradient", leave=False):
             if w.rows.numel() == 0:
                 break
-            w.refresh(steps, box)
-            step, cosine = _damped_step(w.grad, w.gram, w.rnorm, w.z, w.lam, w.obj.held)
-            z_try = (w.z + step).clamp(0.0, 1.0)
-            sse_try = w.obj.loss(to_x(w.obj, z_try.unsqueeze(1), box))[:, 0]
-            sa = w.sse
-            better = (sse_try < sa) & torch.isfinite(sse_try)
-            s = z_try - w.z
-            # −ΔL of the linear model r + J s along the step taken: −(2 gᵀs + sᵀ JᵀJ s), over L
-            predicted = -(s * (2 * w.grad + (w.gram * s.unsqueeze(-2)).sum(-1))).sum(-1) / sa.clamp_min(tiny)
-            w.lam, w.nu = _damping(w.lam, w.nu, better, (sa - sse_try) / sa.clamp_min(tiny), predicted, it)
-            jumped = _extrapolate(w.obj, box, s, w.previous, z_try, sse_try, better)
-            kept = torch.where(better.unsqueeze(-1), s, w.previous)
-            if jumped is not None:
-                z_try, sse_try, took = jumped
-                # after a jump the steps start a new sequence
-                kept = torch.where(took.unsqueeze(-1), torch.zeros_like(s), kept)
-            w.previous = kept
-            gain = (sa - sse_try) / sa.clamp_min(tiny)
-            new_sse = torch.where(better, sse_try, sa)
-            moved = (z_try - w.z).abs().amax(-1)
-            w.z, w.sse = torch.where(better.unsqueeze(-1), z_try, w.z), new_sse
-            w.stale = better
-            w.last = torch.where(better, moved, w.last)
+            done = _iterate(w, steps, box, it, (ftol, xtol, gtol, rtol))
             completed = it + 1
-            done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (~better & (w.lam >= 1e8))
-                    | (new_sse <= w.floor))
-            if rtol > 0:
-                done |= torch.isfinite(sse_try) & (gain.abs() <= rtol) & (predicted >= 0) & (predicted <= rtol)
             leave = done
             if S > 1 and it >= PRUNE_AFTER:
                 # a start whose loss is still far above its curve's best is not going to win
@@ -190,6 +132,42 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
     z[w.rows], sse[w.rows], last[w.rows], iterations[w.rows] = w.z, w.sse, w.last, completed
     return Solution(z.reshape(C, S, P), sse.reshape(C, S), iterations.reshape(C, S), last.reshape(C, S),
                     converged.reshape(C, S), interrupted)
+
+
+def _iterate(w: "_Moving", steps: dict[str, float], box: tuple[Tensor, Tensor], it: int,
+             tests: tuple[float, float, float, float]) -> Tensor:
+    """One damped step of every moving pair of ``w``, updated in place; which pairs pass a stopping test
+    (``tests``: :func:`minimize`'s ``ftol``, ``xtol``, ``gtol``, ``rtol``)."""
+    ftol, xtol, gtol, rtol = tests
+    tiny = torch.finfo(w.z.dtype).tiny
+    w.refresh(steps, box)
+    step, cosine = _damped_step(w.grad, w.gram, w.rnorm, w.z, w.lam, w.obj.held)
+    z_try = (w.z + step).clamp(0.0, 1.0)
+    sse_try = w.obj.loss(w.obj.space.to_x(z_try.unsqueeze(1), box))[:, 0]
+    sa = w.sse
+    better = (sse_try < sa) & torch.isfinite(sse_try)
+    s = z_try - w.z
+    # −ΔL of the linear model r + J s along the step taken: −(2 gᵀs + sᵀ JᵀJ s), over L
+    predicted = -(s * (2 * w.grad + (w.gram * s.unsqueeze(-2)).sum(-1))).sum(-1) / sa.clamp_min(tiny)
+    w.lam, w.nu = _damping(w.lam, w.nu, better, (sa - sse_try) / sa.clamp_min(tiny), predicted, it)
+    jumped = _extrapolate(w.obj, box, s, w.previous, z_try, sse_try, better)
+    kept = torch.where(better.unsqueeze(-1), s, w.previous)
+    if jumped is not None:
+        z_try, sse_try, took = jumped
+        # after a jump the steps start a new sequence
+        kept = torch.where(took.unsqueeze(-1), torch.zeros_like(s), kept)
+    w.previous = kept
+    gain = (sa - sse_try) / sa.clamp_min(tiny)
+    new_sse = torch.where(better, sse_try, sa)
+    moved = (z_try - w.z).abs().amax(-1)
+    w.z, w.sse = torch.where(better.unsqueeze(-1), z_try, w.z), new_sse
+    w.stale = better
+    w.last = torch.where(better, moved, w.last)
+    done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (~better & (w.lam >= 1e8))
+            | (new_sse <= w.floor))
+    if rtol > 0:
+        done |= torch.isfinite(sse_try) & (gain.abs() <= rtol) & (predicted >= 0) & (predicted <= rtol)
+    return done
 
 
 @dataclass
@@ -237,11 +215,11 @@ class _Moving:
         fresh = self.stale.nonzero().squeeze(-1)
         scale = box[1]
         if fresh.numel() == self.rows.numel():
-            r, J = self.obj.residuals_and_jacobian(to_x(self.obj, self.z.unsqueeze(1), box), steps)
+            r, J = self.obj.residuals_and_jacobian(self.obj.space.to_x(self.z.unsqueeze(1), box), steps)
             self.grad, self.gram, self.rnorm = normal_equations(r[:, 0], J[:, 0] * scale)
         elif fresh.numel():
             sub = self.obj.subset(fresh)
-            r, J = sub.residuals_and_jacobian(to_x(sub, self.z[fresh].unsqueeze(1), box), steps)
+            r, J = sub.residuals_and_jacobian(sub.space.to_x(self.z[fresh].unsqueeze(1), box), steps)
             self.grad[fresh], self.gram[fresh], self.rnorm[fresh] = normal_equations(r[:, 0], J[:, 0] * scale)
 
 
@@ -283,7 +261,7 @@ def _extrapolate(obj: Objective, box: tuple[Tensor, Tensor], step: Tensor, previ
     factor = (rho[idx] / (1 - rho[idx])).unsqueeze(-1)
     jump = (step[idx] * factor).clamp(-MAX_STEP, MAX_STEP)
     z_ex = (z[idx] + jump).clamp(0.0, 1.0)
-    sse_ex = obj.subset(idx).loss(to_x(obj, z_ex.unsqueeze(1), box))[:, 0]
+    sse_ex = obj.subset(idx).loss(obj.space.to_x(z_ex.unsqueeze(1), box))[:, 0]
     take = (sse_ex < sse[idx]) & torch.isfinite(sse_ex)
     took = torch.zeros_like(better)
     took[idx] = take

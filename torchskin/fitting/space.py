@@ -16,6 +16,9 @@ THESIS_BOUNDS = {
 # the thesis's exhaustive grid (5.05 M combinations for the absorptive model)
 THESIS_GRID = {"slope": 50, "sub_slope": 50, "beta": 100, "n": 10, "absorption": 101,
                "sigma_s": 100, "sigma_a": 100, "eta": 10, "roughness": 181, "albedo": 101}
+# a value within this fraction of its fit range from a bound rests on the bound (FitResult.at_bound, the
+# layer's zero gradient)
+AT_BOUND = 1e-6
 # a coarse grid that seeds the gradient stage of "grid+gradient"
 COARSE_GRID = {"slope": 24, "sub_slope": 12, "beta": 21, "n": 5, "absorption": 11,
                "sigma_s": 12, "sigma_a": 12, "eta": 5, "roughness": 46, "albedo": 21}
@@ -69,6 +72,42 @@ class SearchSpace:
                                  f"[{spec.lower}, {spec.upper}], got ({lo}, {hi})")
             out[name] = (lo, hi)
         return cls(free, out, fixed_t, unidentified)
+
+    def lower_bounds(self, like: Tensor) -> Tensor:
+        """Each free parameter's lower bound ``(P,)`` in ``like``'s dtype and device: the value at z = 0."""
+        return torch.tensor([self.bounds[n][0] for n in self.names], dtype=like.dtype, device=like.device)
+
+    def widths(self, like: Tensor) -> Tensor:
+        """Each free parameter's fit range ``(P,)``: physical units per unit-box unit."""
+        return torch.tensor([hi - lo for lo, hi in (self.bounds[n] for n in self.names)],
+                            dtype=like.dtype, device=like.device)
+
+    def to_x(self, z: Tensor, box: tuple[Tensor, Tensor] | None = None) -> dict[str, Tensor]:
+        """Unit-box coordinates z = (x − lo)/(hi − lo) ``(..., P)`` → physical values by name, each ``(...)``;
+        ``box``: :meth:`lower_bounds` and :meth:`widths`, where a loop has them at hand."""
+        if z.shape[-1] != len(self.names):
+            raise ValueError(f"z: expected {len(self.names)} unit-box coordinates on the last dim, got "
+                             f"shape {tuple(z.shape)}")
+        lo, width = box or (self.lower_bounds(z), self.widths(z))
+        return dict(zip(self.names, (lo + width * z).unbind(-1)))
+
+    def to_z(self, values: Tensor) -> Tensor:
+        """Physical parameter vectors ``(..., P)`` (``names`` order) → unit-box coordinates, clamped to [0, 1]."""
+        return ((values - self.lower_bounds(values)) / self.widths(values)).clamp(0.0, 1.0)
+
+    def at_bound(self, z: Tensor) -> Tensor:
+        """Which unit-box coordinates ``(..., P)`` rest on a bound: within :data:`AT_BOUND` of 0 or 1."""
+        return (z <= AT_BOUND) | (z >= 1 - AT_BOUND)
+
+    def seeded_starts(self, model: ScatteringModel, curves: int, count: int, seed: int, *, defaults_first: bool,
+                      dtype: torch.dtype) -> Tensor:
+        """``count`` seeded uniform starts per curve ``(curves, count, P)`` in the unit box, drawn on the CPU
+        (a seed gives the same starts on any device); with ``defaults_first`` the first is ``model``'s defaults."""
+        g = torch.Generator(device="cpu").manual_seed(seed)
+        z0 = torch.rand((curves, count, len(self.names)), generator=g, dtype=dtype)
+        if defaults_first and count and self.names:
+            z0[:, 0] = self.to_z(torch.tensor([model.spec(n).default for n in self.names], dtype=dtype))
+        return z0
 
     def grid_axes(self, sizes: dict[str, int] | None, default: dict[str, int], dtype, device) -> dict[str, Tensor]:
         sizes = dict(sizes or {})

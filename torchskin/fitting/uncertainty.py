@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from .levenberg_marquardt import jacobian_step, widths
+from .levenberg_marquardt import jacobian_step
 from .objective import Objective
 
 
@@ -24,7 +24,7 @@ def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10, *, exa
     if exact:
         r, J = obj.residuals_and_exact_jacobian(x)
     else:
-        steps = {n: jacobian_step(values.dtype, central=True) * float(w) for n, w in zip(names, widths(obj, values))}
+        steps = {n: jacobian_step(values.dtype, central=True) * float(w) for n, w in zip(names, obj.space.widths(values))}
         r, J = obj.residuals_and_jacobian(x, steps, central=True)
     r, J = r[:, 0], J[:, 0]
     J = J * ~obj.held.unsqueeze(1)                                # held parameters are not estimated

@@ -4,7 +4,8 @@ The scikit-learn transformer loads on first use (PEP 562), so the torch layer ne
 """
 import importlib as _importlib
 
-from .scattering_features import CurveInfo, FitSettings, ScatteringFeatures, output_names, scattering_features
+from ..fitting import CurveInfo, FitSettings
+from .scattering_features import ScatteringFeatures, output_names, scattering_features
 from .soft_curves import SoftCurves, soft_angle_curves
 
 _ON_DEMAND = {"ScatteringParameterTransformer": "sklearn_transformer", "curve_matrix": "sklearn_transformer"}

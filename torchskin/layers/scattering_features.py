@@ -2,7 +2,7 @@
 the implicit function theorem in the backward pass.
 
 The forward pass solves θ*(y) = argmin_θ L(θ, y) for every curve with the fitting
-engine (:func:`torchskin.fitting.fit`, bounded Levenberg–Marquardt). At the optimum
+engine (:meth:`torchskin.fitting.FitSettings.converge`, bounded Levenberg–Marquardt). At the optimum
 ∂L/∂θ = 0, so differentiating that identity gives
 
     dθ*/dy = −H⁻¹ ∂²L/∂θ∂y,     H = ∂²L/∂θ²  (the true Hessian, from autograd),
@@ -15,25 +15,17 @@ it held (the active set of the bounded problem). Fixed parameters, parameters a
 normalization cannot see, and curves with too few points also get zero gradient.
 
 The identity ∂L/∂θ = 0 holds only where the solve converged, so each curve is
-solved to a tolerance on its step and its gradient, or until the loss cannot resolve
-a better point (a step's actual and predicted relative reductions both below
-:data:`~torchskin.fitting.levenberg_marquardt.LOSS_RESOLUTION`: the forward-difference
-gradient is at its noise floor), with an iteration cap that converging curves do not
-reach. Levenberg–Marquardt takes every curve for up to ``NEWTON_AFTER`` iterations; the
-few still moving then take Newton's steps with the exact Hessian (:mod:`.newton`:
-Gauss–Newton converges only linearly along the flat directions of noisy curves), and
-those that are not near a minimum yet go on with Levenberg–Marquardt with β and the
-scale solved in closed form (:mod:`.projection`), until the cap. A curve the cap stopped is flagged in the
+solved to a tolerance (:func:`torchskin.fitting.converge.converge`: Levenberg–Marquardt,
+then Newton's method and a projected valley search for the few still moving), with an
+iteration cap that converging curves do not reach. A curve the cap stopped is flagged in the
 :class:`CurveInfo` (``return_info=True``, or :attr:`ScatteringFeatures.last_info`),
 counted in one warning per forward, and gets zero gradient. A curve without
 signal (too few valid points, none positive) is flagged ``no_data`` and gets NaN
 parameters, not the solver's start. Double backward is not supported.
 
-Conditioning: (β, a, n) trade off against each other on retro-reflection curves:
-the Gauss–Newton matrix JᵀJ at the optimum is ill-conditioned with n free, and about
-a hundred times better with n fixed (the measurement is on the results page, "The
-scattering layer"). The implicit gradient is exact, but the map y → θ* is linear only
-over small steps with n free, and the solve takes more iterations. Fix n, as the
+Conditioning: (β, a, n) trade off against each other on retro-reflection curves
+(:mod:`torchskin.fitting.converge`): the implicit gradient is exact, but the map y → θ* is
+linear only over small steps with n free, and the solve takes more iterations. Fix n, as the
 face study does (:meth:`ScatteringFeatures.for_study` holds the model's ``study_fixed``),
 unless n itself is wanted.
 """
@@ -41,185 +33,16 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 from torch import Tensor, nn
 
 from .._checks import as_tensor
-from ..fitting import fit
-from ..fitting.coverage import no_signal
-from ..fitting.levenberg_marquardt import LOSS_RESOLUTION, minimize, to_x, to_z
-from ..fitting.objective import Objective
-from ..fitting.space import COARSE_GRID, SearchSpace
+from ..fitting import CurveInfo, FitSettings
 from ..measurements import Measurements
 from ..models.registry import build_model
-from .arguments import check_curves, check_settings
-from .newton import newton_polish
-from .projection import LINEAR, ProjectedObjective, projectable
+from .arguments import check_curves
 from .soft_curves import soft_angle_curves
-
-
-# Levenberg–Marquardt iterations before the curves still moving switch to Newton's method (.newton)
-NEWTON_AFTER = 60
-# Newton iterations a curve gets: from near its optimum it converges in 1–3; one that does not is
-# crawling along a valley and goes back to Levenberg–Marquardt
-NEWTON_ITER = 6
-
-
-@dataclass(frozen=True)
-class FitSettings:
-    """What the inner solve fits and how (everything :func:`torchskin.fitting.fit` takes)."""
-
-    model: str = "absorptive-exponential"
-    normalization: str = "scale"
-    method: str = "gradient"
-    bounds: dict = field(default_factory=dict)
-    fixed: dict = field(default_factory=dict)
-    starts: int = 1
-    max_iter: int = 200
-    tie_slopes: bool = True
-    seed: int = 0
-    tolerance: float = 1e-9
-
-    def __post_init__(self):
-        check_settings(self)
-
-    def model_kwargs(self) -> dict:
-        """Constructor options of the model (``tie_slopes`` for the layered models)."""
-        return {"tie_slopes": self.tie_slopes} if hasattr(build_model(self.model), "tie_slopes") else {}
-
-    def probe(self):
-        return build_model(self.model, **self.model_kwargs())
-
-    def space(self, like: Tensor | None = None) -> SearchSpace:
-        return SearchSpace.build(self.probe(), self.normalization, self.bounds or None, self.fixed or None, like=like)
-
-    def converge(self, data: Measurements) -> tuple[Tensor, CurveInfo]:
-        """The free parameters ``(*batch, P)`` of every curve, solved to :attr:`tolerance`, and their
-        :class:`CurveInfo`; curves without signal (:func:`no_signal`) get NaN."""
-        model = build_model(self.model, batch_shape=data.batch_shape, dtype=torch.float64,
-                            device=data.radiance.device, **self.model_kwargs())
-        space = self.space(like=data.radiance)
-        obj = Objective(model, data, space, self.normalization, torch.float64)
-        empty = no_signal(obj, len(space.names))
-        # no ftol (a loss change that small passes on noisy curves while the parameters still move),
-        # only the test that the change is below the loss's rounding
-        first = min(self.max_iter, NEWTON_AFTER)
-        sol = minimize(obj, self._starts(obj, model, data), max_iter=first, ftol=0.0,
-                       xtol=self.tolerance, gtol=self.tolerance, rtol=LOSS_RESOLUTION)
-        if sol.interrupted:
-            raise KeyboardInterrupt
-        best = torch.nan_to_num(sol.sse, nan=torch.inf).argmin(1)
-        rows = torch.arange(obj.C, device=best.device)
-        state = [sol.z[rows, best], sol.converged[rows, best] & ~empty, sol.iterations[rows, best].clone(),
-                 sol.step[rows, best]]
-        if space.names and self.max_iter > first:
-            newton = min(NEWTON_ITER, self.max_iter - first)
-            self._continue(obj, state, empty, lambda sub, z: newton_polish(sub, z, newton, self.tolerance))
-            self._continue(obj, state, empty, lambda sub, z: self._valley(sub, z, self.max_iter - first - newton))
-        z, converged, iterations, step = state
-        x = to_x(obj, z)
-        values = torch.stack([x[n] for n in space.names], -1) if space.names else z
-        values = torch.where(empty.unsqueeze(-1), torch.full_like(values, torch.nan), values)
-        at_bound = ((z <= 1e-6) | (z >= 1 - 1e-6)) & ~empty.unsqueeze(-1)
-        batch = tuple(data.batch_shape)
-        info = CurveInfo(converged=converged.reshape(batch), no_data=empty.reshape(batch),
-                         iterations=iterations.reshape(batch), step=step.reshape(batch))
-        return values.reshape(*batch, -1), at_bound.reshape(*batch, -1), info
-
-    @staticmethod
-    def _continue(obj: Objective, state: list, empty: Tensor, solve) -> None:
-        """Run ``solve(objective, z) → (z, converged, iterations, last step)`` on the curves of ``state``
-        (z, converged, iterations, step) not converged yet, and update it in place."""
-        z, converged, iterations, step = state
-        left = (~converged & ~empty).nonzero().squeeze(-1)
-        if left.numel() == 0:
-            return
-        zn, cn, taken, last = solve(obj.subset(left), z[left])
-        z, converged, step = z.clone(), converged.clone(), step.clone()
-        z[left], converged[left] = zn, cn
-        iterations[left] += taken
-        step[left] = torch.where(torch.isnan(last), step[left], last)
-        state[:] = [z, converged, iterations, step]
-
-    def _valley(self, obj: Objective, z: Tensor, budget: int):
-        """Levenberg–Marquardt from ``z`` for ``budget`` iterations, for the curves Newton's method left
-        unconverged: curves crawling along the β–a valley. Where the model allows it, β and the scale
-        are solved in closed form at every point (:class:`.projection.ProjectedObjective`), which
-        removes the valley from the search."""
-        if budget <= 0:
-            return z, torch.zeros_like(z[:, 0], dtype=torch.bool), torch.zeros_like(z[:, 0], dtype=torch.long), \
-                torch.full_like(z[:, 0], torch.nan)
-        projected = projectable(obj)
-        solver = ProjectedObjective(obj) if projected else obj
-        keep = [j for j, n in enumerate(obj.space.names) if n in solver.space.names]
-        sol = minimize(solver, z[:, keep].unsqueeze(1), max_iter=budget, ftol=0.0,
-                       xtol=self.tolerance, gtol=self.tolerance, rtol=LOSS_RESOLUTION)
-        if sol.interrupted:
-            raise KeyboardInterrupt
-        out = z.clone()
-        out[:, keep] = sol.z[:, 0]
-        if projected:
-            beta = solver.beta(to_x(solver, sol.z), build_model(self.model).spec(LINEAR).default)[:, 0]
-            lo, hi = obj.space.bounds[LINEAR]
-            out[:, obj.space.names.index(LINEAR)] = (beta - lo) / (hi - lo)
-        return out, sol.converged[:, 0], sol.iterations[:, 0], sol.step[:, 0]
-
-    def _starts(self, obj: Objective, model, data: Measurements) -> Tensor:
-        """``(C, S, P)`` unit-box starts: the model's defaults and seeded random points (``"gradient"``), or
-        the best point of a coarse grid (the grid methods)."""
-        names = obj.space.names
-        if self.method != "gradient" and names:
-            res = fit(self.model, data, normalization=self.normalization, method="grid", bounds=self.bounds or None,
-                      fixed=self.fixed or None, tie_slopes=self.tie_slopes, grid=self._coarse(names),
-                      dtype=torch.float64)
-            values = torch.stack([res.params[n].reshape(-1) for n in names], -1)
-            return to_z(obj, torch.nan_to_num(values)).unsqueeze(1)
-        g = torch.Generator(device="cpu").manual_seed(self.seed)
-        z0 = torch.rand((obj.C, self.starts, len(names)), generator=g, dtype=torch.float64)
-        z0[:, 0] = to_z(obj, torch.tensor([model.spec(n).default for n in names], dtype=torch.float64))
-        return z0.to(obj.device)
-
-    @staticmethod
-    def _coarse(names) -> dict:
-        return {n: COARSE_GRID.get(n, 11) for n in names}
-
-    def solve(self, data: Measurements):
-        """The fit of every curve; a Ctrl-C (or SIGTERM) inside it is raised again, not returned
-        as half-finished parameters."""
-        res = fit(self.model, data, normalization=self.normalization, method=self.method,
-                  bounds=self.bounds or None, fixed=self.fixed or None, starts=self.starts,
-                  max_iter=self.max_iter, seed=self.seed, tie_slopes=self.tie_slopes,
-                  random_starts=0, dtype=torch.float64)
-        if res.interrupted:
-            raise KeyboardInterrupt
-        return res
-
-
-@dataclass(frozen=True)
-class CurveInfo:
-    """How the inner solve ended for each curve, every field ``(*batch)``.
-
-    ``converged``: a stopping test of :func:`torchskin.fitting.levenberg_marquardt.minimize`
-    passed (step or gradient below the tolerance, a reduction below the loss's resolution, or
-    no step lowers the loss), or a Newton step was shorter than √tolerance
-    (:func:`.newton.newton_polish`); ``no_data``: the curve has no signal to fit
-    (:func:`no_signal`); ``iterations``: iterations taken (Levenberg–Marquardt and Newton);
-    ``step``: the last accepted step (max norm in the unit box of the bounds).
-    """
-
-    converged: Tensor
-    no_data: Tensor
-    iterations: Tensor
-    step: Tensor
-
-    @property
-    def status(self) -> np.ndarray:
-        """``"converged"``, ``"max_iter"`` (stopped by the iteration cap) or ``"no_data"`` per curve."""
-        conv, empty = self.converged.cpu().numpy(), self.no_data.cpu().numpy()
-        return np.where(empty, "no_data", np.where(conv, "converged", "max_iter"))
 
 
 def _measurements(radiance, theta_i, theta_s, phi_s, weight) -> Measurements:
@@ -269,10 +92,8 @@ class _ImplicitFit(torch.autograd.Function):
         inputs = [t.detach().to(torch.float64).requires_grad_(w) for t, w in zip((radiance, theta_i, theta_s, phi_s), wants)]
         with torch.enable_grad():
             data = _measurements(*inputs, None if weight is None else weight.detach().to(torch.float64))
-            model = build_model(settings.model, batch_shape=data.batch_shape, dtype=torch.float64,
-                                device=radiance.device, **settings.model_kwargs())
-            space = settings.space(like=inputs[0])
-            obj = Objective(model, data, space, settings.normalization, torch.float64)
+            obj = settings.objective(data)
+            space = obj.space
             free = (~held.reshape(C, P)).to(torch.float64)
             mid = torch.tensor([sum(space.bounds[n]) / 2 for n in names], dtype=torch.float64, device=values.device)
             # NaN values (curves without data, all held) must not reach the graph

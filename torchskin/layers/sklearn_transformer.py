@@ -9,7 +9,8 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..measurements import Measurements
-from .scattering_features import FitSettings, output_names, scattering_features
+from ..fitting import FitSettings
+from .scattering_features import output_names, scattering_features
 
 
 def curve_matrix(measurements: Measurements) -> tuple[np.ndarray, np.ndarray]:

@@ -95,10 +95,7 @@ def soft_angle_curves(flash: Tensor, normals: Tensor, region_masks: Tensor, bins
     sigma = math.radians(width) if width is not None else 0.5 * step
     if sigma <= 0:
         raise ValueError(f"width: expected a positive number of degrees, got {width}")
-    v = torch.as_tensor(view, dtype=dtype, device=device)
-    if v.shape != (3,) or not bool(torch.isfinite(v).all()) or not float(v.norm()) > 0:
-        raise ValueError(f"view: expected a finite non-zero 3-vector (the view/flash direction), got {view!r}")
-    v = v / v.norm()
+    v = _unit_view(view, dtype, device)
     masks = region_masks.to(dtype)
     rows = max(1, int(CHUNK_VALUES // max(1, flash.shape[0] * bins * flash.shape[-1])))
     track = torch.is_grad_enabled() and any(t.requires_grad for t in (flash, normals, masks))
@@ -115,6 +112,14 @@ def soft_angle_curves(flash: Tensor, normals: Tensor, region_masks: Tensor, bins
     radiance = total / torch.where(ok, count, torch.ones_like(count)).unsqueeze(2)
     radiance = torch.where(ok.unsqueeze(2), radiance, torch.zeros_like(radiance))
     return SoftCurves(radiance, centers, count, ok.unsqueeze(2))
+
+
+def _unit_view(view, dtype: torch.dtype, device) -> Tensor:
+    """The view/flash direction ``(3,)`` of unit length; a one-line error for anything but a finite non-zero 3-vector."""
+    v = torch.as_tensor(view, dtype=dtype, device=device)
+    if v.shape != (3,) or not bool(torch.isfinite(v).all()) or not float(v.norm()) > 0:
+        raise ValueError(f"view: expected a finite non-zero 3-vector (the view/flash direction), got {view!r}")
+    return v / v.norm()
 
 
 def _binned(flash: Tensor, normals: Tensor, masks: Tensor, v: Tensor, centers: Tensor, sigma: float):

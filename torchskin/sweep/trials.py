@@ -9,9 +9,9 @@ from typing import Callable
 import torch
 
 from ..config import check_fixed, check_keys, check_model_bounds, check_value, field_range
-from ..fitting.api import METHODS
+from ..fitting import SearchSpace, fit
+from ..fitting.arguments import METHODS
 from ..fitting.losses import MODES
-from ..layers import FitSettings
 from ..measurements import Measurements
 from ..models.registry import available_models, build_model
 from .joint_config import check_joint
@@ -25,10 +25,10 @@ def fit_recovery(config: dict) -> dict:
     ``bounds``/``fixed`` (as for :func:`torchskin.fitting.fit`).
     Metrics: median absolute error of every fitted parameter, mean Δ_RMS, fraction at a bound.
     """
-    settings, n, bins, noise = check_fit_recovery(config)
+    model, options, n, bins, noise = check_fit_recovery(config)
     g = torch.Generator().manual_seed(_count(config, "seed", 0, 0))
-    space = settings.space()
-    truth = build_model(settings.model, batch_shape=(n,), dtype=torch.float64, **settings.model_kwargs())
+    space = _space(model, options)
+    truth = build_model(model, batch_shape=(n,), dtype=torch.float64)
     planted = {}
     for name in space.names:
         lo, hi = space.bounds[name]
@@ -39,16 +39,17 @@ def fit_recovery(config: dict) -> dict:
     with torch.no_grad():
         y = truth(theta, theta, phi)
     y = y * (1 + noise * torch.randn(y.shape, generator=g, dtype=torch.float64))
-    res = settings.solve(Measurements(theta, theta, phi, y))
+    res = fit(model, Measurements(theta, theta, phi, y), **options)
     metrics = {f"{k}_abs_error": float((res.params[k] - v).abs().median()) for k, v in planted.items()}
     metrics["delta_rms"] = float(res.delta_rms.mean())
     metrics["at_bound"] = float(torch.stack([res.at_bound[k] for k in planted]).float().mean()) if planted else 0.0
     return metrics
 
 
-def check_fit_recovery(config: dict) -> tuple[FitSettings, int, int, float]:
-    """The checked settings of a ``fit-recovery`` config: ``(fit settings, curves, bins, noise)``;
-    a one-line error for an unknown key or a bad value (run on every trial before the first)."""
+def check_fit_recovery(config: dict) -> tuple[str, dict, int, int, float]:
+    """The checked settings of a ``fit-recovery`` config: ``(model, options of`` :func:`~torchskin.fitting.fit`
+    ``, curves, bins, noise)``; a one-line error for an unknown key or a bad value (run on every trial
+    before the first)."""
     check_keys("fit-recovery", config, ("model", "normalization", "method", "curves", "bins", "noise", "seed",
                                         "bounds", "fixed", "max_iter"))
     model = config.get("model", "absorptive-exponential")
@@ -57,16 +58,23 @@ def check_fit_recovery(config: dict) -> tuple[FitSettings, int, int, float]:
         check_value(f"fit-recovery: {key}", value, str, field_range(choices=choices))
     check_model_bounds(model, dict(config.get("bounds") or {}), "fit-recovery: bounds")
     check_fixed(config.get("fixed"), [model], "fit-recovery: fixed")
-    settings = FitSettings(config.get("model", "absorptive-exponential"), config.get("normalization", "scale"),
-                           config.get("method", "gradient"), dict(config.get("bounds") or {}),
-                           dict(config.get("fixed") or {}), max_iter=_count(config, "max_iter", 50, 1))
+    # one seeded start per curve: the model's defaults with "gradient"
+    options = dict(normalization=config.get("normalization", "scale"), method=config.get("method", "gradient"),
+                   bounds=dict(config.get("bounds") or {}) or None, fixed=dict(config.get("fixed") or {}) or None,
+                   max_iter=_count(config, "max_iter", 50, 1), starts=1, random_starts=0, seed=0,
+                   dtype=torch.float64)
     n, bins = _count(config, "curves", 64, 1), _count(config, "bins", 35, 2)
     noise = config.get("noise", 0.01)
     if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not math.isfinite(noise) or noise < 0:
         raise ValueError(f"fit-recovery: noise: expected a finite relative σ ≥ 0, got {noise!r}")
     _count(config, "seed", 0, 0)
-    settings.space()
-    return settings, n, bins, noise
+    _space(model, options)
+    return model, options, n, bins, noise
+
+
+def _space(model: str, options: dict) -> SearchSpace:
+    """The fit's search space (refusing parameter names the model lacks and bounds outside its ranges)."""
+    return SearchSpace.build(build_model(model), options["normalization"], options["bounds"], options["fixed"])
 
 
 def _count(config: dict, key: str, default: int, minimum: int) -> int:

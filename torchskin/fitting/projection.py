@@ -8,7 +8,7 @@ So (kβ, k(1 − β)) ranges over the cone spanned by the bounds' two rays
 s·(β_lo P₁ + (1 − β_lo) P₀) + t·(β_hi P₁ + (1 − β_hi) P₀), s, t ≥ 0, and the best
 β and k of any (slope, n, a) follow from a 2 × 2 non-negative least-squares
 problem. Levenberg–Marquardt then moves only the other parameters: the β–a–n
-valley of the full problem (see :mod:`.scattering_features`), along which the
+valley of the full problem (see :mod:`.converge`), along which the
 full solve crawls, is gone from the search, and the optimum is the full
 problem's (the profile of a minimum is the minimum).
 """
@@ -17,9 +17,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from ..fitting.levenberg_marquardt import batch_independent_rows
-from ..fitting.objective import Objective
-from ..fitting.space import SearchSpace
+from .levenberg_marquardt import batch_independent_rows
+from .objective import Objective
+from .space import SearchSpace
 
 LINEAR = "beta"
 

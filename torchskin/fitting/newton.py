@@ -2,7 +2,7 @@
 
 Gauss–Newton's JᵀJ leaves out S = Σ_k r_k ∇²r_k. On noisy curves S is as large
 as JᵀJ along the flat (β, a, n) directions of the layered models (see
-:mod:`.scattering_features`), so Levenberg–Marquardt's steps there overshoot and
+:mod:`.converge`), so Levenberg–Marquardt's steps there overshoot and
 alternate, converging linearly (by ~0.85 per step), and a few percent of the
 curves need 60–200 iterations. Newton's steps with the true Hessian (differences
 of autograd's gradient) converge quadratically: a handful of
@@ -15,8 +15,8 @@ import math
 import torch
 from torch import Tensor
 
-from ..fitting.levenberg_marquardt import jacobian_step, lower_bounds, to_x, widths
-from ..fitting.objective import Objective
+from .levenberg_marquardt import jacobian_step
+from .objective import Objective
 
 
 def derivatives(obj: Objective, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -29,7 +29,7 @@ def derivatives(obj: Objective, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     implicit gradient takes it) costs twice as much on 768 curves.
     """
     C, P = x.shape
-    h = jacobian_step(x.dtype) * widths(obj, x)
+    h = jacobian_step(x.dtype) * obj.space.widths(x)
     points = x.detach().unsqueeze(1) + torch.cat([torch.zeros_like(h).unsqueeze(0), torch.diag(h)])   # (C, 1 + P, P)
     with torch.enable_grad():
         points.requires_grad_(True)
@@ -55,8 +55,8 @@ def newton_polish(obj: Objective, z: Tensor, max_iter: int, tolerance: float
     """
     C, P = z.shape
     z = z.clone()
-    scale = widths(obj, z)
-    lo = lower_bounds(obj, z)
+    scale = obj.space.widths(z)
+    lo = obj.space.lower_bounds(z)
     mu = torch.full((C,), 1e-9, dtype=z.dtype, device=z.device)
     active = torch.ones(C, dtype=torch.bool, device=z.device)
     converged = torch.zeros_like(active)
@@ -80,7 +80,7 @@ def newton_polish(obj: Objective, z: Tensor, max_iter: int, tolerance: float
         step = -torch.cholesky_solve((g * free).unsqueeze(-1), factor).squeeze(-1) * free
         step = torch.nan_to_num(step, nan=0.0, posinf=0.0, neginf=0.0).clamp(-0.25, 0.25)
         z_try = (za + step).clamp(0.0, 1.0)
-        loss_try = sub.loss(to_x(sub, z_try.unsqueeze(1)))[:, 0]
+        loss_try = sub.loss(sub.space.to_x(z_try.unsqueeze(1)))[:, 0]
         better = (loss_try <= loss) & torch.isfinite(loss_try)
         moved = (z_try - za).abs().amax(-1)
         z[idx] = torch.where(better.unsqueeze(-1), z_try, za)

@@ -1,0 +1,91 @@
+"""One engine for the fit and the layer: the unit box of the search space, one rule for the starts and one
+for "at a bound", and the solve to a tolerance that both reach through torchskin.fitting."""
+import math
+
+import pytest
+import torch
+
+from torchskin.fitting import FitSettings, SearchSpace, fit
+from torchskin.measurements import Measurements
+from torchskin.models import build_model
+
+from study_curves import noisy_flash_curves
+
+
+def _space(dtype=torch.float64):
+    model = build_model("absorptive-exponential", dtype=dtype)
+    return SearchSpace.build(model, "scale", {"slope": (0.01, 2.0)}, {"n": 1.4}), model
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_unit_box_maps_are_inverse_and_clamp(dtype):
+    space, _ = _space(dtype)
+    assert space.names == ("slope", "beta", "absorption")
+    values = torch.tensor([[0.5, 0.3, 0.2], [2.0, 0.01, 0.0]], dtype=dtype)
+    z = space.to_z(values)
+    assert z.dtype == dtype and float(z.min()) >= 0 and float(z.max()) <= 1
+    back = torch.stack([space.to_x(z)[n] for n in space.names], -1)
+    torch.testing.assert_close(back, values)
+    outside = space.to_z(torch.tensor([5.0, -1.0, 0.5], dtype=dtype))
+    assert outside.tolist()[:2] == [1.0, 0.0]
+    with pytest.raises(ValueError, match=r"z: expected 3 unit-box coordinates"):
+        space.to_x(torch.zeros(2, 4, dtype=dtype))
+
+
+def test_the_bound_rule_is_a_millionth_of_the_range():
+    space, _ = _space()
+    z = torch.tensor([[0.0, 1e-6, 2e-6], [1.0, 1 - 1e-6, 1 - 2e-6]], dtype=torch.float64)
+    assert space.at_bound(z).tolist() == [[True, True, False], [True, True, False]]
+
+
+def test_fit_and_the_layer_draw_the_same_starts():
+    import torchskin.fitting.api as api
+
+    theta, y = noisy_flash_curves(5)
+    data = Measurements(theta, theta, torch.full_like(theta, math.pi), y)
+    settings = FitSettings(fixed={"n": 1.4}, starts=3, seed=7)
+    obj = settings.objective(data)
+    layer = settings._starts(obj, data)
+    fitted = api._extra_starts(obj, obj.model, "gradient", 3, 0, None, None, 7)
+    torch.testing.assert_close(layer, fitted, rtol=0, atol=0)
+    defaults = torch.tensor([obj.model.spec(n).default for n in obj.space.names], dtype=torch.float64)
+    torch.testing.assert_close(layer[:, 0], obj.space.to_z(defaults).expand(5, -1), rtol=0, atol=0)
+
+
+def test_fit_and_the_solve_to_a_tolerance_flag_the_same_bounds():
+    theta, y = noisy_flash_curves(3)
+    model = build_model("absorptive-exponential", batch_shape=(3,), dtype=torch.float64)
+    model.set(slope=0.4, beta=0.6, n=1.4, absorption=0.0)
+    with torch.no_grad():
+        y = model(theta, theta, torch.full_like(theta, math.pi))
+    data = Measurements(theta, theta, torch.full_like(theta, math.pi), y)
+    settings = FitSettings(fixed={"n": 1.4})
+    values, at_bound, info = settings.converge(data)
+    res = fit(settings.model, data, normalization="scale", method="gradient", fixed={"n": 1.4}, starts=1,
+              random_starts=0, max_iter=200)
+    assert bool(info.converged.all())
+    flags = torch.stack([res.at_bound[n] for n in settings.space().names], -1)
+    assert flags.tolist() == at_bound.tolist()
+    assert at_bound[:, -1].all() and not at_bound[:, 0].any()          # absorption on 0, the slope inside
+
+
+def test_the_layer_and_the_fit_share_one_engine():
+    import torchskin.fitting as fitting
+    import torchskin.layers as layers
+
+    assert layers.FitSettings is fitting.FitSettings and layers.CurveInfo is fitting.CurveInfo
+
+
+def test_a_fit_recovery_trial_fits_through_fit(monkeypatch):
+    import torchskin.sweep.trials as trials
+
+    calls = []
+
+    def counted(*args, **kwargs):
+        calls.append(kwargs)
+        return fit(*args, **kwargs)
+
+    monkeypatch.setattr(trials, "fit", counted)
+    metrics = trials.fit_recovery({"model": "rh-exponential", "curves": 4, "bins": 10, "fixed": {"n": 1.4}})
+    assert len(calls) == 1 and calls[0]["method"] == "gradient" and calls[0]["starts"] == 1
+    assert math.isfinite(metrics["delta_rms"]) and metrics["slope_abs_error"] < 0.1
