@@ -26,7 +26,8 @@ import numpy as np
 import torch
 
 from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
-from torchskin.fitting import Measurements, fit, profile_intervals
+from torchskin.fitting import fit, profile_intervals
+from torchskin.measurements import Measurements
 from torchskin.models import build_model
 from torchskin.studies.age import fit_cohort, read_truth, study_settings
 

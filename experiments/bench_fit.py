@@ -44,8 +44,9 @@ from scipy.optimize import minimize
 from scipy.stats import qmc
 
 from torchskin.data import curet
-from torchskin.fitting import Measurements, fit
+from torchskin.fitting import fit
 from torchskin.fitting.space import SearchSpace
+from torchskin.measurements import Measurements
 from torchskin.models import Directions, build_model
 
 MODEL = "absorptive-exponential"

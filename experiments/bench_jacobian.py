@@ -29,10 +29,11 @@ import torch
 
 from bench_fit import default_data_dir, repeated
 from torchskin.data import curet
-from torchskin.fitting import Measurements, api, fit
+from torchskin.fitting import api, fit
 from torchskin.fitting.levenberg_marquardt import jacobian_step
 from torchskin.fitting.objective import Objective
 from torchskin.fitting.space import SearchSpace
+from torchskin.measurements import Measurements
 from torchskin.models import available_models, build_model
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))

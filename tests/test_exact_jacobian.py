@@ -5,11 +5,12 @@ import pytest
 import torch
 from torch.autograd import forward_ad
 
-from torchskin.fitting import Measurements, fit
+from torchskin.fitting import fit
 from torchskin.fitting.levenberg_marquardt import jacobian_step
 from torchskin.fitting.objective import Objective
 from torchskin.fitting.space import SearchSpace
 from torchskin.fitting.uncertainty import standard_errors
+from torchskin.measurements import Measurements
 from torchskin.models import available_models, build_model
 
 LAYERED = tuple(n for n in available_models() if n.startswith(("rh-", "absorptive-")))

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from torchskin.fitting import Measurements, chi2_per_dof, delta_rms, fit, rmse
+from torchskin.fitting import chi2_per_dof, delta_rms, fit, rmse
+from torchskin.measurements import Measurements
 from torchskin.models import build_model, reference
 
 from study_curves import noisy_flash_curves

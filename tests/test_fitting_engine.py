@@ -89,3 +89,11 @@ def test_a_fit_recovery_trial_fits_through_fit(monkeypatch):
     metrics = trials.fit_recovery({"model": "rh-exponential", "curves": 4, "bins": 10, "fixed": {"n": 1.4}})
     assert len(calls) == 1 and calls[0]["method"] == "gradient" and calls[0]["starts"] == 1
     assert math.isfinite(metrics["delta_rms"]) and metrics["slope_abs_error"] < 0.1
+
+
+def test_measurements_are_exported_from_one_place():
+    import torchskin.fitting as fitting
+    import torchskin.measurements as measurements
+
+    assert not hasattr(fitting, "Measurements") and "Measurements" not in fitting.__all__
+    assert measurements.Measurements is Measurements

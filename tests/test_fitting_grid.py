@@ -4,7 +4,8 @@ import math
 import pytest
 import torch
 
-from torchskin.fitting import Measurements, SearchSpace
+from torchskin.fitting import SearchSpace
+from torchskin.measurements import Measurements
 from torchskin.fitting.grid import grid_search
 from torchskin.fitting.objective import Objective
 from torchskin.models import build_model

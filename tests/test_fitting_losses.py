@@ -141,7 +141,8 @@ def test_linear_basis_hook_rebuilds_the_radiance(name):
 
 
 def test_losses_is_what_the_fit_minimizes():
-    from torchskin.fitting import Measurements, fit
+    from torchskin.fitting import fit
+    from torchskin.measurements import Measurements
 
     ti = torch.linspace(0.1, 1.3, 40, dtype=torch.float64)
     ts, ps = ti.flip(0), torch.zeros_like(ti)

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from conftest import require_data
-from torchskin.fitting import Measurements, fit
+from torchskin.fitting import fit
+from torchskin.measurements import Measurements
 from torchskin.models import build_model
 
 TRUTH = dict(slope=0.5, beta=0.75, n=1.38, absorption=0.3)

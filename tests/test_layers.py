@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from torchskin.fitting import Measurements, fit
+from torchskin.fitting import fit
+from torchskin.measurements import Measurements
 from torchskin.layers import FitSettings, ScatteringFeatures, scattering_features, soft_angle_curves
 from torchskin.models import build_model
 

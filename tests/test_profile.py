@@ -4,7 +4,8 @@ import math
 import pytest
 import torch
 
-from torchskin.fitting import Measurements, fit
+from torchskin.fitting import fit
+from torchskin.measurements import Measurements
 from torchskin.fitting.profile import Interval, profile_intervals, student_quantile
 from torchskin.models import build_model
 from torchskin.studies.age import study_settings

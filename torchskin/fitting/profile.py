@@ -78,7 +78,8 @@ def profile_intervals(model: str, data: Measurements, result: FitResult, *, fixe
     threshold; curves whose fit status is not ``"ok"`` get NaN ends.
 
     Example:
-        >>> from torchskin.fitting import Measurements, fit
+        >>> from torchskin.fitting import fit
+        >>> from torchskin.measurements import Measurements
         >>> from torchskin.models import build_model
         >>> th = torch.deg2rad(torch.arange(1.0, 71.0, 2.0, dtype=torch.float64))
         >>> truth = build_model("oren-nayar", roughness=0.4, albedo=0.6, dtype=torch.float64)

@@ -23,7 +23,8 @@ def identifiability(fits: CohortFits, model: str) -> dict[str, dict]:
 
     Example:
         >>> import torch
-        >>> from torchskin.fitting import fit, Measurements
+        >>> from torchskin.fitting import fit
+        >>> from torchskin.measurements import Measurements
         >>> from torchskin.models import build_model
         >>> th = torch.linspace(0.1, 1.2, 12, dtype=torch.float64)
         >>> m = build_model("oren-nayar", batch_shape=(3, 1, 1), roughness=torch.tensor([0.2, 0.5, 0.8]
