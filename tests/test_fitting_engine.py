@@ -97,3 +97,48 @@ def test_measurements_are_exported_from_one_place():
 
     assert not hasattr(fitting, "Measurements") and "Measurements" not in fitting.__all__
     assert measurements.Measurements is Measurements
+
+
+def _face_objective(curves=6):
+    settings = FitSettings(bounds={"slope": (0.01, 2.0)}, fixed={"n": 1.37})
+    theta, y = noisy_flash_curves(curves)
+    data = Measurements(theta, theta, torch.full_like(theta, math.pi), y)
+    return settings.objective(data), settings._starts(settings.objective(data), data)
+
+
+def test_a_start_that_meets_a_lower_one_is_not_followed():
+    from torchskin.fitting.levenberg_marquardt import SAME_POINT, minimize
+
+    obj, z0 = _face_objective()
+    alone = minimize(obj, z0, max_iter=60)
+    twin = (z0 + 0.1 * SAME_POINT).clamp(0, 1)
+    both = minimize(obj, torch.cat([z0, twin], 1), max_iter=60)
+    # the start behind leaves at once, unconverged; the one ahead goes on as it would alone
+    assert (both.iterations.amin(1) == 1).all() and not both.converged.all(1).any()
+    best = both.sse.amin(1)
+    twin_alone = minimize(obj, twin, max_iter=60)
+    # measured: within 2e-11 of the better lone run
+    torch.testing.assert_close(best, torch.minimum(alone.sse[:, 0], twin_alone.sse[:, 0]), rtol=1e-9, atol=0)
+
+
+def test_each_iteration_evaluates_the_trial_point_with_its_jacobian_only(monkeypatch):
+    from torchskin.fitting import levenberg_marquardt as lm
+    from torchskin.fitting.objective import Objective
+
+    obj, z0 = _face_objective()
+    calls = {"stencil": 0, "loss": 0}
+    stencil, loss = Objective.residuals_and_jacobian, Objective.loss
+
+    def counted(name, f):
+        def g(*args, **kwargs):
+            calls[name] += 1
+            return f(*args, **kwargs)
+        return g
+
+    monkeypatch.setattr(Objective, "residuals_and_jacobian", counted("stencil", stencil))
+    monkeypatch.setattr(Objective, "loss", counted("loss", loss))
+    monkeypatch.setattr(lm, "_extrapolate", lambda *args: None)
+    sol = lm.minimize(obj, z0, max_iter=8, ftol=0.0, xtol=0.0, gtol=0.0)
+    assert int(sol.iterations.max()) == 8
+    # one stencil at the starts, one per iteration at the trial points, and no separate loss evaluation
+    assert calls == {"stencil": 9, "loss": 0}

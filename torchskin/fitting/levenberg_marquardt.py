@@ -15,11 +15,12 @@ bounds, where many real optima lie (absorption a = 0, n at its limit): there
 the optimizer would only crawl towards them. A parameter on a bound that the step itself
 would push outwards is held too, and the step solved again without it (:func:`_damped_step`).
 
-A rejected step leaves its point where it was, so the point's normal equations are kept
-and only the damping changes: the next try costs one loss evaluation, not a Jacobian.
-Where the accepted steps shrink by a constant ratio (the linear convergence of
+Each trial point is evaluated with its whole Jacobian stencil (whose base point it is), so an
+accepted step has the normal equations of its new point at hand; a rejected step leaves its point
+where it was, with its normal equations, and only the damping changes. Where the accepted steps shrink by a constant ratio (the linear convergence of
 Gauss–Newton along a flat direction), their limit is tried (:func:`_extrapolate`).
-The pairs still moving are kept compact, so that an iteration's cost follows their number.
+The pairs still moving are kept compact, so that an iteration's cost follows their number; of two
+starts of a curve that meet, only the lower is followed (:func:`_followed`).
 """
 from __future__ import annotations
 
@@ -34,6 +35,8 @@ from .objective import Objective
 
 MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
 PRUNE_AFTER, PRUNE_RATIO = 10, 3.0
+# two starts of a curve this close (max norm in the unit box) are in one basin: only the lower is followed
+SAME_POINT = 3e-3
 # iterations that keep Marquardt's λ/3 after an accepted step and 10λ after a rejected one, before Nielsen's
 # gain-ratio update takes over: the first steps choose among the basins of multi-modal curves, and the cautious
 # rule chooses better there (Nielsen's rule from the first iteration sends some of the layer's benchmark curves to
@@ -98,13 +101,14 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
                         torch.full((C, S), torch.nan, dtype=z.dtype, device=z.device),
                         torch.ones((C, S), dtype=torch.bool, device=z.device))
     box = (obj.space.lower_bounds(z), obj.space.widths(z))
-    sse = obj.loss(obj.space.to_x(z.reshape(C, S, P), box)).reshape(N)
+    steps = {n: jacobian_step(z.dtype) * float(w) for n, w in zip(obj.space.names, box[1])}
+    r, J = obj.residuals_and_jacobian(obj.space.to_x(z.reshape(C, S, P), box), steps)
+    r, J = r.reshape(N, -1), J.reshape(N, -1, P)
+    sse = (r * r).sum(-1)
     converged = torch.zeros(N, dtype=torch.bool, device=z.device)
     iterations = torch.zeros(N, dtype=torch.long, device=z.device)
     last = torch.full((N,), torch.nan, dtype=z.dtype, device=z.device)
-    steps = {n: jacobian_step(z.dtype) * float(w) for n, w in zip(obj.space.names, box[1])}
-    w = _Moving.start(obj, z, sse, S)
-    tiny = torch.finfo(z.dtype).tiny
+    w = _Moving.start(obj, z, sse, S, normal_equations(r, J * box[1]))
     completed, interrupted = 0, False
     try:
         for it in tqdm(range(max_iter), disable=not progress, desc="gradient", leave=False):
@@ -112,12 +116,7 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
                 break
             done = _iterate(w, steps, box, it, (ftol, xtol, gtol, rtol))
             completed = it + 1
-            leave = done
-            if S > 1 and it >= PRUNE_AFTER:
-                # a start whose loss is still far above its curve's best is not going to win
-                sse[w.rows] = w.sse
-                best = torch.nan_to_num(sse, nan=torch.inf).reshape(C, S).amin(1)
-                leave = done | (w.sse > PRUNE_RATIO * best[w.curve] + tiny)
+            leave = done | _losing(w, sse, C, S, it) if S > 1 else done
             if bool(leave.any()):
                 out = leave.nonzero().squeeze(-1)
                 at = w.rows[out]
@@ -134,6 +133,34 @@ def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL,
                     converged.reshape(C, S), interrupted)
 
 
+def _losing(w: "_Moving", sse: Tensor, C: int, S: int, it: int) -> Tensor:
+    """Which moving pairs ``(M,)`` leave before converging: those :func:`_followed` by a lower start, and after
+    :data:`PRUNE_AFTER` iterations a start whose loss is still above :data:`PRUNE_RATIO` × its curve's best
+    (it is not going to win); ``sse`` ``(C·S,)`` is brought up to date."""
+    out = _followed(w, C, S)
+    if it >= PRUNE_AFTER:
+        sse[w.rows] = w.sse
+        best = torch.nan_to_num(sse, nan=torch.inf).reshape(C, S).amin(1)
+        out |= w.sse > PRUNE_RATIO * best[w.curve] + torch.finfo(sse.dtype).tiny
+    return out
+
+
+def _followed(w: "_Moving", C: int, S: int) -> Tensor:
+    """Which moving pairs ``(M,)`` lie within :data:`SAME_POINT` (max norm, unit box) of another start of their
+    curve with a lower loss: both descend into the same basin, and the one behind cannot end below the one
+    ahead (a step is taken only where it lowers the loss), so it is not followed further."""
+    slot = w.rows % S
+    z = w.z.new_full((C, S, w.z.shape[-1]), torch.inf)
+    z[w.curve, slot] = w.z
+    sse = w.sse.new_full((C, S), torch.inf)
+    sse[w.curve, slot] = torch.nan_to_num(w.sse, nan=torch.inf)
+    near = (z.unsqueeze(2) - z.unsqueeze(1)).abs().amax(-1) < SAME_POINT                    # (C, S, S)
+    order = torch.arange(S, device=z.device)
+    behind = (sse.unsqueeze(2) > sse.unsqueeze(1)) | ((sse.unsqueeze(2) == sse.unsqueeze(1))
+                                                      & (order.unsqueeze(1) > order.unsqueeze(0)))
+    return (near & behind).any(-1)[w.curve, slot]
+
+
 def _iterate(w: "_Moving", steps: dict[str, float], box: tuple[Tensor, Tensor], it: int,
              tests: tuple[float, float, float, float]) -> Tensor:
     """One damped step of every moving pair of ``w``, updated in place; which pairs pass a stopping test
@@ -143,7 +170,9 @@ def _iterate(w: "_Moving", steps: dict[str, float], box: tuple[Tensor, Tensor], 
     w.refresh(steps, box)
     step, cosine = _damped_step(w.grad, w.gram, w.rnorm, w.z, w.lam, w.obj.held)
     z_try = (w.z + step).clamp(0.0, 1.0)
-    sse_try = w.obj.loss(w.obj.space.to_x(z_try.unsqueeze(1), box))[:, 0]
+    # the trial point's residuals with their Jacobian: an accepted step has its normal equations ready
+    r, J = w.obj.residuals_and_jacobian(w.obj.space.to_x(z_try.unsqueeze(1), box), steps)
+    sse_try = (r[:, 0] * r[:, 0]).sum(-1)
     sa = w.sse
     better = (sse_try < sa) & torch.isfinite(sse_try)
     s = z_try - w.z
@@ -152,16 +181,18 @@ def _iterate(w: "_Moving", steps: dict[str, float], box: tuple[Tensor, Tensor], 
     w.lam, w.nu = _damping(w.lam, w.nu, better, (sa - sse_try) / sa.clamp_min(tiny), predicted, it)
     jumped = _extrapolate(w.obj, box, s, w.previous, z_try, sse_try, better)
     kept = torch.where(better.unsqueeze(-1), s, w.previous)
+    w.adopt(better, normal_equations(r[:, 0], J[:, 0] * box[1]))
+    w.stale = torch.zeros_like(better)
     if jumped is not None:
         z_try, sse_try, took = jumped
-        # after a jump the steps start a new sequence
+        # after a jump the steps start a new sequence, from a point whose normal equations are to be formed
         kept = torch.where(took.unsqueeze(-1), torch.zeros_like(s), kept)
+        w.stale = took
     w.previous = kept
     gain = (sa - sse_try) / sa.clamp_min(tiny)
     new_sse = torch.where(better, sse_try, sa)
     moved = (z_try - w.z).abs().amax(-1)
     w.z, w.sse = torch.where(better.unsqueeze(-1), z_try, w.z), new_sse
-    w.stale = better
     w.last = torch.where(better, moved, w.last)
     done = ((better & ((gain < ftol) | (moved < xtol))) | (cosine <= gtol) | (~better & (w.lam >= 1e8))
             | (new_sse <= w.floor))
@@ -186,7 +217,7 @@ class _Moving:
     last: Tensor           # the max-norm of the last accepted step (NaN before one)
     lam: Tensor
     nu: Tensor             # the growth of λ at the next rejection (Nielsen's rule)
-    stale: Tensor          # whether the point moved since its normal equations were formed
+    stale: Tensor          # whether the point jumped (an extrapolation) since its normal equations were formed
     # g = Jᵀr, JᵀJ and |r| at each point: a rejected step leaves the point, so they are reused, not re-evaluated
     grad: Tensor
     gram: Tensor
@@ -194,21 +225,29 @@ class _Moving:
     previous: Tensor       # the last accepted step, which the extrapolation compares the next with
 
     @classmethod
-    def start(cls, obj: Objective, z: Tensor, sse: Tensor, S: int) -> "_Moving":
-        """Every pair of the starts ``z`` ``(C·S, P)`` with their losses ``sse``."""
+    def start(cls, obj: Objective, z: Tensor, sse: Tensor, S: int, normal: tuple[Tensor, Tensor, Tensor]
+              ) -> "_Moving":
+        """Every pair of the starts ``z`` ``(C·S, P)`` with their losses ``sse`` and ``normal`` equations
+        (:func:`normal_equations`)."""
         (N, P), opts = z.shape, dict(dtype=z.dtype, device=z.device)
         rows = torch.arange(N, device=z.device)
         curve = rows // S
         floor = (100 * torch.finfo(z.dtype).eps) ** 2 * (obj.W * obj.D * obj.D).sum(-1)
         return cls(rows, curve, obj if S == 1 else obj.subset(curve), z.clone(), sse.clone(), floor[curve],
                    torch.full((N,), torch.nan, **opts), torch.full((N,), 1e-3, **opts), torch.full((N,), 2.0, **opts),
-                   torch.ones(N, dtype=torch.bool, device=z.device), torch.zeros((N, P), **opts),
-                   torch.zeros((N, P, P), **opts), torch.zeros(N, **opts), torch.zeros((N, P), **opts))
+                   torch.zeros(N, dtype=torch.bool, device=z.device), *normal, torch.zeros((N, P), **opts))
 
     def keep(self, index: Tensor) -> "_Moving":
         """The pairs ``index`` of these."""
         state = {f.name: getattr(self, f.name)[index] for f in fields(self) if f.name != "obj"}
         return _Moving(obj=self.obj.subset(index), **state)
+
+    def adopt(self, better: Tensor, normal: tuple[Tensor, Tensor, Tensor]) -> None:
+        """The ``normal`` equations of the trial points where their step is accepted (``better``)."""
+        g, H, rnorm = normal
+        self.grad = torch.where(better.unsqueeze(-1), g, self.grad)
+        self.gram = torch.where(better[:, None, None], H, self.gram)
+        self.rnorm = torch.where(better, rnorm, self.rnorm)
 
     def refresh(self, steps: dict[str, float], box: tuple[Tensor, Tensor]) -> None:
         """The normal equations of the points that moved (``stale``), from a forward-difference Jacobian."""
