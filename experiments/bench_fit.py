@@ -1,7 +1,7 @@
 """Fitting at scale, measured: speed against SciPy, the global optimum, memory, per-curve angles, float32 errors.
 
-    python experiments/bench_fit.py [--data DIR] [--threads 1] [--sections speed,optimum,angles,memory,stderr]
-                                    [--curves 10000] [--memory-curves 100000] [--write-optima]
+    python experiments/bench_fit.py [--data DIR] [--threads 1] [--sections speed,optimum,angles,memory,stderr,old]
+                                    [--curves 10000] [--memory-curves 100000] [--write-optima] [--old REF]
 
 Sections (each prints its numbers and ratios; the baseline always runs in the same process):
 
@@ -21,6 +21,10 @@ Sections (each prints its numbers and ratios; the baseline always runs in the sa
   float32, fitted in a subprocess whose peak RSS is its own high-water mark (``VmHWM``);
   throughput per curve beside the 61-curve one.
 - ``stderr``: float32 against float64 standard errors on sample 39 (Human Skin).
+- ``old``: the default fit with the code of an older commit (``--old``, read out of git) against
+  this checkout's, interleaved round by round in this process (``--repeats``; one round above 1000
+  curves), in CPU time: the CUReT curves at 61 and ``--curves`` curves, and face-like curves
+  (``scale`` normalization, n held, 768 curves); with the worst relative change of a curve's Δ_RMS.
 
 Only the public API (``fit``, ``Measurements``, models, ``SearchSpace``) is used,
 so ``PYTHONPATH=/work/main python experiments/bench_fit.py`` measures the code
@@ -29,12 +33,14 @@ before a change with the same script.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -43,6 +49,9 @@ import torch
 from scipy.optimize import minimize
 from scipy.stats import qmc
 
+from baseline import old_package, package
+from bench_layer import curves as face_curves
+
 from torchskin.data import curet
 from torchskin.fitting import fit
 from torchskin.fitting.space import SearchSpace
@@ -50,6 +59,8 @@ from torchskin.measurements import Measurements
 from torchskin.models import Directions, build_model
 
 MODEL = "absorptive-exponential"
+# the code before the fitting engine was shared with the layer and sped up
+OLD = "855592f"
 MODELS = ("lambertian", "oren-nayar", "jensen", "rh-gaussian", "rh-exponential",
           "absorptive-gaussian", "absorptive-exponential")
 REPO = Path(__file__).resolve().parents[1]
@@ -275,16 +286,69 @@ def section_stderr(ds):
     print("[stderr] sample 39, float32/float64 standard errors: " + ", ".join(parts) + " (target 0.9–1.1)")
 
 
+FACE_OPTIONS = dict(normalization="scale", bounds={"slope": (0.01, 2.0), "beta": (0.01, 1.0), "absorption": (0.0, 1.0)},
+                    fixed={"n": 1.37})
+
+
+def _old_new_cases(data: Measurements, big: int) -> list:
+    """(name, radiance, angles, fit options) of the old-against-new cases: the CUReT curves (max
+    normalization, n free) at 61 and ``big`` curves, and face-like curves (64 subjects × 4 regions × 3
+    channels × 35 bins, 1 % noise, "scale" normalization, n held at 1.37, the face study's bounds)."""
+    theta, y = face_curves(64)
+    theta, y = theta.double(), y.double()
+    face = (theta, theta, torch.full_like(theta, math.pi))
+    cases = [("CUReT-like", data.radiance, data.angles(), {}), ("face-like", y, face, FACE_OPTIONS)]
+    if big > data.num_curves:
+        cases.insert(1, ("CUReT-like", repeated(data, big).radiance, data.angles(), {}))
+    return cases
+
+
+def _timed_fit(root, radiance, angles, options: dict):
+    """``fit(MODEL, …)`` with the package at ``root`` (None: this checkout's): its CPU time and Δ_RMS."""
+    with package(root):
+        measurements = importlib.import_module("torchskin.measurements").Measurements(*angles, radiance)
+        run = importlib.import_module("torchskin.fitting").fit
+        t = time.process_time()
+        res = run(MODEL, measurements, **options)
+        return time.process_time() - t, res.delta_rms.reshape(-1)
+
+
+def section_old(data: Measurements, ref: str, big: int, repeats: int):
+    """The default fit with the code of commit ``ref`` and with this checkout's, interleaved round by round."""
+    print(f"| case | curves | CPU s, {ref[:7]} | CPU s, this checkout | speed-up | worst relative Δ_RMS change "
+          f"| curves worse by > 1e-4 |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    with tempfile.TemporaryDirectory() as scratch:
+        sides = {"old": old_package(ref, Path(scratch) / "old"), "new": None}
+        for name, radiance, angles, options in _old_new_cases(data, big):
+            rounds = repeats if radiance.shape[:-1].numel() <= 1000 else 1
+            times, out = {"old": [], "new": []}, {}
+            if rounds > 1:
+                for side, root in sides.items():                           # warm-up
+                    _timed_fit(root, radiance, angles, options)
+            for r in range(rounds):
+                for side in (("old", "new") if r % 2 == 0 else ("new", "old")):
+                    t, out[side] = _timed_fit(sides[side], radiance, angles, options)
+                    times[side].append(t)
+            old, new = float(np.median(times["old"])), float(np.median(times["new"]))
+            change = (out["new"] - out["old"]) / out["old"]
+            print(f"| {name} | {radiance.shape[:-1].numel()} | {old:.2f} | {new:.2f} | {old / new:.2f}x | "
+                  f"{float(change.nan_to_num().max()):+.1e} | {int((change > 1e-4).sum())} |")
+            sys.stdout.flush()
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", default=default_data_dir(), help="CUReT folder (default: $TORCHSKIN_DATA/curet)")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
-    parser.add_argument("--sections", default="speed,optimum,angles,memory,stderr",
+    parser.add_argument("--sections", default="speed,optimum,angles,memory,stderr,old",
                         help="comma-separated sections to run (default: all)")
     parser.add_argument("--curves", type=int, default=10_000, help="curves for the large angles case (default 10000)")
     parser.add_argument("--memory-curves", type=int, default=100_000, help="curves for the memory case (default 100000)")
     parser.add_argument("--scipy-starts", type=int, default=8,
                         help="starts per curve of the speed baseline (default 8: as many as the default fit's LM)")
+    parser.add_argument("--old", default=OLD, help=f"the baseline commit of the old section (default {OLD[:7]})")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds of the old section (default 3)")
     parser.add_argument("--write-optima", action="store_true", help="write tests/data/curet_optima.json")
     parser.add_argument("--models", default=",".join(MODELS), help="models of the optimum section (default: all)")
     parser.add_argument("--memory-child", type=int, default=0, help=argparse.SUPPRESS)
@@ -310,6 +374,8 @@ def main(argv=None):
         section_memory(data, args.data, args.memory_curves, args.threads)
     if "stderr" in sections:
         section_stderr(ds)
+    if "old" in sections:
+        section_old(data, args.old, args.curves, args.repeats)
 
 
 if __name__ == "__main__":
