@@ -29,7 +29,7 @@ import torch
 
 from bench_fit import default_data_dir, repeated
 from torchskin.data import curet
-from torchskin.fitting import api, fit
+from torchskin.fitting import collected, fit
 from torchskin.fitting.levenberg_marquardt import jacobian_step
 from torchskin.fitting.objective import Objective
 from torchskin.fitting.space import SearchSpace
@@ -55,12 +55,12 @@ def exact_lm_jacobian():
 @contextlib.contextmanager
 def central_standard_errors():
     """The standard errors from central differences, as before the exact Jacobian."""
-    shipped = api.standard_errors
-    api.standard_errors = functools.partial(shipped, exact=False)
+    shipped = collected.standard_errors
+    collected.standard_errors = functools.partial(shipped, exact=False)
     try:
         yield
     finally:
-        api.standard_errors = shipped
+        collected.standard_errors = shipped
 
 
 def cpu_best(fn, repeats: int) -> list[float]:
