@@ -297,9 +297,10 @@ def _old_new_cases(data: Measurements, big: int) -> list:
     theta, y = face_curves(64)
     theta, y = theta.double(), y.double()
     face = (theta, theta, torch.full_like(theta, math.pi))
-    cases = [("CUReT-like", data.radiance, data.angles(), {}), ("face-like", y, face, FACE_OPTIONS)]
+    shared = (data.theta_i, data.theta_s, data.phi_s)
+    cases = [("CUReT-like", data.radiance, shared, {}), ("face-like", y, face, FACE_OPTIONS)]
     if big > data.num_curves:
-        cases.insert(1, ("CUReT-like", repeated(data, big).radiance, data.angles(), {}))
+        cases.insert(1, ("CUReT-like", repeated(data, big).radiance, shared, {}))
     return cases
 
 

@@ -36,7 +36,7 @@ from .objective import Objective
 MAX_STEP = 0.25  # at most a quarter of each parameter's range per step (trust region)
 PRUNE_AFTER, PRUNE_RATIO = 10, 3.0
 # two starts of a curve this close (max norm in the unit box) are in one basin: only the lower is followed
-SAME_POINT = 3e-3
+SAME_POINT = 3e-4
 # iterations that keep Marquardt's λ/3 after an accepted step and 10λ after a rejected one, before Nielsen's
 # gain-ratio update takes over: the first steps choose among the basins of multi-modal curves, and the cautious
 # rule chooses better there (Nielsen's rule from the first iteration sends some of the layer's benchmark curves to
