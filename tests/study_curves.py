@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from torchskin.measurements import Measurements
-from torchskin.models import build_model
+from torchskin.models import build_model, study_policy
 
 REGIONS = ("forehead", "left_cheek", "right_cheek", "nose")
 CHANNELS = ("R", "G", "B")
@@ -30,7 +30,7 @@ def planted_curves(subjects=48, slope_per_decade=0.04, noise=0.003, seed=0, mode
     absorption = rng.uniform(0.1, 0.5, (S, 1, 1)) + np.array([0.0, 0.1, 0.2]) + np.zeros((1, R, 1))
     truth = {"slope": slope, "beta": beta, "absorption": absorption}
     m = build_model(model, batch_shape=(S, R, C), dtype=torch.float64)
-    m.set(**{k: torch.as_tensor(v) for k, v in truth.items()}, **m.study_fixed)
+    m.set(**{k: torch.as_tensor(v) for k, v in truth.items()}, **study_policy(model).fixed)
     theta = torch.deg2rad(torch.arange(1.0, 70.0, 2.0, dtype=torch.float64))
     phi = torch.full_like(theta, math.pi)
     with torch.no_grad():

@@ -10,7 +10,8 @@ from torchskin.faces import (REGION_LABELS, REGION_NAMES, DatasetError, FaceCurv
                              automatic_regions, extract_curves, load_dataset, region_iou, resolve_detector,
                              synthetic_cohort, table_5_1_cohort, write_dataset)
 from torchskin.faces.age_groups import AGE_GROUPS, AGE_RANGES, age_group
-from torchskin.faces.synthetic import OLDEST_AGE, TABLE_5_1_AGES, TABLE_5_1_SKIN
+from torchskin.faces.synthetic import OLDEST_AGE
+from torchskin.protocol import TABLE_5_1_AGES, TABLE_5_1_SKIN
 from torchskin.measurements import Measurements
 
 

@@ -7,7 +7,8 @@ import torch
 
 from torchskin.fitting import Measurements, fit
 from torchskin.layers import FitSettings, ScatteringFeatures, scattering_features, soft_angle_curves
-from torchskin.models import build_model
+from torchskin.models import build_model, study_policy
+from torchskin.protocol import bin_centers
 
 from study_curves import noisy_flash_curves
 
@@ -342,9 +343,9 @@ def test_soft_curves_refuse_a_zero_view_and_mixed_dtypes():
 
 def test_for_study_takes_the_models_declared_study_settings():
     layer = ScatteringFeatures.for_study("rh-gaussian")
-    probe = build_model("rh-gaussian")
-    assert layer.settings.fixed == probe.study_fixed and "n" in layer.settings.fixed
-    assert layer.settings.bounds == probe.study_bounds
+    policy = study_policy("rh-gaussian")
+    assert layer.settings.fixed == dict(policy.fixed) and "n" in layer.settings.fixed
+    assert layer.settings.bounds == dict(policy.bounds)
     assert "n" not in layer.names
     assert ScatteringFeatures.for_study("rh-gaussian", fixed={}).settings.fixed == {}
 
@@ -454,3 +455,16 @@ def test_a_curve_s_fit_does_not_depend_on_the_rest_of_the_batch():
     alone = torch.cat([layer(y[i:i + 6], theta) for i in range(0, 48, 6)])
     assert torch.equal(layer(y, theta), alone)
     assert torch.equal(layer(y.flip(0), theta).flip(0), alone)
+
+
+def test_transformer_and_soft_curves_default_to_the_protocols_bin_centres():
+    """Without angles the transformer reads its K features at the centres of K equal bins over 0–70°,
+    the angles the sweep and the soft curves use, not at the end-points."""
+    X = np.full((2, 35), 0.5)
+    theta = ScatteringParameterTransformer("oren-nayar").fit(X).theta_
+    np.testing.assert_allclose(theta, bin_centers().numpy(), rtol=0, atol=1e-15)
+    assert math.degrees(theta[0]) == pytest.approx(1.0) and math.degrees(theta[-1]) == pytest.approx(69.0)
+    n = torch.zeros(1, 3, 4, 4, dtype=torch.float64)
+    n[:, 2] = 1.0
+    curves = soft_angle_curves(torch.ones(1, 1, 4, 4, dtype=torch.float64), n, torch.ones(1, 1, 4, 4))
+    torch.testing.assert_close(curves.theta, torch.as_tensor(theta), rtol=0, atol=1e-15)

@@ -10,7 +10,8 @@ import pytest
 import torch
 import yaml
 
-from torchskin.models import AbsorptiveRaghebHancock, ParameterSpec, ScatteringModel, build_model, roughness_name
+from torchskin.models import (AbsorptiveRaghebHancock, ParameterSpec, ScatteringModel, StudyPolicy, available_models,
+                              build_model, register_model, roughness_name, study_policy)
 
 ALL = ("lambertian", "oren-nayar", "jensen", "rh-gaussian", "rh-exponential",
        "absorptive-gaussian", "absorptive-exponential")
@@ -390,23 +391,37 @@ def test_study_attributes_are_the_thesis_set_up():
     with pytest.raises(KeyError, match="unknown model"):
         roughness_name("lambert")
     for name in ALL:
-        m = build_model(name)
-        for k, (lo, hi) in m.study_bounds.items():
+        m, policy = build_model(name), study_policy(name)
+        for k, (lo, hi) in policy.bounds.items():
             assert m.bounds()[k][0] <= lo < hi <= m.bounds()[k][1], (name, k)
-        assert set(m.study_fixed) <= set(m.free_names())
-    assert build_model("absorptive-gaussian").study_bounds["slope"] == (0.01, 2.0)
-    assert build_model("rh-gaussian").study_bounds["slope"] == (0.01, 4.0)
-    assert build_model("oren-nayar").study_bounds["roughness"] == (0.0, math.pi)
-    # one held n for every layered model, and the table in the docstring says so
-    assert {build_model(m).study_fixed["n"] for m in ALL if "-" in m and m != "oren-nayar"} == {1.37}
-    assert "held at 1.37" in AbsorptiveRaghebHancock.__doc__ and "[0.01, 2] (roughness)" in AbsorptiveRaghebHancock.__doc__
+        assert set(policy.fixed) <= set(m.free_names())
+    assert study_policy("absorptive-gaussian").bounds["slope"] == (0.01, 2.0)
+    assert study_policy("rh-gaussian").bounds["slope"] == (0.01, 4.0)
+    assert study_policy("oren-nayar").bounds["roughness"] == (0.0, math.pi)
+    # one held n for every layered model, and each absorptive model contains its R–H model
+    assert {study_policy(m).fixed["n"] for m in ALL if "-" in m and m != "oren-nayar"} == {1.37}
+    assert [study_policy(m).nested for m in ALL if study_policy(m).nested] == ["rh-gaussian", "rh-exponential"]
+    with pytest.raises(KeyError, match="unknown model"):
+        study_policy("lambert")
 
 
-def test_study_attributes_are_checked_where_declared():
+def test_study_policy_is_read_only_data():
+    """The policy is data on the registry: reading it builds no module, and nobody can change it in place."""
+    policy = study_policy("rh-gaussian")
+    with pytest.raises(TypeError):
+        policy.fixed["n"] = 1.5
+    with pytest.raises(AttributeError):
+        policy.nested = "jensen"
+    assert not hasattr(build_model("rh-gaussian"), "study_fixed")
+
+
+def test_study_policy_is_checked_where_registered():
     spec = ParameterSpec("albedo", 0.0, 1.0, 0.5, "1", "albedo")
-    with pytest.raises(ValueError, match="roughness_parameter"):
-        type("Bad", (ScatteringModel,), {"specs": (spec,), "roughness_parameter": "slope", "evaluate": None})
-    with pytest.raises(ValueError, match=r"study_bounds\['albedo'\]"):
-        type("Bad", (ScatteringModel,), {"specs": (spec,), "study_bounds": {"albedo": (0.0, 2.0)}, "evaluate": None})
-    with pytest.raises(ValueError, match=r"study_fixed\['n'\]"):
-        type("Bad", (ScatteringModel,), {"specs": (spec,), "study_fixed": {"n": 1.37}, "evaluate": None})
+    factory = type("Bad", (ScatteringModel,), {"specs": (spec,), "evaluate": None})
+    with pytest.raises(ValueError, match="bad-a: roughness: 'slope'"):
+        register_model("bad-a", factory, StudyPolicy("slope"))
+    with pytest.raises(ValueError, match=r"bad-b: study bounds\['albedo'\]"):
+        register_model("bad-b", factory, StudyPolicy(bounds={"albedo": (0.0, 2.0)}))
+    with pytest.raises(ValueError, match=r"bad-c: study fixed\['n'\]"):
+        register_model("bad-c", factory, StudyPolicy(fixed={"n": 1.37}))
+    assert not {"bad-a", "bad-b", "bad-c"} & set(available_models())

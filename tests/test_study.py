@@ -9,7 +9,7 @@ from scipy import stats
 from study_curves import CHANNELS, REGIONS, planted_curves
 from torchskin.measurements import Measurements
 from torchskin.faces import age_group
-from torchskin.models import build_model
+from torchskin.models import build_model, study_policy
 from torchskin.correlation import pearson
 from torchskin.studies.age import (classification, fit_cohort, identifiability, p_from_r, recovery, check_config,
                                    study_settings)
@@ -144,10 +144,10 @@ def test_age_groups():
 def test_study_settings_read_the_model():
     """The study's ranges and held values are the model's own (conventions: Faces and age), updated by what is passed."""
     for name in ("absorptive-gaussian", "rh-exponential", "oren-nayar", "jensen", "lambertian"):
-        model = build_model(name)
+        policy = study_policy(name)
         bounds, fixed = study_settings(name)
-        assert bounds == {k: v for k, v in model.study_bounds.items() if k not in fixed}
-        assert fixed == model.study_fixed
+        assert bounds == {k: v for k, v in policy.bounds.items() if k not in fixed}
+        assert fixed == dict(policy.fixed)
     assert study_settings("rh-gaussian")[0]["slope"] == (0.01, 4.0)
     assert study_settings("absorptive-gaussian")[0]["slope"] == (0.01, 2.0)
     # an explicit fixed replaces the model's (n free), and a held parameter leaves the ranges

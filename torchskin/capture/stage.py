@@ -17,7 +17,9 @@ from torch import Tensor
 from .sphere_points import fibonacci_sphere, icosphere
 
 GRADIENTS = ("X", "Y", "Z", "Xc", "Yc", "Zc", "C")
-FRAMES = GRADIENTS + ("flash_cross", "flash_co")
+# the cross- and co-polarized flash frames
+FLASH = ("flash_cross", "flash_co")
+FRAMES = GRADIENTS + FLASH
 
 
 def flash_falloff_map(height: int, width: int, falloff, dtype=torch.float64, device=None) -> Tensor:

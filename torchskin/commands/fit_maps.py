@@ -84,14 +84,14 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def _options(args):
     from ..maps import CurveOptions, MapOptions
-    from ..models import build_model
+    from ..models import study_policy
 
     bounds = {}
     for name, values in args.bound or ():
         if len(values) != 2 or not values[0] < values[1]:
             raise InputError(f"--bound {name}: expected NAME=LO,HI with LO < HI, got {values}")
         bounds[name] = tuple(values)
-    fixed = {k: v for k, v in build_model(args.model).study_fixed.items() if k not in bounds}
+    fixed = {k: v for k, v in study_policy(args.model).fixed.items() if k not in bounds}
     for name, values in args.fix or ():
         if len(values) != 1:
             raise InputError(f"--fix {name}: expected one value, got {values}")

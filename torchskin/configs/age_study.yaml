@@ -14,7 +14,7 @@ curves:                  # torchskin.faces.extract_curves options
 models: [absorptive-exponential, absorptive-gaussian, rh-exponential, rh-gaussian, oren-nayar, jensen, lambertian]
 fit:
   method: grid+gradient
-  fixed: null            # null: each model's study_fixed (n = 1.37); the thesis fits s, β, a and k_model only
+  fixed: null            # null: each model's held study values (study_policy: n = 1.37); the thesis fits s, β, a and k_model only
   tie_slopes: true       # s = s'
   bounds: {}             # {model: {parameter: [lo, hi]}} over the study's ranges (conventions: Faces and age)
 statistics:

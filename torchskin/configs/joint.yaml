@@ -19,7 +19,7 @@ model:
   lam: 0.001                 # λ: rendering loss + λ · age loss
   normalization: scale
   bounds: null               # null: the study's ranges (conventions: Faces and age)
-  fixed: null                # null: the model's study_fixed (n = 1.37)
+  fixed: null                # null: the model's held study values (study_policy: n = 1.37)
   init_fit: true
   fit_method: gradient
   lr: 0.05

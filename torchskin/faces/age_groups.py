@@ -1,13 +1,12 @@
-"""The age groups of the face study: thesis Table 5.1 (19–29, 30–39, 40–49, 50 and over), named
-as the thesis pairs them in §5.6 (20 v 30, …) and as the study maps ages (conventions: Faces and age: < 30 → 20, 30–39 → 30,
-40–49 → 40, ≥ 50 → 50)."""
+"""The age group of each subject: the protocol's groups (:data:`torchskin.protocol.AGE_GROUPS`, thesis
+Table 5.1) as the study maps ages (conventions: Faces and age: < 30 → 20, 30–39 → 30, 40–49 → 40, ≥ 50 → 50)."""
 from __future__ import annotations
 
 import numpy as np
 
-AGE_GROUPS = (20, 30, 40, 50)
-# Table 5.1's ages of each group, youngest and oldest (None: open-ended)
-AGE_RANGES = ((19, 29), (30, 39), (40, 49), (50, None))
+from ..protocol import AGE_GROUP_EDGES, AGE_GROUPS, AGE_RANGES
+
+__all__ = ["AGE_GROUPS", "AGE_RANGES", "age_group"]
 
 
 def age_group(ages) -> np.ndarray:
@@ -29,4 +28,4 @@ def age_group(ages) -> np.ndarray:
     a = np.asarray(ages, dtype=float)
     if not np.isfinite(a).all():
         raise ValueError(f"ages: expected finite numbers, got {a[~np.isfinite(a)][:3].tolist()}")
-    return np.select([a < 30, a < 40, a < 50], [20, 30, 40], 50).astype(int)
+    return np.select([a < edge for edge in AGE_GROUP_EDGES], AGE_GROUPS[:-1], AGE_GROUPS[-1]).astype(int)

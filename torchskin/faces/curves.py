@@ -16,16 +16,15 @@ from typing import Mapping
 import torch
 from torch import Tensor
 
-from ..align import FLASH, INTERPOLATION, PAIRS, align_capture
+from ..align import INTERPOLATION, PAIRS, align_capture
 from ..geometry.warp import warp
 from ..capture.photometry import spherical_gradient_normals
-from ..capture.stage import GRADIENTS
+from ..capture.stage import FLASH, GRADIENTS
 from ..measurements import Measurements
+from ..protocol import BIN_WIDTH_DEG, MAX_ANGLE_DEG, RGB
 from .dataset import DatasetError, FaceDataset, SubjectFrames
 from .face_shape import REGION_LABELS, REGION_NAMES
 from .regions import FaceNotFoundError, FaceRegions, face_regions
-
-RGB = ("R", "G", "B")
 
 
 @dataclass(frozen=True)
@@ -164,7 +163,8 @@ def _bin_region(theta: Tensor, values: Tensor, edges: Tensor, min_count: int):
     return mean, se, theta_mean, torch.where(ok, counts, torch.zeros_like(counts))
 
 
-def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float = 2.0, max_angle_deg: float = 70.0,
+def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float = BIN_WIDTH_DEG,
+                   max_angle_deg: float = MAX_ANGLE_DEG,
                    mode: str = "bins", pixels: int = 1000, min_pixels: int = 20, min_bin_count: int = 3,
                    weights: str = "counts", bin_angle: str = "mean", align: str | bool = "auto",
                    align_options: Mapping | None = None, seed: int = 0, progress: bool | None = None,

@@ -30,19 +30,20 @@ import math
 from pathlib import Path
 from typing import Mapping
 
-from ..capture.stage import GRADIENTS
+from ..capture.stage import FLASH, GRADIENTS
 from ..data.images import RAW_SUFFIXES, check_encoding
 from ..errors import DatasetError
 from .dataset_exposure import EXPOSURE_MODES
 from .dataset_files import require_regular
+from .face_shape import REGION_NAMES
 
-FLASH = ("flash_cross", "flash_co")
 MAPS = ("normals", "mask", "regions")
 FILE_NAMES = GRADIENTS + FLASH + MAPS
 EXTENSIONS = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".npy") + RAW_SUFFIXES
 META_KEYS = ("flash_direction", "bit_depth", "notes", "encoding", "exposure", "synthetic")
 REQUIRED_COLUMNS = ("subject", "age", "gender", "skin_type", "cosmetics")
-MAX_LABEL = 4
+# the largest region label: one per region, 0 for none
+MAX_LABEL = len(REGION_NAMES)
 MAX_AGE = 150
 
 

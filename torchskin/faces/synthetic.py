@@ -22,27 +22,21 @@ from ..capture.skin_color import pigment_albedo
 from ..capture.photometry import photometric_stereo
 from ..errors import ConfigError
 from ..io import csv_text
-from ..models import RaghebHancock, build_model
+from ..models import build_model, study_policy
 from ..models.directions import Directions
-from .age_groups import AGE_RANGES
+from ..protocol import AGE_RANGES, RGB, TABLE_5_1_AGES, TABLE_5_1_SKIN
 from .dataset import REQUIRED_COLUMNS, DatasetWriter, parse_row
 from .face_shape import REGION_NAMES, FaceShape, render_face
 from .regions import automatic_regions
 
-CHANNELS = ("R", "G", "B")
-
-# Table 5.1: age group (AGE_RANGES) × gender, and skin type × gender × cosmetics
-TABLE_5_1_AGES = {"M": (9, 7, 1, 6), "F": (14, 6, 4, 1)}
-TABLE_5_1_SKIN = {  # skin type: (male, male with cream, female, female with make-up/cream)
-    2: (4, 0, 2, 3), 3: (9, 1, 3, 5), 4: (6, 0, 6, 6), 5: (2, 1, 0, 0)}
 # the oldest age drawn for Table 5.1's open-ended group "50 >"
 OLDEST_AGE = 65
 
-_HELD_N = RaghebHancock.study_fixed["n"]
+_HELD_N = study_policy("rh-exponential").fixed["n"]
 # skin of the layered models per channel (R, G, B), shifted by skin type t (per type away from 3),
 # by region, and jittered per subject (±subject) and per region/channel (±local); every value
 # stays inside the study's fitting ranges (conventions: Faces and age: slope ≤ 2, β ∈ [0.01, 1], a ∈ [0, 1]); n is the value
-# the study holds (study_fixed)
+# the study holds (its study_policy)
 LAYERED_SKIN = {
     "slope": {"base": (0.30, 0.33, 0.36), "type": -0.01, "subject": 0.05, "local": 0.015, "clamp": (0.05, 1.9),
               "region": {"forehead": 0.0, "left_cheek": 0.03, "right_cheek": 0.03, "nose": -0.05}},
@@ -112,7 +106,7 @@ def skin_parameters(model_name: str, row: Mapping, age_effect: Mapping[str, floa
 
     The layered models use :data:`LAYERED_SKIN`; any other model draws each parameter in the
     middle of its bounds. ``age_effect`` adds ``k`` per decade above 20 to a parameter;
-    cosmetics scale the model's ``roughness_parameter`` by ``1 − cosmetics_smoothing``.
+    cosmetics scale the model's roughness (:func:`~torchskin.models.study_policy`) by ``1 − cosmetics_smoothing``.
     """
     model = build_model(model_name)
     age, skin = float(row["age"]), int(row["skin_type"])
@@ -124,12 +118,12 @@ def skin_parameters(model_name: str, row: Mapping, age_effect: Mapping[str, floa
             table = {"base": (spec.lower + 0.4 * span,) * 3, "type": 0.0, "subject": 0.1 * span, "local": 0.02 * span,
                      "clamp": (spec.lower + 0.05 * span, spec.upper - 0.05 * span), "region": {}}
         shift = table["type"] * (skin - 3) + _uniform(g, table["subject"])
-        vals = torch.empty(len(REGION_NAMES), len(CHANNELS), dtype=torch.float64)
+        vals = torch.empty(len(REGION_NAMES), len(RGB), dtype=torch.float64)
         for r, region in enumerate(REGION_NAMES):
-            for c in range(len(CHANNELS)):
+            for c in range(len(RGB)):
                 vals[r, c] = table["base"][c] + table["region"].get(region, 0.0) + shift + _uniform(g, table["local"])
         vals = vals + age_effect.get(spec.name, 0.0) * (age - 20) / 10
-        if spec.name == model.roughness_parameter and row["cosmetics"] == "yes":
+        if spec.name == study_policy(model_name).roughness and row["cosmetics"] == "yes":
             vals = vals * (1 - cosmetics_smoothing)
         lo, hi = table["clamp"]
         out[spec.name] = vals.clamp(max(lo, spec.lower), min(hi, spec.upper))
@@ -271,7 +265,7 @@ def _age_effect(model: str, age_effect: float | Mapping[str, float]) -> dict[str
     """``{parameter: k per decade}``: a number is the model's roughness parameter's."""
     if not isinstance(age_effect, (int, float)):
         return dict(age_effect)
-    name = build_model(model).roughness_parameter
+    name = study_policy(model).roughness
     if name is None and age_effect:
         raise ValueError(f"age_effect: model {model!r} has no roughness parameter; pass a dict")
     return {name: float(age_effect)} if name else {}
@@ -321,7 +315,7 @@ def _channel_models(model: str, params: Sequence[Mapping[str, Tensor]], colors: 
     B = len(params)
     models, peaks = [], []
     d0 = Directions.from_angles(torch.zeros(1), torch.zeros(1), torch.full((1,), math.pi))
-    for c in range(len(CHANNELS)):
+    for c in range(len(RGB)):
         m = build_model(model, batch_shape=(B * (len(REGION_NAMES) + 1),), dtype=torch.float32)
         values = {}
         for k in params[0]:
@@ -368,7 +362,7 @@ def _truth_records(row: Mapping, model: str, params: Mapping[str, Tensor], color
     """The rows of ``truth.csv`` of one subject: per region × channel, every planted parameter."""
     records = []
     for r, region in enumerate(REGION_NAMES):
-        for c, ch in enumerate(CHANNELS):
+        for c, ch in enumerate(RGB):
             rec = {"subject": row["subject"], "region": region, "channel": ch, "model": model,
                    "age": row["age"], "skin_type": row["skin_type"], "cosmetics": row["cosmetics"]}
             rec.update({k: round(float(v[r, c]), 6) for k, v in params.items()})

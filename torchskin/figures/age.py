@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 from ..correlation import pearson
 from ..io import save_figure
 from ..models import MODEL_LABELS
+from ..protocol import AGE_GROUP_EDGES, SIGNIFICANCE
 
 REGION_COLORS = {"forehead": "tab:blue", "left_cheek": "tab:orange", "right_cheek": "tab:green", "nose": "tab:red"}
 
@@ -114,7 +115,7 @@ def parameter_age(fits, ages, model: str, path, parameters=None, held: dict | No
                 slope, icpt = np.polyfit(x_all[ok], y[ok], 1)
                 xs = np.array([x_all[ok].min(), x_all[ok].max()])
                 ax.plot(xs, slope * xs + icpt, "k:", lw=1.2)
-            mark = " *" if np.isfinite(pv) and pv < 0.05 else ""
+            mark = " *" if np.isfinite(pv) and pv < SIGNIFICANCE else ""
             if np.isfinite(r):
                 label = f"r = {r:.3f}{mark}"
             else:
@@ -123,7 +124,7 @@ def parameter_age(fits, ages, model: str, path, parameters=None, held: dict | No
             ax.set_title(f"{p} [{ch}]: {label}", fontsize=9, y=1.0)
             ax.set_xlabel("age")
     extra = "; " + ", ".join(f"{k} held at {v:g}" for k, v in held.items()) if held else ""
-    _suptitle(fig, f"{MODEL_LABELS.get(model, model)}: parameters against age (* p < 0.05){extra}")
+    _suptitle(fig, f"{MODEL_LABELS.get(model, model)}: parameters against age (* p < {SIGNIFICANCE:g}){extra}")
     return save_figure(fig, path, dpi=100)
 
 
@@ -158,9 +159,9 @@ def age_histogram(ages, genders, path) -> Path:
     bins = np.arange(np.floor(ages.min() / 5) * 5, np.ceil(ages.max() / 5) * 5 + 5, 5)
     kinds = sorted(set(genders))
     ax.hist([ages[genders == k] for k in kinds], bins=bins, stacked=True, label=kinds)
-    for edge in (30, 40, 50):
+    for edge in AGE_GROUP_EDGES:
         ax.axvline(edge, color="k", lw=0.8, ls=":")
-    ax.set_xlabel("age (dotted: group edges 30, 40, 50)")
+    ax.set_xlabel(f"age (dotted: group edges {', '.join(map(str, AGE_GROUP_EDGES))})")
     ax.set_ylabel("subjects")
     ax.legend(fontsize=8)
     fig.tight_layout()

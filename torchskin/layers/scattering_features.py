@@ -34,7 +34,7 @@ the Gauss–Newton matrix JᵀJ at the optimum is ill-conditioned with n free, a
 a hundred times better with n fixed (the measurement is on the results page, "The
 scattering layer"). The implicit gradient is exact, but the map y → θ* is linear only
 over small steps with n free, and the solve takes more iterations. Fix n, as the
-face study does (:meth:`ScatteringFeatures.for_study` holds the model's ``study_fixed``),
+face study does (:meth:`ScatteringFeatures.for_study` holds the model's study values),
 unless n itself is wanted.
 """
 from __future__ import annotations
@@ -54,7 +54,7 @@ from ..fitting.levenberg_marquardt import LOSS_RESOLUTION, minimize, to_x, to_z
 from ..fitting.objective import Objective
 from ..fitting.space import COARSE_GRID, SearchSpace
 from ..measurements import Measurements
-from ..models.registry import build_model
+from ..models.registry import build_model, study_policy
 from .arguments import check_curves, check_settings
 from .newton import newton_polish
 from .projection import LINEAR, ProjectedObjective, projectable
@@ -442,16 +442,15 @@ class ScatteringFeatures(nn.Module):
 
     @classmethod
     def for_study(cls, model: str = "absorptive-exponential", **kwargs) -> "ScatteringFeatures":
-        """The layer with the face study's settings of ``model``: its declared ``study_bounds``
-        and ``study_fixed`` (n held for the layered models), other arguments as for the constructor.
+        """The layer with the face study's settings of ``model``: the ranges and held values of its
+        :func:`~torchskin.models.study_policy` (n held for the layered models), other arguments as for the constructor.
 
         Example:
             >>> ScatteringFeatures.for_study("absorptive-exponential").names
             ('slope', 'beta', 'absorption')
         """
-        probe = build_model(model)
-        kwargs.setdefault("bounds", dict(probe.study_bounds))
-        kwargs.setdefault("fixed", dict(probe.study_fixed))
+        kwargs.setdefault("bounds", dict(study_policy(model).bounds))
+        kwargs.setdefault("fixed", dict(study_policy(model).fixed))
         return cls(model, **kwargs)
 
     @torch.compiler.disable

@@ -9,6 +9,7 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..measurements import Measurements
+from ..protocol import bin_centers
 from .scattering_features import FitSettings, output_names, scattering_features
 
 
@@ -54,7 +55,8 @@ class ScatteringParameterTransformer(TransformerMixin, BaseEstimator):
     Args:
         model: registry name of the model fitted to every curve.
         theta: the K angles (radians, flash beside the camera: θ_s = θ_i, φ_s = π);
-            default ``n_features`` angles evenly over 0–70° (one curve per row).
+            default the centres of ``n_features`` equal bins over 0–70° (one curve per row;
+            :func:`torchskin.protocol.bin_centers`).
         parameters, normalization, method, bounds, fixed, starts, max_iter:
             the inner fit (see :class:`~torchskin.layers.ScatteringFeatures`).
         curve_names: names for the curves in :meth:`get_feature_names_out`
@@ -100,7 +102,7 @@ class ScatteringParameterTransformer(TransformerMixin, BaseEstimator):
 
     def _angles(self, n_features: int) -> np.ndarray:
         if self.theta is None:
-            return np.linspace(0.0, math.radians(70.0), n_features)
+            return bin_centers(n_features).numpy()
         theta = np.asarray(self.theta, dtype=np.float64).reshape(-1)
         if theta.size == 0 or not np.all(np.isfinite(theta)) or theta.min() < 0 or theta.max() > math.pi / 2:
             raise ValueError("theta: expected K ≥ 1 finite angles in [0, π/2] radians")

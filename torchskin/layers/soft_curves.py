@@ -17,6 +17,7 @@ from torch import Tensor
 from torch.utils.checkpoint import checkpoint
 
 from .._checks import check_finite
+from ..protocol import BINS, MAX_ANGLE_DEG, bin_centers
 
 # values of the (B, K, rows, W) bin kernel computed at once: the image is binned in bands of rows,
 # so the peak stays near 4 × this many values instead of growing with the image (1.2 GiB of
@@ -52,8 +53,8 @@ def _check_images(flash: Tensor, normals: Tensor, masks: Tensor):
     check_finite(masks.to(flash.dtype), "region_masks")
 
 
-def soft_angle_curves(flash: Tensor, normals: Tensor, region_masks: Tensor, bins: int = 35,
-                      max_angle: float = 70.0, width: float | None = None, min_count: float = 1.0,
+def soft_angle_curves(flash: Tensor, normals: Tensor, region_masks: Tensor, bins: int = BINS,
+                      max_angle: float = MAX_ANGLE_DEG, width: float | None = None, min_count: float = 1.0,
                       view=(0.0, 0.0, 1.0)) -> SoftCurves:
     """Per-region, per-channel radiance curves against θ with Gaussian bin weights.
 
@@ -91,7 +92,7 @@ def soft_angle_curves(flash: Tensor, normals: Tensor, region_masks: Tensor, bins
         raise ValueError(f"max_angle: expected degrees in (0, 90], got {max_angle}")
     dtype, device = flash.dtype, flash.device
     step = math.radians(max_angle) / bins
-    centers = (torch.arange(bins, dtype=dtype, device=device) + 0.5) * step
+    centers = bin_centers(bins, max_angle, dtype=dtype, device=device)
     sigma = math.radians(width) if width is not None else 0.5 * step
     if sigma <= 0:
         raise ValueError(f"width: expected a positive number of degrees, got {width}")

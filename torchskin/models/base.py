@@ -55,41 +55,14 @@ class ScatteringModel(nn.Module, ABC):
     registry_name: ClassVar[str] = ""
     # parameters that enter only through the coefficients of a basis (see linear_basis)
     linear_parameters: ClassVar[tuple[str, ...]] = ()
-    # What the model means to the face study (thesis ch. 5, conventions: Faces and age), the one place every consumer
-    # reads it from (read-only: copy before changing): the parameter the study calls the model's
-    # roughness (None: it has none), the ranges the study's fits search (the others keep the fit's
-    # defaults) and the values the study holds.
-    roughness_parameter: ClassVar[str | None] = None
-    study_bounds: ClassVar[dict[str, tuple[float, float]]] = {}
-    study_fixed: ClassVar[dict[str, float]] = {}
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         if cls.specs:
-            cls._check_study()
-            study = {k: f"[{lo:g}, {hi:g}]" for k, (lo, hi) in cls.study_bounds.items()}
-            study.update({k: f"held at {v:g}" for k, v in cls.study_fixed.items()})
-            if cls.roughness_parameter is not None:
-                study[cls.roughness_parameter] = f"{study.get(cls.roughness_parameter, 'fit default')} (roughness)"
             doc = (cls.__dict__.get("__doc__") or "").rstrip()
-            table = parameter_table(cls.specs, study).replace("\n", "\n    ")
-            cls.__doc__ = (f"{doc}\n\n    Parameters (``specs``); the ``face study`` column is the face study's "
-                           f"range (thesis §5.2), its held value (``study_fixed``) and its roughness "
-                           f"(``roughness_parameter``):\n\n    {table}\n")
-
-    @classmethod
-    def _check_study(cls) -> None:
-        names = {s.name: s for s in cls.specs}
-        if cls.roughness_parameter is not None and cls.roughness_parameter not in names:
-            raise ValueError(f"{cls.__name__}.roughness_parameter: {cls.roughness_parameter!r} is not one of "
-                             f"{sorted(names)}")
-        for attr, entries in (("study_bounds", cls.study_bounds), ("study_fixed", cls.study_fixed)):
-            for k, v in entries.items():
-                spec = names.get(k)
-                lo, hi = v if attr == "study_bounds" else (v, v)
-                if spec is None or not spec.lower <= lo <= hi <= spec.upper:
-                    raise ValueError(f"{cls.__name__}.{attr}[{k!r}]: expected a parameter of the model within "
-                                     f"its bounds, got {v!r}")
+            table = parameter_table(cls.specs).replace("\n", "\n    ")
+            cls.__doc__ = (f"{doc}\n\n    Parameters (``specs``); the face study's ranges and held values are "
+                           f"its registry entry's (:func:`torchskin.models.study_policy`):\n\n    {table}\n")
 
     def __init__(self, batch_shape=(), *, dtype: torch.dtype | None = None, device=None,
                  bound_map: str = "sigmoid", bounds: Mapping | None = None, frozen=(), **values):

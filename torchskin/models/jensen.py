@@ -62,9 +62,6 @@ class JensenDiffuse(ScatteringModel):
 
     registry_name = "jensen"
     specs = (_SIGMA_S, _SIGMA_A, _ETA)
-    # the roughness parameter the thesis reads for this model (§5.4); σ_s, σ_a ∈ (0, 1) of §5.2
-    # are the class bounds already
-    roughness_parameter = "sigma_s"
     scale_only = frozenset({"sigma_s", "sigma_a"})
 
     def identifiability_notes(self, normalization: str) -> list[str]:

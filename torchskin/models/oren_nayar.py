@@ -64,9 +64,6 @@ class OrenNayar(ScatteringModel):
 
     registry_name = "oren-nayar"
     specs = (_ROUGHNESS, _ALBEDO)
-    roughness_parameter = "roughness"
-    # thesis §5.2: σ ∈ [0°, 180°], ρ ∈ [0, 1]
-    study_bounds = {"roughness": (0.0, math.pi), "albedo": (0.0, 1.0)}
 
     def evaluate(self, params, d: Directions) -> Tensor:
         return _oren_nayar(d, params["roughness"], params["albedo"])

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping
 
 import torch
 from torch import Tensor
@@ -89,11 +88,8 @@ def to_free(x: Tensor, lower, upper, bound_map: str = "sigmoid") -> Tensor:
     raise ValueError(f"bound_map: expected one of {BOUND_MAPS}, got {bound_map!r}")
 
 
-def parameter_table(specs, study: Mapping[str, str] | None = None) -> str:
+def parameter_table(specs) -> str:
     """The specs as a reStructuredText table (name, bounds, default, unit, meaning, smoothness).
-
-    ``study`` adds a column ``face study``: per name, the range or held value of the study's fits (conventions: Faces and age)
-    (``fit default`` for a name it leaves out).
 
     Example:
         >>> print(parameter_table([ParameterSpec("albedo", 0.0, 1.0, 0.5, "1", "diffuse albedo ρ")]))
@@ -103,9 +99,9 @@ def parameter_table(specs, study: Mapping[str, str] | None = None) -> str:
         albedo  [0.0, 1.0]  0.5      1     diffuse albedo ρ  smooth
         ======  ==========  =======  ====  ================  ==========
     """
-    header = ("name", "bounds", "default", "unit", "meaning", "smoothness") + (("face study",) if study else ())
+    header = ("name", "bounds", "default", "unit", "meaning", "smoothness")
     rows = [(s.name, f"[{s.lower!r}, {s.upper!r}]", repr(s.default), s.unit, s.description, s.smoothness)
-            + ((study.get(s.name, "fit default"),) if study else ()) for s in specs]
+            for s in specs]
     widths = [max(len(r[j]) for r in [header, *rows]) for j in range(len(header))]
     rule = "  ".join("=" * w for w in widths)
 

@@ -25,10 +25,6 @@ _BETA = ParameterSpec("beta", 0.0, 1.0, 0.5, "1", "subsurface/surface balance β
 _N = ParameterSpec("n", 1.0, 2.5, 1.37, "1", "refractive index of the upper layer")
 # the default sits inside the bounds (a = 0, R–H, is a bound), at Figure 3.6's first value
 _ABSORPTION = ParameterSpec("absorption", 0.0, 1.0, 0.25, "1", "fractional absorption a (0 = R–H)")
-# The face study holds n: the flash curves barely constrain it, and the thesis leaves it out of the
-# parameter–age test (§4.3.2, §6). Its value is R–H's for skin [81], the one the thesis quotes for
-# these models (Figures 3.6–3.10).
-_STUDY_FIXED = {"n": 1.37}
 
 
 def _check_correlation(correlation: str) -> str:
@@ -202,9 +198,6 @@ class RaghebHancock(ScatteringModel):
     """
 
     specs = (_SLOPE, _SUB_SLOPE, _BETA, _N)
-    roughness_parameter = "slope"
-    study_bounds = {"slope": (0.01, 4.0), "beta": (0.01, 1.0)}         # thesis §5.2
-    study_fixed = _STUDY_FIXED
 
     def __init__(self, correlation: str = "gaussian", batch_shape=(), *, tie_slopes: bool = True,
                  dtype=None, device=None, **options):
@@ -305,7 +298,6 @@ class AbsorptiveRaghebHancock(RaghebHancock):
 
     specs = (_SLOPE, _SUB_SLOPE, _BETA, _N, _ABSORPTION)
     linear_parameters = ("beta", "absorption")
-    study_bounds = {"slope": (0.01, 2.0), "beta": (0.01, 1.0), "absorption": (0.0, 1.0)}   # thesis §5.2
 
     @property
     def registry_name(self) -> str:  # type: ignore[override]

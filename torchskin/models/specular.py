@@ -80,7 +80,6 @@ class BeckmannSpecular(ScatteringModel):
         ParameterSpec("roughness", 0.02, 1.0, 0.3, "1", "rms microfacet slope m"),
         ParameterSpec("n", 1.0, 2.5, 1.38, "1", "refractive index"),
     )
-    roughness_parameter = "roughness"
     scale_only = frozenset({"albedo"})
 
     def evaluate(self, params, d: Directions) -> Tensor:

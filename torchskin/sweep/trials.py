@@ -14,6 +14,7 @@ from ..fitting.losses import MODES
 from ..layers import FitSettings
 from ..measurements import Measurements
 from ..models.registry import available_models, build_model
+from ..protocol import bin_centers
 from .joint_config import check_joint
 
 
@@ -34,7 +35,7 @@ def fit_recovery(config: dict) -> dict:
         lo, hi = space.bounds[name]
         planted[name] = lo + (0.2 + 0.6 * torch.rand(n, generator=g, dtype=torch.float64)) * (hi - lo)
     truth.set(**planted, **{k: v for k, v in space.fixed.items()})
-    theta = (torch.arange(bins, dtype=torch.float64) + 0.5) * math.radians(70.0) / bins
+    theta = bin_centers(bins)
     phi = torch.full_like(theta, math.pi)
     with torch.no_grad():
         y = truth(theta, theta, phi)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from ..faces import check_render_memory, load_dataset, synthetic_cohort
-from ..models.registry import build_model
+from ..models.registry import study_policy
 
 COHORT_MODEL = "absorptive-exponential"
 
@@ -26,7 +26,7 @@ def cohort_settings(subjects: int, age_effect: float, size: int, seed: int) -> d
         {'model': 'absorptive-exponential', 'subjects': 12, 'age_effect': {'slope': 0.05}, 'size': 48, 'seed': 0}
     """
     _check_settings(subjects, age_effect, size, seed)
-    roughness = build_model(COHORT_MODEL).roughness_parameter
+    roughness = study_policy(COHORT_MODEL).roughness
     return {"model": COHORT_MODEL, "subjects": int(subjects), "age_effect": {roughness: float(age_effect)},
             "size": int(size), "seed": int(seed)}
 

@@ -40,7 +40,7 @@ from ..fitting.metrics import delta_rms
 from ..fitting.objective import Objective
 from ..fitting.space import SearchSpace
 from ..measurements import Measurements
-from ..models.registry import build_model
+from ..models.registry import build_model, study_policy
 from ..faces.age_groups import AGE_GROUPS
 from .heads import HEADS, build_head, ordinal_to_log_probs
 from .splits import age_group_index
@@ -147,8 +147,8 @@ class JointAgeModule(pl.LightningModule):
         """The keyword arguments of :func:`torchskin.fitting.fit` for this module's physics fits."""
         hp = self.hparams
         probe = build_model(hp.model)
-        fixed = dict(probe.study_fixed if hp.fixed is None else hp.fixed)
-        bounds = {k: v for k, v in (hp.bounds or probe.study_bounds).items()
+        fixed = dict(study_policy(hp.model).fixed if hp.fixed is None else hp.fixed)
+        bounds = {k: v for k, v in (hp.bounds or study_policy(hp.model).bounds).items()
                   if k in probe.free_names() and k not in fixed}
         return {"normalization": hp.normalization, "method": hp.fit_method, "bounds": bounds, "fixed": fixed,
                 "starts": 1, "random_starts": 0}

@@ -1,8 +1,9 @@
 """The age study (thesis ch. 5): every model fitted to a cohort's face-region curves,
 parameter–age correlations, age classification by the thesis's protocol and an honest one, and
 the report."""
-from .classification import PAIRS, FeatureSet, age_regression, feature_set, honest_classification, thesis_protocol
-from .fits import STUDY_MODELS, CohortFits, fit_cohort, study_settings
+from ...protocol import AGE_GROUP_PAIRS, STUDY_MODELS
+from .classification import FeatureSet, age_regression, feature_set, honest_classification, thesis_protocol
+from .fits import CohortFits, fit_cohort, study_settings
 from .identifiability import identifiability
 from .recovery import read_truth, recovery
 from .pipeline import Study, analyze
@@ -13,5 +14,5 @@ from .workflow import age_study
 
 __all__ = ["fit_cohort", "CohortFits", "STUDY_MODELS", "study_settings", "recovery", "read_truth",
            "correlations", "p_from_r", "CATEGORIES", "feature_set", "FeatureSet",
-           "thesis_protocol", "honest_classification", "age_regression", "PAIRS",
+           "thesis_protocol", "honest_classification", "age_regression", "AGE_GROUP_PAIRS",
            "check_config", "identifiability", "analyze", "Study", "write_outputs", "age_study"]

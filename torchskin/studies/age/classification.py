@@ -27,12 +27,11 @@ from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC, SVR
 
 from ...faces.age_groups import age_group
-from ...models import build_model
+from ...models import study_policy
+from ...protocol import AGE_GROUP_PAIRS, DEFAULT_FEATURES
 from .fits import CohortFits
 from .linear_svm import grouped_folds, holdout, majority_predict, svm_predict
 
-PAIRS = ((20, 30), (20, 40), (20, 50), (30, 40), (30, 50), (40, 50))
-DEFAULT_FEATURES = ("slope", "beta", "absorption")
 # ``excluded``: the honest protocol's parameters left out as not identifiable, each with its reason
 COLUMNS = ("protocol", "task", "model", "features", "metric", "value", "baseline", "p_permutation", "excluded")
 
@@ -71,7 +70,7 @@ def feature_set(fits: CohortFits, model: str, parameters=DEFAULT_FEATURES, regio
         if bad:
             raise ValueError(f"{kind}: unknown {bad}; expected some of {known}")
     fitted = fits.fitted_parameters(model)
-    roughness = build_model(model).roughness_parameter or "slope"
+    roughness = study_policy(model).roughness or "slope"
     params = []
     for p in parameters:
         p = roughness if p == "slope" else p
@@ -112,7 +111,7 @@ def task_name(pair) -> str:
     return f"{pair[0]}v{pair[1]}"
 
 
-def thesis_protocol(fs: FeatureSet, pairs=PAIRS, repeats: int = 10, test_size: float = 0.1,
+def thesis_protocol(fs: FeatureSet, pairs=AGE_GROUP_PAIRS, repeats: int = 10, test_size: float = 0.1,
                     seed: int = 0) -> list[dict]:
     """The thesis's protocol: per age-group pair, a random ``test_size`` hold-out of the curves
     (subjects not kept together), an SVM, plain accuracy; averaged over ``repeats`` seeded
@@ -213,7 +212,7 @@ def honest_classification(fs: FeatureSet, pair, folds: int = 5, permutations: in
             "subjects": per_class.tolist()}
 
 
-def honest_rows(fs: FeatureSet, pairs=PAIRS, folds: int = 5, permutations: int = 199, seed: int = 0,
+def honest_rows(fs: FeatureSet, pairs=AGE_GROUP_PAIRS, folds: int = 5, permutations: int = 199, seed: int = 0,
                 stop_after: int | None = 10) -> list[dict]:
     """:func:`honest_classification` for every pair, as ``classification.csv`` rows (model/features left out)."""
     rows = []

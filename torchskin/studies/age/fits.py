@@ -4,7 +4,7 @@ The thesis's chapter 5 set-up: ``scale`` normalization (its k_model, one free
 positive scale per curve), s = s′, and the ranges of §5.2 — new model
 s ∈ [0.01, 2], R–H s ∈ [0.01, 4], β ∈ [0.01, 1], a ∈ [0, 1], Oren–Nayar
 σ ∈ [0°, 180°] — with n held. Each model declares its own ranges and held values
-(``build_model(name).study_bounds``, ``.study_fixed``). The curves are a batch
+(:func:`~torchskin.models.study_policy`). The curves are a batch
 ``(subjects, regions, channels)``.
 """
 from __future__ import annotations
@@ -17,11 +17,8 @@ import torch
 
 from ...fitting import FitResult, fit
 from ...measurements import Measurements
-from ...models import build_model
-
-# the thesis's ch. 5 order (Oren–Nayar before Jensen, as its tables list them)
-STUDY_MODELS = ("absorptive-exponential", "absorptive-gaussian", "rh-exponential", "rh-gaussian", "oren-nayar",
-                "jensen", "lambertian")
+from ...models import build_model, study_policy
+from ...protocol import STUDY_MODELS
 
 
 def study_settings(model: str, bounds: dict | None = None, fixed: dict | None = None) -> tuple[dict, dict]:
@@ -29,8 +26,9 @@ def study_settings(model: str, bounds: dict | None = None, fixed: dict | None = 
 
     Args:
         model: registry name.
-        bounds: ``{parameter: (lo, hi)}`` replacing entries of the model's ``study_bounds``.
-        fixed: ``{parameter: value}`` held instead of the model's ``study_fixed`` (None: those);
+        bounds: ``{parameter: (lo, hi)}`` replacing entries of the model's study ranges
+            (:func:`~torchskin.models.study_policy`).
+        fixed: ``{parameter: value}`` held instead of the model's study values (None: those);
             names the model lacks are ignored.
 
     Returns:
@@ -42,10 +40,10 @@ def study_settings(model: str, bounds: dict | None = None, fixed: dict | None = 
         >>> study_settings("oren-nayar", fixed={"n": 1.4})[1]
         {}
     """
-    probe = build_model(model)
-    params = probe.parameter_names()
-    held = dict(probe.study_fixed) if fixed is None else {k: v for k, v in fixed.items() if k in params}
-    ranges = {**probe.study_bounds, **(bounds or {})}
+    params = build_model(model).parameter_names()
+    policy = study_policy(model)
+    held = dict(policy.fixed) if fixed is None else {k: v for k, v in fixed.items() if k in params}
+    ranges = {**policy.bounds, **(bounds or {})}
     return {k: v for k, v in ranges.items() if k in params and k not in held}, held
 
 
@@ -123,9 +121,9 @@ def fit_cohort(measurements: Measurements, subjects, regions, channels, models=S
         subjects, regions, channels: the names of the three batch axes.
         models: registry names; R–H models are fitted before the absorptive ones, whose fits
             also start from the R–H optimum with a = 0 (the absorptive model contains R–H).
-        bounds: ``{model: {parameter: (lo, hi)}}`` replacing entries of each model's ``study_bounds``.
+        bounds: ``{model: {parameter: (lo, hi)}}`` replacing entries of each model's study ranges.
         fixed: ``{parameter: value}`` held in every model that has the parameter (e.g. ``{"n": 1.4}``);
-            None (default): each model's ``study_fixed`` (n = 1.37 in the layered models).
+            None (default): each model's study values (n = 1.37 in the layered models).
         fit_options: passed to :func:`torchskin.fitting.fit` (``grid``, ``starts``, ``max_iter``…).
 
     Example:
@@ -146,12 +144,12 @@ def fit_cohort(measurements: Measurements, subjects, regions, channels, models=S
                          f"got {tuple(measurements.batch_shape)}")
     settings = {name: study_settings(name, (bounds or {}).get(name), fixed) for name in models}
     results, seconds = {}, {}
-    order = sorted(models, key=lambda m: m.startswith("absorptive-"))
+    order = sorted(models, key=lambda m: study_policy(m).nested is not None)
     for name in order:
         t = time.perf_counter()
         b, f = settings[name]
         options = dict(fit_options)
-        nested = "rh-" + name.split("-", 1)[1] if name.startswith("absorptive-") else None
+        nested = study_policy(name).nested
         if nested in results:
             start = results[nested].params
             options["init"] = {k: start[k].clamp(*b[k]) if k in b else start[k]

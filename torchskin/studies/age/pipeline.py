@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...models import build_model
+from ...models import study_policy
 from . import classification, statistics
 from .fits import CohortFits, fit_cohort
 from .identifiability import identifiability
@@ -82,7 +82,7 @@ def honest_features(fits: CohortFits, model: str, wanted, ident: dict) -> tuple[
     the model's roughness) that its fit determined and the data identify (``ident``:
     :func:`~torchskin.studies.age.identifiability.identifiability`); and ``parameter: reason`` for
     each one left out."""
-    roughness = build_model(model).roughness_parameter or "slope"
+    roughness = study_policy(model).roughness or "slope"
     chosen, excluded = [], []
     for p in wanted:
         p = roughness if p == "slope" else p

@@ -8,6 +8,7 @@ import numpy as np
 
 from ...fitting.profile import Interval, profile_intervals
 from ...measurements import Measurements
+from ...protocol import DEFAULT_FEATURES
 from .fits import CohortFits, study_settings
 from .identifiability import identifiability
 
@@ -41,7 +42,7 @@ def planted_intervals(measurements: Measurements, fits: CohortFits, model: str, 
                              tie_slopes=fit_config.get("tie_slopes", True))
 
 
-def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope", "beta", "absorption"),
+def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=DEFAULT_FEATURES,
              relative_tolerance: dict | None = None, absolute_tolerance: dict | None = None,
              intervals: dict[str, Interval] | None = None) -> list[dict]:
     """How well ``model``'s fit recovers the planted parameters of ``truth`` (rows of ``truth.csv``),

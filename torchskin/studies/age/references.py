@@ -13,7 +13,7 @@ from pathlib import Path
 from ...config import check_fixed, check_model_bounds, finite_number, nearest, parameters_of, unknown_parameter
 from ...errors import ConfigError
 from ...faces.age_groups import AGE_GROUPS
-from ...models import available_models, build_model
+from ...models import available_models, build_model, study_policy
 
 
 def check_bounds(bounds: dict, models, where: str) -> None:
@@ -33,7 +33,7 @@ def check_age_effect(cohort: dict, where: str) -> None:
     if not isinstance(effect, dict):
         if not finite_number(effect):
             raise ConfigError(f"{where}: expected a finite number, got {effect!r}")
-        if effect and probe.roughness_parameter is None:
+        if effect and study_policy(model).roughness is None:
             raise ConfigError(f"{where}: cohort.model {model!r} has no roughness parameter for a number to "
                               f"raise; give {{parameter: rise per decade}} over {list(probe.free_names())}, or 0")
         return

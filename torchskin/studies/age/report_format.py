@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...models import build_model
+from ...models import study_policy
 from . import statistics
 from .pipeline import Study
 
@@ -24,7 +24,7 @@ def r_cell(r: float, p: float) -> str:
 
 def roughness(model: str) -> str | None:
     """The model's roughness parameter, None for a model without one (Lambert)."""
-    return build_model(model).roughness_parameter
+    return study_policy(model).roughness
 
 
 def not_recovered(study: Study, model: str) -> set[str]:

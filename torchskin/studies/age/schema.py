@@ -18,16 +18,13 @@ from ...capture.motion import KINDS as MOTIONS
 from ...config import check_fields, field_range, nearest
 from ...errors import ConfigError
 from ...faces import check_render_memory
-from ...faces.curves import RGB
 from ...faces.face_shape import REGION_NAMES
+from ...fitting.arguments import METHODS
 from ...models import available_models
-from . import classification, statistics
-from .fits import STUDY_MODELS
+from ...protocol import AGE_GROUP_PAIRS, DEFAULT_FEATURES, RGB, STUDY_MODELS
+from . import statistics
 from .references import check_references
 
-# bytes per pixel of one subject while rendering and extracting curves (frames, normals,
-# intermediates): about 3000 measured (peak RSS, 192 px, batch 2), doubled for margin
-FIT_METHODS = ("grid", "gradient", "grid+gradient")
 # the seeds reach numpy and scikit-learn, whose seeds are 32-bit
 SEED = field_range(0, 2 ** 32 - 1)
 
@@ -73,7 +70,7 @@ class CurvesSection:
 
 @dataclass
 class FitSection:
-    method: str = field(default="grid+gradient", metadata=field_range(choices=FIT_METHODS))
+    method: str = field(default="grid+gradient", metadata=field_range(choices=METHODS))
     fixed: Optional[dict] = None
     tie_slopes: bool = True
     bounds: dict = field(default_factory=dict)
@@ -87,10 +84,10 @@ class StatisticsSection:
 
 @dataclass
 class ClassificationSection:
-    parameters: list = field(default_factory=lambda: list(classification.DEFAULT_FEATURES))
+    parameters: list = field(default_factory=lambda: list(DEFAULT_FEATURES))
     regions: Optional[list] = field(default=None, metadata=field_range(choices=REGION_NAMES))
     channels: Optional[list] = field(default=None, metadata=field_range(choices=(*RGB, "gray")))
-    pairs: list = field(default_factory=lambda: [list(p) for p in classification.PAIRS])
+    pairs: list = field(default_factory=lambda: [list(p) for p in AGE_GROUP_PAIRS])
     folds: int = field(default=5, metadata=field_range(2))
     permutations: int = field(default=99, metadata=field_range(19))
     stop_after: int = field(default=10, metadata=field_range(1))
@@ -102,7 +99,7 @@ class ClassificationSection:
 @dataclass
 class RecoverySection:
     model: Optional[str] = None
-    parameters: list = field(default_factory=lambda: ["slope", "beta", "absorption"])
+    parameters: list = field(default_factory=lambda: list(DEFAULT_FEATURES))
 
 
 @dataclass

@@ -11,10 +11,11 @@ import numpy as np
 from scipy import stats
 
 from ...correlation import pearson
+from ...protocol import SIGNIFICANCE
 from .fits import CohortFits
 
 CATEGORIES = ("all", "gender", "section", "skin_type", "cosmetics")
-SIGNIFICANCE = 0.05
+__all__ = ["CATEGORIES", "COLUMNS", "SIGNIFICANCE", "correlations", "lookup", "p_from_r"]
 COLUMNS = ("model", "parameter", "channel", "category", "value", "n", "r", "p")
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...models import MODEL_LABELS, build_model
+from ...models import MODEL_LABELS, study_policy
 from .pipeline import Study
 from .statistics import SIGNIFICANCE
 
@@ -16,7 +16,7 @@ def _slopes(study: Study) -> str:
     """Which models' roughness correlates with age (all samples, per channel), with r and p."""
     found, total = [], 0
     for m in study.fits.models:
-        p = build_model(m).roughness_parameter
+        p = study_policy(m).roughness
         rows = [r for r in study.correlations if r["model"] == m and r["parameter"] == p and r["category"] == "all"]
         total += bool(rows)
         sig = [r for r in rows if np.isfinite(r["p"]) and r["p"] < SIGNIFICANCE]

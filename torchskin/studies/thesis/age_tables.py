@@ -6,8 +6,9 @@ p < 0.05 cells is lost in the text), so the report derives p from r and the samp
 """
 from __future__ import annotations
 
-# Table 5.1, subjects per age group (19–29, 30–39, 40–49, 50 +)
-TABLE_5_1_AGES = {"M": (9, 7, 1, 6), "F": (14, 6, 4, 1)}
+from ...protocol import TABLE_5_1_AGES
+
+__all__ = ["TABLE_5_1_AGES", "SAMPLES", "TABLE_5_2_TO_5_4", "TABLE_5_5_TO_5_8", "CATEGORY_OF", "TABLE_5_9_TO_5_15"]
 
 # samples (subject × region curves) behind each table: Table 5.1's 23 men and 25 women, 4 regions
 SAMPLES = {"all": 192, "M": 92, "F": 100, "forehead": 48, "cheeks": 96}
