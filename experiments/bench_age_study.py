@@ -85,11 +85,14 @@ def _package(root: Path | None):
         sys.modules.update(mine)
 
 
-def _study(root: Path | None, cfg: dict, out: Path):
-    """One whole study with the package at ``root``: (its stage seconds, CPU seconds, the study, files)."""
+def _study(root: Path | None, raw: dict, out: Path):
+    """One whole study of config ``raw`` (resolved by that package's own check) with the package at
+    ``root``: (its stage seconds, CPU seconds, the study, files)."""
     with _package(root):
+        from torchskin.studies.age.schema import check_config
         from torchskin.studies.age.workflow import age_study
 
+        cfg = check_config(raw)
         t = time.perf_counter()
         study, files = age_study(cfg, None, out)
         study.seconds["wall"] = time.perf_counter() - t
@@ -152,17 +155,18 @@ def _new_only(study) -> list[str]:
     return rows + [f"| **total** | {study.seconds['wall']:.1f} | {sum(study.cpu_seconds.values()):.1f} |"]
 
 
-def _direct_fit(study, cfg: dict) -> str:
+def _direct_fit(study) -> str:
     """The absorptive model fitted directly on the curves' own angles against the study's two-stage fit."""
     from torchskin.fitting import fit
     from torchskin.studies.age import fit_cohort, study_settings
 
     curves, name = study.curves, "absorptive-exponential"
     t = time.perf_counter()
-    fit_cohort(curves.measurements, curves.subjects, curves.regions, curves.channels, (name,), fixed=cfg["fit"]["fixed"])
+    options = study.config["fit"]
+    fit_cohort(curves.measurements, curves.subjects, curves.regions, curves.channels, (name,), options)
     two = time.perf_counter() - t
     t = time.perf_counter()
-    bounds, fixed = study_settings(name, None, cfg["fit"]["fixed"])
+    bounds, fixed = study_settings(name, None, options.fixed)
     fit(name, curves.measurements, normalization="scale", bounds=bounds, fixed=fixed)
     direct = time.perf_counter() - t
     return (f"baseline ({name}, same curves, same process): direct fit {direct:.1f} s, "
@@ -195,17 +199,17 @@ def main() -> int:
     from torchskin.studies.age import check_config
 
     raw = load_config(args.config) if args.config else load_packaged_config("age_study")
-    cfg = check_config(raw, args.config or "age_study.yaml (packaged)")
-    cfg["cohort"]["subjects"] = args.subjects
+    raw["cohort"] = {**(raw.get("cohort") or {}), "subjects": args.subjects}
+    check_config(raw, args.config or "age_study.yaml (packaged)")
     print(f"torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}")
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
         # a small study first, not timed: the process's first allocations of the render's memory and
         # its lazy imports would otherwise fall on whichever timed run comes first
-        _study(None, {**cfg, "cohort": {**cfg["cohort"], "subjects": 8}}, scratch / "warm_up" / "age_study")
-        old = None if args.no_old else _study(_old_package(args.old, scratch / "old"), cfg,
+        _study(None, {**raw, "cohort": {**raw["cohort"], "subjects": 8}}, scratch / "warm_up" / "age_study")
+        old = None if args.no_old else _study(_old_package(args.old, scratch / "old"), raw,
                                               scratch / "old_run" / "age_study")
-        new = _study(None, cfg, scratch / "new_run" / "age_study")
+        new = _study(None, raw, scratch / "new_run" / "age_study")
         _print_report(*new)
         if old is None:
             print("\n".join(["", "**Stages (this checkout)**", ""] + _new_only(new[0])))
@@ -214,7 +218,7 @@ def main() -> int:
                                  "same process**", ""] + _stage_table(old[0], new[0]) + [""]))
             print("\n".join(_agreement(old[1], new[1])))
         if args.direct_fit:
-            print("\n" + _direct_fit(new[0], cfg))
+            print("\n" + _direct_fit(new[0]))
     return 0
 
 

@@ -25,7 +25,7 @@ import time
 import numpy as np
 import torch
 
-from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
+from torchskin.faces import CohortOptions, extract_curves, load_dataset, synthetic_cohort
 from torchskin.fitting import Measurements, fit, profile_intervals
 from torchskin.models import build_model
 from torchskin.studies.age import fit_cohort, read_truth, study_settings
@@ -49,7 +49,7 @@ def model_curves(n: int, seed: int = 0):
 
 def rendered_cohort(subjects: int, folder):
     """The default cohort's curves, its planted parameters (batch-shaped) and the subjects/regions/channels."""
-    root = synthetic_cohort(folder, subjects=subjects, progress=False)
+    root = synthetic_cohort(folder, CohortOptions(subjects=subjects), progress=False)
     curves = extract_curves(load_dataset(root, on_error="skip"), progress=False)
     rows = {(r["subject"], r["region"], r["channel"]): r for r in read_truth(root / "truth.csv")}
     shape = curves.measurements.batch_shape

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import torch
 
-from torchskin.faces import (REGION_NAMES, FaceNotFoundError, automatic_regions, detect_face_box, extract_curves,
-                             landmark_detector_available, load_dataset, region_iou, resolve_detector, synthetic_cohort)
+from torchskin.faces import (REGION_NAMES, CohortOptions, FaceNotFoundError, automatic_regions, detect_face_box,
+                             extract_curves, landmark_detector_available, load_dataset, region_iou, resolve_detector, synthetic_cohort)
 
 
 def detectors() -> list[str]:
@@ -76,7 +76,7 @@ def cohort(args) -> None:
     tmp = Path(tempfile.mkdtemp())
     try:
         t0 = time.perf_counter()
-        root = synthetic_cohort(tmp / "cohort", subjects=args.subjects, size=args.size, progress=False)
+        root = synthetic_cohort(tmp / "cohort", CohortOptions(subjects=args.subjects, size=args.size), progress=False)
         t_render = time.perf_counter() - t0
         t0 = time.perf_counter()
         ds = load_dataset(root)

@@ -32,7 +32,7 @@ import torch
 from sklearn.metrics import balanced_accuracy_score
 
 from bench_options import experiment_parser
-from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
+from torchskin.faces import CohortOptions, extract_curves, load_dataset, synthetic_cohort
 from torchskin.studies.age.classification import svm
 from torchskin.training import FaceCurvesDataModule, JointAgeModule
 from torchskin.training.run import TRAINER_DEFAULTS
@@ -79,8 +79,8 @@ def cohort_rows(name: str, effect, args) -> list[tuple]:
         t = time.perf_counter()
         folder = Path(args.out) / f"{name}-seed{seed}"
         if not (folder / "subjects.csv").is_file():
-            synthetic_cohort(folder, subjects=args.subjects, age_effect=effect, size=args.size, seed=seed,
-                             progress=False)
+            options = CohortOptions(subjects=args.subjects, age_effect=effect, size=args.size, seed=seed)
+            synthetic_cohort(folder, options, progress=False)
         curves = extract_curves(load_dataset(folder), progress=False)
         t_render += time.perf_counter() - t
         rows += [one_split(curves, 100 * seed + split, args.epochs) for split in range(args.splits)]

@@ -20,7 +20,7 @@ from sklearn.metrics import balanced_accuracy_score
 from torch import nn
 
 from bench_options import experiment_parser
-from torchskin.faces import REGION_LABELS, REGION_NAMES, load_dataset, subject_normals, synthetic_cohort
+from torchskin.faces import CohortOptions, REGION_LABELS, REGION_NAMES, load_dataset, subject_normals, synthetic_cohort
 from torchskin.layers import ScatteringFeatures
 from torchskin.training import stratified_split
 
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     folder = Path(args.out) / "cohort"
     if not (folder / "subjects.csv").is_file():
-        synthetic_cohort(folder, subjects=args.subjects, age_effect=0.05, size=64, progress=False)
+        synthetic_cohort(folder, CohortOptions(subjects=args.subjects, age_effect=0.05, size=64), progress=False)
     flash, normals, masks, ages = load_faces(folder)
     y = (ages >= 40).long()
     train, _, test = stratified_split(ages, (0.7, 0.0, 0.3), seed=0)

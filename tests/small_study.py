@@ -1,7 +1,7 @@
 """A small age study for the command-level tests: a 4-subject cohort and a config of one model."""
 import pytest
 
-from torchskin.faces import synthetic_cohort
+from torchskin.faces import CohortOptions, synthetic_cohort
 
 SMALL = ("models: [lambertian]\nclassification: {permutations: 19, repeats: 1, pairs: [[20, 50]]}\n"
          "cohort: {subjects: 4, size: 48}\n")
@@ -10,7 +10,8 @@ SMALL = ("models: [lambertian]\nclassification: {permutations: 19, repeats: 1, p
 @pytest.fixture(scope="module")
 def cohort(tmp_path_factory):
     """A rendered 4-subject cohort, once per test module."""
-    return synthetic_cohort(tmp_path_factory.mktemp("study") / "cohort", subjects=4, size=48, seed=2, progress=False)
+    return synthetic_cohort(tmp_path_factory.mktemp("study") / "cohort", CohortOptions(subjects=4, size=48, seed=2),
+                            progress=False)
 
 
 @pytest.fixture

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from conftest import require_data
-from torchskin.faces import (REGION_LABELS, REGION_NAMES, DatasetError, FaceCurves, FaceNotFoundError,
-                             automatic_regions, extract_curves, load_dataset, region_iou, resolve_detector,
+from torchskin.faces import (REGION_LABELS, REGION_NAMES, CohortOptions, DatasetError, FaceCurveOptions, FaceCurves,
+                             FaceNotFoundError, automatic_regions, extract_curves, load_dataset, region_iou, resolve_detector,
                              synthetic_cohort, table_5_1_cohort, write_dataset)
 from torchskin.faces.age_groups import AGE_GROUPS, AGE_RANGES, age_group
 from torchskin.faces.synthetic import OLDEST_AGE
@@ -18,7 +18,7 @@ from torchskin.measurements import Measurements
 @pytest.fixture(scope="module")
 def cohort(tmp_path_factory):
     root = tmp_path_factory.mktemp("cohort") / "data"
-    return synthetic_cohort(root, subjects=5, size=96, seed=3, progress=False)
+    return synthetic_cohort(root, CohortOptions(subjects=5, size=96, seed=3), progress=False)
 
 
 def test_table_5_1_counts():
@@ -302,12 +302,12 @@ def test_curves_follow_the_planted_model(cohort):
 
 
 def test_pixels_mode_and_gradient_normals(tmp_path):
-    root = synthetic_cohort(tmp_path / "d", subjects=2, size=64, seed=1, write_normals=False, motion=None,
-                            progress=False)
+    root = synthetic_cohort(tmp_path / "d", CohortOptions(subjects=2, size=64, seed=1, motion=None),
+                            write_normals=False, progress=False)
     ds = load_dataset(root)
     assert ds.load(0).normals is None
     # the frames are still (motion=None): alignment is left out here to keep the test fast
-    fc = extract_curves(ds, mode="pixels", pixels=50, align=False, progress=False)
+    fc = extract_curves(ds, FaceCurveOptions(mode="pixels", pixels=50, align=False), progress=False)
     m = fc.measurements
     assert m.radiance.shape == (2, 4, 3, 50) and fc.bin_edges_deg is None
     # a region with fewer pixels than asked keeps them all; the rest of its curve is padding of zero weight
@@ -319,7 +319,7 @@ def test_pixels_mode_and_gradient_normals(tmp_path):
                                                            for i, r in torch.nonzero(~fc.usable).tolist()}
     assert float(m.theta_i.max()) <= math.radians(70) + 1e-9
     with pytest.raises(ValueError, match="mode"):
-        extract_curves(ds, mode="rings")
+        extract_curves(ds, FaceCurveOptions(mode="rings"))
     with pytest.raises(KeyError, match="nobody"):
         extract_curves(ds, subjects=["nobody"])
 
@@ -380,18 +380,18 @@ def test_yale_b02_as_one_real_subject(tmp_path):
 
 def test_yale_face_cohort(tmp_path):
     data = require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent.parent
-    root = synthetic_cohort(tmp_path / "y", subjects=2, face="yaleB02", data_root=data, size=64, motion=None,
-                            progress=False)
+    root = synthetic_cohort(tmp_path / "y", CohortOptions(subjects=2, face="yaleB02", size=64, motion=None),
+                            data_root=data, progress=False)
     fc = extract_curves(load_dataset(root), progress=False)
     assert fc.measurements.batch_shape == (2, 4, 3) and bool(fc.usable.all())
     with pytest.raises(FileNotFoundError, match="yaleB02"):
-        synthetic_cohort(tmp_path / "z", subjects=1, face="yaleB02", data_root=tmp_path, progress=False)
+        synthetic_cohort(tmp_path / "z", CohortOptions(subjects=1, face="yaleB02"), data_root=tmp_path, progress=False)
 
 
 def test_shared_bin_centers_and_off_axis_flash(cohort, tmp_path):
     ds = load_dataset(cohort)
     mean = extract_curves(ds, progress=False)
-    center = extract_curves(ds, bin_angle="center", progress=False)
+    center = extract_curves(ds, FaceCurveOptions(bin_angle="center"), progress=False)
     m = center.measurements
     assert m.shared_angles and m.theta_i.shape == (35,)
     torch.testing.assert_close(m.theta_i, torch.deg2rad(torch.arange(35, dtype=torch.float64) * 2 + 1))
@@ -405,21 +405,21 @@ def test_shared_bin_centers_and_off_axis_flash(cohort, tmp_path):
     off = extract_curves(load_dataset(root), progress=False).measurements
     assert not torch.equal(off.theta_i, off.theta_s)
     with pytest.raises(ValueError, match="bin_angle"):
-        extract_curves(ds, mode="pixels", bin_angle="center")
+        extract_curves(ds, FaceCurveOptions(mode="pixels", bin_angle="center"))
 
 
 def test_cohort_arguments_checked(tmp_path):
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "photo.png").write_bytes(b"x")
     with pytest.raises(FileExistsError, match="not a synthetic cohort"):
-        synthetic_cohort(tmp_path / "mine", subjects=1, progress=False)
+        synthetic_cohort(tmp_path / "mine", CohortOptions(subjects=1), progress=False)
     assert (tmp_path / "mine" / "photo.png").exists()
     with pytest.raises(DatasetError, match="age 'old' is not a number"):
-        synthetic_cohort(tmp_path / "c", subjects=[_row("a", "old")], progress=False)
+        synthetic_cohort(tmp_path / "c", rows=[_row("a", "old")], progress=False)
     with pytest.raises(ValueError, match="face"):
-        synthetic_cohort(tmp_path / "c", subjects=1, face="bust", progress=False)
+        synthetic_cohort(tmp_path / "c", CohortOptions(subjects=1, face="bust"), progress=False)
     with pytest.raises(ValueError, match="roughness parameter"):
-        synthetic_cohort(tmp_path / "c", subjects=1, model="lambertian", progress=False)
+        synthetic_cohort(tmp_path / "c", CohortOptions(subjects=1, model="lambertian"), progress=False)
 
 
 @pytest.mark.slow
@@ -428,7 +428,8 @@ def test_unstored_normals_are_aligned_first(tmp_path):
     from torchskin.faces import align_subject, subject_normals
 
     # the gradient frames moved by up to 3 px; the true normal map is read, then removed from the dataset
-    root = synthetic_cohort(tmp_path / "d", subjects=1, size=64, seed=1, motion_pixels=3.0, progress=False)
+    root = synthetic_cohort(tmp_path / "d", CohortOptions(subjects=1, size=64, seed=1, motion_pixels=3.0),
+                            progress=False)
     ds = load_dataset(root)
     truth = ds.load(0).normals
     (root / ds.subjects[0] / "normals.png").unlink()
@@ -446,17 +447,17 @@ def test_unstored_normals_are_aligned_first(tmp_path):
     fc = extract_curves(ds, progress=False)
     assert fc.subjects == ds.subjects and bool(fc.usable.any())
     assert not [s for s in fc.skipped if s.region is None]
-    unaligned = extract_curves(ds, align=False, progress=False)
+    unaligned = extract_curves(ds, FaceCurveOptions(align=False), progress=False)
     assert not torch.equal(fc.counts, unaligned.counts)
     # a frame align_capture flags as failed is never used: the subject becomes a named skip
     # (here the flow alone, without its global start, cannot meet any E_align threshold)
     with pytest.raises(ValueError, match="no subject gave curves.*alignment failed for X"):
-        extract_curves(ds, align_options={"flash": "skip", "global_motion": None, "refine": 0, "max_error": 0.0},
-                       progress=False)
+        strict = {"flash": "skip", "global_motion": None, "refine": 0, "max_error": 0.0}
+        extract_curves(ds, FaceCurveOptions(align_options=strict), progress=False)
     with pytest.raises(ValueError, match="align"):
-        extract_curves(ds, align="sometimes")
+        extract_curves(ds, FaceCurveOptions(align="sometimes"))
     with pytest.raises(ValueError, match="mask"):
-        extract_curves(ds, align_options={"mask": None}, progress=False)
+        extract_curves(ds, FaceCurveOptions(align_options={"mask": None}), progress=False)
 
 
 def _one_subject():

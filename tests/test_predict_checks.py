@@ -190,9 +190,9 @@ def test_checkpoints_load_weights_only_even_when_the_environment_says_otherwise(
 
 @pytest.mark.slow
 def test_the_demo_size_cohort_passes_no_default_physics_to_the_head(tmp_path):
-    from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
+    from torchskin.faces import CohortOptions, extract_curves, load_dataset, synthetic_cohort
 
-    path = synthetic_cohort(tmp_path / "c", subjects=12, size=48, progress=False)
+    path = synthetic_cohort(tmp_path / "c", CohortOptions(subjects=12, size=48), progress=False)
     dm = FaceCurvesDataModule(dataset=str(path), batch_size=4, fractions=(0.5, 0.25, 0.25))
     dm.load_curves(extract_curves(load_dataset(path), progress=False))
     module = JointAgeModule()

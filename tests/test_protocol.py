@@ -1,17 +1,21 @@
 """The study protocol is defined once (torchskin.protocol) and every part of the study reads it."""
+import inspect
 import subprocess
 import sys
+from dataclasses import fields
 
 import numpy as np
 
 from torchskin import protocol
 from torchskin.align import FLASH as ALIGN_FLASH
 from torchskin.capture.stage import FLASH
-from torchskin.faces import AGE_GROUPS, age_group
+from torchskin.faces import AGE_GROUPS, CohortOptions, FaceCurveOptions, age_group, extract_curves, synthetic_cohort
 from torchskin.faces.dataset_format import FLASH as DATASET_FLASH, MAX_LABEL
 from torchskin.faces.face_shape import REGION_NAMES
 from torchskin.models import THESIS_MODELS, study_policy
 from torchskin.studies.age import STUDY_MODELS, check_config, classification, fit_cohort
+from torchskin.studies.age.fits import CohortFitOptions
+from torchskin.studies.age.schema import SECTIONS
 from torchskin.studies.thesis import age_tables
 
 
@@ -42,8 +46,8 @@ def test_one_model_list_in_the_order_of_the_thesis_chapter_5_tables():
 
 def test_the_study_defaults_are_the_protocols():
     cfg = check_config()
-    assert cfg["curves"]["bin_width_deg"] == protocol.BIN_WIDTH_DEG
-    assert cfg["curves"]["max_angle_deg"] == protocol.MAX_ANGLE_DEG
+    assert cfg["curves"].bin_width_deg == protocol.BIN_WIDTH_DEG
+    assert cfg["curves"].max_angle_deg == protocol.MAX_ANGLE_DEG
     assert protocol.BINS * protocol.BIN_WIDTH_DEG == protocol.MAX_ANGLE_DEG
     assert tuple(cfg["classification"]["parameters"]) == protocol.DEFAULT_FEATURES
     assert tuple(cfg["recovery"]["parameters"]) == protocol.DEFAULT_FEATURES
@@ -60,3 +64,18 @@ def test_importing_the_study_builds_no_model_and_reads_no_config():
             "print(calls)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
     assert out.stdout.strip() == "[]"
+
+
+def test_the_config_sections_are_the_options_of_the_functions_they_configure():
+    cfg = check_config({"cohort": {"size": 64, "seed": 3}, "curves": {"bin_angle": "center"},
+                        "fit": {"method": "gradient", "fixed": {"n": 1.4}}})
+    assert cfg["cohort"] == CohortOptions(size=64, seed=3)
+    assert cfg["curves"] == FaceCurveOptions(bin_angle="center")
+    assert cfg["fit"] == CohortFitOptions(method="gradient", fixed={"n": 1.4})
+    # every setting of the functions' options is a key of the section, with the same default
+    for section, options in (("cohort", CohortOptions), ("curves", FaceCurveOptions), ("fit", CohortFitOptions)):
+        assert fields(SECTIONS[section]) == fields(options)
+    for function, limit in ((synthetic_cohort, 60), (extract_curves, 60), (fit_cohort, 60)):
+        source = inspect.getsource(function)
+        assert len(inspect.signature(function).parameters) <= 10, function.__name__
+        assert len(source.splitlines()) <= limit + 2, function.__name__

@@ -224,7 +224,7 @@ def test_thesis_protocol_and_regression_rows():
 def test_check_config_validation():
     cfg = check_config({"classification": {"permutations": 19}, "cohort": {"size": 40}, "models": ["lambertian"]})
     assert cfg["classification"]["permutations"] == 19 and cfg["classification"]["folds"] == 5
-    assert cfg["cohort"]["size"] == 40 and cfg["cohort"]["subjects"] == 48 and cfg["models"] == ["lambertian"]
+    assert cfg["cohort"].size == 40 and cfg["cohort"].subjects == 48 and cfg["models"] == ["lambertian"]
     with pytest.raises(ValueError, match="unknown section 'fitting'; did you mean 'fit'"):
         check_config({"fitting": {}}, source="x.yaml")
     with pytest.raises(ValueError, match="classification: unknown key 'perms'; did you mean 'permutations'"):

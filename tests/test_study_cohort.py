@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from torchskin import cli
-from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
+from torchskin.faces import CohortOptions, extract_curves, load_dataset, synthetic_cohort
 from torchskin.correlation import pearson
 from torchskin.studies.age import classification, fit_cohort, read_truth, statistics, check_config
 from torchskin.studies.age.workflow import age_study
@@ -19,7 +19,7 @@ PLANTED = 0.05        # slope per decade
 
 
 def _cohort(root, age_effect):
-    path = synthetic_cohort(root, subjects=48, size=48, age_effect=age_effect, seed=1, progress=False)
+    path = synthetic_cohort(root, CohortOptions(subjects=48, size=48, age_effect=age_effect, seed=1), progress=False)
     curves = extract_curves(load_dataset(path), progress=False)
     fits = fit_cohort(curves.measurements, curves.subjects, curves.regions, curves.channels,
                       models=("absorptive-exponential",))

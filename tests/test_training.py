@@ -13,7 +13,7 @@ import pytorch_lightning as pl
 import torch
 
 from torchskin.cli import main
-from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
+from torchskin.faces import CohortOptions, extract_curves, load_dataset, synthetic_cohort
 from torchskin.fitting.losses import normalize, normalize_data
 from torchskin.fitting.metrics import delta_rms
 from torchskin.training import FaceCurvesDataModule, JointAgeModule, age_group_index, stratified_split
@@ -27,8 +27,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def cohort(tmp_path_factory):
-    path = synthetic_cohort(tmp_path_factory.mktemp("cohort") / "c", subjects=12, size=48, age_effect=0.05,
-                            progress=False)
+    options = CohortOptions(subjects=12, size=48, age_effect=0.05)
+    path = synthetic_cohort(tmp_path_factory.mktemp("cohort") / "c", options, progress=False)
     return path, extract_curves(load_dataset(path), progress=False)
 
 
@@ -308,7 +308,8 @@ def test_joint_training_learns_a_planted_age_effect_and_not_a_null_one(tmp_path)
     regions = ["forehead", "left_cheek", "right_cheek"]      # the nose is too small at 40 px
     held_out = {}
     for effect in (0.1, 0.0):
-        path = synthetic_cohort(tmp_path / f"c{effect}", subjects=32, size=40, age_effect=effect, progress=False)
+        path = synthetic_cohort(tmp_path / f"c{effect}", CohortOptions(subjects=32, size=40, age_effect=effect),
+                                progress=False)
         dm = FaceCurvesDataModule(dataset=str(path), regions=regions, batch_size=8, fractions=(0.5, 0.25, 0.25))
         dm.load_curves(extract_curves(load_dataset(path), progress=False))
         held = torch.cat([dm.val_index, dm.test_index])

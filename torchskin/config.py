@@ -132,6 +132,10 @@ def field_range(lo=None, hi=None, choices=None) -> dict:
     return {"min": lo, "max": hi, "choices": choices}
 
 
+# a seed field: the seeds reach numpy and scikit-learn, whose seeds are 32-bit
+SEED = field_range(0, 2 ** 32 - 1)
+
+
 def nearest(key, valid) -> str:
     """``"did you mean 'a' or 'b'? "`` for the valid names closest to ``key`` (``""`` when none is close).
 

@@ -21,7 +21,8 @@ from ..geometry.warp import warp
 from ..capture.photometry import spherical_gradient_normals
 from ..capture.stage import FLASH, GRADIENTS
 from ..measurements import Measurements
-from ..protocol import BIN_WIDTH_DEG, MAX_ANGLE_DEG, RGB
+from ..protocol import RGB
+from .curve_options import FaceCurveOptions
 from .dataset import DatasetError, FaceDataset, SubjectFrames
 from .face_shape import REGION_LABELS, REGION_NAMES
 from .regions import FaceNotFoundError, FaceRegions, face_regions
@@ -163,31 +164,14 @@ def _bin_region(theta: Tensor, values: Tensor, edges: Tensor, min_count: int):
     return mean, se, theta_mean, torch.where(ok, counts, torch.zeros_like(counts))
 
 
-def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float = BIN_WIDTH_DEG,
-                   max_angle_deg: float = MAX_ANGLE_DEG,
-                   mode: str = "bins", pixels: int = 1000, min_pixels: int = 20, min_bin_count: int = 3,
-                   weights: str = "counts", bin_angle: str = "mean", align: str | bool = "auto",
-                   align_options: Mapping | None = None, seed: int = 0, progress: bool | None = None,
-                   dtype=torch.float64) -> FaceCurves:
+def extract_curves(dataset: FaceDataset, options: FaceCurveOptions | None = None, *, subjects=None,
+                   progress: bool | None = None, dtype=torch.float64) -> FaceCurves:
     """Radiance against θ per subject × region × channel.
 
     Args:
         dataset: a :class:`FaceDataset` (subjects are read one at a time).
+        options: :class:`FaceCurveOptions` (default: 2° bins to 70°, bin means weighted by counts).
         subjects: ids to use (default: all).
-        bin_width_deg, max_angle_deg: bins of θ from 0 to ``max_angle_deg`` (the thesis drops > 70°).
-        mode: ``"bins"`` (bin means) or ``"pixels"`` (``pixels`` pixels sampled per region, seeded).
-        min_pixels: a region with fewer usable pixels gets no curve (listed in ``skipped``).
-        min_bin_count: bins with fewer pixels are left empty.
-        weights: ``"counts"`` (pixels per bin, scaled to mean 1 per curve), ``"stderr"``
-            (1 / stderr², scaled likewise) or ``"none"`` (1 for every point with data).
-        bin_angle: a bin's angle — ``"mean"`` (the mean θ of its pixels, per curve: angles
-            ``(S, 4, 1, K)``) or ``"center"`` (the bin center, shared by every curve: angles ``(K,)``,
-            which a fit's grid search evaluates once for all curves; off by up to half a bin).
-        align: align each subject's frames onto ``C`` first (:func:`align_subject`) — ``"auto"``
-            (default): when its normals must be computed from the gradient frames (no stored normal
-            map), ``True``: always (stored normals are kept, the flash frame is still aligned),
-            ``False``: never (frames taken as registered). Alignment costs seconds per subject.
-        align_options: options for :func:`torchskin.align.align_capture` (e.g. ``{"flash": "skip"}``).
         progress: a progress bar over subjects (default: on a TTY).
 
     Subjects whose frames fail to load or to align (a frame align_capture flags as failed is never
@@ -197,32 +181,28 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
     Returns:
         :class:`FaceCurves`.
     """
-    _check_options(mode, weights, max_angle_deg, bin_width_deg, bin_angle, pixels, align, align_options)
-    align_options = dict(align_options or {})
+    o = options or FaceCurveOptions()
+    o.check()
     names = list(dataset.subjects) if subjects is None else [str(s) for s in subjects]
     for s in names:
         dataset.index(s)
     from tqdm.auto import tqdm
 
     show = sys.stderr.isatty() if progress is None else progress
-    K, edges = _angle_bins(mode, bin_width_deg, max_angle_deg, pixels)
+    K, edges = _angle_bins(o.mode, o.bin_width_deg, o.max_angle_deg, o.pixels)
     edges_rad = None if edges is None else torch.deg2rad(edges)
     flash_dir = dataset.flash_direction.to(torch.float64)
     retro = bool(torch.allclose(flash_dir, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64), atol=1e-6))
-    sampling = _Sampling(mode, K, edges_rad, math.radians(max_angle_deg), max_angle_deg, min_pixels, min_bin_count,
-                         flash_dir, retro, torch.Generator().manual_seed(seed))
+    sampling = _Sampling(o.mode, K, edges_rad, math.radians(o.max_angle_deg), o.max_angle_deg, o.min_pixels,
+                         o.min_bin_count, flash_dir, retro, torch.Generator().manual_seed(o.seed))
     kept, rows, skipped, maps, saturated, layouts = [], [], [], {}, {}, {}
     for sid in tqdm(names, desc="curves", unit="subject", disable=not show):
         try:
-            frames, normals, valid, regions = _subject_inputs(dataset.load(sid), align, align_options)
+            frames, normals, valid, regions = _subject_inputs(dataset.load(sid), o.align, dict(o.align_options or {}))
         except (DatasetError, FaceNotFoundError) as exc:
             skipped.append(Skip(sid, None, str(exc)))
             continue
-        flash = frames.images["flash_cross"].to(torch.float64)
-        # saturated: at the file's maximum (full scale 1 once read) in any channel; left out as no data
-        clipped = (flash >= 1.0).any(0) & valid[0]
-        saturated[sid] = int(clipped.sum())
-        flash = torch.where(clipped, torch.full_like(flash, math.nan), flash)
+        flash, saturated[sid] = _unsaturated_flash(frames, valid)
         layouts[sid] = RGB if flash.shape[0] == 3 else ("gray",)
         rows.append(_subject_curves(sid, flash, normals, valid, frames.mask, regions.labels, sampling, skipped))
         maps[sid] = FaceRegions(regions.labels.to(torch.uint8), regions.source, regions.box, regions.nose_tip,
@@ -233,15 +213,23 @@ def extract_curves(dataset: FaceDataset, subjects=None, *, bin_width_deg: float 
         raise ValueError(f"extract_curves: no subject gave curves ({reasons})")
     channels, kept, rows = _keep_cohort_layout(layouts, kept, rows, maps, skipped)
     rad, se, th_i, th_s, counts, usable = (torch.stack([r[k] for r in rows]) for k in range(6))
-    w = _curve_weights(weights, rad, se, counts)
-    if bin_angle == "center":
+    w = _curve_weights(o.weights, rad, se, counts)
+    if o.bin_angle == "center":
         th_i, th_s = _shared_angles(edges_rad, th_s, counts, retro)
     meas = Measurements(th_i.to(dtype), th_s.to(dtype), torch.full_like(th_i, math.pi).to(dtype), rad.to(dtype),
                         w.to(dtype))
     idx = [dataset.index(s) for s in kept]
     covariates = {k: [v[i] for i in idx] for k, v in dataset.covariates.items()}
     return FaceCurves(meas, tuple(kept), dataset.ages[idx].clone(), covariates, REGION_NAMES, channels, counts,
-                      se.to(dtype), usable, skipped, maps, mode, edges, {k: saturated[k] for k in kept})
+                      se.to(dtype), usable, skipped, maps, o.mode, edges, {k: saturated[k] for k in kept})
+
+
+def _unsaturated_flash(frames: SubjectFrames, valid: Tensor) -> tuple[Tensor, int]:
+    """The subject's cross-polarized flash frame ``(C, H, W)`` (float64) with saturated pixels (at the
+    file's maximum, full scale 1 once read, in any channel) set to NaN, left out as no data; and their count."""
+    flash = frames.images["flash_cross"].to(torch.float64)
+    clipped = (flash >= 1.0).any(0) & valid[0]
+    return torch.where(clipped, torch.full_like(flash, math.nan), flash), int(clipped.sum())
 
 
 def _keep_cohort_layout(layouts: Mapping[str, tuple[str, ...]], kept: list, rows: list, maps: dict, skipped: list):
@@ -256,28 +244,6 @@ def _keep_cohort_layout(layouts: Mapping[str, tuple[str, ...]], kept: list, rows
                                            f"{len(channels)} ({counts[channels]} of {len(kept)} subjects)"))
             del maps[sid]
     return channels, [sid for sid in kept if sid not in odd], [r for sid, r in zip(kept, rows) if sid not in odd]
-
-
-def _check_options(mode, weights, max_angle_deg, bin_width_deg, bin_angle, pixels, align, align_options) -> None:
-    if mode not in ("bins", "pixels"):
-        raise ValueError(f"mode: expected 'bins' or 'pixels', got {mode!r}")
-    if weights not in ("counts", "stderr", "none"):
-        raise ValueError(f"weights: expected 'counts', 'stderr' or 'none', got {weights!r}")
-    if not 0 < max_angle_deg <= 90:
-        raise ValueError(f"max_angle_deg: expected a value in (0, 90], got {max_angle_deg}")
-    if mode == "bins" and not 0 < bin_width_deg <= max_angle_deg:
-        raise ValueError(f"bin_width_deg: expected a value in (0, max_angle_deg], got {bin_width_deg}")
-    if bin_angle not in ("mean", "center"):
-        raise ValueError(f"bin_angle: expected 'mean' or 'center', got {bin_angle!r}")
-    if mode == "pixels" and bin_angle != "mean":
-        raise ValueError("bin_angle: 'center' needs mode='bins'")
-    if mode == "pixels" and pixels < 1:
-        raise ValueError(f"pixels: expected at least 1, got {pixels}")
-    if align not in ("auto", True, False) or isinstance(align, int) and not isinstance(align, bool):
-        raise ValueError(f"align: expected 'auto', True or False, got {align!r}")
-    if align_options is not None and not isinstance(align_options, Mapping):
-        raise ValueError("align_options: expected a mapping of align_capture options, "
-                         f"got {type(align_options).__name__}")
 
 
 def _angle_bins(mode: str, bin_width_deg: float, max_angle_deg: float, pixels: int) -> tuple[int, Tensor | None]:

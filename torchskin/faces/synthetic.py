@@ -25,6 +25,7 @@ from ..io import csv_text
 from ..models import build_model, study_policy
 from ..models.directions import Directions
 from ..protocol import AGE_RANGES, RGB, TABLE_5_1_AGES, TABLE_5_1_SKIN
+from .cohort_options import FACES, CohortOptions
 from .dataset import REQUIRED_COLUMNS, DatasetWriter, parse_row
 from .face_shape import REGION_NAMES, FaceShape, render_face
 from .regions import automatic_regions
@@ -180,38 +181,19 @@ def check_render_memory(size: int, subjects: int, batch: int = 8, name: str = "s
                           f"{limit / 2 ** 30:.1f} GiB memory")
 
 
-def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *, model: str = "absorptive-exponential",
-                     age_effect: float | Mapping[str, float] = 0.02, cosmetics_smoothing: float = 0.15,
-                     face: str = "analytic", size: int = 112, seed: int = 0, read_noise: float = 0.0002,
-                     shot_noise: float = 0.000002, flash_falloff: float = 0.02, motion: str | None = "rigid",
-                     motion_pixels: float = 1.0, write_normals: bool = True,
-                     bits: int | str = 16, data_root=None, batch: int = 8, overwrite: bool = True,
+def synthetic_cohort(out_dir, options: CohortOptions | None = None, *, rows: Sequence[Mapping] | None = None,
+                     write_normals: bool = True, data_root=None, overwrite: bool = True,
                      progress: bool | None = None) -> Path:
     """Render a cohort and write it as a capture dataset (``out_dir``) with ``truth.csv``.
 
     Args:
-        subjects: None or an int → the Table 5.1 cohort (48, or that many drawn from it);
-            or rows ``subject, age, gender, skin_type, cosmetics`` to render as given.
-        model: registry name of the skin model (its parameters are planted per region and channel).
-        age_effect: ``k`` → the roughness parameter (slope) rises by ``k`` per decade; a dict
-            gives ``{parameter: k}``; 0 gives a null cohort.
-        cosmetics_smoothing: roughness × (1 − this) for subjects with cosmetics.
-        face: ``"analytic"`` (the built-in face, varied per subject) or ``"yaleB02"`` (the real
-            Yale B02 normals by photometric stereo, found under ``data_root`` or ``TORCHSKIN_DATA``;
-            the same face for every subject, its stored regions the automatic ones of a Lambertian
-            rendering, so they are no independent truth).
-        size: image height in pixels.
-        read_noise, shot_noise: camera noise σ² = read² + shot·I (flash-frame units).
-        flash_falloff: the flash's 1/(1 + k r²) fall-off.
-        motion, motion_pixels: ``"rigid"``/``"nonrigid"`` subject motion of up to this many pixels
-            between the gradient frames (:func:`torchskin.capture.move_capture`; ``C`` is the
-            reference), or None. The flash frame stays registered to ``C`` and the normal map (as
-            if aligned already, the thesis's extrapolation), so the curves do not depend on it.
+        options: :class:`CohortOptions` (default: the Table 5.1 cohort of 48 subjects, 112 px).
+        rows: rows ``subject, age, gender, skin_type, cosmetics`` to render as given instead of
+            ``options.subjects`` Table 5.1 rows.
         write_normals: also store the true normal map (else curves use the gradient-frame normals,
             biased by the 40-LED dome).
-        bits: 16 or 8 (PNG) or ``"npy"`` (float frames).
-        data_root: the folder holding ``yaleB02/`` (default ``TORCHSKIN_DATA``).
-        batch: subjects rendered together (memory ∝ batch × size²).
+        data_root: the folder holding ``yaleB02/`` for ``options.face = "yaleB02"`` (default
+            ``TORCHSKIN_DATA``).
         overwrite: replace ``out_dir`` when it holds an earlier synthetic cohort (a folder holding
             anything else is never replaced).
         progress: a progress bar (default: on a TTY).
@@ -220,45 +202,56 @@ def synthetic_cohort(out_dir, subjects: int | Sequence[Mapping] | None = None, *
         ``out_dir``. The dataset's ``truth.csv`` holds, per subject × region × channel, the model,
         every planted parameter and the skin color; ``dataset.yaml`` the settings used.
     """
-    if face not in ("analytic", "yaleB02"):
-        raise ValueError(f"face: expected 'analytic' or 'yaleB02', got {face!r}")
-    if not 0 <= cosmetics_smoothing < 1:
-        raise ValueError(f"cosmetics_smoothing: expected a value in [0, 1), got {cosmetics_smoothing}")
-    age_effect = _age_effect(model, age_effect)
+    o = options or CohortOptions()
+    if o.face not in FACES:
+        raise ValueError(f"face: expected 'analytic' or 'yaleB02', got {o.face!r}")
+    if not 0 <= o.cosmetics_smoothing < 1:
+        raise ValueError(f"cosmetics_smoothing: expected a value in [0, 1), got {o.cosmetics_smoothing}")
+    age_effect = _age_effect(o.model, o.age_effect)
     target = Path(out_dir)
     if target.is_dir() and any(target.iterdir()) and not _is_synthetic(target):
         raise FileExistsError(f"{target}: exists and is not a synthetic cohort; refusing to replace it")
-    rows = _cohort_rows(subjects, seed)
+    subjects = _cohort_rows(o.subjects if rows is None else rows, o.seed)
     from tqdm.auto import tqdm
 
     show = sys.stderr.isatty() if progress is None else progress
-    g = torch.Generator().manual_seed(seed)
     stage = LightStage.dome(flash_offset=(0.0, 0.0))
-    yale = _yale_geometry(data_root, size) if face == "yaleB02" else None
-    records = []
-    settings = {"synthetic": {"model": model, "age_effect": age_effect, "cosmetics_smoothing": cosmetics_smoothing,
-                              "face": face, "size": size, "seed": seed, "read_noise": read_noise,
-                              "shot_noise": shot_noise, "flash_falloff": flash_falloff,
-                              "motion": motion, "motion_pixels": motion_pixels if motion else 0.0, "leds": 40}}
+    yale = _yale_geometry(data_root, o.size) if o.face == "yaleB02" else None
+    settings = {"synthetic": {"model": o.model, "age_effect": age_effect, "cosmetics_smoothing": o.cosmetics_smoothing,
+                              "face": o.face, "size": o.size, "seed": o.seed, "read_noise": o.read_noise,
+                              "shot_noise": o.shot_noise, "flash_falloff": o.flash_falloff, "motion": o.motion,
+                              "motion_pixels": o.motion_pixels if o.motion else 0.0, "leds": 40}}
     with DatasetWriter(target, stage.flash_direction.tolist(), "synthetic cohort (torchskin.faces.synthetic_cohort)",
-                       bits, overwrite, extra=settings) as writer, \
-            tqdm(total=len(rows), desc="render cohort", unit="subject", disable=not show) as bar:
-        for start in range(0, len(rows), batch):
-            chunk = rows[start:start + batch]
-            geos, params = _draw_subjects(chunk, model, age_effect, cosmetics_smoothing, size, yale, g)
-            colors = torch.tensor([skin_color(int(r["skin_type"])) for r in chunk], dtype=torch.float64)
-            models, exposure = _channel_models(model, params, colors)
-            cap = _render_chunk(stage, geos, models, colors, exposure, flash_falloff)
-            if motion is not None and motion_pixels > 0:
-                cap = move_capture(cap, motion, motion_pixels, seed=seed * 7919 + start,
-                                   frames=tuple(n for n in GRADIENTS if n != "C"))
-            noisy = sensor_noise(cap.images, read_noise, shot_noise, torch.Generator().manual_seed(seed * 7919 + start))
-            for b, row in enumerate(chunk):
-                writer.add(row, _subject_frames({k: v[b] for k, v in noisy.items()}, geos[b], write_normals))
-                records += _truth_records(row, model, params[b], colors[b])
-            bar.update(len(chunk))
+                       o.bits, overwrite, extra=settings) as writer, \
+            tqdm(total=len(subjects), desc="render cohort", unit="subject", disable=not show) as bar:
+        records = _render_cohort(writer, stage, subjects, replace(o, age_effect=age_effect), yale,
+                                 write_normals, bar.update)
         writer.add_file("truth.csv", csv_text(records))
     return target
+
+
+def _render_cohort(writer, stage: LightStage, rows: list[dict], o: CohortOptions, yale, write_normals: bool,
+                   advance) -> list[dict]:
+    """Render ``rows`` ``o.batch`` subjects at a time into ``writer`` (``o.age_effect`` resolved to
+    ``{parameter: k}``), calling ``advance(subjects)`` after each batch; the rows of ``truth.csv``."""
+    g = torch.Generator().manual_seed(o.seed)
+    records = []
+    for start in range(0, len(rows), o.batch):
+        chunk = rows[start:start + o.batch]
+        geos, params = _draw_subjects(chunk, o.model, o.age_effect, o.cosmetics_smoothing, o.size, yale, g)
+        colors = torch.tensor([skin_color(int(r["skin_type"])) for r in chunk], dtype=torch.float64)
+        models, exposure = _channel_models(o.model, params, colors)
+        cap = _render_chunk(stage, geos, models, colors, exposure, o.flash_falloff)
+        if o.motion is not None and o.motion_pixels > 0:
+            cap = move_capture(cap, o.motion, o.motion_pixels, seed=o.seed * 7919 + start,
+                               frames=tuple(n for n in GRADIENTS if n != "C"))
+        noisy = sensor_noise(cap.images, o.read_noise, o.shot_noise,
+                             torch.Generator().manual_seed(o.seed * 7919 + start))
+        for b, row in enumerate(chunk):
+            writer.add(row, _subject_frames({k: v[b] for k, v in noisy.items()}, geos[b], write_normals))
+            records += _truth_records(row, o.model, params[b], colors[b])
+        advance(len(chunk))
+    return records
 
 
 def _age_effect(model: str, age_effect: float | Mapping[str, float]) -> dict[str, float]:

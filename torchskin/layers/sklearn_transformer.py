@@ -31,7 +31,7 @@ def curve_matrix(measurements: Measurements) -> tuple[np.ndarray, np.ndarray]:
     if not measurements.shared_angles:
         raise ValueError("measurements: expected angles shared by every curve (shape (K,)), got per-curve angles "
                          f"{tuple(measurements.theta_i.shape)}; extract the curves with "
-                         "extract_curves(..., bin_angle='center') to bin them at shared angles")
+                         "extract_curves(..., FaceCurveOptions(bin_angle='center')) to bin them at shared angles")
     K = measurements.num_angles
     ti, ts, ps = (getattr(measurements, n).reshape(-1)[-K:] if getattr(measurements, n).numel() > 1
                   else getattr(measurements, n).reshape(1).expand(K) for n in ("theta_i", "theta_s", "phi_s"))

@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..faces import check_render_memory, load_dataset, synthetic_cohort
+from ..faces import CohortOptions, check_render_memory, load_dataset, synthetic_cohort
 from ..models.registry import study_policy
 
 COHORT_MODEL = "absorptive-exponential"
@@ -63,8 +63,9 @@ def ensure_cohort(root, subjects: int, age_effect: float, size: int, seed: int, 
         if not render:
             raise FileNotFoundError(f"cohort_dir: no cohort in {folder}; render it with prepare_data() first "
                                     f"(the Trainer calls it)")
-        synthetic_cohort(folder, subjects=settings["subjects"], model=COHORT_MODEL, age_effect=age_effect,
-                         size=settings["size"], seed=settings["seed"], progress=False)
+        options = CohortOptions(subjects=settings["subjects"], age_effect=age_effect, size=settings["size"],
+                                seed=settings["seed"], model=COHORT_MODEL)
+        synthetic_cohort(folder, options, progress=False)
     differences = cohort_differences(folder, settings)
     if differences:
         raise ConfigError(f"cohort_dir: {folder} holds a cohort of other settings ({'; '.join(differences)}); "

@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 import torch
 
+from ...config import field_range
 from ...fitting import FitResult, fit
+from ...fitting.arguments import METHODS
 from ...measurements import Measurements
 from ...models import build_model, study_policy
 from ...protocol import STUDY_MODELS
@@ -45,6 +48,24 @@ def study_settings(model: str, bounds: dict | None = None, fixed: dict | None = 
     held = dict(policy.fixed) if fixed is None else {k: v for k, v in fixed.items() if k in params}
     ranges = {**policy.bounds, **(bounds or {})}
     return {k: v for k, v in ranges.items() if k in params and k not in held}, held
+
+
+@dataclass(frozen=True)
+class CohortFitOptions:
+    """How :func:`fit_cohort` fits every model (also the age study's ``fit`` config section).
+
+    Attributes:
+        method: the :func:`torchskin.fitting.fit` method.
+        fixed: ``{parameter: value}`` held in every model that has the parameter (e.g. ``{"n": 1.4}``);
+            None (default): each model's study values (n = 1.37 in the layered models).
+        tie_slopes: s = s′ in the layered models (the thesis's set-up).
+        bounds: ``{model: {parameter: (lo, hi)}}`` replacing entries of each model's study ranges.
+    """
+
+    method: str = field(default="grid+gradient", metadata=field_range(choices=METHODS))
+    fixed: Optional[dict] = None
+    tie_slopes: bool = True
+    bounds: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -110,9 +131,8 @@ def no_data_skips(fits: CohortFits, known=()) -> list[str]:
     return lines
 
 
-def fit_cohort(measurements: Measurements, subjects, regions, channels, models=STUDY_MODELS, *,
-               method: str = "grid+gradient", bounds: dict | None = None, fixed: dict | None = None,
-               tie_slopes: bool = True, progress: bool = False, dtype: torch.dtype = torch.float64,
+def fit_cohort(measurements: Measurements, subjects, regions, channels, models=STUDY_MODELS,
+               options: CohortFitOptions | None = None, *, progress: bool = False, dtype: torch.dtype = torch.float64,
                **fit_options) -> CohortFits:
     """Fit every model of ``models`` to all curves at once, in the thesis's chapter 5 set-up.
 
@@ -121,9 +141,8 @@ def fit_cohort(measurements: Measurements, subjects, regions, channels, models=S
         subjects, regions, channels: the names of the three batch axes.
         models: registry names; R–H models are fitted before the absorptive ones, whose fits
             also start from the R–H optimum with a = 0 (the absorptive model contains R–H).
-        bounds: ``{model: {parameter: (lo, hi)}}`` replacing entries of each model's study ranges.
-        fixed: ``{parameter: value}`` held in every model that has the parameter (e.g. ``{"n": 1.4}``);
-            None (default): each model's study values (n = 1.37 in the layered models).
+        options: :class:`CohortFitOptions` (default: the thesis's set-up, each model's study ranges
+            and held values).
         fit_options: passed to :func:`torchskin.fitting.fit` (``grid``, ``starts``, ``max_iter``…).
 
     Example:
@@ -142,24 +161,25 @@ def fit_cohort(measurements: Measurements, subjects, regions, channels, models=S
     if tuple(measurements.batch_shape) != shape:
         raise ValueError(f"measurements: expected batch shape (subjects, regions, channels) = {shape}, "
                          f"got {tuple(measurements.batch_shape)}")
-    settings = {name: study_settings(name, (bounds or {}).get(name), fixed) for name in models}
+    o = options or CohortFitOptions()
+    settings = {name: study_settings(name, (o.bounds or {}).get(name), o.fixed) for name in models}
     results, seconds = {}, {}
     order = sorted(models, key=lambda m: study_policy(m).nested is not None)
     for name in order:
         t = time.perf_counter()
         b, f = settings[name]
-        options = dict(fit_options)
+        start = dict(fit_options)
         nested = study_policy(name).nested
         if nested in results:
-            start = results[nested].params
-            options["init"] = {k: start[k].clamp(*b[k]) if k in b else start[k]
-                               for k in ("slope", "beta", "n") if k not in f}
-            options["init"]["absorption"] = 0.0
-        kw = dict(normalization="scale", bounds=b, fixed=f, tie_slopes=tie_slopes, progress=progress, dtype=dtype)
-        if measurements.shared_angles or method == "gradient":
-            results[name] = fit(name, measurements, method=method, **kw, **options)
+            inner = results[nested].params
+            start["init"] = {k: inner[k].clamp(*b[k]) if k in b else inner[k]
+                             for k in ("slope", "beta", "n") if k not in f}
+            start["init"]["absorption"] = 0.0
+        kw = dict(normalization="scale", bounds=b, fixed=f, tie_slopes=o.tie_slopes, progress=progress, dtype=dtype)
+        if measurements.shared_angles or o.method == "gradient":
+            results[name] = fit(name, measurements, method=o.method, **kw, **start)
         else:
-            results[name] = _fit_two_stage(name, measurements, method, kw, options)
+            results[name] = _fit_two_stage(name, measurements, o.method, kw, start)
         seconds[name] = time.perf_counter() - t
     return CohortFits({m: results[m] for m in models}, subjects, regions, channels, seconds)
 

@@ -8,6 +8,7 @@ one progress bar over the stages.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass, field
@@ -33,7 +34,8 @@ def config_text(cfg: dict) -> str:
     """The resolved config as YAML (``--print-config``, and ``config.yaml`` in the output)."""
     import yaml
 
-    return yaml.safe_dump(cfg, sort_keys=False, default_flow_style=None, allow_unicode=True)
+    plain = {k: dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v for k, v in cfg.items()}
+    return yaml.safe_dump(plain, sort_keys=False, default_flow_style=None, allow_unicode=True)
 
 
 @dataclass
@@ -136,10 +138,8 @@ def analyze(curves, config: dict | None = None, truth=None, progress: bool = Fal
     timer = timer or (lambda name: contextlib.nullcontext())
     ages = _ages(curves)
     with timer("fits"):
-        f = cfg["fit"]
         fits = fit_cohort(curves.measurements, curves.subjects, curves.regions, curves.channels, cfg["models"],
-                          method=f["method"], bounds=f["bounds"], fixed=f["fixed"], tie_slopes=f["tie_slopes"],
-                          progress=progress)
+                          cfg["fit"], progress=progress)
     rec, rows = None, None
     if truth is not None:
         rows = read_truth(truth) if isinstance(truth, (str, Path)) else list(truth)

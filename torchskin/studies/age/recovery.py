@@ -9,7 +9,7 @@ import numpy as np
 from ...fitting.profile import Interval, profile_intervals
 from ...measurements import Measurements
 from ...protocol import DEFAULT_FEATURES
-from .fits import CohortFits, study_settings
+from .fits import CohortFitOptions, CohortFits, study_settings
 from .identifiability import identifiability
 
 # the least share of planted values that 95 % intervals must hold for the fit to state its uncertainty:
@@ -30,16 +30,16 @@ def read_truth(path) -> list[dict]:
     return rows
 
 
-def planted_intervals(measurements: Measurements, fits: CohortFits, model: str, fit_config: dict, parameters,
-                      level: float = 0.95) -> dict[str, Interval]:
+def planted_intervals(measurements: Measurements, fits: CohortFits, model: str, fit_config: CohortFitOptions,
+                      parameters, level: float = 0.95) -> dict[str, Interval]:
     """The profile-likelihood intervals (:func:`~torchskin.fitting.profile.profile_intervals`) of
     ``model``'s cohort fit for ``parameters`` (those it fitted), under the study's fit settings
     ``fit_config`` (the config's ``fit`` section)."""
     res = fits.results[model]
-    _, fixed = study_settings(model, (fit_config.get("bounds") or {}).get(model), fit_config.get("fixed"))
+    _, fixed = study_settings(model, (fit_config.bounds or {}).get(model), fit_config.fixed)
     return profile_intervals(model, measurements, res, fixed=fixed, level=level,
                              parameters=[p for p in parameters if p in res.free],
-                             tie_slopes=fit_config.get("tie_slopes", True))
+                             tie_slopes=fit_config.tie_slopes)
 
 
 def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=DEFAULT_FEATURES,

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ...config import check_fixed, check_model_bounds, finite_number, nearest, parameters_of, unknown_parameter
 from ...errors import ConfigError
+from ...faces import CohortOptions
 from ...faces.age_groups import AGE_GROUPS
 from ...models import available_models, build_model, study_policy
 
@@ -25,10 +26,10 @@ def check_bounds(bounds: dict, models, where: str) -> None:
         check_model_bounds(model, ranges, f"{where}.{model}")
 
 
-def check_age_effect(cohort: dict, where: str) -> None:
+def check_age_effect(cohort: CohortOptions, where: str) -> None:
     """``cohort.age_effect``: a finite number (the rise of the cohort model's roughness per decade;
     only 0 for a model without one) or ``{parameter: rise per decade}`` over the model's free parameters."""
-    effect, model = cohort["age_effect"], cohort["model"]
+    effect, model = cohort.age_effect, cohort.model
     probe = build_model(model)
     if not isinstance(effect, dict):
         if not finite_number(effect):
@@ -73,8 +74,8 @@ def check_references(cfg: dict, source: str) -> None:
         ConfigError: one line naming the key and what it allows.
     """
     fit, models = cfg["fit"], cfg["models"]
-    check_fixed(fit["fixed"], models, f"{source}: fit.fixed")
-    check_bounds(fit["bounds"], models, f"{source}: fit.bounds")
+    check_fixed(fit.fixed, models, f"{source}: fit.fixed")
+    check_bounds(fit.bounds, models, f"{source}: fit.bounds")
     check_age_effect(cfg["cohort"], f"{source}: cohort.age_effect")
     # the lists name parameters across models (each model uses those it has): a name no model of
     # the registry has is refused, and so is a list none of whose names the study's models have
@@ -87,7 +88,7 @@ def check_references(cfg: dict, source: str) -> None:
     if recovery["model"] is not None and recovery["model"] not in models:
         raise ConfigError(f"{source}: recovery.model: {recovery['model']!r} is not one of the study's models "
                           f"{list(models)}, so no fit of it is checked")
-    planted = [recovery["model"]] if recovery["model"] else [cfg["cohort"]["model"], *models]
+    planted = [recovery["model"]] if recovery["model"] else [cfg["cohort"].model, *models]
     check_names(recovery["parameters"], known, f"{source}: recovery.parameters", used=parameters_of(planted))
 
 
@@ -99,7 +100,7 @@ def study_subjects(cfg: dict, data) -> tuple[str, ...] | None:
         from ...faces.synthetic import table_5_1_cohort
 
         cohort = cfg["cohort"]
-        return tuple(r["subject"] for r in table_5_1_cohort(cohort["subjects"], cohort["seed"]))
+        return tuple(r["subject"] for r in table_5_1_cohort(cohort.subjects, cohort.seed))
     if not (Path(data) / "subjects.csv").is_file():
         return None
     from ...faces import load_dataset

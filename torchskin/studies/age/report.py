@@ -29,7 +29,7 @@ def setup(study: Study) -> list[str]:
     fits, cfg = study.fits, study.config
     m = study.curves.measurements
     th = np.degrees(m.theta_i.detach().cpu().numpy())
-    settings = {k: study_settings(k, (cfg["fit"]["bounds"] or {}).get(k), cfg["fit"]["fixed"]) for k in fits.models}
+    settings = {k: study_settings(k, (cfg["fit"].bounds or {}).get(k), cfg["fit"].fixed) for k in fits.models}
     bounds = "; ".join(f"{MODEL_LABELS.get(k, k)} " + ", ".join(f"{p} ∈ [{lo:g}, {hi:g}]" for p, (lo, hi) in b.items())
                        for k, (b, _) in settings.items() if b)
     held: dict[str, list[str]] = {}
@@ -43,8 +43,8 @@ def setup(study: Study) -> list[str]:
             f"θ {th.min():.0f}–{th.max():.0f}°.", "",
             f"Set-up (thesis §5.2; torchskin docs, Conventions › Faces and age): `scale` normalization (the thesis's k_model: one free positive scale "
             f"per curve, solved in closed form and not bounded to [0, 1], which only means something for "
-            f"calibrated data); s = s′ ({'tied' if cfg['fit']['tie_slopes'] else 'free'}); {bounds}; fixed "
-            f"{fixed}; torchskin `{cfg['fit']['method']}` (a coarse grid, then bounded "
+            f"calibrated data); s = s′ ({'tied' if cfg['fit'].tie_slopes else 'free'}); {bounds}; fixed "
+            f"{fixed}; torchskin `{cfg['fit'].method}` (a coarse grid, then bounded "
             "Levenberg–Marquardt), every model in one batched fit over all curves.", ""]
 
 
@@ -86,7 +86,7 @@ def write_outputs(study: Study, out) -> dict[str, Path]:
     files["subject_fits.png"] = figures.subject_fits(fits, theta, s, out / "subject_fits.png", _subject_title(study, s))
     for m in fits.models:
         if fits.fitted_parameters(m):
-            held = study_settings(m, (study.config["fit"]["bounds"] or {}).get(m), study.config["fit"]["fixed"])[1]
+            held = study_settings(m, (study.config["fit"].bounds or {}).get(m), study.config["fit"].fixed)[1]
             files[f"parameters_age_{m}.png"] = figures.parameter_age(fits, study.ages, m, out / f"parameters_age_{m}.png",
                                                                      held=held)
     if study.face is not None:

@@ -14,66 +14,15 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Optional, Union
 
-from ...capture.motion import KINDS as MOTIONS
-from ...config import check_fields, field_range, nearest
+from ...config import SEED, check_fields, field_range, nearest
 from ...errors import ConfigError
-from ...faces import check_render_memory
+from ...faces import CohortOptions, FaceCurveOptions, check_render_memory
 from ...faces.face_shape import REGION_NAMES
-from ...fitting.arguments import METHODS
 from ...models import available_models
 from ...protocol import AGE_GROUP_PAIRS, DEFAULT_FEATURES, RGB, STUDY_MODELS
 from . import statistics
+from .fits import CohortFitOptions
 from .references import check_references
-
-# the seeds reach numpy and scikit-learn, whose seeds are 32-bit
-SEED = field_range(0, 2 ** 32 - 1)
-
-
-@dataclass
-class CohortSection:
-    """:func:`torchskin.faces.synthetic_cohort` options (the synthetic cohort, used without data)."""
-
-    subjects: int = field(default=48, metadata=field_range(2))
-    age_effect: Union[float, dict] = 0.02
-    # below 32 px no region of the synthetic face holds curves.min_pixels (20) usable pixels, so no
-    # curve could be fitted; from 64 px every region does
-    size: int = field(default=112, metadata=field_range(32))
-    seed: int = field(default=0, metadata=SEED)
-    model: str = "absorptive-exponential"
-    cosmetics_smoothing: float = field(default=0.15, metadata=field_range(0.0))
-    face: str = field(default="analytic", metadata=field_range(choices=("analytic", "yaleB02")))
-    read_noise: float = field(default=2e-4, metadata=field_range(0.0))
-    shot_noise: float = field(default=2e-6, metadata=field_range(0.0))
-    flash_falloff: float = field(default=0.02, metadata=field_range(0.0))
-    motion: Optional[str] = field(default="rigid", metadata=field_range(choices=(*MOTIONS, None)))
-    motion_pixels: float = field(default=1.0, metadata=field_range(0.0))
-    bits: Union[int, str] = field(default=16, metadata=field_range(choices=(8, 16, "npy")))
-    batch: int = field(default=8, metadata=field_range(1))
-
-
-@dataclass
-class CurvesSection:
-    """:func:`torchskin.faces.extract_curves` options."""
-
-    bin_width_deg: float = field(default=2.0, metadata=field_range(0.1, 45.0))
-    max_angle_deg: float = field(default=70.0, metadata=field_range(1.0, 90.0))
-    mode: str = field(default="bins", metadata=field_range(choices=("bins", "pixels")))
-    pixels: int = field(default=1000, metadata=field_range(1))
-    min_pixels: int = field(default=20, metadata=field_range(1))
-    min_bin_count: int = field(default=3, metadata=field_range(1))
-    weights: str = field(default="counts", metadata=field_range(choices=("counts", "stderr", "none")))
-    bin_angle: str = field(default="mean", metadata=field_range(choices=("mean", "center")))
-    align: Union[bool, str] = field(default="auto", metadata=field_range(choices=("auto", True, False)))
-    align_options: Optional[dict] = None
-    seed: int = field(default=0, metadata=SEED)
-
-
-@dataclass
-class FitSection:
-    method: str = field(default="grid+gradient", metadata=field_range(choices=METHODS))
-    fixed: Optional[dict] = None
-    tie_slopes: bool = True
-    bounds: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -107,19 +56,22 @@ class FiguresSection:
     subject: Union[int, str] = field(default=0, metadata=field_range(0))
 
 
-SECTIONS = {"cohort": CohortSection, "curves": CurvesSection, "fit": FitSection, "statistics": StatisticsSection,
-            "classification": ClassificationSection, "recovery": RecoverySection, "figures": FiguresSection}
+# the sections that are the options of the functions they configure, kept as those objects in the
+# resolved config; the other sections resolve to mappings
+OPTIONS = {"cohort": CohortOptions, "curves": FaceCurveOptions, "fit": CohortFitOptions}
+SECTIONS = {**OPTIONS, "statistics": StatisticsSection, "classification": ClassificationSection,
+            "recovery": RecoverySection, "figures": FiguresSection}
 TOP_LEVEL = ("data", "models", *SECTIONS)
 
 
-def _section(name: str, value, source: str) -> dict:
+def _section(name: str, value, source: str):
     schema = SECTIONS[name]
     if value is None:
-        return dataclasses.asdict(schema())
+        value = {}
     if not isinstance(value, dict):
         raise ConfigError(f"{source}: {name}: expected a mapping, got {type(value).__name__}")
     check_fields(schema, value, source, name)
-    return dataclasses.asdict(schema(**value))
+    return schema(**value) if name in OPTIONS else dataclasses.asdict(schema(**value))
 
 
 def _models(value, source: str) -> list:
@@ -134,7 +86,10 @@ def _models(value, source: str) -> list:
 
 
 def check_config(raw: dict | None = None, source: str = "config") -> dict:
-    """The resolved study config: every section's defaults updated from ``raw``, checked whole.
+    """The resolved study config: every section's defaults updated from ``raw``, checked whole; the
+    ``cohort``, ``curves`` and ``fit`` sections are the options objects of the functions they configure
+    (:class:`~torchskin.faces.CohortOptions`, :class:`~torchskin.faces.FaceCurveOptions`,
+    :class:`~torchskin.studies.age.fits.CohortFitOptions`), the others mappings.
 
     Raises:
         ConfigError: an unknown section or key (with the nearest valid ones), a value of the wrong
@@ -165,12 +120,11 @@ def check_config(raw: dict | None = None, source: str = "config") -> dict:
     cfg.update({name: _section(name, raw.get(name), source) for name in SECTIONS})
     if cfg["recovery"]["model"] is not None:
         _models([cfg["recovery"]["model"]], f"{source}: recovery.model")
-    if cfg["cohort"]["model"] not in available_models():
-        _models([cfg["cohort"]["model"]], f"{source}: cohort.model")
-    curves = cfg["curves"]
-    if curves["mode"] == "pixels" and curves["bin_angle"] == "center":
+    cohort, curves = cfg["cohort"], cfg["curves"]
+    if cohort.model not in available_models():
+        _models([cohort.model], f"{source}: cohort.model")
+    if curves.mode == "pixels" and curves.bin_angle == "center":
         raise ConfigError(f"{source}: curves.bin_angle: 'center' needs curves.mode 'bins', got mode 'pixels'")
     check_references(cfg, source)
-    cohort = cfg["cohort"]
-    check_render_memory(cohort["size"], cohort["subjects"], cohort["batch"], f"{source}: cohort.size")
+    check_render_memory(cohort.size, cohort.subjects, cohort.batch, f"{source}: cohort.size")
     return cfg

@@ -7,6 +7,7 @@ import hashlib
 import json
 import os
 import shutil
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +51,7 @@ def kept_cohort(cfg: dict, out) -> Path:
     finishes (beside ``out``, one folder per cohort settings): a study interrupted after the
     cohort was rendered leaves it there, and the next run with the same settings reuses it."""
     out = Path(out)
-    digest = hashlib.sha1(json.dumps(cfg["cohort"], sort_keys=True, default=str).encode()).hexdigest()[:12]
+    digest = hashlib.sha1(json.dumps(asdict(cfg["cohort"]), sort_keys=True, default=str).encode()).hexdigest()[:12]
     return out.parent / f".{out.name}.cohort-{digest}"
 
 
@@ -73,13 +74,13 @@ def _cohort(cfg: dict, previous: Path, staging: Path, kept: Path) -> Path:
 
     old = previous / "cohort"
     try:
-        same = yaml.safe_load((previous / "config.yaml").read_text())["cohort"] == cfg["cohort"]
+        same = yaml.safe_load((previous / "config.yaml").read_text())["cohort"] == asdict(cfg["cohort"])
     except (OSError, TypeError, KeyError, yaml.YAMLError):
         same = False
     if not (same and _complete(old)):
         old = kept
         if not _complete(old):
-            synthetic_cohort(old, **cfg["cohort"], progress=False)
+            synthetic_cohort(old, cfg["cohort"], progress=False)
     shutil.copytree(old, staging / "cohort", copy_function=_link_or_copy)
     return staging / "cohort"
 
@@ -148,7 +149,7 @@ def _run(cfg: dict, data: Path, timer) -> Study:
     with timer("load"):
         dataset = load_dataset(data, on_error="skip")
     with timer("curves"):
-        curves = extract_curves(dataset, **cfg["curves"], progress=False)
+        curves = extract_curves(dataset, cfg["curves"], progress=False)
     truth = data / "truth.csv"
     study = analyze(curves, cfg, truth if truth.is_file() else None, timer=timer)
     study.dataset, study.source = dataset, str(data)
