@@ -26,7 +26,7 @@ parameters, not the solver's start. Double backward is not supported.
 Conditioning: (β, a, n) trade off against each other on retro-reflection curves
 (:mod:`torchskin.fitting.converge`): the implicit gradient is exact, but the map y → θ* is
 linear only over small steps with n free, and the solve takes more iterations. Fix n, as the
-face study does (:meth:`ScatteringFeatures.for_study` holds the model's ``study_fixed``),
+face study does (:meth:`ScatteringFeatures.for_study` holds the model's study values),
 unless n itself is wanted.
 """
 from __future__ import annotations
@@ -40,7 +40,7 @@ from torch import Tensor, nn
 from .._checks import as_tensor
 from ..fitting import CurveInfo, FitSettings
 from ..measurements import Measurements
-from ..models.registry import build_model
+from ..models.registry import build_model, study_policy
 from .arguments import check_curves
 from .soft_curves import soft_angle_curves
 
@@ -263,16 +263,15 @@ class ScatteringFeatures(nn.Module):
 
     @classmethod
     def for_study(cls, model: str = "absorptive-exponential", **kwargs) -> "ScatteringFeatures":
-        """The layer with the face study's settings of ``model``: its declared ``study_bounds``
-        and ``study_fixed`` (n held for the layered models), other arguments as for the constructor.
+        """The layer with the face study's settings of ``model``: the ranges and held values of its
+        :func:`~torchskin.models.study_policy` (n held for the layered models), other arguments as for the constructor.
 
         Example:
             >>> ScatteringFeatures.for_study("absorptive-exponential").names
             ('slope', 'beta', 'absorption')
         """
-        probe = build_model(model)
-        kwargs.setdefault("bounds", dict(probe.study_bounds))
-        kwargs.setdefault("fixed", dict(probe.study_fixed))
+        kwargs.setdefault("bounds", dict(study_policy(model).bounds))
+        kwargs.setdefault("fixed", dict(study_policy(model).fixed))
         return cls(model, **kwargs)
 
     @torch.compiler.disable

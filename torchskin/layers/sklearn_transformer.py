@@ -10,6 +10,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..measurements import Measurements
 from ..fitting import FitSettings
+from ..protocol import bin_centers
 from .scattering_features import output_names, scattering_features
 
 
@@ -31,7 +32,7 @@ def curve_matrix(measurements: Measurements) -> tuple[np.ndarray, np.ndarray]:
     if not measurements.shared_angles:
         raise ValueError("measurements: expected angles shared by every curve (shape (K,)), got per-curve angles "
                          f"{tuple(measurements.theta_i.shape)}; extract the curves with "
-                         "extract_curves(..., bin_angle='center') to bin them at shared angles")
+                         "extract_curves(..., FaceCurveOptions(bin_angle='center')) to bin them at shared angles")
     K = measurements.num_angles
     ti, ts, ps = (getattr(measurements, n).reshape(-1)[-K:] if getattr(measurements, n).numel() > 1
                   else getattr(measurements, n).reshape(1).expand(K) for n in ("theta_i", "theta_s", "phi_s"))
@@ -55,7 +56,8 @@ class ScatteringParameterTransformer(TransformerMixin, BaseEstimator):
     Args:
         model: registry name of the model fitted to every curve.
         theta: the K angles (radians, flash beside the camera: θ_s = θ_i, φ_s = π);
-            default ``n_features`` angles evenly over 0–70° (one curve per row).
+            default the centres of ``n_features`` equal bins over 0–70° (one curve per row;
+            :func:`torchskin.protocol.bin_centers`).
         parameters, normalization, method, bounds, fixed, starts, max_iter:
             the inner fit (see :class:`~torchskin.layers.ScatteringFeatures`).
         curve_names: names for the curves in :meth:`get_feature_names_out`
@@ -101,7 +103,7 @@ class ScatteringParameterTransformer(TransformerMixin, BaseEstimator):
 
     def _angles(self, n_features: int) -> np.ndarray:
         if self.theta is None:
-            return np.linspace(0.0, math.radians(70.0), n_features)
+            return bin_centers(n_features).numpy()
         theta = np.asarray(self.theta, dtype=np.float64).reshape(-1)
         if theta.size == 0 or not np.all(np.isfinite(theta)) or theta.min() < 0 or theta.max() > math.pi / 2:
             raise ValueError("theta: expected K ≥ 1 finite angles in [0, π/2] radians")

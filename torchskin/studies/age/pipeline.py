@@ -9,6 +9,7 @@ one progress bar over the stages.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -35,7 +36,8 @@ def config_text(cfg: dict) -> str:
     """The resolved config as YAML (``--print-config``, and ``config.yaml`` in the output)."""
     import yaml
 
-    return yaml.safe_dump(cfg, sort_keys=False, default_flow_style=None, allow_unicode=True)
+    plain = {k: dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v for k, v in cfg.items()}
+    return yaml.safe_dump(plain, sort_keys=False, default_flow_style=None, allow_unicode=True)
 
 
 def planted_model(config: dict, truth: list[dict] | None) -> str | None:
@@ -57,9 +59,8 @@ def _fits(curves: FaceCurves, cfg: dict, timer: StageTimer, *, progress: bool) -
     f = cfg["fit"]
     with timer("fits"):
         fits = fit_cohort(curves.measurements, curves.subjects, curves.regions, curves.channels, cfg["models"],
-                          method=f["method"], bounds=f["bounds"], fixed=f["fixed"], tie_slopes=f["tie_slopes"],
-                          progress=progress)
-    return fits, {m: study_settings(m, (f["bounds"] or {}).get(m), f["fixed"]) for m in fits.models}
+                          f, progress=progress)
+    return fits, {m: study_settings(m, (f.bounds or {}).get(m), f.fixed) for m in fits.models}
 
 
 def _recovery(curves: FaceCurves, fits: CohortFits, cfg: dict, truth, held: dict, ident: dict,
@@ -74,7 +75,7 @@ def _recovery(curves: FaceCurves, fits: CohortFits, cfg: dict, truth, held: dict
     params = [p for p in cfg["recovery"]["parameters"] if p in fits.results[planted].params and p in rows[0]]
     with timer("recovery"):
         intervals = planted_intervals(curves.measurements, fits, planted, held[planted], params,
-                                      tie_slopes=cfg["fit"]["tie_slopes"])
+                                      tie_slopes=cfg["fit"].tie_slopes)
     checked = recovery(fits, rows, planted, params, intervals=intervals, ident=ident[planted])
     if not checked:
         return None

@@ -11,7 +11,8 @@ import numpy as np
 from ...correlation import pearson
 from ...fitting.profile import Interval, profile_intervals
 from ...measurements import Measurements
-from ...models import build_model
+from ...models import study_policy
+from ...protocol import DEFAULT_FEATURES
 from .fits import CohortFits
 from .identifiability import identifiability
 
@@ -68,7 +69,7 @@ def planted_intervals(measurements: Measurements, fits: CohortFits, model: str, 
                              parameters=[p for p in parameters if p in res.free], tie_slopes=tie_slopes)
 
 
-def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=("slope", "beta", "absorption"),
+def recovery(fits: CohortFits, truth: list[dict], model: str, parameters=DEFAULT_FEATURES,
              relative_tolerance: dict | None = None, absolute_tolerance: dict | None = None,
              intervals: dict[str, Interval] | None = None, ident: dict[str, dict] | None = None) -> list[RecoveryRow]:
     """How well ``model``'s fit recovers the planted parameters of ``truth`` (rows of ``truth.csv``),
@@ -147,7 +148,7 @@ class RecoveryCheck:
 def planted_correlation(fits: CohortFits, truth: list[dict], model: str, ages: np.ndarray) -> PlantedCorrelation | None:
     """The planted and fitted r of ``model``'s roughness with ``ages`` (one per subject) over the
     curves ``model`` fitted ``ok`` (None when it has no roughness or ``truth`` plants none)."""
-    p = build_model(model).roughness_parameter
+    p = study_policy(model).roughness
     if p not in truth[0]:
         return None
     index = _curve_index(fits)

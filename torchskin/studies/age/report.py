@@ -41,8 +41,8 @@ def setup(study: Study) -> list[str]:
             f"θ {th.min():.0f}–{th.max():.0f}°.", "",
             f"Set-up (thesis §5.2; torchskin docs, Conventions › Faces and age): `scale` normalization (the thesis's k_model: one free positive scale "
             f"per curve, solved in closed form and not bounded to [0, 1], which only means something for "
-            f"calibrated data); s = s′ ({'tied' if cfg['fit']['tie_slopes'] else 'free'}); {bounds}; fixed "
-            f"{fixed}; torchskin `{cfg['fit']['method']}` (a coarse grid, then bounded "
+            f"calibrated data); s = s′ ({'tied' if cfg['fit'].tie_slopes else 'free'}); {bounds}; fixed "
+            f"{fixed}; torchskin `{cfg['fit'].method}` (a coarse grid, then bounded "
             "Levenberg–Marquardt), every model in one batched fit over all curves.", ""]
 
 

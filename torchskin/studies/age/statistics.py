@@ -11,12 +11,13 @@ import numpy as np
 from scipy import stats
 
 from ...correlation import pearson
-from ...models import build_model
+from ...models import study_policy
+from ...protocol import SIGNIFICANCE
 from .fits import CohortFits
 from .results import CorrelationRow, Correlations, SubjectCorrelation
 
 CATEGORIES = ("all", "gender", "section", "skin_type", "cosmetics")
-SIGNIFICANCE = 0.05
+__all__ = ["CATEGORIES", "COLUMNS", "SIGNIFICANCE", "correlations", "p_from_r"]
 COLUMNS = ("model", "parameter", "channel", "category", "value", "n", "r", "p")
 
 
@@ -87,7 +88,7 @@ def subject_correlations(fits: CohortFits, ages: np.ndarray) -> dict[str, Subjec
     subject's regions and channels averaged first; a model whose r is undefined is left out."""
     out = {}
     for model in fits.models:
-        p = build_model(model).roughness_parameter
+        p = study_policy(model).roughness
         if p not in fits.fitted_parameters(model):
             continue
         v = np.nanmean(fits.values(model, p), axis=(1, 2))
