@@ -11,10 +11,10 @@ import torch
 from torch import Tensor
 
 from .._checks import as_tensor, tiny
-from ..optics.fresnel import unpolarized_from_cosines
 from .base import ScatteringModel
 from .directions import Directions
 from .parameters import ParameterSpec, check_parameter
+from .transmission import refracted_cosine, transmission
 
 CORRELATIONS = ("gaussian", "exponential")
 
@@ -59,78 +59,82 @@ class LobeGeometry(NamedTuple):
     factor: Tensor
 
 
-def _geometry(cos_i, sin_i, cos_s, sin_s, cos_phi, same: bool) -> tuple[Tensor, Tensor]:
-    """q and 1/v_z² of :class:`LobeGeometry`, v_z = −(cos θ_i + cos θ_s) (the sign in the conventions: The
-    layered models, so the lobe is finite at the specular direction); a tiny floor on v_z² keeps the
-    doubly grazing corner finite. ``same``: the incident and exitant angles are one tensor (θ_s = θ_i)."""
-    if same:
-        vxy2 = 2.0 * sin_i * sin_i * (1.0 - cos_phi)
-        vz2 = 4.0 * cos_i * cos_i + tiny(cos_i)
-    else:
-        vxy2 = sin_i * sin_i + sin_s * sin_s - 2.0 * sin_i * sin_s * cos_phi
-        vz2 = (cos_i + cos_s) ** 2 + tiny(cos_i)
-    inv_vz2 = vz2.reciprocal()
-    return vxy2.clamp_min(0.0) * inv_vz2, inv_vz2
+class AngleTerms(NamedTuple):
+    """What the layered models take from the directions alone: the surface lobe's geometry, cos²θ_i,
+    cos²θ_s (one tensor when θ_s = θ_i) and v_x² + v_y² of the surface (the subsurface's is it over n²)."""
+
+    above: LobeGeometry
+    cos2_i: Tensor
+    cos2_s: Tensor
+    vxy2: Tensor
 
 
-def _shape(q: Tensor, slope, correlation: str) -> Tensor:
-    """K(s) F(q/s²) with K(s) = 1/s²: exp(−q/4s²) (Gaussian) or (1 + q/s²)^(−3/2) (exponential)."""
-    inv_s2 = (slope * slope).reciprocal()
-    if correlation == "gaussian":
-        return inv_s2 * torch.exp(-0.25 * q * inv_s2)
-    root = torch.rsqrt(1.0 + q * inv_s2)
-    return inv_s2 * (root * root * root)
+def _vxy2(d: Directions) -> Tensor:
+    """v_x² + v_y² = sin²θ_i + sin²θ_s − 2 sin θ_i sin θ_s cos φ_s (2 sin²θ_i (1 − cos φ_s) when θ_s = θ_i)."""
+    if d.same:
+        return (2.0 * d.sin_i * d.sin_i * (1.0 - d.cos_phi)).clamp_min(0.0)
+    return (d.sin_i * d.sin_i + d.sin_s * d.sin_s - 2.0 * d.sin_i * d.sin_s * d.cos_phi).clamp_min(0.0)
 
 
 def lobe(geometry: LobeGeometry, slope, correlation: str) -> Tensor:
-    """The lobe of slope ``slope`` on ``geometry``: ``geometry.factor`` · K(s) F(q/s²)."""
-    return geometry.factor * _shape(geometry.q, slope, correlation)
+    """The lobe of slope ``slope`` on ``geometry``: ``geometry.factor`` · K(s) F(q/s²), K(s) = 1/s² and
+    F = exp(−q/4s²) (Gaussian) or (1 + q/s²)^(−3/2) (exponential)."""
+    inv_s2 = (slope * slope).reciprocal()
+    if correlation == "gaussian":
+        shape = torch.exp(geometry.q * (-0.25 * inv_s2))
+    else:
+        # the product is a fresh tensor that its backward does not read: adding 1 in place is safe
+        shape = torch.rsqrt((geometry.q * inv_s2).add_(1.0)).pow(3)
+    return geometry.factor * (inv_s2 * shape)
 
 
-def surface_geometry(d: Directions) -> LobeGeometry:
-    """The :class:`LobeGeometry` of the surface term F (angles only)."""
-    q, inv_vz2 = _geometry(d.cos_i, d.sin_i, d.cos_s, d.sin_s, d.cos_phi, d.same)
-    return LobeGeometry(q, d.cos_i * inv_vz2)
+def surface_geometry(d: Directions, vxy2: Tensor | None = None) -> LobeGeometry:
+    """The :class:`LobeGeometry` of the surface term F (angles only), v_z = −(cos θ_i + cos θ_s) (the sign
+    in the conventions: The layered models, so the lobe is finite at the specular direction); a tiny
+    floor on v_z² keeps the doubly grazing corner finite."""
+    vxy2 = _vxy2(d) if vxy2 is None else vxy2
+    vz = 2.0 * d.cos_i if d.same else d.cos_i + d.cos_s
+    inv_vz2 = (vz * vz + tiny(d.cos_i)).reciprocal()
+    return LobeGeometry(vxy2 * inv_vz2, d.cos_i * inv_vz2)
 
 
-def refraction(d: Directions, n) -> LobeGeometry:
+def refraction(d: Directions, n, vxy2: Tensor | None = None) -> LobeGeometry:
     """The subsurface lobe's :class:`LobeGeometry` for directions ``d`` refracted into a layer of index ``n``
-    (what the subsurface term takes from n; no input checks).
+    (what the subsurface term takes from n; no input checks); ``vxy2``: :attr:`AngleTerms.vxy2`, where
+    it is at hand.
 
     L^sf(θ'_i, θ'_s) · dω' = K cos θ'_i / v_z'² F · cos θ_i / (n² cos θ'_i): cos θ'_i cancels, and the
     factor is cos θ_i T_in T_out / (n² v_z'²), with T = 1 − Fresnel's unpolarized reflectance, f(θ_i, n)
-    in and f(θ'_s, 1/n) = f(θ_s, n) out (reciprocity), from the cosines already at hand.
+    in and f(θ'_s, 1/n) = f(θ_s, n) out (reciprocity, :func:`~.transmission.transmission`); below the
+    surface v_x'² + v_y'² = (v_x² + v_y²)/n².
     """
     eps = tiny(d.cos_i)
-    sin_ti = d.sin_i / n
-    cos_ti = torch.sqrt((1.0 - sin_ti * sin_ti).clamp_min(eps))
-    t_in = 1.0 - unpolarized_from_cosines(d.cos_i, cos_ti, n)
+    inv_n2 = (n * n).reciprocal()
+    cos_ti = refracted_cosine(d.sin_i, inv_n2, eps)
+    t_in = transmission(d.cos_i, cos_ti, n)
     if d.same:
-        sin_ts, cos_ts, t_out = sin_ti, cos_ti, t_in
+        vz, t_io = 2.0 * cos_ti, t_in * t_in
     else:
-        sin_ts = d.sin_s / n
-        cos_ts = torch.sqrt((1.0 - sin_ts * sin_ts).clamp_min(eps))
-        t_out = 1.0 - unpolarized_from_cosines(d.cos_s, cos_ts, n)
-    q, inv_vz2 = _geometry(cos_ti, sin_ti, cos_ts, sin_ts, d.cos_phi, d.same)
-    return LobeGeometry(q, d.cos_i * (t_in * t_out) * inv_vz2 / (n * n))
+        cos_ts = refracted_cosine(d.sin_s, inv_n2, eps)
+        vz, t_io = cos_ti + cos_ts, t_in * transmission(d.cos_s, cos_ts, n)
+    inv_vz2 = (vz * vz).add_(eps).reciprocal_()
+    q = ((_vxy2(d) if vxy2 is None else vxy2) * inv_n2).mul_(inv_vz2)
+    return LobeGeometry(q, (t_io * inv_vz2).mul_(d.cos_i * inv_n2))
 
 
-def _cos2(d: Directions) -> tuple[Tensor, Tensor]:
-    """cos²θ_i and cos²θ_s, one tensor when θ_s = θ_i (:attr:`Directions.same`)."""
+def angle_terms(d: Directions) -> AngleTerms:
+    """:class:`AngleTerms` of ``d``."""
+    vxy2 = _vxy2(d)
     cos2_i = d.cos_i * d.cos_i
-    return cos2_i, cos2_i if d.same else d.cos_s * d.cos_s
-
-
-def angle_terms(d: Directions) -> tuple[LobeGeometry, Tensor, Tensor]:
-    """What the layered models take from the directions alone: the surface lobe's geometry, cos²θ_i, cos²θ_s."""
-    return (surface_geometry(d), *_cos2(d))
+    return AngleTerms(surface_geometry(d, vxy2), cos2_i, cos2_i if d.same else d.cos_s * d.cos_s, vxy2)
 
 
 def layered_terms(d: Directions, slope, sub_slope, n, correlation: str, angles=None) -> LayeredTerms:
     """Surface radiance and absorption-free subsurface radiance (no input checks); ``angles``:
     :func:`angle_terms` of ``d``, where they are at hand."""
-    above, cos2_i, cos2_s = angles or angle_terms(d)
-    return LayeredTerms(lobe(above, slope, correlation), lobe(refraction(d, n), sub_slope, correlation), cos2_i, cos2_s)
+    a = angles or angle_terms(d)
+    return LayeredTerms(lobe(a.above, slope, correlation), lobe(refraction(d, n, a.vxy2), sub_slope, correlation),
+                        a.cos2_i, a.cos2_s)
 
 
 def _absorbed(sub: Tensor, absorption, cos2_i: Tensor, cos2_s: Tensor) -> Tensor:
@@ -142,7 +146,7 @@ def _absorbed(sub: Tensor, absorption, cos2_i: Tensor, cos2_s: Tensor) -> Tensor
 def _layered(d: Directions, slope, sub_slope, beta, n, absorption, correlation: str, angles=None) -> Tensor:
     t = layered_terms(d, slope, sub_slope, n, correlation, angles)
     sub = t.subsurface if absorption is None else _absorbed(t.subsurface, absorption, t.cos2_i, t.cos2_s)
-    return beta * sub + (1.0 - beta) * t.surface
+    return torch.lerp(t.surface, sub, beta)
 
 
 def ragheb_hancock_radiance(theta_i, theta_s, phi_s, slope, sub_slope, beta, n,
@@ -222,7 +226,7 @@ class RaghebHancock(ScatteringModel):
     def _config_options(self) -> dict:
         return {"correlation": self.correlation, "tie_slopes": self.tie_slopes}
 
-    def _angle_terms(self, d: Directions) -> tuple[LobeGeometry, Tensor, Tensor]:
+    def _angle_terms(self, d: Directions) -> AngleTerms:
         """:func:`angle_terms` of ``d``, kept for the last directions seen that no gradient flows to: a fit
         evaluates the model at one set of directions hundreds of times."""
         constant = not any(t.requires_grad for t in d)
@@ -276,22 +280,22 @@ class RaghebHancock(ScatteringModel):
     def evaluate_perturbed(self, params, d: Directions, steps) -> Tensor:
         # radiance = β S(sub_slope, n) (1 − a c_i²)(1 − a c_s²) + (1 − β) F(slope): a step in β or a reuses
         # both terms, one in n the surface F, one in the slopes the refraction below the surface
-        above, cos2_i, cos2_s = self._angle_terms(d)
+        above, cos2_i, cos2_s, vxy2 = self._angle_terms(d)
 
         def radiance(p, surface, sub):
             if p.get("absorption") is not None:
                 sub = _absorbed(sub, p["absorption"], cos2_i, cos2_s)
-            return p["beta"] * sub + (1.0 - p["beta"]) * surface
+            return torch.lerp(surface, sub, p["beta"])
 
         base = self.complete(params)
         surface = lobe(above, base["slope"], self.correlation)
-        refracted = refraction(d, base["n"])
+        refracted = refraction(d, base["n"], vxy2)
         sub = lobe(refracted, base["sub_slope"], self.correlation)
         out = [radiance(base, surface, sub)]
         for k, h in steps.items():
             p = self.complete({**params, k: params[k] + h})
             moved = {k} | {t for t, source in self.tied().items() if source == k}
-            r = refraction(d, p["n"]) if "n" in moved else refracted
+            r = refraction(d, p["n"], vxy2) if "n" in moved else refracted
             out.append(radiance(p, lobe(above, p["slope"], self.correlation) if "slope" in moved else surface,
                                 lobe(r, p["sub_slope"], self.correlation) if moved & {"sub_slope", "n"} else sub))
         return torch.stack(torch.broadcast_tensors(*out), -2)
