@@ -7,10 +7,10 @@ import torch
 from torch import Tensor
 
 from .._checks import as_tensor, tiny
-from ..optics.fresnel import unpolarized_from_cos
 from .base import ScatteringModel
 from .directions import Directions
 from .parameters import ParameterSpec, check_parameter
+from .transmission import refracted_cosine, transmission
 
 _SIGMA_S = ParameterSpec("sigma_s", 0.01, 1.0, 0.5, "1/mm", "reduced scattering coefficient σ_s'")
 _SIGMA_A = ParameterSpec("sigma_a", 0.01, 1.0, 0.1, "1/mm", "absorption coefficient σ_a")
@@ -28,9 +28,11 @@ def diffuse_reflectance(sigma_s: Tensor, sigma_a: Tensor, eta: Tensor) -> Tensor
 
 def _jensen(d: Directions, sigma_s, sigma_a, eta) -> Tensor:
     rd = diffuse_reflectance(sigma_s, sigma_a, eta)
-    t_in = 1.0 - unpolarized_from_cos(d.cos_i, eta)
-    t_out = 1.0 - unpolarized_from_cos(d.cos_s, eta)
-    return t_in * rd * t_out / math.pi * d.cos_i
+    eps = tiny(d.cos_i)
+    inv_n2 = (eta * eta).reciprocal()
+    t_in = transmission(d.cos_i, refracted_cosine(d.sin_i, inv_n2, eps), eta)
+    t_io = t_in.square() if d.same else t_in * transmission(d.cos_s, refracted_cosine(d.sin_s, inv_n2, eps), eta)
+    return t_io * (rd * (d.cos_i / math.pi))
 
 
 def jensen_radiance(theta_i, theta_s, phi_s, sigma_s, sigma_a, eta, *, check: bool = True) -> Tensor:

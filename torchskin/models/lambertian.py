@@ -31,7 +31,7 @@ def lambertian_radiance(theta_i, theta_s, phi_s, albedo, *, check: bool = True) 
 
 
 def _lambertian(d: Directions, albedo: Tensor) -> Tensor:
-    return albedo * d.cos_i / math.pi
+    return albedo * (d.cos_i / math.pi)
 
 
 class Lambertian(ScatteringModel):

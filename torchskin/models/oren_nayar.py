@@ -22,19 +22,28 @@ def _tan(x: Tensor) -> Tensor:
 
 
 def _oren_nayar(d: Directions, roughness: Tensor, albedo: Tensor) -> Tensor:
+    # L = ρ cos θ_i/π (C1 + C2 c tan β + C3 (1 − |c|) tan((α + β)/2) + L2/ρ): each σ-term is a function of σ
+    # times one of the angles alone, so L is a sum of four angle terms with coefficients from σ and ρ
     s2 = roughness * roughness
     alpha = torch.maximum(d.theta_i, d.theta_s)
     beta = torch.minimum(d.theta_i, d.theta_s)
     c = -d.cos_phi                       # cos(φ_r − φ_i), 0 = retro side (conventions: Angles and frames)
-    c1 = 1.0 - 0.5 * s2 / (s2 + 0.33)
-    k2 = 0.45 * s2 / (s2 + 0.09)
-    c2 = torch.where(c >= 0, k2 * torch.sin(alpha), k2 * (torch.sin(alpha) - (2.0 * beta / math.pi) ** 3))
-    c3 = 0.125 * s2 / (s2 + 0.09) * (4.0 * alpha * beta / math.pi ** 2) ** 2
-    l1 = c1 + c * c2 * _tan(beta) + (1.0 - c.abs()) * c3 * _tan(0.5 * (alpha + beta))
-    l2 = 0.17 * albedo * s2 / (s2 + 0.13) * (1.0 - c * (2.0 * beta / math.pi) ** 2)
+    lam = d.cos_i / math.pi
+    b2 = 2.0 * beta / math.pi
+    sin_alpha = torch.sin(alpha)
+    c2 = torch.where(c >= 0, sin_alpha, sin_alpha - b2 ** 3)
+    c3 = (4.0 * alpha * beta / math.pi ** 2) ** 2
+    angles = (lam, lam * (c * c2 * _tan(beta)), lam * ((1.0 - c.abs()) * c3 * _tan(0.5 * (alpha + beta))),
+              lam * (1.0 - c * b2 * b2))
+    k = s2 / (s2 + 0.09)
+    coefficients = (albedo * (1.0 - 0.5 * s2 / (s2 + 0.33)), albedo * (0.45 * k), albedo * (0.125 * k),
+                    0.17 * albedo * albedo * s2 / (s2 + 0.13))
+    L = coefficients[0] * angles[0]
+    for w, a in zip(coefficients[1:], angles[1:]):
+        L = torch.addcmul(L, w, a)
     # The qualitative model's forward-scattering term (c < 0) can push L1 below zero
     # at grazing angles for large σ; radiance is floored at zero there.
-    return (albedo * d.cos_i / math.pi * (l1 + l2)).clamp_min(0.0)
+    return L.clamp_min(0.0)
 
 
 def oren_nayar_radiance(theta_i, theta_s, phi_s, roughness, albedo, *, check: bool = True) -> Tensor:

@@ -113,13 +113,13 @@ def refraction(d: Directions, n, vxy2: Tensor | None = None) -> LobeGeometry:
     cos_ti = refracted_cosine(d.sin_i, inv_n2, eps)
     t_in = transmission(d.cos_i, cos_ti, n)
     if d.same:
-        vz, t_io = 2.0 * cos_ti, t_in * t_in
+        vz, t_io = 2.0 * cos_ti, t_in.square()
     else:
         cos_ts = refracted_cosine(d.sin_s, inv_n2, eps)
         vz, t_io = cos_ti + cos_ts, t_in * transmission(d.cos_s, cos_ts, n)
-    inv_vz2 = (vz * vz).add_(eps).reciprocal_()
-    q = ((_vxy2(d) if vxy2 is None else vxy2) * inv_n2).mul_(inv_vz2)
-    return LobeGeometry(q, (t_io * inv_vz2).mul_(d.cos_i * inv_n2))
+    inv_vz2 = vz.square().add_(eps).reciprocal_()
+    q = (_vxy2(d) if vxy2 is None else vxy2) * inv_n2 * inv_vz2
+    return LobeGeometry(q, t_io * inv_vz2 * (d.cos_i * inv_n2))
 
 
 def angle_terms(d: Directions) -> AngleTerms:
@@ -140,7 +140,7 @@ def layered_terms(d: Directions, slope, sub_slope, n, correlation: str, angles=N
 def _absorbed(sub: Tensor, absorption, cos2_i: Tensor, cos2_s: Tensor) -> Tensor:
     """T_in, T_out each lose the absorbed fraction a cos²θ (eq 3.10–3.13, conventions: The layered models)."""
     kept_i = 1.0 - absorption * cos2_i
-    return sub * (kept_i * kept_i if cos2_s is cos2_i else kept_i * (1.0 - absorption * cos2_s))
+    return sub * (kept_i.square() if cos2_s is cos2_i else kept_i * (1.0 - absorption * cos2_s))
 
 
 def _layered(d: Directions, slope, sub_slope, beta, n, absorption, correlation: str, angles=None) -> Tensor:

@@ -33,7 +33,4 @@ def transmission(cos: Tensor, cos_t: Tensor, n: Tensor) -> Tensor:
         0.96
     """
     g = n * cos_t
-    a = cos + g
-    b = torch.addcmul(cos_t, n, cos)
-    two = g * (2.0 * cos)
-    return two / (a * a) + two / (b * b)
+    return (g * (2.0 * cos)) * ((cos + g).pow(-2) + torch.addcmul(cos_t, n, cos).pow(-2))
