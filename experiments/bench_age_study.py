@@ -1,5 +1,5 @@
 """Where the time of ``torchskin age-study`` goes, on the default 48-subject synthetic cohort, and
-what the speed-ups of its render, classification and figures saved.
+what the speed-ups of its models and render saved.
 
 Runs the whole study (render → load → curves → fits → statistics → classification → report) with
 the code of an older commit (``--old``, default: the last one before those speed-ups) and then with
@@ -20,14 +20,8 @@ every curve's angles) against the study's two-stage fit.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import importlib
-import io
 import os
 import re
-import subprocess
-import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -37,10 +31,10 @@ import matplotlib
 matplotlib.use("Agg")
 
 import torch  # noqa: E402
+from old_code import old_package, package  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
-# the study's code before its render, classification and figures were sped up
-OLD = "c28e6ad2c52d058182b501328314c1e0b6659261"
+# the study's code before its models and its render were sped up
+OLD = "855592f"
 CSVS = ("fits.csv", "correlations.csv", "classification.csv", "recovery.csv")
 NAMES = {"cohort": "render (cohort)"}
 
@@ -52,42 +46,9 @@ def _section(report: str, heading: str, lists: bool) -> list[str]:
     return [f"**{body[0].strip()}**", ""] + keep + [""]
 
 
-def _old_package(ref: str, into: Path) -> Path:
-    """``torchskin/`` of commit ``ref`` unpacked under ``into``; a one-line error when git cannot give it."""
-    try:
-        tar = subprocess.run(["git", "-C", str(REPO), "archive", ref, "torchskin"], check=True,
-                             capture_output=True).stdout
-    except (OSError, subprocess.CalledProcessError) as exc:
-        raise SystemExit(f"--old: git cannot give torchskin/ at {ref!r}: "
-                         f"{getattr(exc, 'stderr', b'').decode().strip() or exc}") from None
-    with tarfile.open(fileobj=io.BytesIO(tar)) as archive:
-        archive.extractall(into, filter="data")
-    return into
-
-
-def _ours() -> dict:
-    return {k: sys.modules.pop(k) for k in list(sys.modules) if k == "torchskin" or k.startswith("torchskin.")}
-
-
-@contextlib.contextmanager
-def _package(root: Path | None):
-    """``torchskin`` imported from ``root`` (None: this checkout's) for the block, this checkout's after."""
-    if root is None:
-        yield importlib.import_module("torchskin")
-        return
-    mine = _ours()
-    sys.path.insert(0, str(root))
-    try:
-        yield importlib.import_module("torchskin")
-    finally:
-        sys.path.remove(str(root))
-        _ours()
-        sys.modules.update(mine)
-
-
 def _study(root: Path | None, cfg: dict, out: Path):
     """One whole study with the package at ``root``: (its stage seconds, CPU seconds, the study, files)."""
-    with _package(root):
+    with package(root):
         from torchskin.studies.age.workflow import age_study
 
         t = time.perf_counter()
@@ -203,7 +164,7 @@ def main() -> int:
         # a small study first, not timed: the process's first allocations of the render's memory and
         # its lazy imports would otherwise fall on whichever timed run comes first
         _study(None, {**cfg, "cohort": {**cfg["cohort"], "subjects": 8}}, scratch / "warm_up" / "age_study")
-        old = None if args.no_old else _study(_old_package(args.old, scratch / "old"), cfg,
+        old = None if args.no_old else _study(old_package(args.old, scratch / "old"), cfg,
                                               scratch / "old_run" / "age_study")
         new = _study(None, cfg, scratch / "new_run" / "age_study")
         _print_report(*new)
