@@ -55,16 +55,15 @@ NUMPY = {
 # "cpu": this process's CPU time, which at one thread is the wall time of an idle host and does not count
 # what else runs on the cores; at several threads it sums them, so only "wall" shows their speed-up
 CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
-_clock = CLOCKS["wall"]
 
 
-def _best(fn, repeats: int) -> float:
+def _best(fn, repeats: int, clock=time.perf_counter) -> float:
     fn()
     times = []
     for _ in range(repeats):
-        t = _clock()
+        t = clock()
         fn()
-        times.append(_clock() - t)
+        times.append(clock() - t)
     return min(times)
 
 
@@ -73,7 +72,7 @@ def _angles(seed=0):
     return (g.uniform(0, 1.45, K), g.uniform(0, 1.45, K), g.uniform(0, 2 * math.pi, K))
 
 
-def _torch_rates(build, name: str, batch: int, repeats: int, threads: tuple[int, ...], fused: bool = False):
+def _torch_rates(build, name: str, batch: int, repeats: int, threads: tuple[int, ...], clock, *, fused: bool = False):
     """Forward+backward evaluations per second at each thread count, and the model timed."""
     model = build(name, batch_shape=(batch,))
     if fused:
@@ -87,21 +86,21 @@ def _torch_rates(build, name: str, batch: int, repeats: int, threads: tuple[int,
     rates = {}
     for t in threads:
         torch.set_num_threads(t)
-        rates[t] = batch * K / _best(torch_step, repeats)
+        rates[t] = batch * K / _best(torch_step, repeats, clock)
     torch.set_num_threads(threads[0])
     return rates, model
 
 
-def _old_rates(root: Path, cases, repeats: int, thread: int) -> dict:
+def _old_rates(root: Path, cases, repeats: int, thread: int, clock) -> dict:
     """``{(name, batch): rate}`` of the older package at ``root``, at one thread count."""
     with package(root):
         from torchskin.models import build_model as old_build
 
-        return {(name, b): _torch_rates(old_build, name, b, repeats, (thread,))[0][thread] for name, b in cases}
+        return {(name, b): _torch_rates(old_build, name, b, repeats, (thread,), clock)[0][thread] for name, b in cases}
 
 
-def bench(name: str, batch: int, repeats: int, threads: tuple[int, ...], fused: bool = False) -> dict:
-    rates, model = _torch_rates(build_model, name, batch, repeats, threads, fused)
+def bench(name: str, batch: int, repeats: int, threads: tuple[int, ...], clock, *, fused: bool = False) -> dict:
+    rates, model = _torch_rates(build_model, name, batch, repeats, threads, clock, fused=fused)
     angles = _angles()
     phys = {k: v.detach().numpy().astype(np.float32)[:, None] for k, v in model.physical().items()}
     a32 = tuple(a.astype(np.float32) for a in angles)
@@ -114,8 +113,8 @@ def bench(name: str, batch: int, repeats: int, threads: tuple[int, ...], fused: 
                 f(a32, {**phys, k: phys[k] + h})
 
     with np.errstate(all="ignore"):
-        t_np_fwd = _best(lambda: f(a32, phys), repeats)
-        t_np_grad = _best(numpy_grad, repeats)
+        t_np_fwd = _best(lambda: f(a32, phys), repeats, clock)
+        t_np_grad = _best(numpy_grad, repeats, clock)
     n = batch * K
     return dict(model=name + (" (fused)" if fused else ""), name=name, batch=batch, torch=rates,
                 numpy_fwd=n / t_np_fwd, numpy_grad=n / t_np_grad)
@@ -156,8 +155,7 @@ def main(argv=None):
                         help="wall time (default) or this process's CPU time (at one thread: a shared host's "
                              "other load left out)")
     args = parser.parse_args(argv)
-    global _clock
-    _clock = CLOCKS[args.clock]
+    clock = CLOCKS[args.clock]
     threads = tuple(args.threads)
     if any(t < 1 for t in threads):
         parser.error(f"--threads: expected positive counts, got {list(threads)}")
@@ -174,10 +172,10 @@ def main(argv=None):
     old = None
     if not args.no_old:
         with tempfile.TemporaryDirectory() as scratch:
-            old = _old_rates(old_package(args.old, Path(scratch)), cases, args.repeats, threads[0])
-    rows = [bench(name, b, args.repeats, threads) for name, b in cases]
+            old = _old_rates(old_package(args.old, Path(scratch)), cases, args.repeats, threads[0], clock)
+    rows = [bench(name, b, args.repeats, threads, clock) for name, b in cases]
     if not args.no_fused and "absorptive-exponential" in args.models:
-        rows.append(bench("absorptive-exponential", 4096, args.repeats, threads[:1], fused=True))
+        rows.append(bench("absorptive-exponential", 4096, args.repeats, threads[:1], clock, fused=True))
     _print(rows, threads, old)
     print(f"torch.get_num_threads() = {torch.get_num_threads()} at exit")
 
