@@ -1,5 +1,5 @@
 """Where the time of ``torchskin age-study`` goes, on the default 48-subject synthetic cohort, and
-what the speed-ups of its render, classification and figures saved.
+what the speed-ups of its models and render saved.
 
 Runs the whole study (render → load → curves → fits → statistics → classification → report) with
 the code of an older commit (``--old``, default: the last one before those speed-ups) and then with
@@ -35,8 +35,8 @@ import torch  # noqa: E402
 
 from baseline import old_package, package  # noqa: E402
 
-# the study's code before its render, classification and figures were sped up
-OLD = "c28e6ad2c52d058182b501328314c1e0b6659261"
+# this checkout's study before its models, results and protocol were reworked
+OLD = "855592f"
 CSVS = ("fits.csv", "correlations.csv", "classification.csv", "recovery.csv")
 NAMES = {"cohort": "render (cohort)"}
 
