@@ -1,8 +1,6 @@
 """torchskin.align.optical_flow: convention, accuracy (synthetic and real Yale B02 frames), errors."""
 import math
 import re
-import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -10,10 +8,8 @@ import torch.nn.functional as F
 
 from conftest import require_data
 from torchskin.align import OpticalFlow, endpoint_error, global_flow, optical_flow, warp
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
-from bench_align import YALE_FRAMES, real_pairs  # noqa: E402
-from bench_relit_yale import TEST_PAIRS, relit_pairs  # noqa: E402
+from torchskin.align.flow.warped_photos import RELIT_SAMPLE, YALE_FRAMES, real_pairs, relit_pairs
+from torchskin.data.images import read_image
 
 
 def _texture(size, seed=0, dtype=torch.float32, ch=3):
@@ -208,9 +204,9 @@ def test_real_yale_frames_under_two_lights():
     """Pairs of real photographs of one face under two lights ≤ 25° apart, one warped by a known
     smooth flow up to 5 px, the subject's own motion between exposures composed into the truth
     (``experiments/bench_relit_yale.py``, which measures every such pair and the other methods)."""
-    root = require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent
+    root = require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent.parent
     ours, dis = [], []
-    for reference, b, truth, face in relit_pairs(root, TEST_PAIRS):
+    for reference, b, truth, face in relit_pairs(root, RELIT_SAMPLE):
         ours.append(float(endpoint_error(optical_flow(reference, b, preset="relit"), truth, face)))
         dis.append(float(endpoint_error(optical_flow(reference, b, "dis"), truth, face)))
     mean_ours, mean_dis = sum(ours) / len(ours), sum(dis) / len(dis)
@@ -235,21 +231,11 @@ def test_a_small_real_frame_with_scan_lines():
     assert ours < 0.13 < unblurred
 
 
-def _srgb_to_linear(v):
-    """The exact sRGB EOTF (IEC 61966-2-1)."""
-    return torch.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-
-
 def _portrait(size=192):
     """The middle ``size`` × ``size`` of a real FairFace portrait (the face), decoded to linear RGB."""
-    import cv2
-    import numpy as np
-
-    path = require_data("fairface_sample", "fairface_0001.jpg")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    top, left = (bgr.shape[0] - size) // 2, (bgr.shape[1] - size) // 2
-    rgb = np.ascontiguousarray(bgr[top:top + size, left:left + size, ::-1].transpose(2, 0, 1))
-    return _srgb_to_linear(torch.from_numpy(rgb).float()[None] / 255)
+    img = read_image(require_data("fairface_sample", "fairface_0001.jpg"), channels=(3,))[None]
+    top, left = (img.shape[-2] - size) // 2, (img.shape[-1] - size) // 2
+    return img[..., top:top + size, left:left + size]
 
 
 def _rotation(size, degrees):

@@ -25,8 +25,9 @@ Modules: :mod:`~torchskin.align.flow.checks` (the checks at the door),
 :mod:`~torchskin.align.flow.global_stage` (:func:`global_flow`),
 :mod:`~torchskin.align.flow.options` (:class:`VariationalOptions`, the presets and the defaults
 by frame size), :mod:`~torchskin.align.flow.solver` (:func:`variational_flow`),
-:mod:`~torchskin.align.flow.opencv` (the OpenCV backends) and :mod:`~torchskin.align.flow.api`
-(:func:`optical_flow`, :class:`OpticalFlow`).
+:mod:`~torchskin.align.flow.opencv` (the OpenCV backends), :mod:`~torchskin.align.flow.api`
+(:func:`optical_flow`, :class:`OpticalFlow`) and :mod:`~torchskin.align.flow.warped_photos` (pairs of
+real photographs warped by a known flow, some lit by a gradient, that measure it).
 """
 from torchskin.align.flow.api import OpticalFlow, optical_flow
 from torchskin.align.flow.checks import GLOBAL_MOTIONS, METHODS
