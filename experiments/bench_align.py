@@ -1,9 +1,10 @@
 """End-point error and CPU time of the variational flow vs OpenCV DeepFlow, DIS-medium and TV-L1.
 
     python experiments/bench_align.py [--quick] [--size 512] [--pairs 3] [--threads 1] [--data DIR]
-                                      [--leave-out tvl1] [--portraits N]
+                                      [--leave-out tvl1] [--portraits N] [--gradient-portraits N]
+                                      [--legs synthetic real gradient]
 
-Two legs, every method on the same frames in the same process, one thread each (``--threads``):
+Three legs, every method on the same frames in the same process, one thread each (``--threads``):
 
 - **synthetic**: a multi-scale color texture (skin-like blotches and fine grain), moved by a known
   flow up to 8 px — rigid (rotation + translation) or non-rigid (a smooth bicubic field) — with
@@ -13,32 +14,40 @@ Two legs, every method on the same frames in the same process, one thread each (
   (≤ 5 px) plus a rotation (≤ 3°) about the center, noise σ 0.01 on both frames. EPE is averaged
   inside the face: an ellipse in the middle of the portrait (FairFace crops are centered on the
   face) or, on Yale B, the lit face of the frontal frame.
+- **gradient-lit**: frames lit as a light stage's spherical gradients light a face, bright on one
+  side and dark on the other: the first 12 portraits and the Yale B02 frames of the real leg, each
+  multiplied by a linear ramp from 0.05 to 1 across the face (bright left, right and top: the
+  contrast of a pattern P = (1 + ω)/2), and the 32 Yale B02 frames lit from |azimuth| ≥ 50°;
+  warped and noised as in the real leg (:mod:`torchskin.align.flow.warped_photos` makes the pairs
+  of both real legs). On the dark side the skin's texture is a few grey levels under the same
+  noise, and the ramp's own gradient competes with it. "ours" runs under the preset that the capture
+  code picks for such frames (``preset="gradient"``), "ours same-light" under the defaults. Its
+  last rows are the mean over its groups.
 
 The truth is in the warp convention: ``reference = warp(moving, truth)`` (then noise). Time is CPU
 time of the process (``time.process_time``: robust to other work on the same cores) and, in
 brackets, wall time. Ratios are against DeepFlow measured in the same run. ``--quick`` runs a
 handful of pairs for development; ``--leave-out tvl1`` drops a method (TV-L1 takes ≈ 5× DeepFlow's
-time), ``--portraits N`` the first N FairFace portraits of the real leg.
+time), ``--portraits N`` the first N FairFace portraits of the real leg, ``--gradient-portraits N``
+those of the gradient-lit leg, ``--legs`` some legs only.
 """
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import time
 from pathlib import Path
 
 import cv2
-import numpy as np
 import torch
 import torch.nn.functional as F
 
 from torchskin.align import endpoint_error, optical_flow, warp
+from torchskin.align.flow.warped_photos import RAMP_LOW, RAMPS, SIDE_AZIMUTH, YALE_FRAMES, gradient_pairs, real_pairs
 
 METHODS = {"ours": {}, "deepflow": {"method": "deepflow"}, "dis-medium": {"method": "dis", "preset": "medium"},
            "tvl1": {"method": "tvl1"}}
-YALE_FRAMES = ("A+000E+00", "A+000E+20", "A+000E-20", "A+010E+00", "A-010E+00", "A+020E-10", "A-020E+10",
-               "A+025E+00")
+LEGS = ("synthetic", "real", "gradient")
 
 
 # --------------------------------------------------------------------------- synthetic leg
@@ -84,63 +93,6 @@ def synthetic_pairs(size: int, pairs: int):
             yield kind, pair(kind, size, 1000 * (kind == "nonrigid") + i)
 
 
-# --------------------------------------------------------------------------- real leg
-
-def srgb_to_linear(v: torch.Tensor) -> torch.Tensor:
-    """The exact sRGB EOTF (IEC 61966-2-1) of values in [0, 1]."""
-    return torch.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-
-
-def real_motion(H: int, W: int, g: torch.Generator, smooth: float = 5.0, degrees: float = 3.0) -> torch.Tensor:
-    """A smooth bicubic field of largest displacement ≤ ``smooth`` px plus a rotation of ≤ ``degrees``
-    about the frame center, both drawn from ``g``."""
-    coarse = torch.rand(1, 2, 4, 4, generator=g) * 2 - 1
-    field = F.interpolate(coarse, size=(H, W), mode="bicubic", align_corners=True)
-    field = field * (smooth * float(torch.rand(1, generator=g)) / field.norm(dim=1).amax())
-    ang = math.radians(degrees * float(torch.rand(1, generator=g) * 2 - 1))
-    ys, xs = torch.meshgrid(torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32),
-                            indexing="ij")
-    x0, y0 = xs - (W - 1) / 2, ys - (H - 1) / 2
-    rot = torch.stack([math.cos(ang) * x0 - math.sin(ang) * y0 - x0, math.sin(ang) * x0 + math.cos(ang) * y0 - y0])
-    return field + rot[None]
-
-
-def fairface_frames(root: Path, count: int):
-    files = sorted((root / "fairface_sample").glob("fairface_*.jpg"))[:count]
-    if not files and count:
-        raise SystemExit(f"no FairFace portraits in {root / 'fairface_sample'} (give --data)")
-    for f in files:
-        bgr = cv2.imread(str(f), cv2.IMREAD_COLOR)
-        rgb = torch.from_numpy(np.ascontiguousarray(bgr[..., ::-1].transpose(2, 0, 1))).float()[None] / 255
-        H, W = rgb.shape[-2:]
-        ys, xs = torch.meshgrid(torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32),
-                                indexing="ij")
-        face = ((xs - 0.5 * W) / (0.2 * W)) ** 2 + ((ys - 0.45 * H) / (0.27 * H)) ** 2 <= 1
-        yield f.stem, srgb_to_linear(rgb), face[None, None]
-
-
-def yale_frames(root: Path, count: int):
-    folder = root / "yaleB02"
-    read = lambda tag: torch.from_numpy(cv2.imread(str(folder / f"yaleB02_P00{tag}.pgm"),
-                                                   cv2.IMREAD_GRAYSCALE)).float()[None, None] / 255
-    if not (folder / "yaleB02_P00A+000E+00.pgm").exists():
-        raise SystemExit(f"no Yale B02 frames in {folder} (give --data)")
-    face = F.avg_pool2d(read("A+000E+00"), 9, 1, 4) > 0.15
-    face[..., :12, :] = face[..., -12:, :] = face[..., :12] = face[..., -12:] = False
-    for tag in YALE_FRAMES[:count]:
-        yield f"yaleB02 {tag}", read(tag), face
-
-
-def real_pairs(root: Path, portraits: int, yale: int, noise: float = 0.01):
-    frames = list(fairface_frames(root, portraits)) + list(yale_frames(root, yale))
-    for k, (name, moving, face) in enumerate(frames):
-        g = torch.Generator().manual_seed(k)
-        truth = real_motion(*moving.shape[-2:], g)
-        reference = warp(moving, truth) + noise * torch.randn(moving.shape, generator=g)
-        moving = moving + noise * torch.randn(moving.shape, generator=g)
-        yield ("yale" if name.startswith("yale") else "fairface"), (reference, moving, truth, face)
-
-
 # --------------------------------------------------------------------------- measurement
 
 def measure(pairs, methods: dict) -> dict:
@@ -158,7 +110,12 @@ def measure(pairs, methods: dict) -> dict:
     return {g: {m: tuple(v / n for v in vals) for m, (*vals, n) in rows.items()} for g, rows in sums.items()}
 
 
-def print_table(leg: str, results: dict) -> None:
+def print_table(leg: str, results: dict, *, mean: bool = False) -> None:
+    """One row per group and method (``mean``: and per method the mean over the groups)."""
+    if mean:
+        methods = next(iter(results.values()))
+        results = {**results, "mean of the groups": {
+            m: tuple(sum(res[m][i] for res in results.values()) / len(results) for i in range(3)) for m in methods}}
     print(f"\n{leg} leg\n\n| frames | method | EPE (px) | CPU s (wall s) | EPE / DeepFlow | CPU / DeepFlow |")
     print("|---|---|---|---|---|---|")
     for group, res in results.items():
@@ -178,18 +135,31 @@ def main() -> None:
     ap.add_argument("--leave-out", nargs="*", default=[], choices=[m for m in METHODS if m not in ("ours", "deepflow")],
                     help="methods not to run (ours and DeepFlow always run: the ratios need them)")
     ap.add_argument("--portraits", type=int, default=None, help="FairFace portraits in the real leg (default 60; 6 quick)")
+    ap.add_argument("--gradient-portraits", type=int, default=None,
+                    help="FairFace portraits in the gradient-lit leg, each under every ramp (default 12; 2 quick)")
+    ap.add_argument("--legs", nargs="*", default=list(LEGS), choices=LEGS, help="the legs to run (default all)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
-    portraits, yale, pairs = (6, 2, 1) if args.quick else (60, len(YALE_FRAMES), args.pairs)
+    portraits, ramped, yale, pairs = (6, 2, 2, 1) if args.quick else (60, 12, len(YALE_FRAMES), args.pairs)
     portraits = portraits if args.portraits is None else args.portraits
+    ramped = ramped if args.gradient_portraits is None else args.gradient_portraits
     methods = {k: v for k, v in METHODS.items() if k not in args.leave_out}
     print(f"threads: torch {torch.get_num_threads()}, OpenCV {cv2.getNumThreads()}; synthetic {args.size}², "
           f"motion ≤ 8 px, {pairs} pair(s) per kind; real: {portraits} FairFace portraits + {yale} Yale B02 "
-          f"frames, smooth flow ≤ 5 px + rotation ≤ 3°; noise σ 0.01; methods {', '.join(methods)}")
+          f"frames, smooth flow ≤ 5 px + rotation ≤ 3°; gradient-lit: {ramped} portraits + {yale} Yale B02 frames "
+          f"× ramps {RAMP_LOW}–1 bright {'/'.join(RAMPS)}, + the Yale B02 frames lit from |azimuth| ≥ "
+          f"{SIDE_AZIMUTH:.0f}°; noise σ 0.01; methods {', '.join(methods)}")
     optical_flow(*pair("rigid", 64, 99)[:2])                                  # warm-up
-    print_table("synthetic", measure(synthetic_pairs(args.size, pairs), methods))
-    print_table("real", measure(real_pairs(args.data, portraits, yale), methods))
+    if "synthetic" in args.legs:
+        print_table("synthetic", measure(synthetic_pairs(args.size, pairs), methods))
+    if "real" in args.legs:
+        print_table("real", measure(real_pairs(args.data, portraits, yale), methods))
+    if "gradient" in args.legs:
+        # ours under the preset that the capture code picks for gradient frames, and under the defaults
+        ramp_methods = {**methods, "ours": {"preset": "gradient"}}
+        ramp_methods = {"ours": ramp_methods.pop("ours"), "ours same-light": {}, **ramp_methods}
+        print_table("gradient-lit", measure(gradient_pairs(args.data, ramped, yale), ramp_methods), mean=True)
 
 
 if __name__ == "__main__":

@@ -59,9 +59,12 @@ def test_pair_without_motion_is_left_alone():
 def test_capture_flows_are_not_blurred_unless_asked():
     from torchskin.align.frames import capture_flow_options
 
-    assert capture_flow_options("variational", {}) == {"method": "variational", "blur": 0.0}
-    assert capture_flow_options("variational", {"blur": 0.5}) == {"method": "variational", "blur": 0.5}
-    assert capture_flow_options("variational", {"blur": None}) == {"method": "variational", "blur": 0.0}
+    assert capture_flow_options("variational", {}) == {"method": "variational", "preset": "gradient", "blur": 0.0}
+    assert capture_flow_options("variational", {"blur": 0.5}) == {"method": "variational", "preset": "gradient",
+                                                                  "blur": 0.5}
+    assert capture_flow_options("variational", {"blur": None}) == {"method": "variational", "preset": "gradient",
+                                                                   "blur": 0.0}
+    assert capture_flow_options("variational", {"preset": "relit"})["preset"] == "relit"
     assert capture_flow_options("dis", {"preset": "fast"}) == {"method": "dis", "preset": "fast"}
     n, mask, albedo = _sphere_subject()
     cap = render_capture(LightStage.ideal(), n, albedo, mask, specular=None)

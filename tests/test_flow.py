@@ -8,7 +8,7 @@ import torch.nn.functional as F
 
 from conftest import require_data
 from torchskin.align import OpticalFlow, endpoint_error, global_flow, optical_flow, warp
-from torchskin.align.flow.warped_photos import RELIT_SAMPLE, YALE_FRAMES, real_pairs, relit_pairs
+from torchskin.align.flow.warped_photos import RELIT_SAMPLE, YALE_FRAMES, ramp, real_pairs, relit_pairs
 from torchskin.data.images import read_image
 
 
@@ -185,6 +185,8 @@ def test_relit_preset_differs_from_the_default_and_options_override_it():
                        optical_flow(a, b, sigma=2.0, gamma=2.0, floor=0.05, alpha_size=None, scale=0.5, min_size=24,
                                     edge=0.1, warps=2, iterations=2, omega=1.8, blur=0.0))
     assert torch.equal(optical_flow(a, b, preset="same-light"), optical_flow(a, b))
+    assert torch.equal(optical_flow(a, b, preset="gradient"), optical_flow(a, b, floor=0.25))
+    assert torch.equal(optical_flow(a, b, preset="gradient", floor=0.5), optical_flow(a, b))
     with pytest.raises(ValueError, match="not understood by method 'deepflow'"):
         optical_flow(a, a, "deepflow", preset="fast")
     with pytest.raises(ValueError, match="either init or global_motion"):
@@ -254,6 +256,26 @@ def _real_pair(size=192, noise=0.003):
     g = torch.Generator().manual_seed(8)
     reference = warp(moving, truth) + noise * torch.randn(moving.shape, generator=g)
     return reference, moving + noise * torch.randn(moving.shape, generator=g), truth
+
+
+def test_a_ramp_lit_real_portrait():
+    """A real portrait lit by a gradient (a linear ramp from 0.05 on its right to 1 on its left, as a
+    light stage's X pattern lights a face), warped as in :func:`_real_pair`, under the preset that the
+    capture code picks for gradient frames (``experiments/bench_align.py``'s gradient-lit leg measures
+    more such frames)."""
+    moving = _portrait()
+    lit = moving * ramp(_inner(192, 16), "left")
+    truth = _smooth_flow(192, 4.0, seed=7) + _rotation(192, 2.5)
+    g = torch.Generator().manual_seed(8)
+    reference = warp(lit, truth) + 0.003 * torch.randn(lit.shape, generator=g)
+    lit = lit + 0.003 * torch.randn(lit.shape, generator=g)
+    inner = _inner(192, 16)
+    ours = float(endpoint_error(optical_flow(reference, lit, preset="gradient"), truth, inner))
+    plain = float(endpoint_error(optical_flow(reference, lit), truth, inner))
+    deepflow = float(endpoint_error(optical_flow(reference, lit, "deepflow"), truth, inner))
+    print(f"ramp-lit real portrait: EPE gradient preset {ours:.3f} px, defaults {plain:.3f}, DeepFlow {deepflow:.3f}")
+    # measured: gradient preset 0.321, defaults 0.280, DeepFlow 0.372
+    assert ours < 0.38 and ours < 0.95 * deepflow
 
 
 def test_a_good_start_is_kept_on_a_real_photograph():

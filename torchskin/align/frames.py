@@ -29,11 +29,12 @@ MIN_SIZE = 8
 
 
 def capture_flow_options(method: str, flow_options: dict) -> dict:
-    """``method`` and the options of every flow between two frames of one capture."""
+    """``method`` and the options of every flow between two frames of one capture: for the variational
+    method, its preset for frames lit by a gradient and ``CAPTURE_FLOW``, under the caller's options."""
     if method != "variational":
         return dict(method=method, **flow_options)
     given = {k: v for k, v in flow_options.items() if v is not None or k not in CAPTURE_FLOW}
-    return dict(method=method, **{**CAPTURE_FLOW, **given})
+    return dict(method=method, **{"preset": "gradient", **CAPTURE_FLOW, **given})
 
 
 def check_frames(images: dict, mask: Tensor | None, flash: str) -> tuple[dict[str, Tensor], Tensor]:

@@ -19,7 +19,7 @@ def optical_flow(reference: Tensor, moving: Tensor, method: str = "variational",
         reference: ``(B, ch, H, W)`` the frame to align to, finite, at least 8 × 8, not constant.
         moving: ``(B, ch, H, W)`` the frame that moved (same shape and dtype).
         method: ``"variational"`` (ours, torch, any device and dtype; option
-            ``preset="same-light"|"relit"``, default same-light: see :func:`variational_flow`)
+            ``preset="same-light"|"relit"|"gradient"``, default same-light: see :func:`variational_flow`)
             or an OpenCV backend
             ``"dis"`` (option ``preset="ultrafast"|"fast"|"medium"``, default medium),
             ``"deepflow"``, ``"tvl1"``, ``"farneback"`` (CPU, 8-bit gray internally).

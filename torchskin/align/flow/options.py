@@ -74,10 +74,14 @@ VARIATIONAL_DEFAULTS = asdict(VariationalOptions())
 # so that flat skin's noise and JPEG blocks are not raised to texture, and a smooth flow; frames
 # under two different lights want shading removed at a finer scale, gradient constancy weighted
 # up and less smoothing. Their errors against DeepFlow, DIS and TV-L1 are on the results page
-# (experiments/bench_align.py and experiments/bench_relit_yale.py write them).
+# (experiments/bench_align.py and experiments/bench_relit_yale.py write them). Frames lit by a gradient
+# (a light stage's spherical gradients: bright on one side, dark on the other) want a lower contrast
+# floor: the frame's contrast comes from its bright side, and the floor of frames under even light
+# would silence the dark side's texture, which is faint but above the noise.
 VARIATIONAL_PRESETS = {"same-light": {}, "relit": dict(sigma=2.0, gamma=2.0, alpha=3.0, floor=0.05, alpha_size=None,
                                                        edge=0.1, warps=2, iterations=2, omega=1.8, blur=0.0,
-                                                       **{k: BY_FRAME_SIZE["large"][k] for k in ("scale", "min_size")})}
+                                                       **{k: BY_FRAME_SIZE["large"][k] for k in ("scale", "min_size")}),
+                       "gradient": dict(floor=0.25)}
 
 
 def variational_options(options: dict, H: int, W: int) -> VariationalOptions:

@@ -206,7 +206,10 @@ def variational_flow(reference: Tensor, moving: Tensor, mask: Tensor | None = No
     (default: both frames under one lighting) or ``"relit"`` (frames under different lights, e.g.
     two photographs of a face lit from two directions: ``sigma=2, gamma=2, alpha=3, floor=0.05,
     edge=0.1, warps=2, iterations=2, omega=1.8``, a dyadic pyramid, no ``alpha_size`` and no blur,
-    whatever the frame's size); options given beside it override it.
+    whatever the frame's size) or ``"gradient"`` (both frames lit by one gradient, bright on one side
+    and dark on the other, as a light stage's spherical gradients light a face: the same-light options
+    with the contrast floor lowered to ``floor=0.25``; the alignment of a capture picks it); options
+    given beside it override it.
     """
     B, _, H, W = reference.shape
     opt = variational_options(options, H, W)
