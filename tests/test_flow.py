@@ -1,8 +1,6 @@
 """torchskin.align.optical_flow: convention, accuracy (synthetic and real Yale B02 frames), errors."""
 import math
 import re
-import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -10,10 +8,8 @@ import torch.nn.functional as F
 
 from conftest import require_data
 from torchskin.align import OpticalFlow, endpoint_error, global_flow, optical_flow, warp
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
-from bench_align import YALE_FRAMES, real_pairs  # noqa: E402
-from bench_relit_yale import TEST_PAIRS, relit_pairs  # noqa: E402
+from torchskin.align.flow.warped_photos import RELIT_SAMPLE, YALE_FRAMES, ramp, real_pairs, relit_pairs
+from torchskin.data.images import read_image
 
 
 def _texture(size, seed=0, dtype=torch.float32, ch=3):
@@ -189,6 +185,8 @@ def test_relit_preset_differs_from_the_default_and_options_override_it():
                        optical_flow(a, b, sigma=2.0, gamma=2.0, floor=0.05, alpha_size=None, scale=0.5, min_size=24,
                                     edge=0.1, warps=2, iterations=2, omega=1.8, blur=0.0))
     assert torch.equal(optical_flow(a, b, preset="same-light"), optical_flow(a, b))
+    assert torch.equal(optical_flow(a, b, preset="gradient"), optical_flow(a, b, floor=0.25))
+    assert torch.equal(optical_flow(a, b, preset="gradient", floor=0.5), optical_flow(a, b))
     with pytest.raises(ValueError, match="not understood by method 'deepflow'"):
         optical_flow(a, a, "deepflow", preset="fast")
     with pytest.raises(ValueError, match="either init or global_motion"):
@@ -208,9 +206,9 @@ def test_real_yale_frames_under_two_lights():
     """Pairs of real photographs of one face under two lights ≤ 25° apart, one warped by a known
     smooth flow up to 5 px, the subject's own motion between exposures composed into the truth
     (``experiments/bench_relit_yale.py``, which measures every such pair and the other methods)."""
-    root = require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent
+    root = require_data("yaleB02", "yaleB02_P00A+000E+00.pgm").parent.parent
     ours, dis = [], []
-    for reference, b, truth, face in relit_pairs(root, TEST_PAIRS):
+    for reference, b, truth, face in relit_pairs(root, RELIT_SAMPLE):
         ours.append(float(endpoint_error(optical_flow(reference, b, preset="relit"), truth, face)))
         dis.append(float(endpoint_error(optical_flow(reference, b, "dis"), truth, face)))
     mean_ours, mean_dis = sum(ours) / len(ours), sum(dis) / len(dis)
@@ -235,21 +233,11 @@ def test_a_small_real_frame_with_scan_lines():
     assert ours < 0.13 < unblurred
 
 
-def _srgb_to_linear(v):
-    """The exact sRGB EOTF (IEC 61966-2-1)."""
-    return torch.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-
-
 def _portrait(size=192):
     """The middle ``size`` × ``size`` of a real FairFace portrait (the face), decoded to linear RGB."""
-    import cv2
-    import numpy as np
-
-    path = require_data("fairface_sample", "fairface_0001.jpg")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    top, left = (bgr.shape[0] - size) // 2, (bgr.shape[1] - size) // 2
-    rgb = np.ascontiguousarray(bgr[top:top + size, left:left + size, ::-1].transpose(2, 0, 1))
-    return _srgb_to_linear(torch.from_numpy(rgb).float()[None] / 255)
+    img = read_image(require_data("fairface_sample", "fairface_0001.jpg"), channels=(3,))[None]
+    top, left = (img.shape[-2] - size) // 2, (img.shape[-1] - size) // 2
+    return img[..., top:top + size, left:left + size]
 
 
 def _rotation(size, degrees):
@@ -268,6 +256,26 @@ def _real_pair(size=192, noise=0.003):
     g = torch.Generator().manual_seed(8)
     reference = warp(moving, truth) + noise * torch.randn(moving.shape, generator=g)
     return reference, moving + noise * torch.randn(moving.shape, generator=g), truth
+
+
+def test_a_ramp_lit_real_portrait():
+    """A real portrait lit by a gradient (a linear ramp from 0.05 on its right to 1 on its left, as a
+    light stage's X pattern lights a face), warped as in :func:`_real_pair`, under the preset that the
+    capture code picks for gradient frames (``experiments/bench_align.py``'s gradient-lit leg measures
+    more such frames)."""
+    moving = _portrait()
+    lit = moving * ramp(_inner(192, 16), "left")
+    truth = _smooth_flow(192, 4.0, seed=7) + _rotation(192, 2.5)
+    g = torch.Generator().manual_seed(8)
+    reference = warp(lit, truth) + 0.003 * torch.randn(lit.shape, generator=g)
+    lit = lit + 0.003 * torch.randn(lit.shape, generator=g)
+    inner = _inner(192, 16)
+    ours = float(endpoint_error(optical_flow(reference, lit, preset="gradient"), truth, inner))
+    plain = float(endpoint_error(optical_flow(reference, lit), truth, inner))
+    deepflow = float(endpoint_error(optical_flow(reference, lit, "deepflow"), truth, inner))
+    print(f"ramp-lit real portrait: EPE gradient preset {ours:.3f} px, defaults {plain:.3f}, DeepFlow {deepflow:.3f}")
+    # measured: gradient preset 0.321, defaults 0.280, DeepFlow 0.372
+    assert ours < 0.38 and ours < 0.95 * deepflow
 
 
 def test_a_good_start_is_kept_on_a_real_photograph():
