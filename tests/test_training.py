@@ -57,7 +57,7 @@ def test_age_groups_and_stratified_split():
 
 @pytest.mark.parametrize("workers", [0, 2])
 def test_datamodule_batches_subjects(cohort, workers):
-    dm = _dm(cohort, num_workers=workers, regions=["forehead", "nose"], channels=["G"])
+    dm = _dm(cohort, loading={"num_workers": workers}, regions=["forehead", "nose"], channels=["G"])
     batch = next(iter(dm.train_dataloader()))
     assert batch["radiance"].shape == (4, 2, 1, dm.num_angles) and batch["theta_i"].shape == batch["radiance"].shape
     seen = torch.cat([b["index"] for b in dm.train_dataloader()])
@@ -78,7 +78,7 @@ def _macro_recall(pred, target, classes=4) -> float:
 def test_joint_training_logs_metrics_and_holds_held_out_physics(cohort):
     pl.seed_everything(0, verbose=False)
     dm = _dm(cohort)
-    module = JointAgeModule(lam=0.5)
+    module = JointAgeModule(lam=0.5, joint={"select": False})      # the last epoch's state, as logged
     trainer = _trainer(epochs=3)
     trainer.fit(module, dm)
     logged = {k: float(v) for k, v in trainer.callback_metrics.items()}
@@ -119,7 +119,8 @@ def test_no_label_leak_shuffled_val_ages(cohort):
             v = dm.val_index
             for key in ("age", "group"):
                 dm.tensors[key][v] = dm.tensors[key][v.flip(0)]
-        module = JointAgeModule(lam=1.0, head="mlp")
+        # no epoch selection: it reads the validation ages (as a model selection does), not through a gradient
+        module = JointAgeModule(lam=1.0, head="mlp", joint={"select": False})
         _trainer(epochs=2, num_sanity_val_steps=0).fit(module, dm)
         return module, dm
 
@@ -150,12 +151,18 @@ def test_resume_from_checkpoint_equals_an_uninterrupted_run(cohort, tmp_path):
 
 
 def test_module_errors():
-    with pytest.raises(ValueError, match="age_loss"):
-        JointAgeModule(age_loss="hinge")
+    with pytest.raises(ValueError, match="head_options.age_loss: expected one of"):
+        JointAgeModule(head_options={"age_loss": "hinge"})
+    with pytest.raises(ValueError, match="head_options: unknown key 'lrr'; did you mean 'lr'"):
+        JointAgeModule(head_options={"lrr": 0.1})
+    with pytest.raises(ValueError, match="joint.start: unknown 'two_stage'; did you mean 'two-stage'"):
+        JointAgeModule(joint={"start": "two_stage"})
+    with pytest.raises(ValueError, match=r"joint.anchor: expected a number ≥ 0.0, got -1"):
+        JointAgeModule(joint={"anchor": -1})
     with pytest.raises(ValueError, match="features"):
         JointAgeModule(features=["roughness"])
     with pytest.raises(ValueError, match="ordinal"):
-        JointAgeModule(head="ordinal", age_loss="mse")
+        JointAgeModule(head="ordinal", head_options={"age_loss": "mse"})
     with pytest.raises(ValueError, match="head"):
         JointAgeModule(head="transformer")
 
@@ -245,7 +252,7 @@ def test_checkpoint_loads_alone_and_predicts(cohort, tmp_path):
 
 def test_a_regressing_head_predicts_ages(cohort, tmp_path):
     pl.seed_everything(0, verbose=False)
-    module = JointAgeModule(age_loss="mse", lam=0.5)
+    module = JointAgeModule(head_options={"age_loss": "mse"}, lam=0.5)
     trainer = _trainer(epochs=1, enable_checkpointing=True, default_root_dir=str(tmp_path))
     trainer.fit(module, _dm(cohort))
     path, _ = cohort
@@ -345,7 +352,7 @@ def test_cohorts_live_in_folders_named_by_their_settings(cohort, tmp_path):
     assert len(dm.subjects) == 12 and (dm.data_path / "subjects.csv").stat().st_mtime_ns == stamp
     # a folder whose record differs from the request is refused, naming what differs
     shutil.copytree(path, cohort_folder(root, 20, 0.0, 64, 5))
-    other = FaceCurvesDataModule(cohort_dir=str(root), subjects=20, age_effect=0.0, size=64, cohort_seed=5)
+    other = FaceCurvesDataModule(cohort_dir=str(root), subjects=20, age_effect=0.0, size=64, loading={"cohort_seed": 5})
     with pytest.raises(ValueError, match="other settings") as info:
         other.prepare_data()
     for words in ("subjects: requested 20, cohort has 12", "age_effect: requested {'slope': 0.0}", "size", "seed"):

@@ -14,28 +14,34 @@ model:
   model: absorptive-exponential
   features: [slope, beta, absorption]
   head: linear               # linear | mlp | ordinal
-  hidden: 16
-  age_loss: ce               # ce (the study's age groups) | mse (age in years)
-  lam: 0.001                 # λ: rendering loss + λ · age loss
+  lam: 0.001                 # λ: rendering loss + λ · (age loss + anchor + fidelity terms)
   normalization: scale
   bounds: null               # null: the study's ranges (conventions: Faces and age)
   fixed: null                # null: the model's study_fixed (n = 1.37)
-  init_fit: true
   fit_method: gradient
-  lr: 0.05
-  physics_lr: 0.001
-  weight_decay: 20.0         # on the head, relative to the age loss (its Adam decay is lam · this)
-  balanced: true             # inverse-frequency weights of the age groups
+  head_options:
+    hidden: 16               # the mlp head's hidden units
+    age_loss: ce             # ce (the study's age groups) | mse (age in years)
+    lr: 0.05                 # Adam's, for a head that does not start two-stage
+    weight_decay: 20.0       # L2 on the head, relative to the age loss
+    balanced: true           # inverse-frequency weights of the age groups
+  joint:
+    start: two-stage         # two-stage (fit + the head's optimum on it: step 0 is the two-stage answer) | fit | defaults
+    physics_lr: 0.001
+    anchor: 1.0              # ½ Σ ((p − p̂)/σ̂)²: the fit's standard errors hold the training physics
+    fidelity: 1.0            # ½ Δχ²: the curves' χ² rise over the fit's noise
+    select: true             # keep the epoch (0 = the start) with the lowest validation age loss
 data:
   dataset: null              # a capture dataset folder; null renders the synthetic cohort
   cohort_dir: out/cohort     # one folder per cohort setting below it, rendered once, then reused
   subjects: 48
   age_effect: 0.02           # slope rises by this per decade; 0 is a null cohort
   size: 64
-  cohort_seed: 0
   regions: null              # null: forehead, left_cheek, right_cheek, nose
   channels: null             # null: R, G, B
   fractions: [0.6, 0.2, 0.2]
-  seed: 0
   batch_size: 16
-  num_workers: 0
+  loading:
+    seed: 0                  # of the split and the batch order
+    cohort_seed: 0           # of the synthetic cohort
+    num_workers: 0

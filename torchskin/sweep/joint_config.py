@@ -11,13 +11,14 @@ once, in one line naming the key, and nothing is rendered, trained or written.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
 import json
 import re
 import typing
 
-from ..config import check_keys, check_value, field_range
+from ..config import check_fields, check_keys, check_value, field_range
 from ..errors import ConfigError
 
 SECTIONS = ("seed_everything", "trainer", "model", "data", "ckpt_path")
@@ -38,7 +39,9 @@ def _section(name: str, value, cls) -> dict:
     hints = typing.get_type_hints(cls.__init__)
     check_keys(name, value, _arguments(cls))
     for key, v in value.items():
-        if key in hints:
+        if key in hints and dataclasses.is_dataclass(hints[key]) and isinstance(v, dict):
+            check_fields(hints[key], v, name, key)          # an option group: its fields
+        elif key in hints:
             check_value(f"{name}.{key}", v, hints[key], {})
     try:
         cls(**value)                        # the class's own checks of the values (ranges, choices)

@@ -1,6 +1,7 @@
 """``FaceCurvesDataModule``: the face study's curves per subject, split and batched for Lightning."""
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytorch_lightning as pl
@@ -12,6 +13,7 @@ from ..errors import ConfigError
 from ..faces import extract_curves, load_dataset
 from .checks import check_data_paths
 from .cohorts import cohort_folder, ensure_cohort
+from .options import LoadingOptions, as_options
 from .splits import age_group_index, check_fractions, stratified_split
 
 
@@ -37,16 +39,18 @@ class FaceCurvesDataModule(pl.LightningDataModule):
             the synthetic cohort of the settings below, in its own folder under ``cohort_dir``
             (:func:`~torchskin.training.cohorts.cohort_folder`): rendered by :meth:`prepare_data`
             when missing, then reused; a folder recording other settings is refused.
-        subjects, age_effect, size, cohort_seed: the synthetic cohort's settings
+        subjects, age_effect, size: the synthetic cohort's settings (and ``loading.cohort_seed``)
             (:func:`torchskin.faces.synthetic_cohort`; ``age_effect`` 0 is a null cohort).
         regions, channels: names to keep (default all).
         fractions: train / val / test shares, stratified by the study's age group, per subject; training,
             validating and testing need at least one subject on each side.
-        seed: of the split and of the batch order. One process shuffles with a generator of this
-            seed whose state travels in checkpoints (a resumed run sees the batches an uninterrupted
-            one would); under DDP Lightning's ``use_distributed_sampler`` gives each rank its share
-            of the training subjects, shuffled by the seed of ``seed_everything``.
-        batch_size: subjects per batch (per rank under DDP); num_workers: DataLoader workers.
+        batch_size: subjects per batch (per rank under DDP).
+        loading: :class:`~torchskin.training.options.LoadingOptions`: ``seed``, of the split and of the
+            batch order (one process shuffles with a generator of this seed whose state travels in
+            checkpoints, so a resumed run sees the batches an uninterrupted one would; under DDP
+            Lightning's ``use_distributed_sampler`` gives each rank its share of the training subjects,
+            shuffled by the seed of ``seed_everything``), ``cohort_seed``, the synthetic cohort's, and
+            ``num_workers``, the DataLoader's.
 
     After :meth:`setup`: ``tensors`` (radiance, theta_i, theta_s, phi_s, weight, age, group
     over all subjects), ``train_index``/``val_index``/``test_index``, ``regions``, ``channels``,
@@ -54,21 +58,24 @@ class FaceCurvesDataModule(pl.LightningDataModule):
     """
 
     def __init__(self, dataset: str | None = None, cohort_dir: str = "out/cohort", subjects: int = 48,
-                 age_effect: float = 0.02, size: int = 64, cohort_seed: int = 0, regions: list[str] | None = None,
+                 age_effect: float = 0.02, size: int = 64, regions: list[str] | None = None,
                  channels: list[str] | None = None, fractions: tuple[float, float, float] = (0.6, 0.2, 0.2),
-                 seed: int = 0, batch_size: int = 16, num_workers: int = 0):
+                 batch_size: int = 16, loading: LoadingOptions = LoadingOptions()):
         super().__init__()
-        self.save_hyperparameters()
+        self.loading = as_options(LoadingOptions, loading, "loading")
+        # plain values, as a checkpoint records them
+        self.save_hyperparameters({"dataset": dataset, "cohort_dir": cohort_dir, "subjects": subjects,
+                                   "age_effect": age_effect, "size": size, "regions": regions, "channels": channels,
+                                   "fractions": fractions, "batch_size": batch_size,
+                                   "loading": dataclasses.asdict(self.loading)})
         if batch_size < 1:
             raise ConfigError(f"batch_size: expected at least 1, got {batch_size}")
-        if num_workers < 0:
-            raise ConfigError(f"num_workers: expected at least 0, got {num_workers}")
         check_fractions(fractions)
         if dataset is None:
-            cohort_folder(cohort_dir, subjects, age_effect, size, cohort_seed)  # the settings, checked now
+            cohort_folder(cohort_dir, subjects, age_effect, size, self.loading.cohort_seed)  # the settings, checked now
         check_data_paths(dataset, cohort_dir)
         self.tensors: dict[str, Tensor] | None = None
-        self.generator = torch.Generator().manual_seed(seed)
+        self.generator = torch.Generator().manual_seed(self.loading.seed)
 
     @property
     def data_path(self) -> Path:
@@ -76,20 +83,21 @@ class FaceCurvesDataModule(pl.LightningDataModule):
         hp = self.hparams
         if hp.dataset is not None:
             return Path(hp.dataset)
-        return cohort_folder(hp.cohort_dir, hp.subjects, hp.age_effect, hp.size, hp.cohort_seed)
+        return cohort_folder(hp.cohort_dir, hp.subjects, hp.age_effect, hp.size, self.loading.cohort_seed)
 
     def prepare_data(self) -> None:
         """Render the synthetic cohort when its folder has none (once, on one process per node)."""
         hp = self.hparams
         if hp.dataset is None:
-            ensure_cohort(hp.cohort_dir, hp.subjects, hp.age_effect, hp.size, hp.cohort_seed)
+            ensure_cohort(hp.cohort_dir, hp.subjects, hp.age_effect, hp.size, self.loading.cohort_seed)
 
     def setup(self, stage: str | None = None) -> None:
         """Load the curves (rendering is :meth:`prepare_data`'s); check the split unless predicting."""
         if self.tensors is None:
             hp = self.hparams
             if hp.dataset is None:
-                ensure_cohort(hp.cohort_dir, hp.subjects, hp.age_effect, hp.size, hp.cohort_seed, render=False)
+                ensure_cohort(hp.cohort_dir, hp.subjects, hp.age_effect, hp.size, self.loading.cohort_seed,
+                              render=False)
             self.load_curves(extract_curves(load_dataset(self.data_path), progress=False))
         if stage != "predict":
             self.check_split()
@@ -134,12 +142,13 @@ class FaceCurvesDataModule(pl.LightningDataModule):
         self.channels = tuple(curves.channels[i] for i in c_idx)
         self.subjects = tuple(curves.subjects)
         self.num_angles = K
-        self.train_index, self.val_index, self.test_index = stratified_split(ages, hp.fractions, hp.seed)
+        self.train_index, self.val_index, self.test_index = stratified_split(ages, hp.fractions, self.loading.seed)
 
     def _loader(self, index: Tensor, shuffle: bool) -> DataLoader:
+        workers = self.loading.num_workers
         return DataLoader(SubjectCurves(self.tensors, index), batch_size=self.hparams.batch_size, shuffle=shuffle,
-                          generator=self.generator if shuffle else None, num_workers=self.hparams.num_workers,
-                          persistent_workers=self.hparams.num_workers > 0)
+                          generator=self.generator if shuffle else None, num_workers=workers,
+                          persistent_workers=workers > 0)
 
     def train_dataloader(self) -> DataLoader:
         return self._loader(self.train_index, True)

@@ -21,18 +21,14 @@ and :meth:`JointAgeModule.predict_step` reports them per subject (``missing``).
 """
 from __future__ import annotations
 
-import io
-import pickle
-from pathlib import Path
+import dataclasses
 from typing import Sequence
 
 import pytorch_lightning as pl
 import torch
 from torch import Tensor, nn
-from torchmetrics import MeanAbsoluteError, MeanMetric
-from torchmetrics.classification import MulticlassAccuracy
 
-from ..errors import ConfigError, InputError
+from ..errors import ConfigError
 from ..fitting import fit
 from ..fitting.coverage import no_signal
 from ..fitting.losses import CurveLoss, normalize, normalize_data
@@ -42,33 +38,20 @@ from ..fitting.space import SearchSpace
 from ..measurements import Measurements
 from ..models.registry import build_model
 from ..faces.age_groups import AGE_GROUPS
+from .anchor import chi2_rise, curve_sse, fit_anchor, mahalanobis, noise_variance, sse_ratio, undetermined
+from .checkpoint import LAYOUT_KEY, read_checkpoint  # noqa: F401  (read_checkpoint: the predict command's)
 from .heads import HEADS, build_head, ordinal_to_log_probs
+from .metrics import stage_metrics
+from .options import HeadOptions, JointOptions, as_options
+from .epoch_hooks import EpochHooks
+from .selection import SELECTION_KEY, EpochSelection
 from .splits import age_group_index
+from .two_stage import solve_head
 
-AGE_LOSSES = ("ce", "mse")
-
-
-LAYOUT_KEY = "joint_layout"
 STAGES = ("val", "test")
-CHECKPOINT_KEYS = ("state_dict", "hyper_parameters", LAYOUT_KEY)
 
 
-def stage_metrics() -> nn.ModuleDict:
-    """The epoch metrics of one stage (torchmetrics: pooled over batches and, under DDP, over ranks).
-
-    ``balanced_accuracy`` is the macro-averaged recall over the study's age groups (conventions: Faces and age; torchmetrics'
-    ``MulticlassAccuracy(average="macro")``): a group neither present nor predicted is left out,
-    one predicted but absent counts with recall 0. ``mae`` is in years; ``delta_rms`` the mean
-    Δ_RMS per curve, ``render_loss`` the mean rendering loss per subject.
-    """
-    metrics = nn.ModuleDict({"balanced_accuracy": MulticlassAccuracy(len(AGE_GROUPS), average="macro"),
-                             "mae": MeanAbsoluteError(), "delta_rms": MeanMetric(), "render_loss": MeanMetric()})
-    for m in metrics.values():
-        m.set_dtype(torch.float64)
-    return metrics
-
-
-class JointAgeModule(pl.LightningModule):
+class JointAgeModule(EpochHooks, pl.LightningModule):
     """Joint physics + age model on a :class:`~torchskin.training.FaceCurvesDataModule`.
 
     The physics and the head are built in :meth:`configure_model` from the trainer's data
@@ -78,48 +61,59 @@ class JointAgeModule(pl.LightningModule):
     Args:
         model: registry name of the scattering model (default the absorptive Exponential).
         features: physics parameters the head sees (standardized over the training subjects).
-        head: ``"linear"``, ``"mlp"`` (one hidden layer of ``hidden``) or ``"ordinal"``.
-        age_loss: ``"ce"`` (cross-entropy over the study's age groups) or ``"mse"`` (on age).
-        lam: λ, the weight of the age loss beside the rendering loss (whose scale is the
-            squared normalized residual, ~1e-4 per curve for skin; a large λ bends the
-            training subjects' physics away from what held-out subjects get).
+        head: ``"linear"``, ``"mlp"`` (one hidden layer) or ``"ordinal"``.
+        lam: λ, the weight of the age loss (and of the anchor) beside the rendering loss (whose scale
+            is the squared normalized residual, ~1e-4 per curve for skin).
         normalization: of the rendering loss and the physics fits (``"scale"``, conventions: Faces and age).
         bounds: fit ranges of the physics fits (default the model's ``study_bounds``, conventions: Faces and age);
             fixed: values held fixed (default the model's ``study_fixed``: n = 1.37 in the layered
             models, which the flash curves barely constrain).
-        init_fit: start the physics at the batched ``fit`` (else at the model's defaults).
         fit_method: method of the physics fits (the initial one and that of predicted subjects).
-        lr, physics_lr, weight_decay: Adam's settings for the head and for the physics. The weight
-            decay, on the head only, is what keeps a 36-feature head on ~30 subjects from memorising
-            them; it is relative to the age loss: as the head's only loss is λ · age loss, its Adam
-            group decays by λ · ``weight_decay`` (else a small λ would leave the decay alone to
-            drive the head, to zero).
-        balanced: weight the age groups by inverse frequency among the training subjects
-            (as ``class_weight="balanced"`` in scikit-learn), so that the minority groups count;
-            a batch's age loss is the mean of its weighted losses (the weights average 1 over the
-            training subjects), so a batch split across DDP ranks has the mean of their losses.
+        head_options: the head's size, age loss, learning rate, weight decay and class weights
+            (:class:`~torchskin.training.options.HeadOptions`).
+        joint: where training starts (by default the two-stage answer: the fit, and the head at its
+            optimum on the fitted features), the physics' learning rate, the Mahalanobis anchor to the
+            fit and the epoch selection on the validation subjects
+            (:class:`~torchskin.training.options.JointOptions`).
+
+    Loss of a batch of training subjects = rendering loss + λ · (age loss + ``anchor`` · ½ Σ ((p − p̂)/σ̂)²
+    + ``fidelity`` · ½ Δχ²), p̂ and σ̂ the fit's values and standard errors, Δχ² the curves' χ² rise over
+    the fit's noise (:mod:`~torchskin.training.anchor`). Starting from the two-stage answer, the head is
+    not stepped by Adam: it is solved again (:func:`~torchskin.training.two_stage.solve_head`) on the
+    training subjects' physics after every epoch, so that the joint objective is minimised by block
+    coordinate descent and a physics that does not move leaves the two-stage head. With ``select``,
+    the state of the epoch with the lowest validation age loss is kept at the end of ``fit``
+    (epoch 0, the start, included: ties keep the earlier); ``selected_epoch`` says which.
 
     Attributes:
         layout: ``{"subjects": S, "regions": [...], "channels": [...]}`` once built (None before).
         has_curve: ``(S, R, C)`` bool buffer once built: the subjects' curves with data to fit; the
             features of the others are masked in the head.
+        anchor_value, anchor_weight: ``(S, R, C, P)`` buffers, the fit's p̂ and 1/σ̂ of the
+            :meth:`anchor_names` parameters (weight 0 where the fit left one undetermined: held there).
+        fit_sse, noise_var: ``(S, R, C)`` and ``(R, C)`` buffers, the fit's residual sum of squares per
+            curve and the noise variance pooled over the subjects; ``train_render_rms_ratio`` (logged per
+            epoch, :meth:`render_rms_ratio`) is the training curves' render RMS over the fit's.
     """
 
     def __init__(self, model: str = "absorptive-exponential", features: list[str] = ("slope", "beta", "absorption"),
-                 head: str = "linear", hidden: int = 16, age_loss: str = "ce", lam: float = 1e-3,
-                 normalization: str = "scale", bounds: dict | None = None, fixed: dict | None = None,
-                 init_fit: bool = True, fit_method: str = "gradient", lr: float = 0.05, physics_lr: float = 1e-3,
-                 weight_decay: float = 20.0, balanced: bool = True):
+                 head: str = "linear", lam: float = 1e-3, normalization: str = "scale", bounds: dict | None = None,
+                 fixed: dict | None = None, fit_method: str = "gradient", head_options: HeadOptions = HeadOptions(),
+                 joint: JointOptions = JointOptions()):
         super().__init__()
-        if age_loss not in AGE_LOSSES:
-            raise ConfigError(f"age_loss: expected one of {AGE_LOSSES}, got {age_loss!r}")
+        self.head_options = as_options(HeadOptions, head_options, "head_options")
+        self.joint = as_options(JointOptions, joint, "joint")
         if head not in HEADS:
             raise ConfigError(f"head: expected one of {HEADS}, got {head!r}")
         if lam < 0:
             raise ConfigError(f"lam: expected λ ≥ 0, got {lam}")
-        if head == "ordinal" and age_loss != "ce":
-            raise ConfigError("head 'ordinal' predicts age groups: use age_loss 'ce'")
-        self.save_hyperparameters()
+        if head == "ordinal" and self.head_options.age_loss != "ce":
+            raise ConfigError("head 'ordinal' predicts age groups: use head_options.age_loss 'ce'")
+        # plain values, so that a weights-only load of the checkpoint reads them
+        self.save_hyperparameters({"model": model, "features": list(features), "head": head, "lam": lam,
+                                   "normalization": normalization, "bounds": bounds, "fixed": fixed,
+                                   "fit_method": fit_method, "head_options": dataclasses.asdict(self.head_options),
+                                   "joint": dataclasses.asdict(self.joint)})
         self.features = tuple(features)
         probe = build_model(model)
         unknown = [f for f in self.features if f not in probe.parameter_names()]
@@ -129,6 +123,7 @@ class JointAgeModule(pl.LightningModule):
         self.physics: nn.Module | None = None
         self.head: nn.Module | None = None
         self.layout: dict | None = None
+        self.selection = EpochSelection()
         self.metrics = nn.ModuleDict({stage: stage_metrics() for stage in STAGES})
 
     # ---- building: from the data, or from a checkpoint's layout ---------------------------------------
@@ -156,7 +151,11 @@ class JointAgeModule(pl.LightningModule):
     def fit_physics(self, tensors: dict[str, Tensor]):
         """The model fitted to curves ``tensors`` (radiance, angles, weight ``(B, R, C, K)``), with
         :meth:`fit_settings`; curves without data (:meth:`curves_with_data`) hold the model's defaults."""
-        return fit(self.hparams.model, _measurements(tensors), **self.fit_settings()).model
+        return self.fit_result(tensors).model
+
+    def fit_result(self, tensors: dict[str, Tensor]):
+        """The :class:`~torchskin.fitting.result.FitResult` of :meth:`fit_physics` (values, standard errors, RMS)."""
+        return fit(self.hparams.model, _measurements(tensors), **self.fit_settings())
 
     def curves_with_data(self, tensors: dict[str, Tensor]) -> Tensor:
         """``(B, R, C)`` bool: the curves of ``tensors`` that carry the points a fit with
@@ -173,24 +172,51 @@ class JointAgeModule(pl.LightningModule):
         """``(B, R·C·F)`` bool, the features that come from a fitted curve, from ``has_curve (B, R, C)``."""
         return has_curve.unsqueeze(-1).expand(*has_curve.shape, len(self.features)).flatten(1)
 
+    def anchor_names(self) -> list[str]:
+        """The physics parameters the training subjects learn (and the anchor holds): the free ones not fixed."""
+        fixed = self.fit_settings()["fixed"]
+        return [n for n in build_model(self.hparams.model).free_names() if n not in fixed]
+
     def build(self, tensors: dict[str, Tensor], train_index: Tensor, regions: Sequence[str],
               channels: Sequence[str], init_fit: bool | None = None) -> None:
-        """Create the physics (fitted to every subject's curves), the head and the feature normalization.
+        """Create the physics (fitted to every subject's curves), the anchor, the feature normalization
+        and the head (at its two-stage optimum with the ``"two-stage"`` start).
 
         Args:
             tensors: a data module's ``tensors`` (curves ``(S, R, C, K)``, ``age``, ``group``).
             train_index: the training subjects (their physics learn; the others' stay frozen).
             regions, channels: the names of the curves' R regions and C channels.
-            init_fit: fit the physics first (default the ``init_fit`` hyperparameter).
+            init_fit: fit the physics first (default: unless ``joint.start`` is ``"defaults"``); False
+                leaves every value to a state dict loaded next (resuming).
         """
-        hp = self.hparams
         S = tensors["radiance"].shape[0]
         held_out = torch.ones(S, dtype=torch.bool)
         held_out[train_index] = False
-        fitted = self.fit_physics(tensors) if (hp.init_fit if init_fit is None else init_fit) else None
-        self._assemble({"subjects": S, "regions": list(regions), "channels": list(channels)}, held_out, fitted)
+        result = self.fit_result(tensors) if (self.joint.start != "defaults" if init_fit is None else init_fit) \
+            else None
+        layout = {"subjects": S, "regions": list(regions), "channels": list(channels)}
+        self._assemble(layout, held_out, None if result is None else result.model)
+        if result is not None:
+            self._anchor(result, held_out)
         self.has_curve.copy_(self.curves_with_data(tensors))
         train_index = torch.as_tensor(train_index)
+        self._standardize(train_index)
+        self._label_statistics(tensors["age"][train_index], tensors["group"][train_index])
+        if result is not None and self.joint.start == "two-stage":
+            self.solve_head(train_index, tensors["group"][train_index], tensors["age"][train_index])
+
+    def _anchor(self, result, held_out: Tensor) -> None:
+        """The anchor buffers from fit ``result``; training subjects' parameters it leaves undetermined frozen."""
+        values, weights, sse = fit_anchor(result, self.anchor_names())
+        self.anchor_value.copy_(values)
+        self.anchor_weight.copy_(weights)
+        self.fit_sse.copy_(sse)
+        self.noise_var.copy_(noise_variance(sse, result.num_points, len(self.anchor_names())))
+        hold = undetermined(weights) & ~held_out.view(-1, 1, 1, 1)
+        for j, name in enumerate(self.anchor_names()):
+            self.physics.freeze(name, hold[..., j])
+
+    def _standardize(self, train_index: Tensor) -> None:
         with torch.no_grad():
             f = self.raw_features(train_index)
         present = self.feature_mask(self.has_curve[train_index]).to(f.dtype)
@@ -200,15 +226,26 @@ class JointAgeModule(pl.LightningModule):
         self.feature_mean.copy_(mean)
         # a feature fitted for fewer than two training subjects has no spread to standardize by
         self.feature_std.copy_(torch.where(n >= 2, var.sqrt().clamp_min(1e-6), torch.ones_like(var)))
-        ages, groups = tensors["age"][train_index], tensors["group"][train_index]
+
+    def _label_statistics(self, ages: Tensor, groups: Tensor) -> None:
         self.group_ages.copy_(torch.tensor([float(ages[groups == k].mean()) if bool((groups == k).any()) else g + 5.0
                                             for k, g in enumerate(AGE_GROUPS)], dtype=torch.float64))
         counts = torch.bincount(groups, minlength=len(AGE_GROUPS)).to(torch.float64)
-        if hp.balanced:
+        if self.head_options.balanced:
             self.class_weight.copy_(torch.where(counts > 0, counts.sum() / (counts.clamp_min(1) * (counts > 0).sum()),
                                                 torch.zeros_like(counts)))
         self.age_mean.copy_(ages.mean())
         self.age_std.copy_(ages.std().clamp_min(1.0))
+
+    def solve_head(self, index: Tensor, group: Tensor, age: Tensor) -> float:
+        """Set the head to its optimum on the current physics of subjects ``index`` (their ``group`` and
+        ``age``): minimum of age loss + ``weight_decay``/2 · ‖head‖² (:func:`~torchskin.training.two_stage.solve_head`)."""
+        with torch.no_grad():
+            f = self.raw_features(index)
+        has = self.has_curve[index]
+        labels = {"group": group.to(f.device), "age": age.to(f.device)}
+        return solve_head(self.head, lambda: self._age_loss(self.head_outputs(f, has), labels),
+                          self.head_options.weight_decay)
 
     def _assemble(self, layout: dict, held_out: Tensor, physics=None) -> None:
         """Physics (``physics``, else the model's defaults), head and buffers of ``layout``'s shapes;
@@ -225,16 +262,20 @@ class JointAgeModule(pl.LightningModule):
         self.physics, self.layout = physics, layout
         F = R * C * len(self.features)
         groups = len(AGE_GROUPS)
+        P = len(self.anchor_names())
         for name, value in (("feature_mean", torch.zeros(F)), ("feature_std", torch.ones(F)),
                             ("group_ages", torch.zeros(groups)), ("class_weight", torch.ones(groups)),
-                            ("age_mean", torch.tensor(0.0)), ("age_std", torch.tensor(1.0))):
+                            ("age_mean", torch.tensor(0.0)), ("age_std", torch.tensor(1.0)),
+                            ("anchor_value", torch.zeros(S, R, C, P)), ("anchor_weight", torch.zeros(S, R, C, P)),
+                            ("fit_sse", torch.zeros(S, R, C)), ("noise_var", torch.ones(R, C))):
             self.register_buffer(name, value.to(torch.float64))
         self.register_buffer("has_curve", torch.ones(S, R, C, dtype=torch.bool))
-        outputs = groups if hp.age_loss == "ce" else 1
-        self.head = build_head(hp.head, F, outputs, hp.hidden, dtype=torch.float64)
+        ho = self.head_options
+        self.head = build_head(hp.head, F, groups if ho.age_loss == "ce" else 1, ho.hidden, dtype=torch.float64)
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         checkpoint[LAYOUT_KEY] = dict(self.layout)
+        checkpoint[SELECTION_KEY] = self.selection.state_dict()
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         layout = checkpoint.get(LAYOUT_KEY)
@@ -247,6 +288,8 @@ class JointAgeModule(pl.LightningModule):
             self._assemble(layout, torch.ones(layout["subjects"], dtype=torch.bool))
         elif layout != self.layout:
             raise ConfigError(f"checkpoint: built for {layout}, but the data module gives {self.layout}")
+        if checkpoint.get(SELECTION_KEY) is not None:
+            self.selection.load_state_dict(checkpoint[SELECTION_KEY])
 
     # ---- the forward pieces -----------------------------------------------------------------------
     def features_of(self, params: dict[str, Tensor]) -> Tensor:
@@ -272,7 +315,7 @@ class JointAgeModule(pl.LightningModule):
         """(group log-probabilities, predicted age) from head outputs; a regressing head's
         log-probabilities are those of its age's group (0 and −inf)."""
         hp = self.hparams
-        if hp.age_loss == "mse":
+        if self.head_options.age_loss == "mse":
             age = out[:, 0] * self.age_std + self.age_mean
             groups = age_group_index(age.detach())
             return nn.functional.one_hot(groups, len(AGE_GROUPS)).to(age.dtype).log(), age
@@ -285,20 +328,37 @@ class JointAgeModule(pl.LightningModule):
         return pred, self.render_loss(pred, batch["radiance"], valid, batch["weight"])
 
     def _age_loss(self, out: Tensor, batch) -> Tensor:
-        if self.hparams.age_loss == "mse":
+        if self.head_options.age_loss == "mse":
             return nn.functional.mse_loss(out[:, 0], (batch["age"] - self.age_mean) / self.age_std)
         logp, _ = self.age_outputs(out)
         return nn.functional.nll_loss(logp, batch["group"], weight=self.class_weight, reduction="none").mean()
 
     # ---- Lightning hooks ----------------------------------------------------------------------------
     def training_step(self, batch, batch_idx):
-        _, render = self._render(batch)
-        age = self._age_loss(self(batch["index"]), batch)
-        loss = render + self.hparams.lam * age
-        n = batch["index"].numel()
-        self.log_dict({"train_render_loss": render, "train_age_loss": age, "train_loss": loss},
-                      on_step=False, on_epoch=True, batch_size=n, sync_dist=True)
+        index = batch["index"]
+        pred, render = self._render(batch)
+        params = self.physics.physical(index)
+        age = self._age_loss(self.head_outputs(self.features_of(params), self.has_curve[index]), batch)
+        names = self.anchor_names()
+        anchor = mahalanobis(params, names, self.anchor_value[index], self.anchor_weight[index]).mean()
+        sse = curve_sse(pred, batch["radiance"], batch["weight"], self.hparams.normalization)
+        rise = chi2_rise(sse, self.fit_sse[index], self.noise_var).mean()
+        loss = render + self.hparams.lam * (age + self.joint.anchor * anchor + self.joint.fidelity * rise)
+        self.log_dict({"train_render_loss": render, "train_age_loss": age, "train_anchor": anchor,
+                       "train_chi2_rise": rise, "train_loss": loss},
+                      on_step=False, on_epoch=True, batch_size=index.numel(), sync_dist=True)
+        self.log("train_render_rms_ratio", sse_ratio(sse.detach(), self.fit_sse[index]), on_step=False,
+                 on_epoch=True, batch_size=index.numel(), sync_dist=True)
         return loss
+
+    def render_rms_ratio(self, tensors: dict[str, Tensor], index: Tensor) -> float:
+        """The render RMS of subjects ``index`` (curves ``tensors`` of every subject) over their fit's,
+        pooled over their fitted curves (:func:`~torchskin.training.anchor.sse_ratio`; 1 at the fit)."""
+        t = {k: tensors[k][index] for k in ("theta_i", "theta_s", "phi_s", "radiance", "weight")}
+        with torch.no_grad():
+            pred = self.physics(t["theta_i"], t["theta_s"], t["phi_s"], index=index)
+            sse = curve_sse(pred, t["radiance"], t["weight"], self.hparams.normalization)
+        return float(sse_ratio(sse, self.fit_sse[index]))
 
     def _evaluate(self, batch, stage: str) -> None:
         pred, render = self._render(batch)
@@ -341,10 +401,12 @@ class JointAgeModule(pl.LightningModule):
                 "missing": ~has_curve}
 
     def configure_optimizers(self):
-        hp = self.hparams
-        return torch.optim.Adam([
-            {"params": list(self.physics.parameters()), "lr": hp.physics_lr, "weight_decay": 0.0},
-            {"params": list(self.head.parameters()), "lr": hp.lr, "weight_decay": hp.lam * hp.weight_decay}])
+        groups = [{"params": list(self.physics.parameters()), "lr": self.joint.physics_lr, "weight_decay": 0.0}]
+        if self.joint.start != "two-stage":     # else the head is solved after every epoch
+            ho = self.head_options
+            groups.append({"params": list(self.head.parameters()), "lr": ho.lr,
+                           "weight_decay": self.hparams.lam * ho.weight_decay})
+        return torch.optim.Adam(groups)
 
     def predict_groups(self, index: Tensor) -> Tensor:
         """Age-group index (0–3, conventions: Faces and age) of subjects ``index``."""
@@ -356,43 +418,3 @@ class JointAgeModule(pl.LightningModule):
 def _measurements(tensors: dict[str, Tensor]) -> Measurements:
     return Measurements(tensors["theta_i"], tensors["theta_s"], tensors["phi_s"], tensors["radiance"],
                         tensors["weight"])
-
-
-def read_checkpoint(path, name: str = "checkpoint") -> dict:
-    """The checkpoint a :class:`JointAgeModule` was trained into, loaded weights-only (a pickle that
-    would build other Python objects, and run their code, is refused), on the CPU.
-
-    Raises:
-        FileNotFoundError: no file at ``path`` (or a folder).
-        InputError: naming ``name`` and ``path``: an empty file, a file that is no torch file (text,
-            an image), a truncated one, a pickle of other objects, or a torch file without the keys
-            of a ``torchskin train`` checkpoint (:data:`CHECKPOINT_KEYS`; a plain state dict has none).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{name}: {path}: " + ("is a folder, not a checkpoint file" if path.is_dir()
-                                                     else "no such checkpoint file"))
-    raw = path.read_bytes()
-    if not raw:
-        raise InputError(f"{name}: {path}: an empty file, not a checkpoint")
-    if not raw.startswith((b"PK\x03\x04", b"\x80")):       # torch's zip format, or a bare pickle
-        raise InputError(f"{name}: {path}: not a torch checkpoint (it starts with {raw[:8]!r}); expected a "
-                         "checkpoint file torchskin train wrote")
-    try:
-        checkpoint = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        if "Weights only load failed" not in str(exc):
-            raise InputError(f"{name}: {path}: a damaged torch file ({' '.join(str(exc).split())[:120]})") from None
-        raise InputError(f"{name}: {path}: refused: it holds Python objects other than tensors and plain values, "
-                         "which a weights-only load does not build (their code could run); not a checkpoint of "
-                         "torchskin train") from None
-    except (RuntimeError, EOFError, KeyError, ValueError, OSError):
-        raise InputError(f"{name}: {path}: a truncated or damaged torch file ({len(raw)} bytes); expected a "
-                         "complete checkpoint file torchskin train wrote") from None
-    missing = [k for k in CHECKPOINT_KEYS if not isinstance(checkpoint, dict) or k not in checkpoint]
-    if missing:
-        held = f"a {type(checkpoint).__name__}" if not isinstance(checkpoint, dict) else \
-            f"keys {sorted(map(str, checkpoint))[:5]}"
-        raise InputError(f"{name}: {path}: a torch file holding {held}, not a checkpoint of torchskin train "
-                         f"(missing {', '.join(missing)}; a plain state dict is not enough)")
-    return checkpoint
