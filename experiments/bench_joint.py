@@ -1,4 +1,4 @@
-"""Joint physics + age training against the scikit-learn pipeline, paired, on planted, null and confounded cohorts.
+"""Joint physics + age training against the two-stage pipeline, paired, on planted, null and confounded cohorts.
 
     python experiments/bench_joint.py [--subjects 48] [--splits 10] [--seeds 3] [--epochs 30] [--threads 1]
                                       [--out out/bench_joint]
@@ -7,17 +7,23 @@ Every cohort is the synthetic Table 5.1 cohort (``synthetic_cohort``, rendered o
 ``--seeds``): ``planted`` with slope rising 0.05 per decade, ``null`` with no age effect, and
 ``beta`` with β rising 0.05 per decade, a parameter the fits trade against the slope and the
 absorption. For each of ``--splits`` seeded subject-level, age-stratified splits (60/20/20), the
-same test subjects are
-classified into the study's age groups (conventions: Faces and age) by
-  - sklearn: the face study's pipeline (``torchskin.studies.age.classification.svm``: StandardScaler +
-    linear SVC, class_weight="balanced") on the fitted slope, β,
-    absorption of every region × channel (the rendering fit the joint module starts from),
-  - joint:   JointAgeModule (its defaults: linear head, λ = 1e-3, 30 epochs), whose held-out physics is
-    that same rendering fit.
+same test subjects are classified into the study's age groups (conventions: Faces and age) by
+  - SVC:       the face study's pipeline (``torchskin.studies.age.classification.svm``: StandardScaler +
+               linear SVC, class_weight="balanced") on the fitted slope, β, absorption of every
+               region × channel, for reference;
+  - two-stage: the joint module's head at its optimum on those fitted features (an L2-penalised,
+               class-balanced multinomial logistic regression on the standardized features), which
+               is where joint training starts (step 0);
+  - joint:     JointAgeModule (its defaults: λ = 1e-3, the Mahalanobis anchor and χ² fidelity to the
+               fit, the head solved again after every epoch, the epoch kept by the validation
+               subjects' age loss), whose held-out physics is that same rendering fit.
 Balanced accuracy (chance = 1/number of groups present) is printed per cohort, mean ± sd over the
-seeds × splits, with the paired difference joint − sklearn over the same splits: its mean and a
-95 % t-interval (the splits of one cohort share subjects, so the interval is a rough guide, not
-exact), and the wall times; the baseline runs in the same process.
+seeds × splits, with the paired differences joint − two-stage and joint − SVC over the same splits:
+their mean and a 95 % t-interval (the splits of one cohort share subjects, so the interval is a rough
+guide, not exact). Then how far joint training took the physics: the share of splits whose selected
+epoch is the start (0), the RMS over the training subjects' determined parameters of (p − p̂)/σ̂ (σ̂ the
+fit's standard errors), the training curves' mean render RMS over the fit's (1 = the fit), and the
+share of test subjects whose predicted group changed; and the wall times per split.
 """
 from __future__ import annotations
 
@@ -37,27 +43,44 @@ from torchskin.studies.age.classification import svm
 from torchskin.training import FaceCurvesDataModule, JointAgeModule
 from torchskin.training.run import TRAINER_DEFAULTS
 
+COLUMNS = ("svc", "two_stage", "joint", "start_kept", "moved", "rms_ratio", "changed", "fit_s", "joint_s")
 
-def one_split(curves, seed: int, epochs: int, **module_options) -> tuple[float, float, float, float]:
-    dm = FaceCurvesDataModule(seed=seed)
+
+def moved(module: JointAgeModule, index: torch.Tensor) -> float:
+    """RMS over the determined parameters of subjects ``index`` of (p − p̂)/σ̂, the module's physics
+    against its fit."""
+    params = module.physics.physical(index)
+    with torch.no_grad():
+        p = torch.stack([params[n] for n in module.anchor_names()], -1)
+        w = module.anchor_weight[index]
+        return float(((p - module.anchor_value[index]) * w)[w > 0].pow(2).mean().sqrt())
+
+
+def one_split(curves, seed: int, epochs: int) -> dict[str, float]:
+    """The SVC, two-stage and joint balanced accuracies of one split, and how joint training moved."""
+    dm = FaceCurvesDataModule(loading={"seed": seed})
     dm.load_curves(curves)
     pl.seed_everything(seed, verbose=False)
-    module = JointAgeModule(**module_options)
+    module = JointAgeModule()
     t = time.perf_counter()
-    module.build(dm.tensors, dm.train_index, dm.regions, dm.channels)
+    module.build(dm.tensors, dm.train_index, dm.regions, dm.channels)     # the fit and the two-stage head
     with torch.no_grad():
         X = module.raw_features(torch.arange(dm.tensors["radiance"].shape[0])).numpy()
     y = dm.tensors["group"].numpy()
     tr, te = dm.train_index.numpy(), dm.test_index.numpy()
+    start = module.predict_groups(dm.test_index).numpy()
+    t_fit = time.perf_counter() - t
     svc = svm(class_weight="balanced", seed=seed).fit(X[tr], y[tr])
-    sk = balanced_accuracy_score(y[te], svc.predict(X[te]))
-    t_sk = time.perf_counter() - t
     t = time.perf_counter()
     trainer = pl.Trainer(**{**TRAINER_DEFAULTS, "max_epochs": epochs})
-    module.physics = None                 # let setup() build it exactly as in training
-    trainer.fit(module, dm)
-    joint = balanced_accuracy_score(y[te], module.predict_groups(dm.test_index).numpy())
-    return sk, joint, t_sk, time.perf_counter() - t
+    trainer.fit(module, dm)                    # built already: training starts from the two-stage answer
+    joint = module.predict_groups(dm.test_index).numpy()
+    t_joint = time.perf_counter() - t
+    return {"svc": balanced_accuracy_score(y[te], svc.predict(X[te])), "two_stage": balanced_accuracy_score(y[te], start),
+            "joint": balanced_accuracy_score(y[te], joint), "start_kept": float(module.selected_epoch == 0),
+            "moved": moved(module, dm.train_index),
+            "rms_ratio": module.render_rms_ratio(dm.tensors, dm.train_index),
+            "changed": float((joint != start).mean()), "fit_s": t_fit, "joint_s": t_joint}
 
 
 COHORTS = (("planted", 0.05), ("null", 0.0), ("beta", {"beta": 0.05}))
@@ -72,19 +95,17 @@ def paired(differences: np.ndarray) -> tuple[float, float, float]:
     return float(differences.mean()), float(differences.mean() - half), float(differences.mean() + half)
 
 
-def cohort_rows(name: str, effect, args) -> list[tuple]:
-    """One (sklearn, joint, sklearn s, joint s) row per seed × split of cohort ``name``, and the render time."""
-    rows, t_render = [], 0.0
+def cohort_rows(name: str, effect, args) -> list[dict]:
+    """One :func:`one_split` row per seed × split of cohort ``name``."""
+    rows = []
     for seed in range(args.seeds):
-        t = time.perf_counter()
         folder = Path(args.out) / f"{name}-seed{seed}"
         if not (folder / "subjects.csv").is_file():
             synthetic_cohort(folder, subjects=args.subjects, age_effect=effect, size=args.size, seed=seed,
                              progress=False)
         curves = extract_curves(load_dataset(folder), progress=False)
-        t_render += time.perf_counter() - t
         rows += [one_split(curves, 100 * seed + split, args.epochs) for split in range(args.splits)]
-    return rows, t_render
+    return rows
 
 
 def main(argv=None) -> int:
@@ -97,16 +118,26 @@ def main(argv=None) -> int:
     warnings.filterwarnings("ignore", message=".*(does not have many workers|y_pred contains classes|LeafSpec).*")
     logging.getLogger("pytorch_lightning").setLevel(logging.WARNING)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {args.subjects} subjects, "
-          f"{args.seeds} cohorts × {args.splits} splits each")
+          f"{args.seeds} cohorts × {args.splits} splits each, {args.epochs} epochs")
     print()
-    print("| cohort | sklearn SVC | joint | joint − sklearn (paired) | 95 % interval | render s | sklearn s | joint s |")
+    print("| cohort | SVC | two-stage | joint | joint − two-stage (paired) | 95 % interval | joint − SVC | 95 % interval |")
     print("|---|---|---|---|---|---|---|---|")
+    moves = []
     for name, effect in COHORTS:
-        rows, t_render = cohort_rows(name, effect, args)
-        sk, joint, t_sk, t_joint = (np.array(c) for c in zip(*rows))
-        mean, lo, hi = paired(joint - sk)
-        print(f"| {name} | {sk.mean():.3f} ± {sk.std():.3f} | {joint.mean():.3f} ± {joint.std():.3f} | {mean:+.3f} "
-              f"| [{lo:+.3f}, {hi:+.3f}] | {t_render:.1f} | {t_sk.mean():.2f} | {t_joint.mean():.2f} |")
+        rows = cohort_rows(name, effect, args)
+        c = {k: np.array([r[k] for r in rows]) for k in COLUMNS}
+        cells = [f"{c[k].mean():.3f} ± {c[k].std():.3f}" for k in ("svc", "two_stage", "joint")]
+        for base in ("two_stage", "svc"):
+            mean, lo, hi = paired(c["joint"] - c[base])
+            cells += [f"{mean:+.3f}", f"[{lo:+.3f}, {hi:+.3f}]"]
+        print(f"| {name} | " + " | ".join(cells) + " |")
+        moves.append(f"| {name} | {c['start_kept'].mean():.2f} | {c['moved'].mean():.3f} | {c['rms_ratio'].mean():.4f} "
+                     f"| {c['changed'].mean():.3f} | {c['fit_s'].mean():.2f} | {c['joint_s'].mean():.2f} |")
+    print()
+    print("| cohort | start kept (share of splits) | moved, RMS (p − p̂)/σ̂ | render RMS / fit's | test predictions changed "
+          "| fit + two-stage s | joint s |")
+    print("|---|---|---|---|---|---|---|")
+    print("\n".join(moves))
     print()
     print("chance (4 groups, balanced accuracy) = 0.25")
     return 0
