@@ -15,6 +15,10 @@ CASES = [
     (["--model.fit_method", "newton"], "model.fit_method: unknown 'newton'; expected one of ['grid', 'gradient'"),
     (["--model.normalization", "weird"], "model.normalization: unknown 'weird'; expected one of ['max', 'scale'"),
     (["--seed_everything", "-1"], "seed_everything: expected an integer in [0, 4294967295], got -1"),
+    (["--model.joint.start", "twostage"], "joint.start: unknown 'twostage'; did you mean 'two-stage'?"),
+    (["--model.joint.anchor", "-2"], "joint.anchor: expected a number ≥ 0.0, got -2.0"),
+    (["--model.head_options.age_loss", "hinge"], "head_options.age_loss: expected one of ('ce', 'mse'), got 'hinge'"),
+    (["--data.loading.num_workers", "-1"], "loading.num_workers: expected an integer ≥ 0, got -1"),
 ]
 
 

@@ -42,10 +42,10 @@ class HeadOptions:
 
     def __post_init__(self):
         if self.age_loss not in AGE_LOSSES:
-            raise ConfigError(f"age_loss: expected one of {AGE_LOSSES}, got {self.age_loss!r}")
-        _check_at_least("hidden", self.hidden, 1)
+            raise ConfigError(f"head_options.age_loss: expected one of {AGE_LOSSES}, got {self.age_loss!r}")
+        _check_at_least("head_options.hidden", self.hidden, 1)
         for name in ("lr", "weight_decay"):
-            _check_at_least(name, getattr(self, name), 0.0)
+            _check_at_least(f"head_options.{name}", getattr(self, name), 0.0)
 
 
 @dataclass(frozen=True)
@@ -75,10 +75,10 @@ class JointOptions:
 
     def __post_init__(self):
         if self.start not in STARTS:
-            raise ConfigError(f"start: unknown {self.start!r}; {nearest(self.start, STARTS)}expected one of "
+            raise ConfigError(f"joint.start: unknown {self.start!r}; {nearest(self.start, STARTS)}expected one of "
                               f"{list(STARTS)}")
         for name in ("physics_lr", "anchor", "fidelity"):
-            _check_at_least(name, getattr(self, name), 0.0)
+            _check_at_least(f"joint.{name}", getattr(self, name), 0.0)
 
 
 @dataclass(frozen=True)
@@ -96,15 +96,15 @@ class LoadingOptions:
     num_workers: int = 0
 
     def __post_init__(self):
-        _check_at_least("num_workers", self.num_workers, 0)
+        _check_at_least("loading.num_workers", self.num_workers, 0)
 
 
 def as_options(cls, value, name: str):
     """``value`` as a ``cls`` dataclass: itself, or built from a dict of its fields.
 
     Raises:
-        ConfigError: ``"<name>: unknown key …"``, a value a field refuses (named ``<name>.<field>``),
-            or a value that is neither.
+        ConfigError: ``"<name>: unknown key …"``, a value a field refuses (the dataclass's own check,
+            naming ``<group>.<field>``), or a value that is neither.
 
     Example:
         >>> as_options(LoadingOptions, {"seed": 3}, "loading")
@@ -122,10 +122,7 @@ def as_options(cls, value, name: str):
     for key in value:
         if key not in fields:
             raise ConfigError(f"{name}: unknown key {key!r}; {nearest(key, fields)}expected some of {fields}")
-    try:
-        return cls(**value)
-    except ConfigError as exc:
-        raise ConfigError(f"{name}.{exc}") from None
+    return cls(**value)
 
 
 def _check_at_least(name: str, value, minimum) -> None:
