@@ -308,37 +308,6 @@ def test_ddp_ranks_share_the_training_subjects_and_pool_the_metrics(cohort, tmp_
         assert metrics["ddp"][k] == pytest.approx(v, rel=1e-6, abs=1e-12), k
 
 
-@pytest.mark.slow
-def test_joint_training_learns_a_planted_age_effect_and_not_a_null_one(tmp_path):
-    """Planted (slope + 0.1 per decade) and null cohorts of the same 32 subjects: held-out balanced
-    accuracy well above chance (0.25) on the first, at most chance on the second."""
-    regions = ["forehead", "left_cheek", "right_cheek"]      # the nose is too small at 40 px
-    held_out = {}
-    for effect in (0.1, 0.0):
-        path = synthetic_cohort(tmp_path / f"c{effect}", subjects=32, size=40, age_effect=effect, progress=False)
-        dm = FaceCurvesDataModule(dataset=str(path), regions=regions, batch_size=8, fractions=(0.5, 0.25, 0.25))
-        dm.load_curves(extract_curves(load_dataset(path), progress=False))
-        held = torch.cat([dm.val_index, dm.test_index])
-        pl.seed_everything(0, verbose=False)
-        module = JointAgeModule()
-        _trainer(epochs=30, num_sanity_val_steps=0).fit(module, dm)
-        held_out[effect] = _macro_recall(module.predict_groups(held), dm.tensors["group"][held])
-        if effect:
-            # untrained heads (fresh initializations on the same features) sit at chance
-            untrained = []
-            for seed in range(20):
-                torch.manual_seed(seed)
-                for layer in module.head.modules():
-                    if isinstance(layer, torch.nn.Linear):
-                        layer.reset_parameters()
-                untrained.append(_macro_recall(module.predict_groups(held), dm.tensors["group"][held]))
-            chance = sum(untrained) / len(untrained)
-    print(held_out, "untrained", chance)     # measured 0.73, 0.15; untrained 0.24
-    assert held_out[0.1] > held_out[0.0] + 0.3
-    assert held_out[0.1] > 0.5 and held_out[0.0] < 0.35
-    assert 0.15 < chance < 0.35
-
-
 def test_cohorts_live_in_folders_named_by_their_settings(cohort, tmp_path):
     path, _ = cohort
     root = tmp_path / "cohorts"

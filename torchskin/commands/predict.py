@@ -6,7 +6,7 @@ checkpoint), then the trained head, frozen, predicts. ``predictions.csv`` (writt
 atomically into ``--out``) has one row per subject: ``subject``, ``age_group`` (conventions: Faces and age:
 20, 30, 40 or 50), ``p_20`` … ``p_50`` (the group probabilities), ``without_data`` (the regions,
 or ``region:channel`` curves, that had no data to fit: the head left their features out) and, where
-the head regresses age (``age_loss: mse``), ``predicted_age``.
+the head regresses age (``head_options.age_loss: mse``), ``predicted_age``.
 """
 from __future__ import annotations
 
@@ -106,7 +106,7 @@ def run(args) -> int:
     finally:
         for log, level in zip(notices, levels):
             log.setLevel(level)
-    rows = prediction_rows(dm.subjects, outputs, module.layout, regresses=module.hparams.age_loss == "mse")
+    rows = prediction_rows(dm.subjects, outputs, module.layout, regresses=module.head_options.age_loss == "mse")
     path = write_text(out / "predictions.csv", csv_text(rows))
     counts = {}
     for row in rows:

@@ -24,11 +24,13 @@ from ..fitting.result import FitResult
 def fit_anchor(result: FitResult, names: Sequence[str]) -> tuple[Tensor, Tensor, Tensor]:
     """``(values, weights, sse)`` of ``result`` for parameters ``names``: p̂ and 1/σ̂, each
     ``(*batch, P)``, and the fit's residual sum of squares ``(*batch)`` (of the normalized curves,
-    0 where it fitted none). A parameter the fit left undetermined (σ̂ infinite, 0 or NaN: no data)
-    has weight 0 and value 0 (:func:`undetermined` says where)."""
+    0 where it fitted none). A parameter the fit left undetermined (σ̂ infinite, 0 or NaN: no data),
+    or whose curve has no more points than parameters (a fit through every point: no residual to
+    estimate σ̂ from), has weight 0 and value 0 (:func:`undetermined` says where)."""
     values = torch.stack([result.params[n] for n in names], -1).to(torch.float64)
     se = torch.stack([result.stderr[n] for n in names], -1).to(torch.float64)
-    determined = torch.isfinite(se) & (se > 0) & torch.isfinite(values)
+    residual = (result.num_points > len(names)).unsqueeze(-1)
+    determined = torch.isfinite(se) & (se > 0) & torch.isfinite(values) & residual
     weights = torch.where(determined, 1 / torch.where(determined, se, torch.ones_like(se)), torch.zeros_like(se))
     values = torch.where(determined, values, torch.zeros_like(values))
     sse = result.num_points.to(torch.float64) * result.rmse.to(torch.float64) ** 2

@@ -93,7 +93,8 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
             :meth:`anchor_names` parameters (weight 0 where the fit left one undetermined: held there).
         fit_sse, noise_var: ``(S, R, C)`` and ``(R, C)`` buffers, the fit's residual sum of squares per
             curve and the noise variance pooled over the subjects; ``train_render_rms_ratio`` (logged per
-            epoch, :meth:`render_rms_ratio`) is the training curves' render RMS over the fit's.
+            epoch: the mean over the training subjects of :meth:`render_rms_ratio`) is their render RMS over
+            the fit's.
     """
 
     def __init__(self, model: str = "absorptive-exponential", features: list[str] = ("slope", "beta", "absorption"),
@@ -347,8 +348,9 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         self.log_dict({"train_render_loss": render, "train_age_loss": age, "train_anchor": anchor,
                        "train_chi2_rise": rise, "train_loss": loss},
                       on_step=False, on_epoch=True, batch_size=index.numel(), sync_dist=True)
-        self.log("train_render_rms_ratio", sse_ratio(sse.detach(), self.fit_sse[index]), on_step=False,
-                 on_epoch=True, batch_size=index.numel(), sync_dist=True)
+        per_subject = torch.stack([sse_ratio(a, b) for a, b in zip(sse.detach(), self.fit_sse[index])])
+        self.log("train_render_rms_ratio", per_subject.mean(), on_step=False, on_epoch=True,
+                 batch_size=index.numel(), sync_dist=True)
         return loss
 
     def render_rms_ratio(self, tensors: dict[str, Tensor], index: Tensor) -> float:
