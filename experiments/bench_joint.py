@@ -47,13 +47,14 @@ COLUMNS = ("svc", "two_stage", "joint", "start_kept", "moved", "rms_ratio", "cha
 
 
 def moved(module: JointAgeModule, index: torch.Tensor) -> float:
-    """RMS over the determined parameters of subjects ``index`` of (p − p̂)/σ̂, the module's physics
-    against its fit."""
+    """The median over the determined parameters of subjects ``index`` of |p − p̂|/σ̂, the module's
+    physics against its fit. A median, because a fit that ends on a bound of its range reports a
+    σ̂ orders of magnitude below the others', which would swamp a mean."""
     params = module.physics.physical(index)
     with torch.no_grad():
         p = torch.stack([params[n] for n in module.anchor_names()], -1)
         w = module.anchor_weight[index]
-        return float(((p - module.anchor_value[index]) * w)[w > 0].pow(2).mean().sqrt())
+        return float(((p - module.anchor_value[index]) * w)[w > 0].abs().median())
 
 
 def one_split(curves, seed: int, epochs: int) -> dict[str, float]:
@@ -131,10 +132,10 @@ def main(argv=None) -> int:
             mean, lo, hi = paired(c["joint"] - c[base])
             cells += [f"{mean:+.3f}", f"[{lo:+.3f}, {hi:+.3f}]"]
         print(f"| {name} | " + " | ".join(cells) + " |")
-        moves.append(f"| {name} | {c['start_kept'].mean():.2f} | {c['moved'].mean():.3f} | {c['rms_ratio'].mean():.4f} "
+        moves.append(f"| {name} | {c['start_kept'].mean():.2f} | {np.median(c['moved']):.3f} | {c['rms_ratio'].mean():.4f} "
                      f"| {c['changed'].mean():.3f} | {c['fit_s'].mean():.2f} | {c['joint_s'].mean():.2f} |")
     print()
-    print("| cohort | start kept (share of splits) | moved, RMS (p − p̂)/σ̂ | render RMS / fit's | test predictions changed "
+    print("| cohort | start kept (share of splits) | moved, median \\|p − p̂\\|/σ̂ | render RMS / fit's | test predictions changed "
           "| fit + two-stage s | joint s |")
     print("|---|---|---|---|---|---|---|")
     print("\n".join(moves))

@@ -61,13 +61,15 @@ def test_function_equals_module():
 
 @pytest.mark.slow
 def test_gradcheck_against_re_solved_fits():
-    # radiance → parameters: finite differences re-run the whole fit; the analytic side is the IFT
+    # radiance → parameters: finite differences re-run the whole fit; the analytic side is the IFT.
+    # Each re-solved fit stops ~1e-7 from its exact optimum, which central differences at eps 1e-4
+    # see as an error of up to ~2.3e-3 beyond rtol (measured); smaller steps see more of it, not less
     slope = torch.tensor([0.3, 0.5], dtype=torch.float64)
     theta, y = _curves((2,), k=12, noise=0.02, slope=slope, beta=torch.tensor([0.4, 0.7]), absorption=0.3)
     settings = FitSettings(fixed={"n": 1.4}, starts=1, max_iter=200)
     y = y.clone().requires_grad_(True)
     assert torch.autograd.gradcheck(lambda r: scattering_features(r, theta, settings=settings), (y,),
-                                    eps=1e-4, atol=1e-3, rtol=1e-3)
+                                    eps=1e-4, atol=5e-3, rtol=1e-3)
 
 
 @pytest.mark.slow
