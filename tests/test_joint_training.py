@@ -7,7 +7,7 @@ import pytest
 import pytorch_lightning as pl
 import torch
 
-from torchskin.faces import extract_curves, load_dataset, synthetic_cohort
+from torchskin.faces import CohortOptions, extract_curves, load_dataset, synthetic_cohort
 from torchskin.training import FaceCurvesDataModule, JointAgeModule
 from torchskin.training.run import TRAINER_DEFAULTS
 
@@ -16,8 +16,8 @@ pytestmark = pytest.mark.slow  # Lightning training runs
 
 @pytest.fixture(scope="module")
 def curves(tmp_path_factory):
-    path = synthetic_cohort(tmp_path_factory.mktemp("cohort") / "c", subjects=12, size=40, age_effect=0.1,
-                            progress=False)
+    path = synthetic_cohort(tmp_path_factory.mktemp("cohort") / "c",
+                            CohortOptions(subjects=12, size=40, age_effect=0.1), progress=False)
     return extract_curves(load_dataset(path), progress=False)
 
 
@@ -102,7 +102,8 @@ def test_joint_training_learns_a_planted_age_effect_and_not_a_null_one_fast(tmp_
     t = time.perf_counter()
     held_out = {}
     for effect in (0.2, 0.0):
-        path = synthetic_cohort(tmp_path / f"c{effect}", subjects=24, size=40, age_effect=effect, progress=False)
+        path = synthetic_cohort(tmp_path / f"c{effect}", CohortOptions(subjects=24, size=40, age_effect=effect),
+                                progress=False)
         dm = FaceCurvesDataModule(regions=["forehead", "left_cheek", "right_cheek"], batch_size=8,
                                   fractions=(0.5, 0.25, 0.25))
         dm.load_curves(extract_curves(load_dataset(path), progress=False))
