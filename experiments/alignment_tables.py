@@ -155,7 +155,8 @@ def main(argv=None) -> int:
     figure = Path(args.figure) if args.figure else (out if args.quick else REPO / "docs") / "alignment_fig_4_14.png"
     figure_4_14(runs[0][2], figure)
     write_text(out / "alignment_flash.md", "\n".join(report) + "\n")
-    print(f"wrote {out} (alignment_tables.md, alignment_flash.md) and {figure}")
+    shown = figure.resolve().relative_to(REPO) if figure.resolve().is_relative_to(REPO) else figure
+    print(f"wrote {out} (alignment_tables.md, alignment_flash.md) and {shown}")
     # a criterion not met is a result to show, not a failed run: the verdicts are in the output
     print(f"Every criterion met: **{'yes' if ok_all else 'no'}**")
     return 0

@@ -27,8 +27,8 @@ Sections (each prints its numbers and ratios; the baseline always runs in the sa
   (``scale`` normalization, n held, 768 curves); with the worst relative change of a curve's Δ_RMS.
 
 Only the public API (``fit``, ``Measurements``, models, ``SearchSpace``) is used,
-so ``PYTHONPATH=/work/main python experiments/bench_fit.py`` measures the code
-before a change with the same script.
+so ``PYTHONPATH=OLD_CHECKOUT python experiments/bench_fit.py`` measures an older checkout's
+code with the same script.
 """
 from __future__ import annotations
 
