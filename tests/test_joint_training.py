@@ -60,6 +60,17 @@ def test_step_zero_is_the_two_stage_optimum_and_unmoved_physics_keep_it(curves):
     torch.testing.assert_close(frozen(dm.test_index).detach(), start, rtol=0, atol=1e-9)
 
 
+def test_the_two_stage_mlp_head_tells_subjects_apart(curves):
+    # penalized at every layer, the mlp's two-stage optimum is its zero point: one output for all
+    dm = _dm(curves)
+    module = JointAgeModule(head="mlp")
+    module.build(dm.tensors, dm.train_index, dm.regions, dm.channels)
+    with torch.no_grad():
+        spread = float(module(torch.arange(len(dm.subjects))).std(0).mean())
+    print("spread of the mlp's logits over the subjects", spread)
+    assert spread > 1e-3
+
+
 def test_the_anchor_keeps_the_physics_within_the_fits_noise(curves):
     dm = _dm(curves)
     ratios = {}

@@ -222,8 +222,8 @@ def test_checkpoint_loads_alone_and_predicts(cohort, tmp_path):
     loaded = JointAgeModule.load_from_checkpoint(ckpt)
     everyone = torch.arange(len(dm.subjects))
     assert loaded.layout == {"subjects": 12, "regions": list(dm.regions), "channels": list(dm.channels)}
-    # the same, to float64 rounding
-    torch.testing.assert_close(loaded(everyone), module(everyone), rtol=0, atol=1e-15)
+    # the same to 1e-9 (measured 1.2e-11 with the mlp head's two-stage solve)
+    torch.testing.assert_close(loaded(everyone), module(everyone), rtol=0, atol=1e-9)
     for k in ("feature_mean", "feature_std", "group_ages", "class_weight"):
         assert torch.equal(getattr(loaded, k), getattr(module, k)), k
     # predicting re-fits each subject's physics; the held-out subjects' physics are that fit

@@ -245,8 +245,11 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
             f = self.raw_features(index)
         has = self.has_curve[index]
         labels = {"group": group.to(f.device), "age": age.to(f.device)}
+        # the mlp's output layer alone is penalized: with every layer held at this strength the
+        # optimum of a tanh network is its zero point, one output for every subject
+        decayed = list(self.head[-1].parameters()) if isinstance(self.head, nn.Sequential) else None
         return solve_head(self.head, lambda: self._age_loss(self.head_outputs(f, has), labels),
-                          self.head_options.weight_decay)
+                          self.head_options.weight_decay, decayed=decayed)
 
     def _assemble(self, layout: dict, held_out: Tensor, physics=None) -> None:
         """Physics (``physics``, else the model's defaults), head and buffers of ``layout``'s shapes;
