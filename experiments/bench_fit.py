@@ -304,13 +304,13 @@ def _old_new_cases(data: Measurements, big: int) -> list:
     return cases
 
 
-def _timed_fit(root, radiance, angles, options: dict):
-    """``fit(MODEL, …)`` with the package at ``root`` (None: this checkout's): its CPU time and Δ_RMS."""
+def timed_fit(root, radiance, angles, options: dict, model: str = MODEL):
+    """``fit(model, …)`` with the package at ``root`` (None: this checkout's): its CPU time and Δ_RMS."""
     with package(root):
         measurements = importlib.import_module("torchskin.measurements").Measurements(*angles, radiance)
         run = importlib.import_module("torchskin.fitting").fit
         t = time.process_time()
-        res = run(MODEL, measurements, **options)
+        res = run(model, measurements, **options)
         return time.process_time() - t, res.delta_rms.reshape(-1)
 
 
@@ -326,10 +326,10 @@ def section_old(data: Measurements, ref: str, big: int, repeats: int):
             times, out = {"old": [], "new": []}, {}
             if rounds > 1:
                 for side, root in sides.items():                           # warm-up
-                    _timed_fit(root, radiance, angles, options)
+                    timed_fit(root, radiance, angles, options)
             for r in range(rounds):
                 for side in (("old", "new") if r % 2 == 0 else ("new", "old")):
-                    t, out[side] = _timed_fit(sides[side], radiance, angles, options)
+                    t, out[side] = timed_fit(sides[side], radiance, angles, options)
                     times[side].append(t)
             old, new = float(np.median(times["old"])), float(np.median(times["new"]))
             change = (out["new"] - out["old"]) / out["old"]
