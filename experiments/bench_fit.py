@@ -1,6 +1,6 @@
 """Fitting at scale, measured: speed against SciPy, the global optimum, memory, per-curve angles, float32 errors.
 
-    python experiments/bench_fit.py [--data DIR] [--threads 1] [--sections speed,optimum,angles,memory,stderr,old]
+    python experiments/bench_fit.py [--data DIR] [--threads 1] [--sections speed,optimum,angles,memory,stderr,old,cuda]
                                     [--curves 10000] [--memory-curves 100000] [--write-optima] [--old REF]
 
 Sections (each prints its numbers and ratios; the baseline always runs in the same process):
@@ -25,6 +25,8 @@ Sections (each prints its numbers and ratios; the baseline always runs in the sa
   this checkout's, interleaved round by round in this process (``--repeats``; one round above 1000
   curves), in CPU time: the CUReT curves at 61 and ``--curves`` curves, and face-like curves
   (``scale`` normalization, n held, 768 curves); with the worst relative change of a curve's Δ_RMS.
+- ``cuda``: where a GPU exists, the default fit on it against the CPU at 61 and ``--curves`` curves,
+  in wall time, with the largest Δ_RMS difference; elsewhere one line says it was skipped.
 
 Only the public API (``fit``, ``Measurements``, models, ``SearchSpace``) is used,
 so ``PYTHONPATH=OLD_CHECKOUT python experiments/bench_fit.py`` measures an older checkout's
@@ -228,6 +230,33 @@ def section_angles(data, big: int):
         sys.stdout.flush()
 
 
+def section_cuda(data: Measurements, big: int):
+    """The default fit on a GPU against the CPU, in wall time (the GPU's synchronized), at 61 and ``big``
+    curves: what a GPU gives the same code, and that it gives the CPU's answer."""
+    if not torch.cuda.is_available():
+        print("[cuda] no CUDA device here: skipped")
+        return
+    print(f"[cuda] {torch.cuda.get_device_name()}")
+    print("| curves | CPU wall s | CUDA wall s | speed-up | max \\|ΔΔ_RMS\\| |")
+    print("|---:|---:|---:|---:|---:|")
+    gpu_data = data.to("cuda")
+    fit(MODEL, gpu_data)                                                # warm-up: kernels, allocator
+    for n in (data.num_curves, big):
+        cpu = data if n == data.num_curves else repeated(data, n)
+        gpu = cpu.to("cuda")
+        t = time.perf_counter()
+        a = fit(MODEL, cpu)
+        t_cpu = time.perf_counter() - t
+        torch.cuda.synchronize()
+        t = time.perf_counter()
+        b = fit(MODEL, gpu)
+        torch.cuda.synchronize()
+        t_gpu = time.perf_counter() - t
+        diff = float((a.delta_rms - b.delta_rms.cpu()).abs().max())
+        print(f"| {n} | {t_cpu:.2f} | {t_gpu:.2f} | {t_cpu / t_gpu:.2f}x | {diff:.1e} |")
+        sys.stdout.flush()
+
+
 def reset_peak_memory() -> bool:
     """Reset this process's ``VmHWM`` to its current RSS (Linux ``clear_refs``); whether it could."""
     try:
@@ -342,7 +371,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", default=default_data_dir(), help="CUReT folder (default: $TORCHSKIN_DATA/curet)")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
-    parser.add_argument("--sections", default="speed,optimum,angles,memory,stderr,old",
+    parser.add_argument("--sections", default="speed,optimum,angles,memory,stderr,old,cuda",
                         help="comma-separated sections to run (default: all)")
     parser.add_argument("--curves", type=int, default=10_000, help="curves for the large angles case (default 10000)")
     parser.add_argument("--memory-curves", type=int, default=100_000, help="curves for the memory case (default 100000)")
@@ -377,6 +406,8 @@ def main(argv=None):
         section_stderr(ds)
     if "old" in sections:
         section_old(data, args.old, args.curves, args.repeats)
+    if "cuda" in sections:
+        section_cuda(data, args.curves)
 
 
 if __name__ == "__main__":
