@@ -138,7 +138,7 @@ def main(argv=None) -> int:
     for stage_name, stage in (("dome", LightStage.dome()), ("ideal", LightStage.ideal())):
         for exposure in (math.pi, 1.0):
             for checker in (True, False):
-                runs.append((stage_name, checker, flash_experiment(face[0], *face[1:], stage, checker, exposure)))
+                runs.append((stage_name, checker, flash_experiment(face[0], *face[1:], stage, checker=checker, exposure=exposure)))
     text, ok = flash_markdown(runs)
     ok_all &= ok
     text += f"\nFlash criterion met: **{'yes' if ok else 'no'}**\n"

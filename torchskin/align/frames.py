@@ -10,12 +10,12 @@ from torch import Tensor
 from torchskin._checks import tiny
 from torchskin.align.invariants import specular_invariant
 from torchskin.align.metrics import AlignmentScores
-from torchskin.capture.stage import FLASH
+from torchskin.capture.stage import FLASH, GRADIENTS
 from torchskin.errors import InputError
 from torchskin.geometry.warp import check_image, check_mask
 
 PAIRS = (("X", "Xc"), ("Y", "Yc"), ("Z", "Zc"))
-REQUIRED = ("X", "Y", "Z", "Xc", "Yc", "Zc", "C")
+REQUIRED = GRADIENTS
 FLASH_MODES = ("render", "skip")
 # aligned frames are resampled bicubically: bilinear resampling blurs, and a blur of the shading
 # reads as misalignment in E_P wherever a gradient frame is dark

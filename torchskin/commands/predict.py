@@ -73,7 +73,7 @@ def run(args) -> int:
     from ..faces.dataset_files import missing_subjects_csv
     from ..io import check_apart, check_output_dir, csv_text, write_text
     from ..training import FaceCurvesDataModule, JointAgeModule
-    from ..training.module import read_checkpoint
+    from ..training.checkpoint import read_checkpoint
     from ..training.run import interrupts_raised
 
     if args.batch_size < 1:

@@ -47,7 +47,7 @@ class CuretDataset:
             raise UnknownSampleError(f"sample {sample} is not in {self.root} (have {self.sample_ids[0]}–"
                                      f"{self.sample_ids[-1]})") from None
 
-    def measurements(self, exclude_specular: bool = True, samples=None) -> Measurements:
+    def measurements(self, *, exclude_specular: bool = True, samples=None) -> Measurements:
         """Radiance L = BRDF · cos θ_i as :class:`Measurements` ``(samples, channels, K)``."""
         keep = ~self.specular if exclude_specular else torch.ones_like(self.specular)
         rows = slice(None) if samples is None else [self.index(s) for s in samples]

@@ -55,7 +55,7 @@ class DatasetWriter:
     (normals as the vectors themselves).
     """
 
-    def __init__(self, path, flash_direction=None, notes: str | None = None, bits: int | str = 16,
+    def __init__(self, path, flash_direction=None, notes: str | None = None, bits: int | str = 16, *,
                  overwrite: bool = False, extra: Mapping | None = None):
         if bits not in (8, 16, "npy"):
             raise ValueError(f"bits: expected 8, 16 or 'npy', got {bits!r}")
@@ -182,7 +182,7 @@ def write_dataset(path, subjects: Sequence[Mapping], frames: Mapping[str, Mappin
         bits: 8 or 16 (PNG) or ``"npy"`` (float arrays; mask and regions stay PNG).
         files: extra text files at the root, name → content.
     """
-    with DatasetWriter(path, flash_direction, notes, bits, overwrite) as w:
+    with DatasetWriter(path, flash_direction, notes, bits, overwrite=overwrite) as w:
         for row in subjects:
             sid = str(row.get("subject", ""))
             if sid not in frames:

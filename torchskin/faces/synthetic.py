@@ -222,7 +222,7 @@ def synthetic_cohort(out_dir, options: CohortOptions | None = None, *, rows: Seq
                               "shot_noise": o.shot_noise, "flash_falloff": o.flash_falloff, "motion": o.motion,
                               "motion_pixels": o.motion_pixels if o.motion else 0.0, "leds": 40}}
     with DatasetWriter(target, stage.flash_direction.tolist(), "synthetic cohort (torchskin.faces.synthetic_cohort)",
-                       o.bits, overwrite, extra=settings) as writer, \
+                       o.bits, overwrite=overwrite, extra=settings) as writer, \
             tqdm(total=len(subjects), desc="render cohort", unit="subject", disable=not show) as bar:
         records = _render_cohort(writer, stage, subjects, replace(o, age_effect=age_effect), yale,
                                  write_normals, bar.update)

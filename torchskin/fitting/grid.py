@@ -75,7 +75,7 @@ def _cartesian(axes: list[Tensor], dtype, device) -> Tensor:
     return torch.cartesian_prod(*axes).reshape(-1, len(axes)).to(dtype=dtype, device=device)
 
 
-def grid_search(obj: Objective, axes: dict[str, Tensor], keep: int = 1, max_memory: float = 256e6,
+def grid_search(obj: Objective, axes: dict[str, Tensor], keep: int = 1, max_memory: float = 256e6, *,
                 progress: bool = False) -> tuple[TopK, bool]:
     """Evaluate every combination of ``axes`` for every curve.
 

@@ -48,7 +48,7 @@ FTOL, XTOL, GTOL = 1e-10, 1e-10, 1e-10
 LOSS_RESOLUTION = 1e-12
 
 
-def jacobian_step(dtype: torch.dtype, central: bool = False) -> float:
+def jacobian_step(dtype: torch.dtype, *, central: bool = False) -> float:
     """Finite-difference step in the unit box that balances truncation and rounding: √ε of the dtype
     for forward differences (float32: 3.5e-4, float64: 1.5e-8), ε^(1/3) for central ones (float32:
     4.9e-3, float64: 6.1e-6)."""
@@ -77,7 +77,7 @@ class Solution:
 
 
 def minimize(obj: Objective, z0: Tensor, max_iter: int = 50, ftol: float = FTOL, xtol: float = XTOL,
-             gtol: float = GTOL, progress: bool = False, rtol: float = 0.0) -> Solution:
+             gtol: float = GTOL, *, progress: bool = False, rtol: float = 0.0) -> Solution:
     """Minimize Σ r² from starts ``z0`` ``(C, S, P)`` in the unit box, until converged or ``max_iter``.
 
     Each (curve, start) keeps its own damping λ (Marquardt's diagonal scaling; after
@@ -362,7 +362,7 @@ def _damped_step(g: Tensor, H0: Tensor, rnorm: Tensor, z: Tensor, lam: Tensor, h
     return step, cosine
 
 
-def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, progress: bool = False
+def levenberg_marquardt(obj: Objective, z0: Tensor, max_iter: int = 50, *, progress: bool = False
                         ) -> tuple[Tensor, Tensor, bool]:
     """:func:`minimize` with the default tolerances; returns ``(z, sse, interrupted)``."""
     sol = minimize(obj, z0, max_iter=max_iter, progress=progress)
@@ -374,7 +374,7 @@ PROBE_ITER = 6                 # LM iterations from each probe before the best o
 
 
 def polish(obj: Objective, z: Tensor, sse: Tensor, rounds: int = 2, max_iter: int = 30,
-           progress: bool = False) -> tuple[Tensor, Tensor, bool]:
+           *, progress: bool = False) -> tuple[Tensor, Tensor, bool]:
     """Move each curve's best point ``z`` ``(C, P)`` (loss ``sse`` ``(C,)``) out of a basin beside a kink.
 
     The max-normalized loss has kinks where the prediction's peak moves to

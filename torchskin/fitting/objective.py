@@ -113,7 +113,7 @@ class Objective:
         """Weighted residuals ``(C, S, K)``, zero at invalid points."""
         return self.residuals_of(self.predict(x), 1)
 
-    def residuals_and_jacobian(self, x: dict[str, Tensor], steps: dict[str, float], central: bool = False
+    def residuals_and_jacobian(self, x: dict[str, Tensor], steps: dict[str, float], *, central: bool = False
                                ) -> tuple[Tensor, Tensor]:
         """Residuals ``(C, S, K)`` at ``x`` and their finite-difference Jacobian ``(C, S, K, P)``
         in physical units (one step ``h`` per free parameter in ``steps``, ``space.names`` order).

@@ -59,7 +59,7 @@ class ProjectedObjective(Objective):
         fixed = {k: v.reshape((-1,) + (1,) * (first.dim() - 1)).expand_as(first) for k, v in self.fixed.items()}
         return {k: v.unsqueeze(-1) for k, v in self.model.complete({**fixed, **x}).items()}
 
-    def _residuals_from(self, basis: Tensor, p: dict[str, Tensor], stencil: bool = False):
+    def _residuals_from(self, basis: Tensor, p: dict[str, Tensor], *, stencil: bool = False):
         """Residuals ``(C, S, ..., K)`` at the best cone point of ``basis`` ``(C, S, ..., B, K)`` with the
         linear parameters of ``p``, and the cone weights ``(C, S, ..., 2)``; with ``stencil``, every
         point along dim 2 on the cone face of the first (see :func:`_nonnegative_2x2`)."""
@@ -101,7 +101,7 @@ class ProjectedObjective(Objective):
         which = torch.tensor([unique.index(k) for k in keys], device=basis.device)
         return self._residuals_from(basis.index_select(2, which), p, stencil=True)[0]
 
-    def residuals_and_jacobian(self, x: dict[str, Tensor], steps: dict[str, float], central: bool = False
+    def residuals_and_jacobian(self, x: dict[str, Tensor], steps: dict[str, float], *, central: bool = False
                                ) -> tuple[Tensor, Tensor]:
         """Residuals ``(C, S, K)`` and their forward-difference Jacobian ``(C, S, K, P)`` (``steps``), β
         projected out at every point of the stencil."""

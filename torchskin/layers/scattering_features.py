@@ -275,7 +275,7 @@ class ScatteringFeatures(nn.Module):
         return cls(model, **kwargs)
 
     @torch.compiler.disable
-    def forward(self, radiance: Tensor, theta_i, theta_s=None, phi_s=None, valid: Tensor | None = None,
+    def forward(self, radiance: Tensor, theta_i, theta_s=None, phi_s=None, valid: Tensor | None = None, *,
                 return_info: bool = False):
         """Parameters ``(B, R, C, P)`` (and the :class:`CurveInfo` with ``return_info``; the last
         forward's is also :attr:`last_info`)."""

@@ -32,7 +32,7 @@ class Directions(NamedTuple):
     cos_phi: Tensor
 
     @classmethod
-    def from_angles(cls, theta_i, theta_s, phi_s, like: Tensor | None = None, check: bool = True) -> "Directions":
+    def from_angles(cls, theta_i, theta_s, phi_s, like: Tensor | None = None, *, check: bool = True) -> "Directions":
         ti = as_tensor(theta_i, "theta_i", like=like)
         ts = as_tensor(theta_s, "theta_s", like=ti)
         ps = as_tensor(phi_s, "phi_s", like=ti)

@@ -131,7 +131,7 @@ def fit_or_stop(model, data, **options) -> FitResult:
     return result
 
 
-def run(config: ComparisonConfig, progress: bool = False) -> Comparison:
+def run(config: ComparisonConfig, *, progress: bool = False) -> Comparison:
     """Fit every model of ``config`` to every sample; a Ctrl-C stops the whole run (``KeyboardInterrupt``)."""
     ds = curet.load(config.data)
     missing = [s for s in config.table_samples if s not in ds.sample_ids]

@@ -72,7 +72,7 @@ def run_local(cfg: SweepConfig, todo: list[Trial], bar) -> None:
         bar.update(1)
 
 
-def run_sweep(cfg: SweepConfig, backend: str = "local", progress: bool = False, ray_address: str | None = None,
+def run_sweep(cfg: SweepConfig, backend: str = "local", *, progress: bool = False, ray_address: str | None = None,
               num_cpus: int | None = None) -> list[dict]:
     """Run the trials not finished yet; returns every finished trial's record (grid order).
 

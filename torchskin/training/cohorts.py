@@ -50,7 +50,7 @@ def cohort_differences(folder, settings: dict) -> list[str]:
     return [f"{k}: requested {v!r}, cohort has {record.get(k)!r}" for k, v in settings.items() if record.get(k) != v]
 
 
-def ensure_cohort(root, subjects: int, age_effect: float, size: int, seed: int, render: bool = True) -> Path:
+def ensure_cohort(root, subjects: int, age_effect: float, size: int, seed: int, *, render: bool = True) -> Path:
     """The cohort folder of these settings, rendered first when it is missing and ``render`` is set.
 
     Raises:

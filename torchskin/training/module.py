@@ -39,7 +39,7 @@ from ..measurements import Measurements
 from ..models.registry import build_model, study_policy
 from ..faces.age_groups import AGE_GROUPS
 from .anchor import chi2_rise, curve_sse, fit_anchor, mahalanobis, noise_variance, sse_ratio, undetermined
-from .checkpoint import LAYOUT_KEY, read_checkpoint  # noqa: F401  (read_checkpoint: the predict command's)
+from .checkpoint import LAYOUT_KEY
 from .heads import HEADS, build_head, ordinal_to_log_probs
 from .metrics import stage_metrics
 from .options import HeadOptions, JointOptions, as_options

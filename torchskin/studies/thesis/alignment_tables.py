@@ -126,7 +126,7 @@ def _pair_errors(cap, axis: str, angle: float, brightness: float, seed: int):
             float(pair.before.e_align[0]))
 
 
-def gradient_tables(shapes: dict, angles=ANGLES, brightness=BRIGHTNESS, stage=None, progress=True):
+def gradient_tables(shapes: dict, angles=ANGLES, brightness=BRIGHTNESS, stage=None, *, progress=True):
     """E_align (μ, σ) per sample, axis and column, averaged over the sample's shapes."""
     from tqdm.auto import tqdm
 
@@ -179,7 +179,7 @@ def markdown_tables(results: dict, angles=ANGLES, brightness=BRIGHTNESS, shapes=
     return "\n\n".join(parts) + "\n", ok
 
 
-def flash_experiment(name, n, mask, albedo, stage, checker: bool, exposure: float = math.pi, seed: int = 0,
+def flash_experiment(name, n, mask, albedo, stage, *, checker: bool, exposure: float = math.pi, seed: int = 0,
                      progress=False):
     """Align a moved capture with flash color transform and fall-off 0.3; EPE and E_align per frame."""
     M, b = torch.tensor(FLASH_M, dtype=n.dtype), torch.tensor(FLASH_B, dtype=n.dtype)
