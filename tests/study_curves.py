@@ -5,11 +5,10 @@ import math
 import numpy as np
 import torch
 
+from torchskin.faces.face_shape import REGION_NAMES as REGIONS
 from torchskin.measurements import Measurements
 from torchskin.models import build_model, study_policy
-
-REGIONS = ("forehead", "left_cheek", "right_cheek", "nose")
-CHANNELS = ("R", "G", "B")
+from torchskin.protocol import AGE_RANGES, RGB as CHANNELS, TABLE_5_1_AGES
 
 
 def planted_curves(subjects=48, slope_per_decade=0.04, noise=0.003, seed=0, model="absorptive-exponential"):
@@ -18,11 +17,12 @@ def planted_curves(subjects=48, slope_per_decade=0.04, noise=0.003, seed=0, mode
     Returns (measurements, subjects, ages, covariates, truth rows).
     """
     rng = np.random.default_rng(seed)
-    # Table 5.1's group sizes (23, 13, 5, 7 of 48), scaled to ``subjects``
-    sizes = np.round(np.array([23, 13, 5, 7]) * subjects / 48).astype(int)
+    # Table 5.1's group sizes (23, 13, 5, 7 of 48), scaled to ``subjects``; the open-ended group up to 65
+    table = np.array(TABLE_5_1_AGES["M"]) + np.array(TABLE_5_1_AGES["F"])
+    sizes = np.round(table * subjects / table.sum()).astype(int)
     sizes[0] += subjects - sizes.sum()
-    ages = np.concatenate([rng.integers(lo, hi, n) for (lo, hi), n in
-                           zip(((19, 30), (30, 40), (40, 50), (50, 66)), sizes)]).astype(float)
+    ages = np.concatenate([rng.integers(lo, (65 if hi is None else hi) + 1, n)
+                           for (lo, hi), n in zip(AGE_RANGES, sizes)]).astype(float)
     S, R, C = subjects, len(REGIONS), len(CHANNELS)
     subject_slope = 0.25 + slope_per_decade * (ages - 20) / 10 + rng.normal(0, 0.03, S)
     slope = subject_slope[:, None, None] + rng.normal(0, 0.01, (S, R, 1)) + np.array([0.0, 0.01, 0.02])
