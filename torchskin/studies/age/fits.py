@@ -93,6 +93,14 @@ class CohortFits:
         v[res.status != "ok"] = np.nan
         return v
 
+    def median_delta_rms(self) -> dict[str, float]:
+        """Each model's median Δ_RMS over its curves whose status is ``ok`` (NaN where none is)."""
+        out = {}
+        for model, res in self.results.items():
+            d = res.delta_rms.detach().cpu().double().numpy()[res.status == "ok"]
+            out[model] = float(np.median(d)) if d.size else float("nan")
+        return out
+
     def records(self) -> list[dict]:
         """The rows of ``fits.csv``: ``subject, region, channel, model, delta_rms, status``, then every
         parameter and its ``<param>_stderr`` (blank for a model without it)."""

@@ -130,7 +130,7 @@ def conclusions(study: Study) -> list[str]:
 def fit_conclusions(study: Study) -> list[str]:
     """The best-fitting model, and the parameters pinned at a bound in most fits."""
     fits, out = study.fits, []
-    med = {m: float(np.median(r.delta_rms.detach().cpu().numpy()[r.status == "ok"])) for m, r in fits.results.items()}
+    med = fits.median_delta_rms()
     best = min(med, key=med.get)
     out.append(f"- **Fit quality.** {MODEL_LABELS.get(best, best)} fits these curves best (median Δ_RMS {med[best]:.3f}); "
                "the ranking is in the fit-quality table. A better fit says the model can describe the curve, not "

@@ -60,13 +60,12 @@ def skin_table(genders: list[str], skins: list[str], cosmetics: list[str]) -> st
 def fit_quality(study: Study) -> list[str]:
     """Fit quality (Fig 5.2): curves fitted, Δ_RMS, RMSE, χ²/ν, parameters at a bound and fit time per model."""
     fits = study.fits
-    body, medians = [], {}
+    body, medians = [], fits.median_delta_rms()
     for m, res in fits.results.items():
         ok = res.status == "ok"
         d = res.delta_rms.detach().cpu().double().numpy()[ok]
         rm = res.rmse.detach().cpu().double().numpy()[ok]
         chi = res.chi2_dof.detach().cpu().double().numpy()[ok]
-        medians[m] = float(np.median(d)) if d.size else float("nan")
         bound = ", ".join(f"{p} {100 * float(res.at_bound[p].double().mean()):.0f} %" for p in res.free) or "–"
         body.append([MODEL_LABELS.get(m, m), f"{int(ok.sum())}/{ok.size}", f"{medians[m]:.4f}", f"{np.mean(d):.4f}",
                      f"{np.median(rm):.5f}", f"{np.median(chi):.3g}", bound, f"{fits.seconds.get(m, 0):.1f} s"])
