@@ -142,3 +142,38 @@ def test_each_iteration_evaluates_the_trial_point_with_its_jacobian_only(monkeyp
     assert int(sol.iterations.max()) == 8
     # one stencil at the starts, one per iteration at the trial points, and no separate loss evaluation
     assert calls == {"stencil": 9, "loss": 0}
+
+
+
+def test_the_polish_probes_again_only_the_curves_its_last_round_moved(monkeypatch):
+    import torchskin.fitting.api as api
+    import torchskin.fitting.levenberg_marquardt as lm
+    from torchskin.data import curet
+    from conftest import require_data
+
+    data = curet.load(require_data("curet")).measurements(exclude_specular=True)
+    runs, losses = [], {}
+    real_lm, real_polish = lm.levenberg_marquardt, lm.polish
+
+    def recorded_lm(obj, z0, max_iter=50, **kw):
+        runs.append((obj.C, max_iter))
+        return real_lm(obj, z0, max_iter=max_iter, **kw)
+
+    def recorded_polish(obj, z, sse, **kw):
+        runs.clear()
+        losses["before"] = sse.clone()
+        out = real_polish(obj, z, sse, **kw)
+        losses["after"] = out[1]
+        return out
+
+    monkeypatch.setattr(lm, "levenberg_marquardt", recorded_lm)
+    monkeypatch.setattr(api, "polish", recorded_polish)
+    fit("rh-exponential", data)
+    probes = [c for c, it in runs if it == lm.PROBE_ITER]
+    moved = [c for c, it in runs if it != lm.PROBE_ITER]
+    print("curves probed per round:", probes, "curves run on from a better probe:", moved)
+    assert probes[0] == data.num_curves                         # the first round probes every curve
+    assert len(probes) >= 2                                     # some curve moved, so a second round ran
+    for later, last in zip(probes[1:], moved):
+        assert later <= last < data.num_curves                  # and it probed only curves the last round moved
+    assert bool((losses["after"] <= losses["before"]).all())

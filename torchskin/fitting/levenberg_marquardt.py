@@ -382,28 +382,34 @@ def polish(obj: Objective, z: Tensor, sse: Tensor, rounds: int = 2, max_iter: in
     R–H fit lies 0.04 of the slope range from a local minimum across one, with β
     to be re-balanced on the way. Each round starts the LM for
     :data:`PROBE_ITER` iterations from ±steps of :data:`PROBE_STEPS` along every
-    parameter, and runs the best that beats the current point to convergence.
+    parameter, and runs the best that beats the current point to convergence. A round after the
+    first probes only the curves the one before it moved: the probes of a curve that stayed would
+    start where they started before, and end where they ended.
     Returns the points, their losses and whether it was interrupted.
     """
     C, P = z.shape
     eye = torch.eye(P, dtype=z.dtype, device=z.device)
     offsets = torch.cat([s * sign * eye for s in PROBE_STEPS for sign in (1, -1)])      # (Q, P)
-    interrupted = False
+    active = torch.arange(C, device=z.device)
     for _ in range(rounds):
-        trial = (z.unsqueeze(1) + offsets * ~obj.held.unsqueeze(1)).clamp(0.0, 1.0)    # (C, Q, P)
-        zt, st, stopped = levenberg_marquardt(obj, trial, max_iter=PROBE_ITER, progress=progress)
+        sub = obj.subset(active)
+        trial = (z[active].unsqueeze(1) + offsets * ~sub.held.unsqueeze(1)).clamp(0.0, 1.0)    # (A, Q, P)
+        zt, st, stopped = levenberg_marquardt(sub, trial, max_iter=PROBE_ITER, progress=progress)
         if stopped:
             return z, sse, True
         best, arg = torch.nan_to_num(st, nan=torch.inf).min(1)
-        better = best < sse * (1 - 1e-9)
-        if not bool(better.any()):
+        better = (best < sse[active] * (1 - 1e-9)).nonzero().squeeze(-1)
+        if better.numel() == 0:
             break
-        idx = better.nonzero().squeeze(-1)
-        zn, sn, stopped = levenberg_marquardt(obj.subset(idx), zt[idx, arg[idx]].unsqueeze(1), max_iter=max_iter,
-                                              progress=progress)
+        idx = active[better]
+        zn, sn, stopped = levenberg_marquardt(obj.subset(idx), zt[better, arg[better]].unsqueeze(1),
+                                              max_iter=max_iter, progress=progress)
         keep = sn[:, 0] < sse[idx]
         z[idx[keep]] = zn[keep, 0]
         sse[idx[keep]] = sn[keep, 0]
         if stopped:
             return z, sse, True
-    return z, sse, interrupted
+        active = idx[keep]
+        if active.numel() == 0:
+            break
+    return z, sse, False
