@@ -29,7 +29,7 @@ class EpochHooks:
         index = dm.val_index
         labels = {"group": dm.tensors["group"][index].to(self.device), "age": dm.tensors["age"][index].to(self.device)}
         with torch.no_grad():
-            return float(self._age_loss(self(index.to(self.device)), labels))
+            return float(self.age_loss_of(self(index.to(self.device)), labels))
 
     def on_train_start(self) -> None:
         if self.joint.select and self.selection.epoch is None:      # a resumed run has its record already

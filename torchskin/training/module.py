@@ -248,7 +248,7 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         # the mlp's output layer alone is penalized: with every layer held at this strength the
         # optimum of a tanh network is its zero point, one output for every subject
         decayed = list(self.head[-1].parameters()) if isinstance(self.head, nn.Sequential) else None
-        return solve_head(self.head, lambda: self._age_loss(self.head_outputs(f, has), labels),
+        return solve_head(self.head, lambda: self.age_loss_of(self.head_outputs(f, has), labels),
                           self.head_options.weight_decay, decayed=decayed)
 
     def _assemble(self, layout: dict, held_out: Tensor, physics=None) -> None:
@@ -331,7 +331,9 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         valid = batch["weight"] > 0
         return pred, self.render_loss(pred, batch["radiance"], valid, batch["weight"])
 
-    def _age_loss(self, out: Tensor, batch) -> Tensor:
+    def age_loss_of(self, out: Tensor, batch) -> Tensor:
+        """The age loss of head outputs ``out`` ``(B, outputs)`` against a batch's labels (its ``group`` for
+        ``ce``, its ``age`` in years for ``mse``): what training, the head's solve and the epoch selection minimize."""
         if self.head_options.age_loss == "mse":
             return nn.functional.mse_loss(out[:, 0], (batch["age"] - self.age_mean) / self.age_std)
         logp, _ = self.age_outputs(out)
@@ -342,7 +344,7 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         index = batch["index"]
         pred, render = self._render(batch)
         params = self.physics.physical(index)
-        age = self._age_loss(self.head_outputs(self.features_of(params), self.has_curve[index]), batch)
+        age = self.age_loss_of(self.head_outputs(self.features_of(params), self.has_curve[index]), batch)
         names = self.anchor_names()
         anchor = mahalanobis(params, names, self.anchor_value[index], self.anchor_weight[index]).mean()
         sse = curve_sse(pred, batch["radiance"], batch["weight"], self.hparams.normalization)
