@@ -1,6 +1,5 @@
 """The thesis's alignment Tables 4.9/4.10: their published values and the tables' layout and verdict,
 and a small reproduction on a rendered sphere."""
-import pytest
 import torch
 import torch.nn.functional as F
 

@@ -7,7 +7,6 @@ import time
 import unicodedata
 import zlib
 
-import numpy as np
 import pytest
 import torch
 

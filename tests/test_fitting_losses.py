@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from torchskin.fitting import losses
-from torchskin.fitting.losses import CurveLoss, PairwiseSSE, normalize, normalize_data, residuals, sse
+from torchskin.fitting.losses import CurveLoss, PairwiseSSE, normalize_data, residuals, sse
 from torchskin.models import Directions, build_model
 
 MODES = ("max", "scale", "none")

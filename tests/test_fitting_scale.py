@@ -1,7 +1,6 @@
 """Chunks, units, dtypes, interrupts and argument errors of ``fit``."""
 import math
 
-import numpy as np
 import pytest
 import torch
 

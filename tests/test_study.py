@@ -9,7 +9,7 @@ from scipy import stats
 from study_curves import CHANNELS, REGIONS, planted_curves
 from torchskin.measurements import Measurements
 from torchskin.faces import age_group
-from torchskin.models import build_model, study_policy
+from torchskin.models import study_policy
 from torchskin.correlation import pearson
 from torchskin.studies.age import (classification, fit_cohort, identifiability, p_from_r, recovery, check_config,
                                    study_settings)
@@ -277,3 +277,24 @@ def test_parameter_age_panels_say_the_held_value_and_fit_the_figure(tmp_path, mo
     overflow = max(t.get_window_extent(renderer).x1 for t in titles) - width
     print(f"rightmost title edge - figure width: {overflow:.1f} px")
     assert overflow <= 0
+
+
+def test_the_best_fit_is_named_among_the_models_that_fitted_a_curve():
+    from types import SimpleNamespace
+
+    from torchskin.models import MODEL_LABELS
+    from torchskin.studies.age.report_classification import fit_conclusions
+
+    def result(delta, status):
+        shape = (2, len(REGIONS), len(CHANNELS))
+        return SimpleNamespace(delta_rms=torch.full(shape, delta, dtype=torch.float64), status=np.full(shape, status),
+                               free=("slope",), at_bound={"slope": torch.zeros(shape, dtype=torch.bool)})
+
+    fits = CohortFits({"oren-nayar": result(0.1, "interrupted"), "rh-exponential": result(0.2, "ok"),
+                       "jensen": result(0.3, "ok")}, ("a", "b"), REGIONS, CHANNELS)
+    assert math.isnan(fits.median_delta_rms()["oren-nayar"])
+    line = fit_conclusions(SimpleNamespace(fits=fits))[0]
+    assert MODEL_LABELS["rh-exponential"] in line and "0.200" in line, line
+    none = CohortFits({"oren-nayar": result(0.1, "interrupted")}, ("a", "b"), REGIONS, CHANNELS)
+    assert fit_conclusions(SimpleNamespace(fits=none)) == [
+        "- **Fit quality.** No model fitted any curve with status ok; the fit-quality table says why."]

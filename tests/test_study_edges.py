@@ -9,7 +9,6 @@ import yaml
 
 from small_study import SMALL, cohort, config  # noqa: F401 (fixtures)
 from torchskin import cli
-from torchskin.faces import synthetic_cohort
 from torchskin.io import staged_output
 from torchskin.output_manifest import MANIFEST, manifest_text
 from torchskin.studies.age import pipeline, workflow

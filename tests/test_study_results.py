@@ -2,7 +2,6 @@
 apply, one frozen Study built by the analysis, and a report that renders it without computing."""
 import dataclasses
 
-import numpy as np
 import pytest
 import torch
 

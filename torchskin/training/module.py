@@ -240,7 +240,8 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
 
     def solve_head(self, index: Tensor, group: Tensor, age: Tensor) -> float:
         """Set the head to its optimum on the current physics of subjects ``index`` (their ``group`` and
-        ``age``): minimum of age loss + ``weight_decay``/2 · ‖head‖² (:func:`~torchskin.training.two_stage.solve_head`)."""
+        ``age``): minimum of age loss + ``weight_decay``/2 · ‖head‖², ‖·‖ of the ``mlp`` head's output layer
+        alone (:func:`~torchskin.training.two_stage.solve_head`)."""
         with torch.no_grad():
             f = self.raw_features(index)
         has = self.has_curve[index]

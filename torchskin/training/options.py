@@ -29,9 +29,9 @@ class HeadOptions:
         lr: Adam's learning rate for the head.
         weight_decay: the head's L2 penalty, relative to the age loss: its Adam group decays by
             λ · ``weight_decay`` (so a small λ does not leave the decay alone to drive the head to zero);
-            the two-stage head minimises age loss + ``weight_decay``/2 · ‖head‖², the same objective
-            (for the ``mlp`` head ‖·‖ of its output layer: held at every layer, a tanh network's
-            optimum at this strength is one output for every subject).
+            the two-stage head minimises age loss + ``weight_decay``/2 · ‖head‖² (for the ``mlp``
+            head ‖·‖ of its output layer only, where Adam's group decays every layer: held at every
+            layer, a tanh network's optimum at this strength is one output for every subject).
         balanced: weight the age groups by inverse frequency among the training subjects
             (as ``class_weight="balanced"`` in scikit-learn).
     """

@@ -2,6 +2,8 @@
 and its conclusions: each a function of the study returning its lines."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ...io import markdown_table
@@ -130,7 +132,9 @@ def conclusions(study: Study) -> list[str]:
 def fit_conclusions(study: Study) -> list[str]:
     """The best-fitting model, and the parameters pinned at a bound in most fits."""
     fits, out = study.fits, []
-    med = fits.median_delta_rms()
+    med = {m: v for m, v in fits.median_delta_rms().items() if math.isfinite(v)}
+    if not med:
+        return ["- **Fit quality.** No model fitted any curve with status ok; the fit-quality table says why."]
     best = min(med, key=med.get)
     out.append(f"- **Fit quality.** {MODEL_LABELS.get(best, best)} fits these curves best (median Δ_RMS {med[best]:.3f}); "
                "the ranking is in the fit-quality table. A better fit says the model can describe the curve, not "

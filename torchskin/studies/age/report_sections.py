@@ -2,6 +2,8 @@
 the parameter–age correlations (Tables 5.1–5.8): each a function of the study returning its lines."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ...faces.age_groups import AGE_GROUPS, age_group
@@ -69,7 +71,7 @@ def fit_quality(study: Study) -> list[str]:
         bound = ", ".join(f"{p} {100 * float(res.at_bound[p].double().mean()):.0f} %" for p in res.free) or "–"
         body.append([MODEL_LABELS.get(m, m), f"{int(ok.sum())}/{ok.size}", f"{medians[m]:.4f}", f"{np.mean(d):.4f}",
                      f"{np.median(rm):.5f}", f"{np.median(chi):.3g}", bound, f"{fits.seconds.get(m, 0):.1f} s"])
-    order = sorted(medians, key=lambda k: medians[k])
+    order = sorted((m for m in medians if math.isfinite(medians[m])), key=lambda k: medians[k])
     out = ["## Fit quality (Fig 5.2)", "",
            markdown_table(["model", "curves ok", "median Δ_RMS", "mean Δ_RMS", "median RMSE", "median χ²/ν",
                    "at a bound", "fit time"], body), "",

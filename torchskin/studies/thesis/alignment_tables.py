@@ -161,7 +161,7 @@ def markdown_tables(results: dict, angles=ANGLES, brightness=BRIGHTNESS, shapes=
             ("bright", brightness, THESIS_BRIGHTNESS, "Table 4.10 — complement rotated 8° and scaled by b")):
         head = "r" if kind == "rot" else "b"
         lines = [f"**{title}**", "",
-                 f"| sample | pair | | " + " | ".join(f"{head} = {c:g}" for c in cols) + " |",
+                 "| sample | pair | | " + " | ".join(f"{head} = {c:g}" for c in cols) + " |",
                  "|---|---|---|" + "---|" * len(cols)]
         for (sample, axis), row in results.items():
             full = dict(zip(ANGLES if kind == "rot" else BRIGHTNESS, thesis[(sample, axis)]))
