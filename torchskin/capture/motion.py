@@ -20,11 +20,22 @@ def _rigid(angle: Tensor, shift: Tensor, H: int, W: int, dtype) -> Tensor:
     """Flow ``(B, 2, H, W)`` of a rotation by ``angle (B,)`` (radians, clockwise on screen with y down)
     about the image center followed by a shift ``(B, 2)``: f(x) = R(x − c) + c + t − x."""
     xs, ys = pixel_grid(torch.zeros(1, 2, H, W, dtype=dtype))
-    x0, y0 = xs - (W - 1) / 2, ys - (H - 1) / 2
+    return _rigid_at(angle, shift, xs - (W - 1) / 2, ys - (H - 1) / 2)
+
+
+def _rigid_at(angle: Tensor, shift: Tensor, x0: Tensor, y0: Tensor) -> Tensor:
+    """:func:`_rigid`'s flow ``(B, 2, *x0.shape)`` at the pixels ``x0``, ``y0`` (relative to the center)."""
     c, s = torch.cos(angle)[:, None, None], torch.sin(angle)[:, None, None]
     fx = c * x0 - s * y0 - x0 + shift[:, 0, None, None]
     fy = s * x0 + c * y0 - y0 + shift[:, 1, None, None]
     return torch.stack((fx, fy), 1)
+
+
+def _corners(H: int, W: int, dtype) -> tuple[Tensor, Tensor]:
+    """The four corner pixels ``(1, 4)`` relative to the center, computed as :func:`_rigid` computes them."""
+    xs = torch.tensor([[0.0, W - 1, 0.0, W - 1]], dtype=dtype)
+    ys = torch.tensor([[0.0, 0.0, H - 1, H - 1]], dtype=dtype)
+    return xs - (W - 1) / 2, ys - (H - 1) / 2
 
 
 def _largest(flow: Tensor) -> Tensor:
@@ -53,15 +64,17 @@ def motion_flow(kind: str, magnitude: float, batch: int, height: int, width: int
     if kind == "rigid":
         shift = torch.rand(batch, 2, generator=generator, dtype=dtype) * 2 - 1
         angle = (torch.rand(batch, generator=generator, dtype=dtype) * 2 - 1) / (0.5 * math.hypot(height, width))
-        # scale rotation and shift together until the largest displacement is the magnitude
+        # scale rotation and shift together until the largest displacement is the magnitude; |f| is
+        # the norm of an affine map of x, convex, so its largest value on the image is at a corner pixel
+        corners = _corners(height, width, dtype)
         scale = torch.full((batch,), float(magnitude), dtype=dtype)
         for _ in range(50):
-            flow = _rigid(angle * scale, shift * scale[:, None], height, width, dtype)
-            largest = _largest(flow)
+            checked = scale
+            largest = _largest(_rigid_at(angle * checked, shift * checked[:, None], *corners))
             if bool(((largest - magnitude).abs() < 1e-9 * max(1.0, magnitude)).all()):
                 break
-            scale = scale * magnitude / largest
-        return flow
+            scale = checked * magnitude / largest
+        return _rigid(angle * checked, shift * checked[:, None], height, width, dtype)
     coarse = torch.rand(batch, 2, 4, 4, generator=generator, dtype=dtype) * 2 - 1
     flow = F.interpolate(coarse, size=(height, width), mode="bicubic", align_corners=True)
     return flow * (magnitude / _largest(flow))[:, None, None, None]
