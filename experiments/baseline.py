@@ -14,6 +14,9 @@ import tarfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+# the code before the fitting engine was shared with the layer, the kernels sped up and the study's
+# results and protocol reworked: the baseline the benchmarks' old sections run by default
+OLD = "855592f"
 
 
 def old_package(ref: str, into: Path) -> Path:

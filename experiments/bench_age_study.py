@@ -32,10 +32,8 @@ matplotlib.use("Agg")
 
 import torch  # noqa: E402
 
-from baseline import old_package, package  # noqa: E402
+from baseline import OLD, old_package, package  # noqa: E402
 
-# this checkout's study before its models, results and protocol were reworked
-OLD = "855592f"
 CSVS = ("fits.csv", "correlations.csv", "classification.csv", "recovery.csv")
 NAMES = {"cohort": "render (cohort)"}
 

@@ -51,7 +51,7 @@ import torch
 from scipy.optimize import minimize
 from scipy.stats import qmc
 
-from baseline import old_package, package
+from baseline import OLD, old_package, package
 from bench_layer import curves as face_curves
 
 from torchskin.data import curet
@@ -61,8 +61,6 @@ from torchskin.measurements import Measurements
 from torchskin.models import Directions, build_model
 
 MODEL = "absorptive-exponential"
-# the code before the fitting engine was shared with the layer and sped up
-OLD = "855592f"
 MODELS = ("lambertian", "oren-nayar", "jensen", "rh-gaussian", "rh-exponential",
           "absorptive-gaussian", "absorptive-exponential")
 REPO = Path(__file__).resolve().parents[1]

@@ -21,7 +21,8 @@ import numpy as np
 import torch
 
 from baseline import old_package
-from bench_fit import MODELS, OLD, OPTIMA, default_data_dir, timed_fit
+from baseline import OLD
+from bench_fit import MODELS, OPTIMA, default_data_dir, timed_fit
 from bench_options import experiment_parser
 
 from torchskin.data import curet

@@ -30,12 +30,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from baseline import old_package, package
+from baseline import OLD, old_package, package
 from torchskin.models import build_model
 from torchskin.models import reference as ref
-
-# the models' code before their kernels were sped up
-OLD = "855592f"
 
 K = 198
 BATCHES = (1, 64, 4096)

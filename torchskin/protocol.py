@@ -26,6 +26,8 @@ AGE_RANGES = ((19, 29), (30, 39), (40, 49), (50, None))
 AGE_GROUP_EDGES = tuple(lo for lo, _ in AGE_RANGES[1:])
 # the §5.6 classification tasks: every pair of groups, younger first
 AGE_GROUP_PAIRS = tuple(combinations(AGE_GROUPS, 2))
+# each group's ages as a table's column names them
+AGE_LABELS = tuple(f"{lo}–{hi}" if hi else f"{lo} +" for lo, hi in AGE_RANGES)
 
 # Table 5.1: subjects per age group (AGE_RANGES) × gender, and skin type × gender × cosmetics
 TABLE_5_1_AGES = {"M": (9, 7, 1, 6), "F": (14, 6, 4, 1)}
@@ -35,7 +37,7 @@ TABLE_5_1_SKIN = {  # skin type: (male, male with cream, female, female with mak
 # the curves (§5.2): θ from 0 to 70° (the thesis drops steeper angles) in 2° bins
 BIN_WIDTH_DEG = 2.0
 MAX_ANGLE_DEG = 70.0
-BINS = 35
+BINS = round(MAX_ANGLE_DEG / BIN_WIDTH_DEG)
 
 # the models the study compares, in the order of the thesis's chapter 5 tables
 STUDY_MODELS = THESIS_MODELS

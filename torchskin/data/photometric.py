@@ -88,7 +88,8 @@ def sphere_from_mask(mask: Tensor) -> tuple[Tensor, float, float, float]:
     return normals * mask, float(cx), float(cy), r
 
 
-_YALE = re.compile(r"A([+-]\d{3})E([+-]\d{2})\.pgm$")
+# a Yale B frame's file name ends in its light's azimuth and elevation in degrees: …A+035E-20.pgm
+YALE_FRAME = re.compile(r"A([+-]\d{3})E([+-]\d{2})\.pgm$")
 
 
 def load_yale(root, dtype=torch.float32, max_elevation: float = 90.0) -> PhotometricSet:
@@ -100,12 +101,12 @@ def load_yale(root, dtype=torch.float32, max_elevation: float = 90.0) -> Photome
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"Yale root: no such folder {root}")
-    files = sorted(p for p in root.iterdir() if _YALE.search(p.name))
+    files = sorted(p for p in root.iterdir() if YALE_FRAME.search(p.name))
     if not files:
         raise FileNotFoundError(f"{root}: no Yale images named like '...A+050E-20.pgm'")
     images, lights, names = [], [], []
     for p in files:
-        a, e = (math.radians(float(v)) for v in _YALE.search(p.name).groups())
+        a, e = (math.radians(float(v)) for v in YALE_FRAME.search(p.name).groups())
         if abs(math.degrees(e)) > max_elevation:
             continue
         images.append(read_image(p, dtype, "linear"))

@@ -306,8 +306,7 @@ def _fit_chunk(obj: Objective, stages: _Stages):
         if stages.method == "grid" or interrupted:
             values = top.values[:, 0]
             if held_values is not None:
-                x = obj.space.to_x(held_values)
-                values = torch.where(obj.held, torch.stack([x[n] for n in obj.space.names], -1), values)
+                values = torch.where(obj.held, obj.space.to_values(held_values), values)
             return values, found, interrupted
         z0 = _diverse(obj.space.to_z(top.values), keep)
         if held_values is not None:
@@ -320,8 +319,7 @@ def _fit_chunk(obj: Objective, stages: _Stages):
     if not stopped and obj.normalization == "max":
         # only the max-normalized loss has the kinks the polish steps across ("scale" and "none" are smooth)
         zb, sb, stopped = polish(obj, zb, sb, max_iter=stages.max_iter, progress=stages.progress)
-    x = obj.space.to_x(zb)
-    return torch.stack([x[n] for n in obj.space.names], -1), found, interrupted or stopped
+    return obj.space.to_values(zb), found, interrupted or stopped
 
 
 def _diverse(z: torch.Tensor, keep: int, spacing: float = 0.1) -> torch.Tensor:

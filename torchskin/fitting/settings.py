@@ -8,6 +8,7 @@ import torch
 from torch import Tensor
 
 from ..measurements import Measurements
+from ..models.base import ScatteringModel
 from ..models.registry import build_model
 from .api import fit
 from .arguments import check_settings
@@ -44,15 +45,17 @@ class FitSettings:
         """A model of these settings, of no batch shape."""
         return build_model(self.model, **self.model_kwargs())
 
-    def space(self, like: Tensor | None = None) -> SearchSpace:
-        """The search space (free names, bounds, fixed values in ``like``'s dtype and device)."""
-        return SearchSpace.build(self.probe(), self.normalization, self.bounds or None, self.fixed or None, like=like)
+    def space(self, like: Tensor | None = None, model: ScatteringModel | None = None) -> SearchSpace:
+        """The search space (free names, bounds, fixed values in ``like``'s dtype and device) of ``model``
+        (default: :meth:`probe`)."""
+        return SearchSpace.build(model or self.probe(), self.normalization, self.bounds or None, self.fixed or None,
+                                 like=like)
 
     def objective(self, data: Measurements) -> Objective:
         """The float64 objective of these settings on ``data``."""
         model = build_model(self.model, batch_shape=data.batch_shape, dtype=torch.float64,
                             device=data.radiance.device, **self.model_kwargs())
-        return Objective(model, data, self.space(like=data.radiance), self.normalization, torch.float64)
+        return Objective(model, data, self.space(like=data.radiance, model=model), self.normalization, torch.float64)
 
     def converge(self, data: Measurements) -> tuple[Tensor, Tensor, CurveInfo]:
         """The free parameters ``(*batch, P)`` of every curve solved to :attr:`tolerance`
@@ -62,8 +65,7 @@ class FitSettings:
         names = obj.space.names
         empty = no_signal(obj, len(names))
         z, converged, iterations, step = converge(obj, self._starts(obj, data), empty, self.max_iter, self.tolerance)
-        x = obj.space.to_x(z)
-        values = torch.stack([x[n] for n in names], -1) if names else z
+        values = obj.space.to_values(z)
         values = torch.where(empty.unsqueeze(-1), torch.full_like(values, torch.nan), values)
         at_bound = obj.space.at_bound(z) & ~empty.unsqueeze(-1)
         batch = tuple(data.batch_shape)

@@ -91,6 +91,11 @@ class SearchSpace:
         lo, width = box or (self.lower_bounds(z), self.widths(z))
         return dict(zip(self.names, (lo + width * z).unbind(-1)))
 
+    def to_values(self, z: Tensor) -> Tensor:
+        """Unit-box coordinates ``(..., P)`` → physical parameter vectors ``(..., P)`` (``names`` order):
+        :meth:`to_x` stacked, the inverse of :meth:`to_z`."""
+        return self.lower_bounds(z) + self.widths(z) * z
+
     def to_z(self, values: Tensor) -> Tensor:
         """Physical parameter vectors ``(..., P)`` (``names`` order) → unit-box coordinates, clamped to [0, 1]."""
         return ((values - self.lower_bounds(values)) / self.widths(values)).clamp(0.0, 1.0)

@@ -84,20 +84,18 @@ def lobe(geometry: LobeGeometry, slope, correlation: str) -> Tensor:
     return geometry.factor * (inv_s2 * shape)
 
 
-def surface_geometry(d: Directions, vxy2: Tensor | None = None) -> LobeGeometry:
-    """The :class:`LobeGeometry` of the surface term F (angles only), v_z = −(cos θ_i + cos θ_s) (the sign
-    in the conventions: The layered models, so the lobe is finite at the specular direction); a tiny
-    floor on v_z² keeps the doubly grazing corner finite."""
-    vxy2 = _vxy2(d) if vxy2 is None else vxy2
+def surface_geometry(d: Directions, vxy2: Tensor) -> LobeGeometry:
+    """The :class:`LobeGeometry` of the surface term F (angles only; ``vxy2``: :attr:`AngleTerms.vxy2`),
+    v_z = −(cos θ_i + cos θ_s) (the sign in the conventions: The layered models, so the lobe is finite at
+    the specular direction); a tiny floor on v_z² keeps the doubly grazing corner finite."""
     vz = 2.0 * d.cos_i if d.same else d.cos_i + d.cos_s
     inv_vz2 = (vz * vz + tiny(d.cos_i)).reciprocal()
     return LobeGeometry(vxy2 * inv_vz2, d.cos_i * inv_vz2)
 
 
-def refraction(d: Directions, n, vxy2: Tensor | None = None) -> LobeGeometry:
+def refraction(d: Directions, n, vxy2: Tensor) -> LobeGeometry:
     """The subsurface lobe's :class:`LobeGeometry` for directions ``d`` refracted into a layer of index ``n``
-    (what the subsurface term takes from n; no input checks); ``vxy2``: :attr:`AngleTerms.vxy2`, where
-    it is at hand.
+    (what the subsurface term takes from n; no input checks); ``vxy2``: :attr:`AngleTerms.vxy2`.
 
     L^sf(θ'_i, θ'_s) · dω' = K cos θ'_i / v_z'² F · cos θ_i / (n² cos θ'_i): cos θ'_i cancels, and the
     factor is cos θ_i T_in T_out / (n² v_z'²), with T = 1 − Fresnel's unpolarized reflectance, f(θ_i, n)
@@ -114,7 +112,7 @@ def refraction(d: Directions, n, vxy2: Tensor | None = None) -> LobeGeometry:
         cos_ts = refracted_cosine(d.sin_s, inv_n2, eps)
         vz, t_io = cos_ti + cos_ts, t_in * transmission(d.cos_s, cos_ts, n)
     inv_vz2 = vz.square().add_(eps).reciprocal_()
-    q = (_vxy2(d) if vxy2 is None else vxy2) * inv_n2 * inv_vz2
+    q = vxy2 * inv_n2 * inv_vz2
     return LobeGeometry(q, t_io * inv_vz2 * (d.cos_i * inv_n2))
 
 

@@ -120,6 +120,8 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         unknown = [f for f in self.features if f not in probe.parameter_names()]
         if unknown:
             raise ConfigError(f"features: {unknown} are not parameters of {model} ({probe.parameter_names()})")
+        fixed = self.fit_settings()["fixed"]
+        self._anchored = tuple(n for n in probe.free_names() if n not in fixed)
         self.render_loss = CurveLoss(normalization)
         self.physics: nn.Module | None = None
         self.head: nn.Module | None = None
@@ -142,10 +144,10 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
     def fit_settings(self) -> dict:
         """The keyword arguments of :func:`torchskin.fitting.fit` for this module's physics fits."""
         hp = self.hparams
-        probe = build_model(hp.model)
-        fixed = dict(study_policy(hp.model).fixed if hp.fixed is None else hp.fixed)
-        bounds = {k: v for k, v in (hp.bounds or study_policy(hp.model).bounds).items()
-                  if k in probe.free_names() and k not in fixed}
+        policy = study_policy(hp.model)
+        fixed = dict(policy.fixed if hp.fixed is None else hp.fixed)
+        free = build_model(hp.model).free_names()
+        bounds = {k: v for k, v in (hp.bounds or policy.bounds).items() if k in free and k not in fixed}
         return {"normalization": hp.normalization, "method": hp.fit_method, "bounds": bounds, "fixed": fixed,
                 "starts": 1, "random_starts": 0}
 
@@ -175,8 +177,7 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
 
     def anchor_names(self) -> list[str]:
         """The physics parameters the training subjects learn (and the anchor holds): the free ones not fixed."""
-        fixed = self.fit_settings()["fixed"]
-        return [n for n in build_model(self.hparams.model).free_names() if n not in fixed]
+        return list(self._anchored)
 
     def build(self, tensors: dict[str, Tensor], train_index: Tensor, regions: Sequence[str],
               channels: Sequence[str], init_fit: bool | None = None) -> None:

@@ -16,7 +16,6 @@ The data folder is laid out as in the data README (``fairface_sample/``, ``yaleB
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
 import torch
@@ -25,8 +24,8 @@ from torch import Tensor
 
 from torchskin.align.flow.global_stage import global_flow
 from torchskin.data.images import read_image
-from torchskin.data.photometric import load_yale
-from torchskin.geometry.warp import compose_flows, warp
+from torchskin.data.photometric import YALE_FRAME, load_yale
+from torchskin.geometry.warp import compose_flows, pixel_grid, warp
 
 YALE_FRAMES = ("A+000E+00", "A+000E+20", "A+000E-20", "A+010E+00", "A-010E+00", "A+020E-10", "A-020E+10",
                "A+025E+00")
@@ -39,20 +38,19 @@ NOISE = 0.01
 RELIT_SAMPLE = 8
 
 
-def _grid(H: int, W: int) -> tuple[Tensor, Tensor]:
-    ys, xs = torch.meshgrid(torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32),
-                            indexing="ij")
-    return xs, ys
+def _bicubic_field(H: int, W: int, g: torch.Generator) -> Tensor:
+    """``(1, 2, H, W)``: a smooth field, the bicubic interpolation of random displacements in [−1, 1] on a
+    4 × 4 grid drawn from ``g``."""
+    return F.interpolate(torch.rand(1, 2, 4, 4, generator=g) * 2 - 1, size=(H, W), mode="bicubic", align_corners=True)
 
 
 def known_motion(H: int, W: int, g: torch.Generator, smooth: float = 5.0, degrees: float = 3.0) -> Tensor:
     """``(1, 2, H, W)``: a smooth bicubic field of largest displacement ≤ ``smooth`` px plus a rotation
     of ≤ ``degrees`` about the frame center, both drawn from ``g``."""
-    coarse = torch.rand(1, 2, 4, 4, generator=g) * 2 - 1
-    field = F.interpolate(coarse, size=(H, W), mode="bicubic", align_corners=True)
+    field = _bicubic_field(H, W, g)
     field = field * (smooth * float(torch.rand(1, generator=g)) / field.norm(dim=1).amax())
     ang = math.radians(degrees * float(torch.rand(1, generator=g) * 2 - 1))
-    xs, ys = _grid(H, W)
+    xs, ys = pixel_grid(torch.zeros(1, 2, H, W))
     x0, y0 = xs - (W - 1) / 2, ys - (H - 1) / 2
     rot = torch.stack([math.cos(ang) * x0 - math.sin(ang) * y0 - x0, math.sin(ang) * x0 + math.cos(ang) * y0 - y0])
     return field + rot[None]
@@ -68,7 +66,7 @@ def fairface_frames(root: Path, count: int) -> list[tuple[str, Tensor, Tensor]]:
     for f in files:
         rgb = read_image(f, channels=(3,))[None]
         H, W = rgb.shape[-2:]
-        xs, ys = _grid(H, W)
+        xs, ys = pixel_grid(torch.zeros(1, 2, H, W))
         face = ((xs - 0.5 * W) / (0.2 * W)) ** 2 + ((ys - 0.45 * H) / (0.27 * H)) ** 2 <= 1
         out.append((f.stem, rgb, face[None, None]))
     return out
@@ -96,7 +94,7 @@ def yale_frames(root: Path, tags) -> list[tuple[str, Tensor, Tensor]]:
 
 def side_lit_tags(root: Path) -> list[str]:
     """The tags of the Yale B02 frames lit from |azimuth| ≥ :data:`SIDE_AZIMUTH`°, sorted."""
-    found = (re.search(r"A([+-]\d{3})E([+-]\d{2})\.pgm$", p.name) for p in (Path(root) / "yaleB02").iterdir())
+    found = (YALE_FRAME.search(p.name) for p in (Path(root) / "yaleB02").iterdir())
     return sorted(m.group(0)[:-4] for m in found if m and abs(int(m.group(1))) >= SIDE_AZIMUTH)
 
 
@@ -126,7 +124,7 @@ def ramp(face: Tensor, bright: str, low: float = RAMP_LOW) -> Tensor:
     inside = face[0, 0].any(1 if bright == "top" else 0).nonzero().flatten()       # rows or columns
     lo, hi = float(inside[0]), float(inside[-1])
     H, W = face.shape[-2:]
-    xs, ys = _grid(H, W)
+    xs, ys = pixel_grid(torch.zeros(1, 2, H, W))
     t = (((ys if bright == "top" else xs) - lo) / (hi - lo)).clamp(0, 1)
     t = 1 - t if bright in ("left", "top") else t
     return (low + (1 - low) * t)[None, None]
@@ -164,8 +162,7 @@ def relit_pairs(root: Path, count: int | None = None) -> list[tuple[Tensor, Tens
     for k, (i, j) in enumerate(pairs):
         a, b = ys.images[i][None], ys.images[j][None]
         own = global_flow(a, b, "similarity")
-        known = F.interpolate(torch.rand(1, 2, 4, 4, generator=torch.Generator().manual_seed(k)) * 2 - 1,
-                              size=(H, W), mode="bicubic", align_corners=True)
+        known = _bicubic_field(H, W, torch.Generator().manual_seed(k))
         known = known * (5.0 / known.norm(dim=1).amax())
         out.append((warp(a, known), b, compose_flows(own, known), face))
     return out

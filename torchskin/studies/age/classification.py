@@ -15,7 +15,7 @@ without the per-call input checks).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from sklearn.compose import TransformedTargetRegressor
@@ -34,7 +34,7 @@ from .linear_svm import grouped_folds, holdout, majority_predict, svm_predict
 from .results import Classification, ClassificationRow, HonestFeatures
 
 # ``excluded``: the honest protocol's parameters left out as not identifiable, each with its reason
-COLUMNS = ("protocol", "task", "model", "features", "metric", "value", "baseline", "p_permutation", "excluded")
+COLUMNS = tuple(f.name for f in fields(ClassificationRow))
 
 
 @dataclass
@@ -51,6 +51,11 @@ class FeatureSet:
     @property
     def label(self) -> str:
         return f"{','.join(self.names)}@{','.join(self.regions)}"
+
+
+def study_parameter(model: str, name: str) -> str:
+    """``name`` as ``model`` calls it: ``slope`` stands for the model's roughness parameter."""
+    return (study_policy(model).roughness or "slope") if name == "slope" else name
 
 
 def feature_set(fits: CohortFits, model: str, parameters=DEFAULT_FEATURES, regions=None, channels=None,
@@ -71,10 +76,8 @@ def feature_set(fits: CohortFits, model: str, parameters=DEFAULT_FEATURES, regio
         if bad:
             raise ValueError(f"{kind}: unknown {bad}; expected some of {known}")
     fitted = fits.fitted_parameters(model)
-    roughness = study_policy(model).roughness or "slope"
     params = []
-    for p in parameters:
-        p = roughness if p == "slope" else p
+    for p in (study_parameter(model, q) for q in parameters):
         if p in fitted and p not in params:
             params.append(p)
     ri = [fits.regions.index(r) for r in regions]
@@ -267,10 +270,8 @@ def honest_features(fits: CohortFits, model: str, wanted, ident: dict[str, dict]
     the model's roughness) that its fit determined and the data identify (``ident``:
     :func:`~torchskin.studies.age.identifiability.identifiability` of ``model``), and
     ``parameter: reason`` for each one left out."""
-    roughness = study_policy(model).roughness or "slope"
     chosen, excluded = [], []
-    for p in wanted:
-        p = roughness if p == "slope" else p
+    for p in (study_parameter(model, q) for q in wanted):
         if p in chosen or p not in fits.fitted_parameters(model):
             continue
         if ident[p]["identifiable"]:

@@ -63,9 +63,10 @@ def _fits(curves: FaceCurves, cfg: dict, timer: StageTimer, *, progress: bool) -
     return fits, {m: study_settings(m, (f.bounds or {}).get(m), f.fixed) for m in fits.models}
 
 
-def _recovery(curves: FaceCurves, fits: CohortFits, cfg: dict, truth, held: dict, ident: dict,
+def _recovery(curves: FaceCurves, fits: CohortFits, cfg: dict, truth, held: dict, ident: dict, ages: np.ndarray,
               timer: StageTimer) -> RecoveryCheck | None:
-    """The recovery check of ``truth`` (rows of ``truth.csv``, or its path; None: no check)."""
+    """The recovery check of ``truth`` (rows of ``truth.csv``, or its path; None: no check); ``ages``: the
+    subjects' (:func:`subject_ages`)."""
     if truth is None:
         return None
     rows = read_truth(truth) if isinstance(truth, (str, Path)) else list(truth)
@@ -79,7 +80,7 @@ def _recovery(curves: FaceCurves, fits: CohortFits, cfg: dict, truth, held: dict
     checked = recovery(fits, rows, planted, params, intervals=intervals, ident=ident[planted])
     if not checked:
         return None
-    return RecoveryCheck(planted, tuple(checked), planted_correlation(fits, rows, planted, subject_ages(curves)))
+    return RecoveryCheck(planted, tuple(checked), planted_correlation(fits, rows, planted, ages))
 
 
 def analyze(curves: FaceCurves, config: dict | None = None, truth=None, *, progress: bool = False,
@@ -103,8 +104,8 @@ def analyze(curves: FaceCurves, config: dict | None = None, truth=None, *, progr
     origin = Origin(dataset, source, face, skipped_lines(dataset, curves, fits))
     ident = {m: identifiability(fits, m) for m in fits.models}
     held = {m: fixed for m, (_, fixed) in settings.items()}
-    checked = _recovery(curves, fits, cfg, truth, held, ident, timer)
     ages = subject_ages(curves)
+    checked = _recovery(curves, fits, cfg, truth, held, ident, ages, timer)
     with timer("statistics"):
         corr = statistics.correlations(fits, ages, dict(curves.covariates), cfg["statistics"]["categories"])
     with timer("classification"):

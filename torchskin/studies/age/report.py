@@ -3,6 +3,7 @@
 sections are rendered by :mod:`.report_sections` and :mod:`.report_classification`."""
 from __future__ import annotations
 
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -12,14 +13,13 @@ from ...figures import age as figures
 from ...io import csv_cell, write_csv, write_text
 from ...models import MODEL_LABELS
 from . import classification, statistics
+from .recovery import RecoveryRow
 from .report_classification import classification_section, conclusions
 from .report_sections import categories, cohort, correlations, fit_quality, recovery
 from .study import Study
 
 FIT_COLUMNS = ("subject", "region", "channel", "model", "delta_rms", "status")
-RECOVERY_COLUMNS = ("parameter", "n", "median_relative_error", "median_absolute_error", "median_stderr", "spread",
-                    "identifiable", "error_over_stderr", "stderr_coverage", "interval_coverage", "error_over_interval",
-                    "tolerance", "tolerance_kind", "passed")
+RECOVERY_COLUMNS = tuple(f.name for f in fields(RecoveryRow))
 
 
 def setup(study: Study) -> list[str]:

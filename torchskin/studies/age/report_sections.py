@@ -9,6 +9,7 @@ import numpy as np
 from ...faces.age_groups import AGE_GROUPS, age_group
 from ...io import markdown_table
 from ...models import MODEL_LABELS
+from ...protocol import AGE_GROUP_EDGES, AGE_LABELS, AGE_RANGES
 from ..thesis import age_tables as thesis_tables
 from . import statistics
 from .recovery import MIN_COVERAGE
@@ -25,7 +26,7 @@ def cohort(study: Study) -> list[str]:
     if {"skin_type", "cosmetics"} <= set(cov):
         out += [skin_table(genders, [str(s) for s in cov["skin_type"]], [str(c) for c in cov["cosmetics"]]), ""]
     out += [f"{len(ages)} subjects, ages {ages.min():.0f}–{ages.max():.0f} (median {np.median(ages):.0f}). "
-            "Age groups: < 30 → 20, 30–39 → 30, 40–49 → 40, ≥ 50 → 50.", ""]
+            f"Age groups: {_group_rule()}.", ""]
     saturated = study.curves.saturated
     if sum(saturated.values()):
         worst = max(saturated, key=saturated.get)
@@ -40,13 +41,19 @@ def cohort(study: Study) -> list[str]:
 def age_group_table(ages: np.ndarray, genders: list[str]) -> str:
     """Subjects per gender and age group (``ages``, ``genders``: one per subject), beside Table 5.1's."""
     groups = age_group(ages)
-    labels = {20: "19–29", 30: "30–39", 40: "40–49", 50: "50 +"}
     body = []
     for g in sorted(set(genders)):
         counts = [int(np.sum((groups == a) & (np.asarray(genders) == g))) for a in AGE_GROUPS]
         thesis = thesis_tables.TABLE_5_1_AGES.get(g)
         body.append([g, *counts, sum(counts), " / ".join(map(str, thesis)) if thesis else "–"])
-    return markdown_table(["gender", *labels.values(), "total", "thesis (Table 5.1)"], body)
+    return markdown_table(["gender", *AGE_LABELS, "total", "thesis (Table 5.1)"], body)
+
+
+def _group_rule() -> str:
+    """Which ages make each group: "< 30 → 20, 30–39 → 30, …, ≥ 50 → 50"."""
+    middle = [f"{lo}–{hi} → {g}" for (lo, hi), g in zip(AGE_RANGES[1:-1], AGE_GROUPS[1:-1])]
+    return ", ".join([f"< {AGE_GROUP_EDGES[0]} → {AGE_GROUPS[0]}", *middle,
+                      f"≥ {AGE_RANGES[-1][0]} → {AGE_GROUPS[-1]}"])
 
 
 def skin_table(genders: list[str], skins: list[str], cosmetics: list[str]) -> str:

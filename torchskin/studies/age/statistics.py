@@ -7,6 +7,8 @@ them as if they were — as the thesis did; the classification's honest protocol
 """
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 from scipy import stats
 
@@ -18,7 +20,7 @@ from .results import CorrelationRow, Correlations, SubjectCorrelation
 
 CATEGORIES = ("all", "gender", "section", "skin_type", "cosmetics")
 __all__ = ["CATEGORIES", "COLUMNS", "SIGNIFICANCE", "correlations", "p_from_r"]
-COLUMNS = ("model", "parameter", "channel", "category", "value", "n", "r", "p")
+COLUMNS = tuple(f.name for f in fields(CorrelationRow))
 
 
 def _subsets(category: str, regions: tuple[str, ...], covariates: dict, n_subjects: int):
