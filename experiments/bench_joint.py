@@ -16,9 +16,13 @@ same test subjects are classified into the study's age groups (conventions: Face
                is where joint training starts (step 0);
   - joint:     JointAgeModule (its defaults: λ = 1e-3, the Mahalanobis anchor and χ² fidelity to the
                fit, the head solved again after every epoch, the epoch kept by the validation
-               subjects' age loss), whose held-out physics is that same rendering fit.
+               subjects' age loss), whose held-out physics is that same rendering fit;
+  - population: the ``population`` head (a class-conditional Gaussian over every curve's parameters with a
+               subject effect and the fits' errors, solved by maximum likelihood) on the same fits, at its
+               start and after joint training with the same defaults.
 Balanced accuracy (chance = 1/number of groups present) is printed per cohort, mean ± sd over the
-seeds × splits, with the paired differences joint − two-stage and joint − SVC over the same splits:
+seeds × splits, with the paired differences joint − two-stage, population (joint) − two-stage and
+joint − SVC over the same splits:
 their mean and a 95 % t-interval (the splits of one cohort share subjects, so the interval is a rough
 guide, not exact). Then how far joint training took the physics: the share of splits whose selected
 epoch is the start (0), the RMS over the training subjects' determined parameters of (p − p̂)/σ̂ (σ̂ the
@@ -43,7 +47,8 @@ from torchskin.studies.age.classification import svm
 from torchskin.training import FaceCurvesDataModule, JointAgeModule
 from torchskin.training.run import TRAINER_DEFAULTS
 
-COLUMNS = ("svc", "two_stage", "joint", "start_kept", "moved", "rms_ratio", "changed", "fit_s", "joint_s")
+COLUMNS = ("svc", "two_stage", "joint", "population", "population_joint", "start_kept", "moved", "rms_ratio",
+           "changed", "fit_s", "joint_s", "population_joint_s")
 
 
 def moved(module: JointAgeModule, index: torch.Tensor) -> float:
@@ -57,8 +62,23 @@ def moved(module: JointAgeModule, index: torch.Tensor) -> float:
         return float(((p - module.anchor_value[index]) * w)[w > 0].abs().median())
 
 
+def population_split(dm: FaceCurvesDataModule, seed: int, epochs: int) -> dict[str, float]:
+    """The population head's balanced accuracies on one split: at its start (the fit and the head's
+    maximum likelihood) and after joint training."""
+    y, te = dm.tensors["group"].numpy(), dm.test_index.numpy()
+    pl.seed_everything(seed, verbose=False)
+    module = JointAgeModule(head="population")
+    module.build(dm.tensors, dm.train_index, dm.regions, dm.channels)
+    start = balanced_accuracy_score(y[te], module.predict_groups(dm.test_index).numpy())
+    t = time.perf_counter()
+    pl.Trainer(**{**TRAINER_DEFAULTS, "max_epochs": epochs}).fit(module, dm)
+    return {"population": start, "population_joint": balanced_accuracy_score(y[te], module.predict_groups(dm.test_index).numpy()),
+            "population_joint_s": time.perf_counter() - t}
+
+
 def one_split(curves, seed: int, epochs: int) -> dict[str, float]:
-    """The SVC, two-stage and joint balanced accuracies of one split, and how joint training moved."""
+    """The SVC, two-stage and joint balanced accuracies of one split (and the population head's), and how
+    joint training moved."""
     dm = FaceCurvesDataModule(loading={"seed": seed})
     dm.load_curves(curves)
     pl.seed_everything(seed, verbose=False)
@@ -81,7 +101,8 @@ def one_split(curves, seed: int, epochs: int) -> dict[str, float]:
             "joint": balanced_accuracy_score(y[te], joint), "start_kept": float(module.selected_epoch == 0),
             "moved": moved(module, dm.train_index),
             "rms_ratio": module.render_rms_ratio(dm.tensors, dm.train_index),
-            "changed": float((joint != start).mean()), "fit_s": t_fit, "joint_s": t_joint}
+            "changed": float((joint != start).mean()), "fit_s": t_fit, "joint_s": t_joint,
+            **population_split(dm, seed, epochs)}
 
 
 COHORTS = (("planted", 0.05), ("null", 0.0), ("beta", {"beta": 0.05}))
@@ -121,23 +142,26 @@ def main(argv=None) -> int:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {args.subjects} subjects, "
           f"{args.seeds} cohorts × {args.splits} splits each, {args.epochs} epochs")
     print()
-    print("| cohort | SVC | two-stage | joint | joint − two-stage (paired) | 95 % interval | joint − SVC | 95 % interval |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| cohort | SVC | two-stage | joint | population | population, joint | joint − two-stage (paired) | 95 % interval "
+          "| population, joint − two-stage | 95 % interval | joint − SVC | 95 % interval |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     moves = []
     for name, effect in COHORTS:
         rows = cohort_rows(name, effect, args)
         c = {k: np.array([r[k] for r in rows]) for k in COLUMNS}
-        cells = [f"{c[k].mean():.3f} ± {c[k].std():.3f}" for k in ("svc", "two_stage", "joint")]
-        for base in ("two_stage", "svc"):
-            mean, lo, hi = paired(c["joint"] - c[base])
+        cells = [f"{c[k].mean():.3f} ± {c[k].std():.3f}" for k in ("svc", "two_stage", "joint", "population",
+                                                                  "population_joint")]
+        for new, base in (("joint", "two_stage"), ("population_joint", "two_stage"), ("joint", "svc")):
+            mean, lo, hi = paired(c[new] - c[base])
             cells += [f"{mean:+.3f}", f"[{lo:+.3f}, {hi:+.3f}]"]
         print(f"| {name} | " + " | ".join(cells) + " |")
         moves.append(f"| {name} | {c['start_kept'].mean():.2f} | {np.median(c['moved']):.3f} | {c['rms_ratio'].mean():.4f} "
-                     f"| {c['changed'].mean():.3f} | {c['fit_s'].mean():.2f} | {c['joint_s'].mean():.2f} |")
+                     f"| {c['changed'].mean():.3f} | {c['fit_s'].mean():.2f} | {c['joint_s'].mean():.2f} "
+                     f"| {c['population_joint_s'].mean():.2f} |")
     print()
     print("| cohort | start kept (share of splits) | moved, median \\|p − p̂\\|/σ̂ | render RMS / fit's | test predictions changed "
-          "| fit + two-stage s | joint s |")
-    print("|---|---|---|---|---|---|---|")
+          "| fit + two-stage s | joint s | population, joint s |")
+    print("|---|---|---|---|---|---|---|---|")
     print("\n".join(moves))
     print()
     print("chance (4 groups, balanced accuracy) = 0.25")

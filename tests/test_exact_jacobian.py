@@ -235,3 +235,18 @@ def test_fit_standard_errors_in_float32_from_the_exact_jacobian():
         assert bool(ok.any())
         ratio = (r32.stderr[k].double() / r64.stderr[k])[ok]
         assert torch.all((ratio > 0.95) & (ratio < 1.05)), (k, ratio)
+
+
+def test_standard_errors_under_inference_mode_are_those_outside_it():
+    # Trainer.predict runs in inference mode, which turns forward-mode AD off
+    ti = torch.linspace(0.1, 1.2, 30, dtype=torch.float64)
+    ts = torch.linspace(1.2, 0.1, 30, dtype=torch.float64)
+    truth = build_model("oren-nayar", roughness=0.4, albedo=0.6, dtype=torch.float64)
+    y = truth(ti, ts, torch.zeros(30, dtype=torch.float64)).detach()
+    y = y * (1 + 0.01 * torch.sin(7 * ti))
+    data = Measurements(ti, ts, torch.zeros(30, dtype=torch.float64), y)
+    outside = fit("oren-nayar", data, normalization="none").stderr
+    with torch.inference_mode():
+        inside = fit("oren-nayar", data, normalization="none").stderr
+    for name, se in outside.items():
+        assert bool(torch.isfinite(se)) and torch.equal(inside[name], se), name

@@ -13,7 +13,7 @@ trainer:
 model:
   model: absorptive-exponential
   features: [slope, beta, absorption]
-  head: linear               # linear | mlp | ordinal
+  head: linear               # linear | mlp | ordinal | population
   lam: 0.001                 # λ: rendering loss + λ · (age loss + anchor + fidelity terms)
   normalization: scale
   bounds: null               # null: the study's ranges (conventions: Faces and age)

@@ -156,9 +156,10 @@ class Objective:
         P = len(names)
         C, S = x[names[0]].shape
         eye = torch.eye(P, dtype=x[names[0]].dtype, device=x[names[0]].device)
-        with forward_ad.dual_level():
+        # inference mode (as under ``Trainer.predict``) turns forward-mode AD off: the tangents would be lost
+        with torch.inference_mode(False), forward_ad.dual_level():
             # the slots ride on the starts' dim, (C, S·P), so per-curve angles (C, 1, K) broadcast as they do
-            dual = {n: forward_ad.make_dual(x[n].repeat_interleave(P, -1), eye[j].repeat(C, S))
+            dual = {n: forward_ad.make_dual(x[n].repeat_interleave(P, -1).clone(), eye[j].repeat(C, S))
                     for j, n in enumerate(names)}
             pred = self.predict(dual).reshape(C, S, P, self.K)
             value, tangent = forward_ad.unpack_dual(self.residuals_of(pred, 2))

@@ -2,7 +2,8 @@
 from .data import FaceCurvesDataModule, SubjectCurves
 from .heads import HEADS, OrdinalHead, build_head
 from .module import JointAgeModule
+from .population import PopulationHead
 from .splits import age_group_index, stratified_split
 
 __all__ = ["FaceCurvesDataModule", "SubjectCurves", "JointAgeModule", "HEADS", "OrdinalHead",
-           "build_head", "age_group_index", "stratified_split"]
+           "PopulationHead", "build_head", "age_group_index", "stratified_split"]

@@ -1,12 +1,14 @@
-"""Age heads on standardized physics parameters: linear, small MLP, ordinal (cumulative logits)."""
+"""Age heads on standardized physics parameters: linear, small MLP, ordinal (cumulative logits), and the
+class-conditional Gaussian of the population (:class:`~torchskin.training.population.PopulationHead`)."""
 from __future__ import annotations
 
 import torch
 from torch import Tensor, nn
 
 from ..errors import ConfigError
+from .population import PopulationHead
 
-HEADS = ("linear", "mlp", "ordinal")
+HEADS = ("linear", "mlp", "ordinal", "population")
 
 
 class OrdinalHead(nn.Module):
@@ -39,12 +41,17 @@ def ordinal_to_log_probs(cumulative_logits: Tensor) -> Tensor:
     return torch.log(p.clamp_min(1e-12))
 
 
-def build_head(kind: str, features: int, outputs: int, hidden: int = 16, dtype=None) -> nn.Module:
-    """``linear``/``mlp`` give ``outputs`` logits (or 1 value for regression); ``ordinal`` cumulative logits."""
+def build_head(kind: str, features: int, outputs: int, hidden: int = 16, dtype=None, per_curve: int = 1) -> nn.Module:
+    """``linear``/``mlp`` give ``outputs`` logits (or 1 value for regression); ``ordinal`` cumulative logits;
+    ``population`` the class log-likelihoods of ``features`` = curves × ``per_curve``."""
     if kind == "linear":
         return nn.Linear(features, outputs, dtype=dtype)
     if kind == "mlp":
         return nn.Sequential(nn.Linear(features, hidden, dtype=dtype), nn.Tanh(), nn.Linear(hidden, outputs, dtype=dtype))
     if kind == "ordinal":
         return OrdinalHead(features, outputs, dtype=dtype)
+    if kind == "population":
+        if features % per_curve:
+            raise ConfigError(f"head 'population': {features} features are not whole curves of {per_curve}")
+        return PopulationHead(features // per_curve, per_curve, outputs, dtype=dtype)
     raise ConfigError(f"head: expected one of {HEADS}, got {kind!r}")

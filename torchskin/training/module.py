@@ -41,6 +41,7 @@ from ..faces.age_groups import AGE_GROUPS
 from .anchor import chi2_rise, curve_sse, fit_anchor, mahalanobis, noise_variance, sse_ratio, undetermined
 from .checkpoint import LAYOUT_KEY
 from .heads import HEADS, build_head, ordinal_to_log_probs
+from .population import PopulationHead
 from .metrics import stage_metrics
 from .options import HeadOptions, JointOptions, as_options
 from .epoch_hooks import EpochHooks
@@ -61,7 +62,9 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
     Args:
         model: registry name of the scattering model (default the absorptive Exponential).
         features: physics parameters the head sees (standardized over the training subjects).
-        head: ``"linear"``, ``"mlp"`` (one hidden layer) or ``"ordinal"``.
+        head: ``"linear"``, ``"mlp"`` (one hidden layer), ``"ordinal"`` or ``"population"`` (a class-conditional
+            Gaussian over all of a subject's parameters with a subject effect and the fit's errors,
+            :class:`~torchskin.training.population.PopulationHead`, solved by maximum likelihood).
         lam: λ, the weight of the age loss (and of the anchor) beside the rendering loss (whose scale
             is the squared normalized residual, ~1e-4 per curve for skin).
         normalization: of the rendering loss and the physics fits (``"scale"``, conventions: Faces and age).
@@ -108,8 +111,8 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
             raise ConfigError(f"head: expected one of {HEADS}, got {head!r}")
         if lam < 0:
             raise ConfigError(f"lam: expected λ ≥ 0, got {lam}")
-        if head == "ordinal" and self.head_options.age_loss != "ce":
-            raise ConfigError("head 'ordinal' predicts age groups: use head_options.age_loss 'ce'")
+        if head in ("ordinal", "population") and self.head_options.age_loss != "ce":
+            raise ConfigError(f"head {head!r} predicts age groups: use head_options.age_loss 'ce'")
         # plain values, so that a weights-only load of the checkpoint reads them
         self.save_hyperparameters({"model": model, "features": list(features), "head": head, "lam": lam,
                                    "normalization": normalization, "bounds": bounds, "fixed": fixed,
@@ -226,6 +229,12 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         mean = (f * present).sum(0) / n.clamp_min(1)
         var = (((f - mean) * present) ** 2).sum(0) / (n - 1).clamp_min(1)
         self.feature_mean.copy_(mean)
+        if self.hparams.head == "population":
+            # one scale per parameter, pooled over the curves: the head's subject effect and age shifts are
+            # shared by the curves in the parameter's own units, which a scale per curve would distort
+            F = len(self.features)
+            pooled = (var * (n - 1).clamp_min(0)).view(-1, F).sum(0) / (n - 1).clamp_min(0).view(-1, F).sum(0).clamp_min(1)
+            var, n = pooled.repeat(var.numel() // F), n.view(-1, F).sum(0).repeat(var.numel() // F)
         # a feature fitted for fewer than two training subjects has no spread to standardize by
         self.feature_std.copy_(torch.where(n >= 2, var.sqrt().clamp_min(1e-6), torch.ones_like(var)))
 
@@ -246,11 +255,14 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         with torch.no_grad():
             f = self.raw_features(index)
         has = self.has_curve[index]
+        if isinstance(self.head, PopulationHead):
+            z, variance = self.standardized(f, has, self.stored_variance(index))
+            return self.head.solve(z, variance, group.to(f.device))
         labels = {"group": group.to(f.device), "age": age.to(f.device)}
         # the mlp's output layer alone is penalized: with every layer held at this strength the
         # optimum of a tanh network is its zero point, one output for every subject
         decayed = list(self.head[-1].parameters()) if isinstance(self.head, nn.Sequential) else None
-        return solve_head(self.head, lambda: self.age_loss_of(self.head_outputs(f, has), labels),
+        return solve_head(self.head, lambda: self.age_loss_of(self.head_outputs(f, has, None), labels),
                           self.head_options.weight_decay, decayed=decayed)
 
     def _assemble(self, layout: dict, held_out: Tensor, physics=None) -> None:
@@ -277,7 +289,8 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
             self.register_buffer(name, value.to(torch.float64))
         self.register_buffer("has_curve", torch.ones(S, R, C, dtype=torch.bool))
         ho = self.head_options
-        self.head = build_head(hp.head, F, groups if ho.age_loss == "ce" else 1, ho.hidden, dtype=torch.float64)
+        self.head = build_head(hp.head, F, groups if ho.age_loss == "ce" else 1, ho.hidden, dtype=torch.float64,
+                               per_curve=len(self.features))
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         checkpoint[LAYOUT_KEY] = dict(self.layout)
@@ -307,15 +320,45 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         subjects ``index``, F = ``features``."""
         return self.features_of(self.physics.physical(index))
 
-    def head_outputs(self, features: Tensor, has_curve: Tensor) -> Tensor:
-        """Head outputs from raw features ``(B, R·C·F)``, standardized here with the training subjects'
-        statistics; the features of curves without data (``has_curve (B, R, C)`` False) enter as 0."""
+    def standardized(self, features: Tensor, has_curve: Tensor, variance: Tensor | None = None):
+        """Raw features ``(B, R·C·F)`` standardized with the training subjects' statistics, those of curves
+        without data (``has_curve (B, R, C)`` False) 0; with the fits' ``variance`` of them ``(B, R·C·F)``,
+        also that variance in standardized units (infinite where there is no curve)."""
         z = (features - self.feature_mean) / self.feature_std
-        return self.head(torch.where(self.feature_mask(has_curve), z, torch.zeros_like(z)))
+        mask = self.feature_mask(has_curve)
+        z = torch.where(mask, z, torch.zeros_like(z))
+        if variance is None:
+            return z
+        return z, torch.where(mask, variance / self.feature_std ** 2, torch.full_like(variance, torch.inf))
+
+    def stored_variance(self, index: Tensor) -> Tensor:
+        """``(B, R·C·F)``: the fit's error variance σ̂² of the features of subjects ``index`` (infinite where
+        it left one undetermined, 0 for a feature the fit holds)."""
+        w = self.anchor_weight[index]
+        names = self.anchor_names()
+        inverse = torch.where(w > 0, 1 / w.clamp_min(torch.finfo(w.dtype).tiny), torch.full_like(w, torch.inf))
+        return self.feature_variance({n: inverse[..., j] for j, n in enumerate(names)}, w.shape[:-1])
+
+    def feature_variance(self, stderr: dict[str, Tensor], shape) -> Tensor:
+        """``(B, R·C·F)`` σ̂² of the features from standard errors ``stderr`` ``(B, R, C)`` per parameter (NaN,
+        a curve the fit did not reach, counts as undetermined); a feature without one (held) has 0."""
+        zero = torch.zeros(shape, dtype=self.feature_mean.dtype, device=self.feature_mean.device)
+        se = [torch.nan_to_num(stderr[n].to(zero), nan=torch.inf) if n in stderr else zero for n in self.features]
+        return (torch.stack(se, -1) ** 2).flatten(1)
+
+    def head_outputs(self, features: Tensor, has_curve: Tensor, variance: Tensor | None) -> Tensor:
+        """Head outputs from raw features ``(B, R·C·F)`` (:meth:`standardized`); the population head also
+        reads the fits' ``variance`` of them (:meth:`stored_variance`), which the others ignore."""
+        if isinstance(self.head, PopulationHead):
+            if variance is None:
+                raise ValueError("variance: the population head needs the fits' error variance of the features")
+            return self.head(*self.standardized(features, has_curve, variance))
+        return self.head(self.standardized(features, has_curve))
 
     def forward(self, index: Tensor) -> Tensor:
-        """Head outputs for subjects ``index``: group logits (``ce``), cumulative logits (ordinal) or age (``mse``)."""
-        return self.head_outputs(self.raw_features(index), self.has_curve[index])
+        """Head outputs for subjects ``index``: group logits (``ce``; the population head's class
+        log-likelihoods), cumulative logits (ordinal) or age (``mse``)."""
+        return self.head_outputs(self.raw_features(index), self.has_curve[index], self.stored_variance(index))
 
     def age_outputs(self, out: Tensor) -> tuple[Tensor, Tensor]:
         """(group log-probabilities, predicted age) from head outputs; a regressing head's
@@ -346,7 +389,8 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         index = batch["index"]
         pred, render = self._render(batch)
         params = self.physics.physical(index)
-        age = self.age_loss_of(self.head_outputs(self.features_of(params), self.has_curve[index]), batch)
+        age = self.age_loss_of(self.head_outputs(self.features_of(params), self.has_curve[index],
+                                                 self.stored_variance(index)), batch)
         names = self.anchor_names()
         anchor = mahalanobis(params, names, self.anchor_value[index], self.anchor_weight[index]).mean()
         sse = curve_sse(pred, batch["radiance"], batch["weight"], self.hparams.normalization)
@@ -403,9 +447,11 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         """
         curves = {k: batch[k] for k in ("theta_i", "theta_s", "phi_s", "radiance", "weight")}
         with torch.no_grad():
-            physics = self.fit_physics(curves)
+            result = self.fit_result(curves)
             has_curve = self.curves_with_data(curves)
-            logp, age = self.age_outputs(self.head_outputs(self.features_of(physics.physical()), has_curve))
+            variance = self.feature_variance(result.stderr, has_curve.shape)
+            logp, age = self.age_outputs(self.head_outputs(self.features_of(result.model.physical()), has_curve,
+                                                           variance))
         return {"index": batch["index"], "group": logp.argmax(-1), "probabilities": logp.exp(), "age": age,
                 "missing": ~has_curve}
 
