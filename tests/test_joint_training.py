@@ -40,7 +40,7 @@ def test_step_zero_is_the_two_stage_optimum_and_unmoved_physics_keep_it(curves):
     labels = {"group": dm.tensors["group"][tr], "age": dm.tensors["age"][tr]}
     params = list(module.head.parameters())
     features = module.raw_features(tr).detach()
-    objective = module.age_loss_of(module.head_outputs(features, module.has_curve[tr], None), labels) + \
+    objective = module.age_loss_of(module.head_outputs(features, module.has_curve[tr]), labels) + \
         0.5 * module.head_options.weight_decay * sum((p * p).sum() for p in params)
     grads = torch.autograd.grad(objective, params)
     gradient = max(float(g.abs().max()) for g in grads)

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import pytorch_lightning as pl
 import torch
 from scipy.stats import multivariate_normal
 
@@ -11,7 +12,8 @@ from torchskin.errors import ConfigError, InputError
 from torchskin.faces import CohortOptions, extract_curves, load_dataset, synthetic_cohort
 from torchskin.training import FaceCurvesDataModule, JointAgeModule
 from torchskin.training.heads import build_head
-from torchskin.training.population import PopulationHead
+from torchskin.training.population import SPREAD_FLOOR, PopulationHead
+from torchskin.training.run import TRAINER_DEFAULTS
 
 D64 = torch.float64
 
@@ -44,6 +46,8 @@ def test_errors_name_the_argument():
         build_head("population", 10, 4, per_curve=3)
     with pytest.raises(ConfigError, match="head 'population' predicts age groups"):
         JointAgeModule(head="population", head_options={"age_loss": "mse"})
+    with pytest.raises(ConfigError, match="joint.start: the population head .* got 'fit'"):
+        JointAgeModule(head="population", joint={"start": "fit"})
 
 
 def test_the_class_log_likelihoods_are_scipys_up_to_one_constant():
@@ -104,13 +108,17 @@ def test_the_solve_recovers_a_planted_population():
     found = head.shift.detach()
     V = (torch.tril(head.subject) @ torch.tril(head.subject).T).detach()
     print("shifts", found.numpy().round(3), "V diag", V.diagonal().numpy().round(3),
-          "spread", torch.exp(head.log_spread).mean().item(), "κ", torch.exp(head.log_inflation).item())
+          "spread", _spread(head), "κ", torch.exp(head.log_inflation).item())
     assert torch.allclose(found, shift[1:], atol=0.05)
     assert torch.allclose(V.diagonal(), torch.tensor([0.16, 0.04], dtype=D64), atol=0.03)
-    assert abs(torch.exp(head.log_spread).mean().item() - spread) < 0.03
+    assert abs(_spread(head) - spread) < 0.03
     assert abs(torch.exp(head.log_inflation).item() - 2.0) < 0.4
     accuracy = float((head(z.flatten(1), stated.flatten(1)).argmax(-1) == group).double().mean())
     assert accuracy > 1 / K + 0.2
+
+
+def _spread(head):
+    return float(torch.sqrt(torch.exp(2 * head.log_spread.detach()) + SPREAD_FLOOR ** 2).mean())
 
 
 @pytest.fixture(scope="module")
@@ -120,11 +128,13 @@ def curves(tmp_path_factory):
     return extract_curves(load_dataset(path), progress=False)
 
 
-def test_the_joint_module_builds_solves_and_predicts_with_it(curves):
+@pytest.mark.slow
+def test_the_joint_module_builds_solves_trains_and_predicts_with_it(curves, tmp_path):
     dm = FaceCurvesDataModule(batch_size=4, fractions=(0.5, 0.25, 0.25))
     dm.load_curves(curves)
     module = JointAgeModule(head="population")
     module.build(dm.tensors, dm.train_index, dm.regions, dm.channels)
+    assert float(module.head.shift.abs().max()) > 0.1           # solved: the groups' shifts moved off 0
     F = len(module.features)
     std = module.feature_std.view(-1, F)
     assert torch.equal(std, std[:1].expand_as(std))          # one scale per parameter, shared by the curves
@@ -133,7 +143,17 @@ def test_the_joint_module_builds_solves_and_predicts_with_it(curves):
     batch = {"index": everyone, **{k: dm.tensors[k] for k in ("theta_i", "theta_s", "phi_s", "radiance", "weight")}}
     with torch.inference_mode():                               # as under Trainer.predict
         predicted = module.predict_step(batch)
-    agree = float((predicted["group"] == stored).double().mean())
-    print("new-subject predictions that match the stored ones", agree)
-    assert agree >= 0.9
+    with torch.no_grad():
+        stored_p = torch.softmax(module(everyone), -1)
+    gap = float((predicted["probabilities"] - stored_p).abs().max())
+    print("new-subject probabilities against the stored subjects'", gap)
+    assert torch.equal(predicted["group"], stored) and gap < 1e-9
     assert np.allclose(predicted["probabilities"].sum(-1).numpy(), 1.0)
+    trainer = pl.Trainer(**{**TRAINER_DEFAULTS, "max_epochs": 1, "num_sanity_val_steps": 0,
+                            "default_root_dir": str(tmp_path)})
+    trainer.fit(module, dm)
+    trainer.save_checkpoint(tmp_path / "m.ckpt")
+    loaded = JointAgeModule.load_from_checkpoint(tmp_path / "m.ckpt")
+    loaded.use_selected()
+    with torch.no_grad():
+        assert torch.allclose(loaded(everyone), module(everyone), rtol=0, atol=1e-12)

@@ -113,6 +113,10 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
             raise ConfigError(f"lam: expected λ ≥ 0, got {lam}")
         if head in ("ordinal", "population") and self.head_options.age_loss != "ce":
             raise ConfigError(f"head {head!r} predicts age groups: use head_options.age_loss 'ce'")
+        if head == "population" and self.joint.start != "two-stage":
+            raise ConfigError(f"joint.start: the population head is solved by maximum likelihood on the fitted "
+                              f"physics and their errors, so it starts from the two-stage answer; got "
+                              f"{self.joint.start!r}")
         # plain values, so that a weights-only load of the checkpoint reads them
         self.save_hyperparameters({"model": model, "features": list(features), "head": head, "lam": lam,
                                    "normalization": normalization, "bounds": bounds, "fixed": fixed,
@@ -233,8 +237,10 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
             # one scale per parameter, pooled over the curves: the head's subject effect and age shifts are
             # shared by the curves in the parameter's own units, which a scale per curve would distort
             F = len(self.features)
-            pooled = (var * (n - 1).clamp_min(0)).view(-1, F).sum(0) / (n - 1).clamp_min(0).view(-1, F).sum(0).clamp_min(1)
-            var, n = pooled.repeat(var.numel() // F), n.view(-1, F).sum(0).repeat(var.numel() // F)
+            dof = (n - 1).clamp_min(0).view(-1, F).sum(0)
+            pooled = (var * (n - 1).clamp_min(0)).view(-1, F).sum(0) / dof.clamp_min(1)
+            # n ≥ 2 below asks for one degree of freedom, as a single feature's spread does
+            var, n = pooled.repeat(var.numel() // F), (dof + 1).repeat(var.numel() // F)
         # a feature fitted for fewer than two training subjects has no spread to standardize by
         self.feature_std.copy_(torch.where(n >= 2, var.sqrt().clamp_min(1e-6), torch.ones_like(var)))
 
@@ -262,7 +268,7 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         # the mlp's output layer alone is penalized: with every layer held at this strength the
         # optimum of a tanh network is its zero point, one output for every subject
         decayed = list(self.head[-1].parameters()) if isinstance(self.head, nn.Sequential) else None
-        return solve_head(self.head, lambda: self.age_loss_of(self.head_outputs(f, has, None), labels),
+        return solve_head(self.head, lambda: self.age_loss_of(self.head_outputs(f, has), labels),
                           self.head_options.weight_decay, decayed=decayed)
 
     def _assemble(self, layout: dict, held_out: Tensor, physics=None) -> None:
@@ -332,21 +338,22 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         return z, torch.where(mask, variance / self.feature_std ** 2, torch.full_like(variance, torch.inf))
 
     def stored_variance(self, index: Tensor) -> Tensor:
-        """``(B, R·C·F)``: the fit's error variance σ̂² of the features of subjects ``index`` (infinite where
-        it left one undetermined, 0 for a feature the fit holds)."""
-        w = self.anchor_weight[index]
-        names = self.anchor_names()
-        inverse = torch.where(w > 0, 1 / w.clamp_min(torch.finfo(w.dtype).tiny), torch.full_like(w, torch.inf))
-        return self.feature_variance({n: inverse[..., j] for j, n in enumerate(names)}, w.shape[:-1])
+        """``(B, R·C·F)``: the fit's error variance σ̂² of the features of subjects ``index``
+        (:meth:`feature_variance` of their anchor weights)."""
+        return self.feature_variance(self.anchor_weight[index])
 
-    def feature_variance(self, stderr: dict[str, Tensor], shape) -> Tensor:
-        """``(B, R·C·F)`` σ̂² of the features from standard errors ``stderr`` ``(B, R, C)`` per parameter (NaN,
-        a curve the fit did not reach, counts as undetermined); a feature without one (held) has 0."""
-        zero = torch.zeros(shape, dtype=self.feature_mean.dtype, device=self.feature_mean.device)
-        se = [torch.nan_to_num(stderr[n].to(zero), nan=torch.inf) if n in stderr else zero for n in self.features]
+    def feature_variance(self, weights: Tensor) -> Tensor:
+        """``(B, R·C·F)`` σ̂² of the features from an anchor's weights 1/σ̂ ``(B, R, C, P)``
+        (:func:`~torchskin.training.anchor.fit_anchor`): infinite where the fit left a parameter
+        undetermined (weight 0), 0 for a feature that is not a fitted parameter (held)."""
+        inverse = torch.where(weights > 0, 1 / weights.clamp_min(torch.finfo(weights.dtype).tiny),
+                              torch.full_like(weights, torch.inf))
+        names = self.anchor_names()
+        zero = torch.zeros(weights.shape[:-1], dtype=weights.dtype, device=weights.device)
+        se = [inverse[..., names.index(n)] if n in names else zero for n in self.features]
         return (torch.stack(se, -1) ** 2).flatten(1)
 
-    def head_outputs(self, features: Tensor, has_curve: Tensor, variance: Tensor | None) -> Tensor:
+    def head_outputs(self, features: Tensor, has_curve: Tensor, variance: Tensor | None = None) -> Tensor:
         """Head outputs from raw features ``(B, R·C·F)`` (:meth:`standardized`); the population head also
         reads the fits' ``variance`` of them (:meth:`stored_variance`), which the others ignore."""
         if isinstance(self.head, PopulationHead):
@@ -449,7 +456,7 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         with torch.no_grad():
             result = self.fit_result(curves)
             has_curve = self.curves_with_data(curves)
-            variance = self.feature_variance(result.stderr, has_curve.shape)
+            variance = self.feature_variance(fit_anchor(result, self.anchor_names())[1].to(self.feature_mean))
             logp, age = self.age_outputs(self.head_outputs(self.features_of(result.model.physical()), has_curve,
                                                            variance))
         return {"index": batch["index"], "group": logp.argmax(-1), "probabilities": logp.exp(), "age": age,

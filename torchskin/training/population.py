@@ -12,9 +12,12 @@ learned: how far the stated errors are to be trusted). The class log-likelihoods
 head's outputs (its logits: the groups equally likely, as balanced accuracy weighs them). It is solved
 by maximum likelihood on the training subjects (:meth:`PopulationHead.solve`), not by the age loss: a
 generative model with 3 + 4 F + 2 G F parameters learns from tens of subjects where a discriminative
-head over G F features has to be penalized towards zero. A parameter the fit left undetermined, or a
-curve without data, enters with a variance that makes it carry no weight (:data:`UNINFORMATIVE`):
-it is integrated out, not imputed.
+head over G F features has to be penalized towards zero; with K groups it has G F means, (K − 1) F
+shifts, F (F + 1)/2 numbers of V, G F spreads and κ (88 for the face study's 12 curves × 3 parameters
+and 4 groups). A parameter the fit left undetermined, or a curve without data, enters with a variance
+10⁴ times the population's (:data:`UNINFORMATIVE`), so that it weighs next to nothing, rather than as
+an imputed value. A group without training subjects keeps the youngest group's mean (its shift is held
+at 0 by :data:`SHIFT_RIDGE`) and ties with it; the tie goes to the younger group.
 """
 from __future__ import annotations
 
@@ -29,6 +32,9 @@ UNINFORMATIVE = 1e4
 # a ridge on the groups' shifts, in standardized units: it settles a group absent from the training
 # subjects at the reference group's mean, and leaves any group that is present where its data put it
 SHIFT_RIDGE = 1e-3
+# the least spread of a curve's feature, in standardized units: with a handful of training subjects the
+# likelihood would drive a spread to 0 and the head to certainties that hold for those subjects alone
+SPREAD_FLOOR = 0.05
 
 
 class PopulationHead(nn.Module):
@@ -75,7 +81,8 @@ class PopulationHead(nn.Module):
         stated = torch.isfinite(variance)
         error = torch.where(stated, torch.exp(self.log_inflation) * torch.where(stated, variance, 0.0),
                             torch.full_like(variance, UNINFORMATIVE))
-        return shared + torch.diag_embed(torch.exp(2 * self.log_spread).flatten() + error)
+        spread2 = torch.exp(2 * self.log_spread).flatten() + SPREAD_FLOOR ** 2
+        return shared + torch.diag_embed(spread2 + error)
 
     def forward(self, z: Tensor, variance: Tensor) -> Tensor:
         size = self.curves * self.per_curve
