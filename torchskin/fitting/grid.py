@@ -149,7 +149,7 @@ class _SharedGrid:
         peak = None
         if obj.normalization == "max":
             P = torch.einsum("ib,obk->oik", coef, basis).reshape(O * I, obj.K)
-            peak = pw.peak(P).reshape(O, I, obj.C)
+            peak = pw.peak(P).reshape(O, I, -1)
         loss = losses.expanded_sse(pw.DWD, pwd, pwp, peak, obj.normalization)
         top.update(loss.reshape(O * I, obj.C), cand)
 

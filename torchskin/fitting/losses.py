@@ -181,8 +181,11 @@ class PairwiseSSE:
         self.masks, self.group = torch.unique(valid, dim=0, return_inverse=True)   # (U, K), (C,)
 
     def peak(self, P: Tensor) -> Tensor:
-        """Masked max of each prediction row for each curve's mask → (G, C)."""
+        """Masked max of each prediction row for each curve's mask → (G, C), or (G, 1) when every curve
+        has the same mask (it broadcasts: the loss's operations on it are those of the (G, C) form)."""
         full, arg = P.max(-1)
+        if self.masks.shape[0] == 1 and bool(self.masks.all()):
+            return full.unsqueeze(-1)
         per_mask = []
         for m in self.masks:
             mx = full.clone()

@@ -100,10 +100,17 @@ class Objective:
     def residuals_of(self, pred: Tensor, extra: int) -> Tensor:
         """Weighted residuals of predictions ``pred`` ``(C, S, K)`` (``extra`` = 1) or ``(C, S, M, K)`` (``extra`` = 2),
         zero at invalid points."""
+        shape = (self.C,) + (1,) * extra + (self.K,)
+        if self.normalization == "max":
+            # losses.residuals(mode="max") with the data normalized once (D: its own normalization leaves it
+            # as it is, to the bit) and √w prepared: a third of the operations, the same residuals
+            valid = self.valid.reshape(shape)
+            peak = pred.amax(-1, keepdim=True) if self.all_valid else losses.masked_max(pred, valid)
+            r = self.root_w.reshape(shape) * (self.D.reshape(shape) - pred / losses.positive_or_one(peak))
+            return r if self.all_valid else torch.where(valid, r, torch.zeros_like(r))
         if self.normalization != "scale":
             return self._against_data(losses.residuals, pred, extra)
         # losses.residuals(mode="scale") with the data's √w and √w·d prepared once (the fits' hot path)
-        shape = (self.C,) + (1,) * extra + (self.K,)
         q = self.root_w.reshape(shape) * pred
         wd = self.root_wd.reshape(shape)
         r = wd - losses.least_squares_scale((wd * q).sum(-1, keepdim=True), (q * q).sum(-1, keepdim=True)) * q
@@ -159,7 +166,7 @@ class Objective:
         # inference mode (as under ``Trainer.predict``) turns forward-mode AD off: the tangents would be lost
         with torch.inference_mode(False), forward_ad.dual_level():
             # the slots ride on the starts' dim, (C, S·P), so per-curve angles (C, 1, K) broadcast as they do
-            dual = {n: forward_ad.make_dual(x[n].repeat_interleave(P, -1).clone(), eye[j].repeat(C, S))
+            dual = {n: forward_ad.make_dual(x[n].repeat_interleave(P, -1), eye[j].repeat(C, S))
                     for j, n in enumerate(names)}
             pred = self.predict(dual).reshape(C, S, P, self.K)
             value, tangent = forward_ad.unpack_dual(self.residuals_of(pred, 2))
