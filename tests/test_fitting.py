@@ -271,7 +271,7 @@ def test_interrupted_grid_returns_best_so_far(monkeypatch):
 
     data = _synthetic("rh-exponential", TRUTH["rh-exponential"])
     calls = {"n": 0}
-    real = losses_mod.expanded_sse
+    real = losses_mod.expanded_sse_no_grad
 
     def flaky(*args):
         calls["n"] += 1
@@ -279,11 +279,26 @@ def test_interrupted_grid_returns_best_so_far(monkeypatch):
             raise KeyboardInterrupt
         return real(*args)
 
-    monkeypatch.setattr(losses_mod, "expanded_sse", flaky)
+    monkeypatch.setattr(losses_mod, "expanded_sse_no_grad", flaky)
     with pytest.warns(UserWarning, match="interrupted"):
         res = fit("rh-exponential", data, method="grid", max_memory=2e6, on_interrupt="return")
     assert res.interrupted and res.status.tolist() == "interrupted"
     assert torch.isfinite(res.delta_rms).all()
+
+
+@pytest.mark.parametrize("mode", ["max", "scale", "none"])
+def test_the_grids_in_place_loss_is_the_loss_to_the_bit(mode):
+    from torchskin.fitting.losses import expanded_sse, expanded_sse_no_grad
+
+    g = torch.Generator().manual_seed(3)
+    dwd = torch.rand(7, generator=g, dtype=torch.float64)
+    pwd = torch.randn(5, 4, 7, generator=g, dtype=torch.float64)
+    pwp = torch.randn(5, 4, 7, generator=g, dtype=torch.float64)      # some Σ w p² ≤ 0: the guards' branch
+    for peak in (torch.randn(5, 4, 7, generator=g, dtype=torch.float64), torch.randn(5, 4, 1, generator=g,
+                                                                                    dtype=torch.float64)):
+        a = expanded_sse(dwd, pwd, pwp, peak, mode)
+        b = expanded_sse_no_grad(dwd, pwd, pwp, peak, mode)
+        assert torch.equal(a, b) and bool((pwp <= 0).any()) and bool((peak <= 0).any())
 
 
 @pytest.mark.parametrize("method", ["grid", "gradient", "grid+gradient"])

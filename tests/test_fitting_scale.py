@@ -87,7 +87,7 @@ def test_interrupt_before_the_first_grid_chunk(monkeypatch):
     def stop(*args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(losses_mod, "expanded_sse", stop)
+    monkeypatch.setattr(losses_mod, "expanded_sse_no_grad", stop)
     with pytest.warns(UserWarning, match="interrupted"):
         res = fit("absorptive-exponential", _curves(C=3), on_interrupt="return")
     assert res.interrupted and (res.status == "interrupted").all()

@@ -150,7 +150,7 @@ class _SharedGrid:
         if obj.normalization == "max":
             P = torch.einsum("ib,obk->oik", coef, basis).reshape(O * I, obj.K)
             peak = pw.peak(P).reshape(O, I, -1)
-        loss = losses.expanded_sse(pw.DWD, pwd, pwp, peak, obj.normalization)
+        loss = losses.expanded_sse_no_grad(pw.DWD, pwd, pwp, peak, obj.normalization)
         top.update(loss.reshape(O * I, obj.C), cand)
 
 
@@ -206,7 +206,7 @@ class _PerCurveGrid:
             if self.masked:
                 P = torch.where(obj.valid, P, torch.full_like(P, -torch.inf))
             peak = P.amax(-1)
-        loss = losses.expanded_sse(self.DWD, pwd, pwp, peak, obj.normalization)
+        loss = losses.expanded_sse_no_grad(self.DWD, pwd, pwp, peak, obj.normalization)
         top.update(loss.reshape(O * I, obj.C), cand)
 
     def _best_first(self, top: TopK, basis: Tensor, coef: Tensor, pwd: Tensor, pwp: Tensor, cand: Tensor,
@@ -227,7 +227,7 @@ class _PerCurveGrid:
             g = window[c, j]
             o, i = g // I, g % I
             loss = torch.full(window.shape, torch.inf, dtype=pwd.dtype, device=pwd.device)
-            loss[c, j] = losses.expanded_sse(self.DWD[c], pwd[o, i, c], pwp[o, i, c],
+            loss[c, j] = losses.expanded_sse_no_grad(self.DWD[c], pwd[o, i, c], pwp[o, i, c],
                                              self._peaks(flat, coef, o * C + c, i, c, budget), "max")
             top.merge(loss, cand[window])
             pos, width = pos + width, 2 * width

@@ -157,6 +157,22 @@ def expanded_sse(dwd: Tensor, pwd: Tensor, pwp: Tensor, peak: Tensor | None, mod
     return dwd - 2 * pwd / m + pwp / (m * m)
 
 
+@torch.no_grad()
+def expanded_sse_no_grad(dwd: Tensor, pwd: Tensor, pwp: Tensor, peak: Tensor | None, mode: str) -> Tensor:
+    """:func:`expanded_sse` for tensors outside autograd (the grids'), to the bit: the same operations on
+    the same operands, written into two buffers instead of a fresh tensor each (on a grid's millions of
+    (point, curve) pairs the allocations cost as much as the arithmetic)."""
+    if mode == "none":
+        return expanded_sse(dwd, pwd, pwp, peak, mode)
+    if mode == "scale":
+        k = torch.div(pwd, torch.where(pwp > 0, pwp, 1.0)).clamp_min_(0.0)
+        out = torch.mul(k, 2).mul_(pwd).neg_().add_(dwd)          # dwd − 2 k pwd
+        return out.add_(k.mul_(k).mul_(pwp))
+    m = positive_or_one(peak)
+    out = torch.mul(pwd, 2).div_(m).neg_().add_(dwd)              # dwd − 2 pwd / m
+    return out.add_(torch.div(pwp, m * m))
+
+
 class PairwiseSSE:
     """:func:`sse` of every prediction row ``(G, K)`` against every curve ``(C, K)`` → ``(G, C)``.
 
