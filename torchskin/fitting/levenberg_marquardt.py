@@ -373,6 +373,15 @@ PROBE_STEPS = (0.05,)    # pattern-search steps of the polish, in the unit box
 PROBE_ITER = 6                 # LM iterations from each probe before the best one goes on
 
 
+def _across_a_kink(obj: Objective, z: Tensor, trial: Tensor, box: tuple[Tensor, Tensor]) -> Tensor:
+    """``(A, Q)``: whether the prediction's peak lies at another point at each probe ``trial`` ``(A, Q, P)``
+    than at ``z`` ``(A, P)``: a kink of the max-normalized loss lies between them."""
+    points = torch.cat([z.unsqueeze(1), trial], 1)
+    pred = obj.predict(obj.space.to_x(points, box))
+    peak = torch.where(obj.valid.unsqueeze(1), pred, -torch.inf).argmax(-1)            # (A, 1 + Q)
+    return peak[:, 1:] != peak[:, :1]
+
+
 def polish(obj: Objective, z: Tensor, sse: Tensor, rounds: int = 2, max_iter: int = 30,
            *, progress: bool = False) -> tuple[Tensor, Tensor, bool]:
     """Move each curve's best point ``z`` ``(C, P)`` (loss ``sse`` ``(C,)``) out of a basin beside a kink.
@@ -382,7 +391,11 @@ def polish(obj: Objective, z: Tensor, sse: Tensor, rounds: int = 2, max_iter: in
     R–H fit lies 0.04 of the slope range from a local minimum across one, with β
     to be re-balanced on the way. Each round starts the LM for
     :data:`PROBE_ITER` iterations from ±steps of :data:`PROBE_STEPS` along every
-    parameter, and runs the best that beats the current point to convergence. A round after the
+    parameter, and runs the best that beats the current point to convergence. Only the probes
+    across a kink from the point (the prediction's peak elsewhere, :func:`_across_a_kink`) are
+    run, and only the curves that have one: on a smooth side the probes descend back into the
+    point's own basin (on the CUReT samples under all seven models, and 2000 noisy copies under
+    three, no curve ended more than 4e-5 relative Δ_RMS higher for it). A round after the
     first probes only the curves the one before it moved: the probes of a curve that stayed would
     start where they started before, and end where they ended.
     Returns the points, their losses and whether it was interrupted.
@@ -391,9 +404,19 @@ def polish(obj: Objective, z: Tensor, sse: Tensor, rounds: int = 2, max_iter: in
     eye = torch.eye(P, dtype=z.dtype, device=z.device)
     offsets = torch.cat([s * sign * eye for s in PROBE_STEPS for sign in (1, -1)])      # (Q, P)
     active = torch.arange(C, device=z.device)
+    box = (obj.space.lower_bounds(z), obj.space.widths(z))
     for _ in range(rounds):
         sub = obj.subset(active)
         trial = (z[active].unsqueeze(1) + offsets * ~sub.held.unsqueeze(1)).clamp(0.0, 1.0)    # (A, Q, P)
+        across = _across_a_kink(sub, z[active], trial, box)
+        keep = across.any(1)
+        active, sub, trial, across = active[keep], sub.subset(keep), trial[keep], across[keep]
+        if active.numel() == 0:
+            break
+        # a probe on the point's side of every kink starts where another of its curve's does: the LM
+        # follows only one of two starts at the same point
+        first = torch.where(across, torch.arange(trial.shape[1], device=z.device), trial.shape[1]).amin(1)
+        trial = torch.where(across.unsqueeze(-1), trial, trial[torch.arange(trial.shape[0]), first].unsqueeze(1))
         zt, st, stopped = levenberg_marquardt(sub, trial, max_iter=PROBE_ITER, progress=progress)
         if stopped:
             return z, sse, True
