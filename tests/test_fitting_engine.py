@@ -145,6 +145,22 @@ def test_each_iteration_evaluates_the_trial_point_with_its_jacobian_only(monkeyp
 
 
 
+def _curves_with_a_probe_across_a_kink(obj, z):
+    """How many curves have a polish probe (±0.05 of the unit box along a parameter) at which the prediction's
+    peak is at another point than at ``z``."""
+    lower, width = obj.space.lower_bounds(z), obj.space.widths(z)
+    count = 0
+    for c in range(z.shape[0]):
+        points = [z[c]] + [(z[c] + sign * 0.05 * torch.eye(z.shape[1], dtype=z.dtype)[j]).clamp(0, 1)
+                           for j in range(z.shape[1]) for sign in (1, -1)]
+        sub = obj.subset([c])
+        x = {n: torch.stack([lower[j] + width[j] * p[j] for p in points]).reshape(1, -1)
+             for j, n in enumerate(obj.space.names)}
+        peaks = sub.predict(x)[0].argmax(-1)                       # CUReT's points are all valid
+        count += bool((peaks[1:] != peaks[0]).any())
+    return count
+
+
 def test_the_polish_probes_again_only_the_curves_its_last_round_moved(monkeypatch):
     import torchskin.fitting.api as api
     import torchskin.fitting.levenberg_marquardt as lm
@@ -162,6 +178,7 @@ def test_the_polish_probes_again_only_the_curves_its_last_round_moved(monkeypatc
     def recorded_polish(obj, z, sse, **kw):
         runs.clear()
         losses["before"] = sse.clone()
+        losses["across"] = _curves_with_a_probe_across_a_kink(obj, z)
         out = real_polish(obj, z, sse, **kw)
         losses["after"] = out[1]
         return out
@@ -172,7 +189,8 @@ def test_the_polish_probes_again_only_the_curves_its_last_round_moved(monkeypatc
     probes = [c for c, it in runs if it == lm.PROBE_ITER]
     moved = [c for c, it in runs if it != lm.PROBE_ITER]
     print("curves probed per round:", probes, "curves run on from a better probe:", moved)
-    assert probes[0] == data.num_curves                         # the first round probes every curve
+    print("curves with a probe across a kink:", losses["across"])
+    assert 0 < probes[0] == losses["across"] < data.num_curves   # the first round probes those curves alone
     assert len(probes) >= 2                                     # some curve moved, so a second round ran
     for later, last in zip(probes[1:], moved):
         assert later <= last < data.num_curves                  # and it probed only curves the last round moved
