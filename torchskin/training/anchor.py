@@ -52,6 +52,17 @@ def undetermined(weights: Tensor) -> Tensor:
     return weights == 0
 
 
+def error_variance(weights: Tensor, names: Sequence[str], features: Sequence[str]) -> Tensor:
+    """``(B, R·C·F)``: the fit's error variance σ̂² of ``features`` from an anchor's weights 1/σ̂
+    ``(B, R, C, P)`` of parameters ``names`` (:func:`fit_anchor`), features last: infinite where the fit
+    left a parameter undetermined (weight 0), 0 for a feature that is not among ``names`` (held)."""
+    inverse = torch.where(weights > 0, 1 / weights.clamp_min(torch.finfo(weights.dtype).tiny),
+                          torch.full_like(weights, torch.inf))
+    zero = torch.zeros(weights.shape[:-1], dtype=weights.dtype, device=weights.device)
+    se = [inverse[..., list(names).index(n)] if n in names else zero for n in features]
+    return (torch.stack(se, -1) ** 2).flatten(1)
+
+
 def mahalanobis(params: dict[str, Tensor], names: Sequence[str], values: Tensor, weights: Tensor) -> Tensor:
     """½ Σ ((p − p̂)/σ̂)² per subject, ``(B,)``, from physical ``params`` ``(B, R, C)`` and an anchor's
     ``values``/``weights`` ``(B, R, C, P)`` of the same subjects."""

@@ -30,23 +30,22 @@ from torch import Tensor, nn
 
 from ..errors import ConfigError
 from ..fitting import fit
-from ..fitting.coverage import no_signal
 from ..fitting.losses import CurveLoss, normalize, normalize_data
 from ..fitting.metrics import delta_rms
-from ..fitting.objective import Objective
-from ..fitting.space import SearchSpace
-from ..measurements import Measurements
-from ..models.registry import build_model, study_policy
+from ..models.registry import build_model
 from ..faces.age_groups import AGE_GROUPS
-from .anchor import chi2_rise, curve_sse, fit_anchor, mahalanobis, noise_variance, sse_ratio, undetermined
+from .anchor import (chi2_rise, curve_sse, error_variance, fit_anchor, mahalanobis, noise_variance, sse_ratio,
+                     undetermined)
 from .checkpoint import LAYOUT_KEY
 from .heads import HEADS, build_head, ordinal_to_log_probs
+from .physics_fits import curves_with_data, fit_options, measurements
 from .population import PopulationHead
 from .metrics import stage_metrics
 from .options import HeadOptions, JointOptions, as_options
 from .epoch_hooks import EpochHooks
 from .selection import SELECTION_KEY, EpochSelection
 from .splits import age_group_index
+from .subject_statistics import feature_statistics, label_statistics
 from .two_stage import solve_head
 
 STAGES = ("val", "test")
@@ -151,12 +150,7 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
     def fit_settings(self) -> dict:
         """The keyword arguments of :func:`torchskin.fitting.fit` for this module's physics fits."""
         hp = self.hparams
-        policy = study_policy(hp.model)
-        fixed = dict(policy.fixed if hp.fixed is None else hp.fixed)
-        free = build_model(hp.model).free_names()
-        bounds = {k: v for k, v in (hp.bounds or policy.bounds).items() if k in free and k not in fixed}
-        return {"normalization": hp.normalization, "method": hp.fit_method, "bounds": bounds, "fixed": fixed,
-                "starts": 1, "random_starts": 0}
+        return fit_options(hp.model, hp.normalization, hp.fit_method, hp.bounds, hp.fixed)
 
     def fit_physics(self, tensors: dict[str, Tensor]):
         """The model fitted to curves ``tensors`` (radiance, angles, weight ``(B, R, C, K)``), with
@@ -165,18 +159,12 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
 
     def fit_result(self, tensors: dict[str, Tensor]):
         """The :class:`~torchskin.fitting.result.FitResult` of :meth:`fit_physics` (values, standard errors, RMS)."""
-        return fit(self.hparams.model, _measurements(tensors), **self.fit_settings())
+        return fit(self.hparams.model, measurements(tensors), **self.fit_settings())
 
     def curves_with_data(self, tensors: dict[str, Tensor]) -> Tensor:
         """``(B, R, C)`` bool: the curves of ``tensors`` that carry the points a fit with
         :meth:`fit_settings` needs (the fit's own rule, :func:`~torchskin.fitting.coverage.no_signal`)."""
-        settings = self.fit_settings()
-        data = _measurements(tensors)
-        model = build_model(self.hparams.model, batch_shape=data.batch_shape, dtype=torch.float64)
-        space = SearchSpace.build(model, settings["normalization"], settings["bounds"], settings["fixed"],
-                                  like=data.radiance.to(torch.float64))
-        obj = Objective(model, data, space, settings["normalization"])
-        return ~no_signal(obj, len(space.names)).reshape(data.batch_shape)
+        return curves_with_data(self.hparams.model, tensors, self.fit_settings())
 
     def feature_mask(self, has_curve: Tensor) -> Tensor:
         """``(B, R·C·F)`` bool, the features that come from a fitted curve, from ``has_curve (B, R, C)``."""
@@ -229,28 +217,17 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         with torch.no_grad():
             f = self.raw_features(train_index)
         present = self.feature_mask(self.has_curve[train_index]).to(f.dtype)
-        n = present.sum(0)
-        mean = (f * present).sum(0) / n.clamp_min(1)
-        var = (((f - mean) * present) ** 2).sum(0) / (n - 1).clamp_min(1)
-        self.feature_mean.copy_(mean)
-        if self.hparams.head == "population":
-            # one scale per parameter, pooled over the curves: the head's subject effect and age shifts are
-            # shared by the curves in the parameter's own units, which a scale per curve would distort
-            F = len(self.features)
-            dof = (n - 1).clamp_min(0).view(-1, F).sum(0)
-            pooled = (var * (n - 1).clamp_min(0)).view(-1, F).sum(0) / dof.clamp_min(1)
-            # n ≥ 2 below asks for one degree of freedom, as a single feature's spread does
-            var, n = pooled.repeat(var.numel() // F), (dof + 1).repeat(var.numel() // F)
-        # a feature fitted for fewer than two training subjects has no spread to standardize by
-        self.feature_std.copy_(torch.where(n >= 2, var.sqrt().clamp_min(1e-6), torch.ones_like(var)))
+        # the population head's subject effect and age shifts are shared by the curves in the parameter's
+        # own units, which a scale per curve would distort: one scale per parameter for it
+        pooled = len(self.features) if self.hparams.head == "population" else None
+        for buffer, value in zip((self.feature_mean, self.feature_std), feature_statistics(f, present, pooled)):
+            buffer.copy_(value)
 
     def _label_statistics(self, ages: Tensor, groups: Tensor) -> None:
-        self.group_ages.copy_(torch.tensor([float(ages[groups == k].mean()) if bool((groups == k).any()) else g + 5.0
-                                            for k, g in enumerate(AGE_GROUPS)], dtype=torch.float64))
-        counts = torch.bincount(groups, minlength=len(AGE_GROUPS)).to(torch.float64)
+        group_ages, weights = label_statistics(ages, groups)
+        self.group_ages.copy_(group_ages)
         if self.head_options.balanced:
-            self.class_weight.copy_(torch.where(counts > 0, counts.sum() / (counts.clamp_min(1) * (counts > 0).sum()),
-                                                torch.zeros_like(counts)))
+            self.class_weight.copy_(weights)
         self.age_mean.copy_(ages.mean())
         self.age_std.copy_(ages.std().clamp_min(1.0))
 
@@ -339,19 +316,8 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
 
     def stored_variance(self, index: Tensor) -> Tensor:
         """``(B, R·C·F)``: the fit's error variance σ̂² of the features of subjects ``index``
-        (:meth:`feature_variance` of their anchor weights)."""
-        return self.feature_variance(self.anchor_weight[index])
-
-    def feature_variance(self, weights: Tensor) -> Tensor:
-        """``(B, R·C·F)`` σ̂² of the features from an anchor's weights 1/σ̂ ``(B, R, C, P)``
-        (:func:`~torchskin.training.anchor.fit_anchor`): infinite where the fit left a parameter
-        undetermined (weight 0), 0 for a feature that is not a fitted parameter (held)."""
-        inverse = torch.where(weights > 0, 1 / weights.clamp_min(torch.finfo(weights.dtype).tiny),
-                              torch.full_like(weights, torch.inf))
-        names = self.anchor_names()
-        zero = torch.zeros(weights.shape[:-1], dtype=weights.dtype, device=weights.device)
-        se = [inverse[..., names.index(n)] if n in names else zero for n in self.features]
-        return (torch.stack(se, -1) ** 2).flatten(1)
+        (:func:`~torchskin.training.anchor.error_variance` of their anchor weights)."""
+        return error_variance(self.anchor_weight[index], self.anchor_names(), self.features)
 
     def head_outputs(self, features: Tensor, has_curve: Tensor, variance: Tensor | None = None) -> Tensor:
         """Head outputs from raw features ``(B, R·C·F)`` (:meth:`standardized`); the population head also
@@ -456,7 +422,8 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         with torch.no_grad():
             result = self.fit_result(curves)
             has_curve = self.curves_with_data(curves)
-            variance = self.feature_variance(fit_anchor(result, self.anchor_names())[1].to(self.feature_mean))
+            weights = fit_anchor(result, self.anchor_names())[1].to(self.feature_mean)
+            variance = error_variance(weights, self.anchor_names(), self.features)
             logp, age = self.age_outputs(self.head_outputs(self.features_of(result.model.physical()), has_curve,
                                                            variance))
         return {"index": batch["index"], "group": logp.argmax(-1), "probabilities": logp.exp(), "age": age,
@@ -475,8 +442,3 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         with torch.no_grad():
             logp, _ = self.age_outputs(self(index))
         return logp.argmax(-1)
-
-
-def _measurements(tensors: dict[str, Tensor]) -> Measurements:
-    return Measurements(tensors["theta_i"], tensors["theta_s"], tensors["phi_s"], tensors["radiance"],
-                        tensors["weight"])

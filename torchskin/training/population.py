@@ -25,6 +25,7 @@ import torch
 from torch import Tensor, nn
 
 from ..errors import InputError
+from .two_stage import solve_head
 
 # a standardized feature's variance where the fit states none (undetermined, or no curve): 10⁴ times the
 # population's own, so it weighs nothing beside the determined ones while the covariance stays well conditioned
@@ -97,20 +98,9 @@ class PopulationHead(nn.Module):
 
     def solve(self, z: Tensor, variance: Tensor, group: Tensor, max_iter: int = 200) -> float:
         """Set the head (in place) to the maximum likelihood of features ``z`` ``(N, G·F)`` (the fits'
-        ``variance``) given their ``group`` ``(N,)``, by L-BFGS; returns the mean negative log-likelihood."""
-        opt = torch.optim.LBFGS(list(self.parameters()), lr=1.0, max_iter=max_iter, tolerance_grad=1e-9,
-                                tolerance_change=1e-12, history_size=20, line_search_fn="strong_wolfe")
+        ``variance``) given their ``group`` ``(N,)``, the shifts under :data:`SHIFT_RIDGE`, by the two-stage
+        head's L-BFGS (:func:`~torchskin.training.two_stage.solve_head`); returns the objective at the end."""
         rows = torch.arange(z.shape[0], device=z.device)
         z, variance = z.detach(), variance.detach()
-
-        def objective() -> Tensor:
-            opt.zero_grad()
-            loss = -self(z, variance)[rows, group].mean() + SHIFT_RIDGE * (self.shift ** 2).sum()
-            loss.backward()
-            return loss
-
-        with torch.enable_grad():
-            opt.step(objective)
-            final = objective()
-        opt.zero_grad()
-        return float(final.detach())
+        return solve_head(self, lambda: -self(z, variance)[rows, group].mean(), 2 * SHIFT_RIDGE, max_iter,
+                          decayed=[self.shift])
