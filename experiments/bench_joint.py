@@ -23,9 +23,11 @@ same test subjects are classified into the study's age groups (conventions: Face
 Balanced accuracy (chance = 1/number of groups present) is printed per cohort, mean ± sd over the
 seeds × splits, with the paired differences joint − two-stage, population (joint) − two-stage and
 joint − SVC over the same splits:
-their mean and a 95 % t-interval (the splits of one cohort share subjects, so the interval is a rough
-guide, not exact). Then how far joint training took the physics: the share of splits whose selected
-epoch is the start (0), the RMS over the training subjects' determined parameters of (p − p̂)/σ̂ (σ̂ the
+their mean and a 95 % t-interval (the splits of one cohort share subjects, so that interval is a rough
+guide, not exact); for population (joint) − two-stage also the interval with the cohorts as the units
+(a t-interval over the per-cohort means of the differences, which does not assume the splits
+independent). Then how far joint training took the physics: the share of splits whose selected
+epoch is the start (0), the median over the training subjects' determined parameters of |p − p̂|/σ̂ (σ̂ the
 fit's standard errors), the training curves' mean render RMS over the fit's (1 = the fit), and the
 share of test subjects whose predicted group changed; and the wall times per split.
 """
@@ -47,7 +49,7 @@ from torchskin.studies.age.classification import svm
 from torchskin.training import FaceCurvesDataModule, JointAgeModule
 from torchskin.training.run import TRAINER_DEFAULTS
 
-COLUMNS = ("svc", "two_stage", "joint", "population", "population_joint", "start_kept", "moved", "rms_ratio",
+COLUMNS = ("seed", "svc", "two_stage", "joint", "population", "population_joint", "start_kept", "moved", "rms_ratio",
            "changed", "fit_s", "joint_s", "population_joint_s")
 
 
@@ -117,6 +119,11 @@ def paired(differences: np.ndarray) -> tuple[float, float, float]:
     return float(differences.mean()), float(differences.mean() - half), float(differences.mean() + half)
 
 
+def by_cohort(differences: np.ndarray, seeds: np.ndarray) -> tuple[float, float, float]:
+    """:func:`paired` over the per-cohort means of ``differences``: the cohorts (``seeds``) as the units."""
+    return paired(np.array([differences[seeds == s].mean() for s in np.unique(seeds)]))
+
+
 def cohort_rows(name: str, effect, args) -> list[dict]:
     """One :func:`one_split` row per seed × split of cohort ``name``."""
     rows = []
@@ -126,7 +133,7 @@ def cohort_rows(name: str, effect, args) -> list[dict]:
             options = CohortOptions(subjects=args.subjects, age_effect=effect, size=args.size, seed=seed)
             synthetic_cohort(folder, options, progress=False)
         curves = extract_curves(load_dataset(folder), progress=False)
-        rows += [one_split(curves, 100 * seed + split, args.epochs) for split in range(args.splits)]
+        rows += [{"seed": seed, **one_split(curves, 100 * seed + split, args.epochs)} for split in range(args.splits)]
     return rows
 
 
@@ -143,8 +150,8 @@ def main(argv=None) -> int:
           f"{args.seeds} cohorts × {args.splits} splits each, {args.epochs} epochs")
     print()
     print("| cohort | SVC | two-stage | joint | population | population, joint | joint − two-stage (paired) | 95 % interval "
-          "| population, joint − two-stage | 95 % interval | joint − SVC | 95 % interval |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| population, joint − two-stage | 95 % interval | 95 % interval, cohorts as units | joint − SVC | 95 % interval |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     moves = []
     for name, effect in COHORTS:
         rows = cohort_rows(name, effect, args)
@@ -154,6 +161,9 @@ def main(argv=None) -> int:
         for new, base in (("joint", "two_stage"), ("population_joint", "two_stage"), ("joint", "svc")):
             mean, lo, hi = paired(c[new] - c[base])
             cells += [f"{mean:+.3f}", f"[{lo:+.3f}, {hi:+.3f}]"]
+            if new == "population_joint":
+                _, lo, hi = by_cohort(c[new] - c[base], c["seed"])
+                cells.append(f"[{lo:+.3f}, {hi:+.3f}]")
         print(f"| {name} | " + " | ".join(cells) + " |")
         moves.append(f"| {name} | {c['start_kept'].mean():.2f} | {np.median(c['moved']):.3f} | {c['rms_ratio'].mean():.4f} "
                      f"| {c['changed'].mean():.3f} | {c['fit_s'].mean():.2f} | {c['joint_s'].mean():.2f} "
