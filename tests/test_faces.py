@@ -494,3 +494,19 @@ def test_a_killed_writers_leftovers_are_removed_and_a_live_ones_kept(tmp_path):
     print(left)
     assert left == [f".d.{os.getpid()}-x2", "d", "target"]
     assert load_dataset(tmp_path / "d").subjects == ("s0",)
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"min_bin_count": 0}, r"min_bin_count: expected a value ≥ 1, got 0"),
+    ({"min_pixels": -3}, r"min_pixels: expected a value ≥ 1, got -3"),
+    ({"bin_width_deg": 0.05}, r"bin_width_deg: expected a value in \[0.1, 45.0\], got 0.05"),
+    ({"bin_width_deg": 30.0, "max_angle_deg": 20.0}, r"bin_width_deg: expected a value ≤ max_angle_deg \(20.0\)"),
+    ({"max_angle_deg": float("nan")}, r"max_angle_deg: expected a finite number, got nan"),
+    ({"weights": "count"}, r"weights: unknown 'count'; did you mean 'counts'"),
+    ({"align": 1}, r"align: expected bool or str, got 1"),
+    ({"seed": -1}, r"seed: expected a value in \[0, 4294967295\], got -1"),
+])
+def test_curve_options_made_in_code_are_held_to_the_configs_ranges(options, match):
+    with pytest.raises(ValueError, match=match):
+        FaceCurveOptions(**options).check()
+

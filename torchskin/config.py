@@ -240,6 +240,30 @@ def check_fields(schema, value: dict, source: str, section: str | None = None) -
         check_value(f"{prefix}{key}", v, hints[key], fields[key].metadata)
 
 
+def check_options(options) -> None:
+    """Refuse a field of the dataclass instance ``options`` whose value is not of its type or lies outside
+    its :func:`field_range` metadata: the rule a config section is read by (:func:`check_fields`), for
+    options made in code.
+
+    Raises:
+        ConfigError: ``"<field>: expected …, got …"``.
+
+    Example:
+        >>> from dataclasses import dataclass, field
+        >>> @dataclass
+        ... class Fit:
+        ...     folds: int = field(default=5, metadata=field_range(2))
+        >>> check_options(Fit(folds=1))
+        Traceback (most recent call last):
+        ...
+        torchskin.errors.ConfigError: folds: expected a value ≥ 2, got 1
+    """
+    hints = typing.get_type_hints(type(options))
+    for f in dataclasses.fields(options):
+        if f.metadata:
+            check_value(f.name, getattr(options, f.name), hints[f.name], f.metadata)
+
+
 def check_keys(where: str, value, valid) -> None:
     """Refuse a key of ``value`` that is not in ``valid``, naming the nearest valid ones.
 

@@ -43,7 +43,7 @@ class CohortOptions:
     size: int = field(default=112, metadata=field_range(32))
     seed: int = field(default=0, metadata=SEED)
     model: str = "absorptive-exponential"
-    cosmetics_smoothing: float = field(default=0.15, metadata=field_range(0.0))
+    cosmetics_smoothing: float = field(default=0.15, metadata=field_range(0.0, 1.0))
     face: str = field(default="analytic", metadata=field_range(choices=FACES))
     read_noise: float = field(default=2e-4, metadata=field_range(0.0))
     shot_noise: float = field(default=2e-6, metadata=field_range(0.0))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping, Optional, Union
 
-from ..config import SEED, field_range
+from ..config import SEED, check_options, field_range
 from ..protocol import BIN_WIDTH_DEG, MAX_ANGLE_DEG
 
 MODES = ("bins", "pixels")
@@ -47,24 +47,15 @@ class FaceCurveOptions:
     seed: int = field(default=0, metadata=SEED)
 
     def check(self) -> None:
-        """Refuse (ValueError naming the option and its value) options :func:`extract_curves` cannot use."""
-        if self.mode not in MODES:
-            raise ValueError(f"mode: expected 'bins' or 'pixels', got {self.mode!r}")
-        if self.weights not in WEIGHTS:
-            raise ValueError(f"weights: expected 'counts', 'stderr' or 'none', got {self.weights!r}")
-        if not 0 < self.max_angle_deg <= 90:
-            raise ValueError(f"max_angle_deg: expected a value in (0, 90], got {self.max_angle_deg}")
-        if self.mode == "bins" and not 0 < self.bin_width_deg <= self.max_angle_deg:
-            raise ValueError(f"bin_width_deg: expected a value in (0, max_angle_deg], got {self.bin_width_deg}")
-        if self.bin_angle not in BIN_ANGLES:
-            raise ValueError(f"bin_angle: expected 'mean' or 'center', got {self.bin_angle!r}")
+        """Refuse (ValueError naming the option and its value) options :func:`extract_curves` cannot use:
+        a value of the wrong type or outside its field's range (the config's), and the combinations
+        that do not go together."""
+        check_options(self)
+        if self.mode == "bins" and self.bin_width_deg > self.max_angle_deg:
+            raise ValueError(f"bin_width_deg: expected a value ≤ max_angle_deg ({self.max_angle_deg}), "
+                             f"got {self.bin_width_deg}")
         if self.mode == "pixels" and self.bin_angle != "mean":
             raise ValueError("bin_angle: 'center' needs mode='bins'")
-        if self.mode == "pixels" and self.pixels < 1:
-            raise ValueError(f"pixels: expected at least 1, got {self.pixels}")
-        align = self.align
-        if align not in ("auto", True, False) or isinstance(align, int) and not isinstance(align, bool):
-            raise ValueError(f"align: expected 'auto', True or False, got {align!r}")
         if self.align_options is not None and not isinstance(self.align_options, Mapping):
             raise ValueError("align_options: expected a mapping of align_capture options, "
                              f"got {type(self.align_options).__name__}")
