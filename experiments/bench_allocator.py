@@ -1,0 +1,91 @@
+"""Where a large fit's CPU time goes besides the arithmetic: the kernel's page faults, with glibc's malloc as it
+comes and with it told to keep the memory it frees.
+
+    python experiments/bench_allocator.py [--data DIR] [--threads 1] [--curves 61,2000] [--models a,b,...]
+
+Each case runs the default ``fit(model, curves)`` (CUReT curves repeated with 1 % noise, as bench_fit's
+``--curves``; 198 points, ``max`` normalization) in a fresh child process, once as a warm-up and once
+measured, and prints that fit's user and system CPU seconds, its minor page faults and the child's peak
+RSS: first with the environment as it is, then with ``MALLOC_MMAP_THRESHOLD_`` = 64 MiB and
+``MALLOC_TRIM_THRESHOLD_`` = 256 MiB. glibc's malloc maps every block above its mmap threshold afresh
+(the threshold follows the blocks freed, up to 32 MiB) and hands memory above its trim threshold back
+to the kernel; a fit whose temporaries are tens of MiB then faults every page of them in again at every
+step, and the kernel's zeroing of those pages counts as system time. The two variables (read when a
+process starts) keep that memory in the process; the fit's results are the same to the bit (checked
+here: the children print a digest of the Δ_RMS). Elsewhere than glibc (macOS, Windows, musl) the
+variables do nothing.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+
+import torch
+
+from bench_fit import default_data_dir, repeated
+from bench_options import experiment_parser
+from torchskin.data import curet
+from torchskin.fitting import fit
+
+KEEP = {"MALLOC_MMAP_THRESHOLD_": str(64 << 20), "MALLOC_TRIM_THRESHOLD_": str(256 << 20)}
+
+
+def child(model: str, curves: int, data_dir: str) -> None:
+    """One warm-up fit and one measured fit; prints its numbers as one JSON line."""
+    data = curet.load(data_dir).measurements(exclude_specular=True)
+    data = repeated(data, curves) if curves != data.num_curves else data
+    fit(model, data)
+    before = resource.getrusage(resource.RUSAGE_SELF)
+    res = fit(model, data)
+    after = resource.getrusage(resource.RUSAGE_SELF)
+    digest = hashlib.sha256(res.delta_rms.numpy().tobytes()).hexdigest()[:12]
+    print(json.dumps({"user": after.ru_utime - before.ru_utime, "sys": after.ru_stime - before.ru_stime,
+                      "faults": after.ru_minflt - before.ru_minflt, "rss_mb": after.ru_maxrss / 1024,
+                      "digest": digest}))
+
+
+def measure(model: str, curves: int, args, env: dict) -> dict:
+    """A child's numbers for one fit under the environment ``env``."""
+    cmd = [sys.executable, __file__, "--child", f"{model}:{curves}", "--data", args.data, "--threads", str(args.threads)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    parser = experiment_parser(__doc__, data=(default_data_dir(), "CUReT folder"), curves=("61,2000", "curve counts"),
+                               models=("absorptive-exponential,rh-exponential,oren-nayar", "models"),
+                               child=("", "internal: MODEL:CURVES of a child fit"))
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    if args.child:
+        model, curves = args.child.split(":")
+        child(model, int(curves), args.data)
+        return 0
+    plain = {k: v for k, v in os.environ.items() if k not in KEEP}
+    kept = {**plain, **KEEP}
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; one fit per child process after a warm-up; "
+          f"'kept': {' '.join(f'{k}={v}' for k, v in KEEP.items())}")
+    print("| model | curves | user s | system s | page faults | peak RSS MB | user s, kept | system s, kept "
+          "| page faults, kept | peak RSS MB, kept | CPU ratio | same Δ_RMS |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+    t = time.perf_counter()
+    for model in args.models.split(","):
+        for curves in (int(c) for c in args.curves.split(",")):
+            a, b = measure(model, curves, args, plain), measure(model, curves, args, kept)
+            ratio = (a["user"] + a["sys"]) / (b["user"] + b["sys"])
+            print(f"| {model} | {curves} | {a['user']:.2f} | {a['sys']:.2f} | {a['faults']} | {a['rss_mb']:.0f} "
+                  f"| {b['user']:.2f} | {b['sys']:.2f} | {b['faults']} | {b['rss_mb']:.0f} | {ratio:.2f}x "
+                  f"| {'yes' if a['digest'] == b['digest'] else 'no'} |", flush=True)
+    print(f"\nwall {time.perf_counter() - t:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    from results_docs import run_with_docs  # --write-docs: this run's tables onto docs/results.md
+
+    raise SystemExit(run_with_docs(main, "bench_allocator"))
