@@ -27,6 +27,15 @@ def test_transmission_is_one_minus_the_fresnel_reflectance(n):
     assert bool((T >= 0).all()) and bool((T <= 1 + 1e-12).all()) and float(T[THETA == math.pi / 2].max()) < 1e-9
 
 
+def test_transmission_is_the_same_from_inside():
+    n = torch.tensor(1.45, dtype=torch.float64)
+    theta = THETA[THETA < math.pi / 2]
+    inside = torch.asin(torch.sin(theta) / n)
+    outward = transmission(torch.cos(inside), torch.cos(theta), 1 / n)     # from the layer out, index 1/n
+    torch.testing.assert_close(outward, transmission(torch.cos(theta), torch.cos(inside), n), rtol=1e-13, atol=0)
+    torch.testing.assert_close(outward[theta < 1.5], (1 - fresnel(inside, 1 / n))[theta < 1.5], rtol=0, atol=1e-12)
+
+
 def test_refracted_cosine_is_snells_with_its_floor():
     n = torch.tensor([1.0, 1.5], dtype=torch.float64)[:, None]
     c = refracted_cosine(torch.sin(THETA), 1 / n ** 2, 1e-12)

@@ -92,15 +92,3 @@ def test_specular_dop():
     theta = torch.linspace(0, math.pi / 2 - 1e-3, 20, dtype=torch.float64)  # central differences need room
     assert gradcheck(lambda t: specular_dop(t, 1.5), (theta[1:-1].detach().requires_grad_(),))
     assert gradcheck(lambda t: diffuse_dop(t, 1.5), (theta.detach().requires_grad_(),))
-
-
-def test_fresnel_from_both_cosines_is_reciprocal():
-    from torchskin.optics.fresnel import unpolarized_from_cosines
-
-    theta = torch.linspace(0, math.pi / 2, 30, dtype=torch.float64)
-    n = torch.tensor(1.45, dtype=torch.float64)
-    inside = torch.asin(torch.sin(theta) / n)
-    got = unpolarized_from_cosines(torch.cos(theta), torch.cos(inside), n)
-    torch.testing.assert_close(got, fresnel(theta, 1.45))
-    # the last inside angle is the critical angle, where fresnel() floors cos θ_t at 1e-6
-    torch.testing.assert_close(got[:-1], fresnel(inside[:-1], 1 / 1.45))

@@ -43,22 +43,6 @@ def unpolarized_from_cos(cos_i: Tensor, n_rel: Tensor) -> Tensor:
     return 0.5 * (rs + rp)
 
 
-def unpolarized_from_cosines(cos_out: Tensor, cos_in: Tensor, n: Tensor) -> Tensor:
-    """½(R_s + R_p) across a boundary of index ``n`` ≥ 1 given the cosines on both sides.
-
-    The same value holds in both directions (Fresnel reciprocity), so a layered
-    model that already has cos θ and cos θ' reuses them: no square root, no TIR
-    branch (none is possible when both angles exist). ``cos_in`` must be > 0
-    (the layered model floors it at sqrt(tiny)). No input checks (hot path).
-    """
-    # the denominators vanish only if both cosines do; callers floor cos_in above 0
-    a = n * cos_in
-    b = n * cos_out
-    r_s = (cos_out - a) / (cos_out + a)
-    r_p = (b - cos_in) / (b + cos_in)
-    return 0.5 * (r_s * r_s + r_p * r_p)
-
-
 def fresnel_amplitudes(theta, n_rel) -> tuple[Tensor, Tensor]:
     """Amplitude reflection coefficients ``(r_s, r_p)`` (thesis eq 4.1–4.2).
 
