@@ -12,6 +12,7 @@ from torchskin.fitting.space import SearchSpace
 from torchskin.fitting.uncertainty import standard_errors
 from torchskin.measurements import Measurements
 from torchskin.models import available_models, build_model
+from torchskin.models.oren_nayar import OrenNayar
 
 LAYERED = tuple(n for n in available_models() if n.startswith(("rh-", "absorptive-")))
 K = 35
@@ -250,3 +251,20 @@ def test_standard_errors_under_inference_mode_are_those_outside_it():
         inside = fit("oren-nayar", data, normalization="none").stderr
     for name, se in outside.items():
         assert bool(torch.isfinite(se)) and torch.equal(inside[name], se), name
+
+
+def test_a_model_forward_mode_cannot_follow_gets_central_difference_errors_with_a_warning(monkeypatch):
+    ti = torch.linspace(0.1, 1.2, 30, dtype=torch.float64)
+    ts = torch.linspace(1.2, 0.1, 30, dtype=torch.float64)
+    truth = build_model("oren-nayar", roughness=0.4, albedo=0.6, dtype=torch.float64)
+    y = truth(ti, ts, torch.zeros(30, dtype=torch.float64)).detach() * (1 + 0.01 * torch.sin(7 * ti))
+    data = Measurements(ti, ts, torch.zeros(30, dtype=torch.float64), y)
+    exact = fit("oren-nayar", data, normalization="none").stderr
+    evaluate = OrenNayar.evaluate
+    # a plugin model that leaves torch's graph (here: detaches its parameters) carries no tangents
+    monkeypatch.setattr(OrenNayar, "evaluate", lambda self, p, d: evaluate(self, {k: v.detach() for k, v in p.items()}, d))
+    with pytest.warns(RuntimeWarning, match="OrenNayar: forward-mode AD carried no tangent.*central differences"):
+        central = fit("oren-nayar", data, normalization="none").stderr
+    for name, se in exact.items():
+        assert bool(torch.isfinite(central[name])), name
+        assert float(abs(central[name] / se - 1)) < 1e-6, (name, float(central[name]), float(se))

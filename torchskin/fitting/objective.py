@@ -16,6 +16,10 @@ from .space import SearchSpace
 NORMALIZATIONS = losses.MODES
 
 
+class NoTangentsError(RuntimeError):
+    """Forward-mode AD carried no tangent through a model's evaluation (:meth:`Objective.residuals_and_exact_jacobian`)."""
+
+
 class Objective:
     """Flattened curves ``(C, K)`` and the maps from parameters to residuals.
 
@@ -155,6 +159,9 @@ class Objective:
         the parameters as dual numbers with tangent 1 on the j-th free one, so the tangents of
         the residuals (the "scale" normalization's closed-form k included) are the columns of J.
         Tied parameters follow their sources through the model's ``complete``.
+
+        Raises:
+            NoTangentsError: no tangent reached the residuals (a model that detaches its parameters).
         """
         names = self.space.names
         if not names:
@@ -170,8 +177,10 @@ class Objective:
                     for j, n in enumerate(names)}
             pred = self.predict(dual).reshape(C, S, P, self.K)
             value, tangent = forward_ad.unpack_dual(self.residuals_of(pred, 2))
-        if tangent is None:                      # residuals that depend on no free parameter
-            tangent = torch.zeros_like(value)
+        if tangent is None:
+            raise NoTangentsError(f"{type(self.model).__name__}: forward-mode AD carried no tangent from the "
+                                  f"free parameters {list(names)} to the residuals (the model detaches them, or "
+                                  f"computes outside torch)")
         return value[:, :, 0], tangent.transpose(-1, -2)
 
     def loss(self, x: dict[str, Tensor]) -> Tensor:

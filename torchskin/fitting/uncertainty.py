@@ -1,11 +1,13 @@
 """Standard errors from the Gauss–Newton (Laplace) approximation at the optimum."""
 from __future__ import annotations
 
+import warnings
+
 import torch
 from torch import Tensor
 
 from .levenberg_marquardt import jacobian_step
-from .objective import Objective
+from .objective import NoTangentsError, Objective
 
 
 def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10, *, exact: bool = True
@@ -16,14 +18,20 @@ def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10, *, exa
     and s² = SSE / (K − p). J is exact (forward-mode automatic differentiation,
     :meth:`~Objective.residuals_and_exact_jacobian`), or with ``exact=False`` taken by central
     differences (steps ε^(1/3) of each parameter's fit range, so float32 gives the errors of
-    float64 to ~ε^(2/3)). A parameter that loads on a direction the data do not
+    float64 to ~ε^(2/3)); a model that forward-mode AD cannot follow (it detaches its parameters) gets
+    the central differences too, with a warning. A parameter that loads on a direction the data do not
     constrain (eigenvalue below ``rcond`` of the largest) gets an infinite error.
     """
     names = obj.space.names
     x = {n: values[:, j:j + 1] for j, n in enumerate(names)}
+    r = J = None
     if exact:
-        r, J = obj.residuals_and_exact_jacobian(x)
-    else:
+        try:
+            r, J = obj.residuals_and_exact_jacobian(x)
+        except NoTangentsError as exc:
+            warnings.warn(f"standard errors: {exc}; they are taken from central differences instead", RuntimeWarning,
+                          stacklevel=2)
+    if J is None:
         steps = {n: jacobian_step(values.dtype, central=True) * float(w) for n, w in zip(names, obj.space.widths(values))}
         r, J = obj.residuals_and_jacobian(x, steps, central=True)
     r, J = r[:, 0], J[:, 0]
