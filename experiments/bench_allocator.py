@@ -1,18 +1,20 @@
 """Where a large fit's CPU time goes besides the arithmetic: the kernel's page faults, with glibc's malloc as it
-comes and with it told to keep the memory it frees.
+comes, with it told to keep the memory it frees, and with PyTorch's transparent huge pages.
 
     python experiments/bench_allocator.py [--data DIR] [--threads 1] [--curves 61,2000] [--models a,b,...]
 
 Each case runs the default ``fit(model, curves)`` (CUReT curves repeated with 1 % noise, as bench_fit's
 ``--curves``; 198 points, ``max`` normalization) in a fresh child process, once as a warm-up and once
 measured, and prints that fit's user and system CPU seconds, its minor page faults and the child's peak
-RSS: first with the environment as it is, then with ``MALLOC_MMAP_THRESHOLD_`` = 64 MiB and
-``MALLOC_TRIM_THRESHOLD_`` = 256 MiB. glibc's malloc maps every block above its mmap threshold afresh
-(the threshold follows the blocks freed, up to 32 MiB) and hands memory above its trim threshold back
-to the kernel; a fit whose temporaries are tens of MiB then faults every page of them in again at every
-step, and the kernel's zeroing of those pages counts as system time. The two variables (read when a
-process starts) keep that memory in the process; the fit's results are the same to the bit (checked
-here: the children print a digest of the Δ_RMS). Elsewhere than glibc (macOS, Windows, musl) the
+RSS, under three environments: as it is; "kept": ``MALLOC_MMAP_THRESHOLD_`` = 64 MiB and
+``MALLOC_TRIM_THRESHOLD_`` = 256 MiB; "huge": ``THP_MEM_ALLOC_ENABLE`` = 1. glibc's malloc maps every
+block above its mmap threshold afresh (the threshold follows the blocks freed, up to 32 MiB) and hands
+memory above its trim threshold back to the kernel; a fit whose temporaries are tens of MiB then faults
+every page of them in again at every step, and the kernel's zeroing of those pages counts as system
+time. The two malloc variables (read when a process starts) keep that memory in the process; PyTorch's
+variable asks the kernel for 2 MiB pages for blocks of 2 MiB and more (where transparent huge pages
+are allowed on request), 512 times fewer faults. The fit's results are the same to the bit under all
+three (checked here: the children print a digest of the Δ_RMS). Elsewhere than glibc on Linux the
 variables do nothing.
 """
 from __future__ import annotations
@@ -32,7 +34,8 @@ from bench_options import experiment_parser
 from torchskin.data import curet
 from torchskin.fitting import fit
 
-KEEP = {"MALLOC_MMAP_THRESHOLD_": str(64 << 20), "MALLOC_TRIM_THRESHOLD_": str(256 << 20)}
+VARIANTS = {"kept": {"MALLOC_MMAP_THRESHOLD_": str(64 << 20), "MALLOC_TRIM_THRESHOLD_": str(256 << 20)},
+            "huge": {"THP_MEM_ALLOC_ENABLE": "1"}}
 
 
 def child(model: str, curves: int, data_dir: str) -> None:
@@ -66,21 +69,28 @@ def main(argv=None) -> int:
         model, curves = args.child.split(":")
         child(model, int(curves), args.data)
         return 0
-    plain = {k: v for k, v in os.environ.items() if k not in KEEP}
-    kept = {**plain, **KEEP}
+    plain = {k: v for k, v in os.environ.items() if not any(k in v for v in VARIANTS.values())}
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; one fit per child process after a warm-up; "
-          f"'kept': {' '.join(f'{k}={v}' for k, v in KEEP.items())}")
-    print("| model | curves | user s | system s | page faults | peak RSS MB | user s, kept | system s, kept "
-          "| page faults, kept | peak RSS MB, kept | CPU ratio | same Δ_RMS |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+          + "; ".join(f"'{name}': {' '.join(f'{k}={v}' for k, v in env.items())}" for name, env in VARIANTS.items()))
+    head = ["model", "curves", "user s", "system s", "page faults", "peak RSS MB"]
+    for name in VARIANTS:
+        head += [f"user s, {name}", f"system s, {name}", f"page faults, {name}", f"peak RSS MB, {name}",
+                 f"CPU ratio, {name}"]
+    print("| " + " | ".join(head) + " | same Δ_RMS |")
+    print("|---|" + "---:|" * (len(head) - 1) + "---|")
     t = time.perf_counter()
     for model in args.models.split(","):
         for curves in (int(c) for c in args.curves.split(",")):
-            a, b = measure(model, curves, args, plain), measure(model, curves, args, kept)
-            ratio = (a["user"] + a["sys"]) / (b["user"] + b["sys"])
-            print(f"| {model} | {curves} | {a['user']:.2f} | {a['sys']:.2f} | {a['faults']} | {a['rss_mb']:.0f} "
-                  f"| {b['user']:.2f} | {b['sys']:.2f} | {b['faults']} | {b['rss_mb']:.0f} | {ratio:.2f}x "
-                  f"| {'yes' if a['digest'] == b['digest'] else 'no'} |", flush=True)
+            base = measure(model, curves, args, plain)
+            cells = [model, str(curves), f"{base['user']:.2f}", f"{base['sys']:.2f}", str(base["faults"]),
+                     f"{base['rss_mb']:.0f}"]
+            same = True
+            for env in VARIANTS.values():
+                m = measure(model, curves, args, {**plain, **env})
+                ratio = (base["user"] + base["sys"]) / (m["user"] + m["sys"])
+                cells += [f"{m['user']:.2f}", f"{m['sys']:.2f}", str(m["faults"]), f"{m['rss_mb']:.0f}", f"{ratio:.2f}x"]
+                same &= m["digest"] == base["digest"]
+            print("| " + " | ".join(cells) + f" | {'yes' if same else 'no'} |", flush=True)
     print(f"\nwall {time.perf_counter() - t:.0f} s")
     return 0
 
