@@ -13,9 +13,9 @@ memory above its trim threshold back to the kernel; a fit whose temporaries are 
 every page of them in again at every step, and the kernel's zeroing of those pages counts as system
 time. The two malloc variables (read when a process starts) keep that memory in the process; PyTorch's
 variable asks the kernel for 2 MiB pages for blocks of 2 MiB and more (where transparent huge pages
-are allowed on request), 512 times fewer faults. The fit's results are the same to the bit under all
-three (checked here: the children print a digest of the Δ_RMS). Elsewhere than glibc on Linux the
-variables do nothing.
+are allowed on request), up to 512 times fewer faults. The fit's Δ_RMS are the same to the bit under
+all three (checked here: the children print a digest of them). The malloc variables act on glibc's
+malloc only, the huge pages on Linux only. Each cell is one run.
 """
 from __future__ import annotations
 
@@ -69,7 +69,7 @@ def main(argv=None) -> int:
         model, curves = args.child.split(":")
         child(model, int(curves), args.data)
         return 0
-    plain = {k: v for k, v in os.environ.items() if not any(k in v for v in VARIANTS.values())}
+    plain = {k: v for k, v in os.environ.items() if not any(k in env for env in VARIANTS.values())}
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; one fit per child process after a warm-up; "
           + "; ".join(f"'{name}': {' '.join(f'{k}={v}' for k, v in env.items())}" for name, env in VARIANTS.items()))
     head = ["model", "curves", "user s", "system s", "page faults", "peak RSS MB"]

@@ -253,7 +253,8 @@ def test_standard_errors_under_inference_mode_are_those_outside_it():
         assert bool(torch.isfinite(se)) and torch.equal(inside[name], se), name
 
 
-def test_a_model_forward_mode_cannot_follow_gets_central_difference_errors_with_a_warning(monkeypatch):
+@pytest.mark.parametrize("detached", [("roughness", "albedo"), ("roughness",)])
+def test_a_model_forward_mode_cannot_follow_gets_central_difference_errors_with_a_warning(monkeypatch, detached):
     ti = torch.linspace(0.1, 1.2, 30, dtype=torch.float64)
     ts = torch.linspace(1.2, 0.1, 30, dtype=torch.float64)
     truth = build_model("oren-nayar", roughness=0.4, albedo=0.6, dtype=torch.float64)
@@ -262,7 +263,8 @@ def test_a_model_forward_mode_cannot_follow_gets_central_difference_errors_with_
     exact = fit("oren-nayar", data, normalization="none").stderr
     evaluate = OrenNayar.evaluate
     # a plugin model that leaves torch's graph (here: detaches its parameters) carries no tangents
-    monkeypatch.setattr(OrenNayar, "evaluate", lambda self, p, d: evaluate(self, {k: v.detach() for k, v in p.items()}, d))
+    monkeypatch.setattr(OrenNayar, "evaluate", lambda self, p, d: evaluate(
+        self, {k: v.detach() if k in detached else v for k, v in p.items()}, d))
     with pytest.warns(RuntimeWarning, match="OrenNayar: forward-mode AD carried no tangent.*central differences"):
         central = fit("oren-nayar", data, normalization="none").stderr
     for name, se in exact.items():

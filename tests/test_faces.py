@@ -503,10 +503,18 @@ def test_a_killed_writers_leftovers_are_removed_and_a_live_ones_kept(tmp_path):
     ({"bin_width_deg": 30.0, "max_angle_deg": 20.0}, r"bin_width_deg: expected a value ≤ max_angle_deg \(20.0\)"),
     ({"max_angle_deg": float("nan")}, r"max_angle_deg: expected a finite number, got nan"),
     ({"weights": "count"}, r"weights: unknown 'count'; did you mean 'counts'"),
-    ({"align": 1}, r"align: expected bool or str, got 1"),
+    ({"align": 1}, r"align: expected one of \['auto', True, False\], got 1"),
     ({"seed": -1}, r"seed: expected a value in \[0, 4294967295\], got -1"),
 ])
 def test_curve_options_made_in_code_are_held_to_the_configs_ranges(options, match):
     with pytest.raises(ValueError, match=match):
         FaceCurveOptions(**options).check()
 
+
+def test_cosmetics_smoothing_beyond_one_is_refused_by_the_config_and_the_run(tmp_path):
+    from torchskin.config import check_fields
+
+    with pytest.raises(ValueError, match=r"cosmetics_smoothing: expected a value in \[0.0, 1.0\], got 1.5"):
+        check_fields(CohortOptions, {"cosmetics_smoothing": 1.5}, "c.yaml")
+    with pytest.raises(ValueError, match=r"cosmetics_smoothing: expected a value in \[0, 1\], got 1.5"):
+        synthetic_cohort(tmp_path / "c", CohortOptions(cosmetics_smoothing=1.5))

@@ -191,9 +191,10 @@ def check_value(where: str, value, hint, meta) -> None:
     Raises:
         ConfigError: ``"<where>: expected …, got …"``, naming the nearest allowed value of a choice.
     """
-    if not _type_ok(value, hint):
-        raise ConfigError(f"{where}: expected {_type_name(hint)}, got {value!r}")
     lo, hi, choices = meta.get("min"), meta.get("max"), meta.get("choices")
+    if not _type_ok(value, hint):
+        expected = f"one of {list(choices)}" if choices is not None else _type_name(hint)
+        raise ConfigError(f"{where}: expected {expected}, got {value!r}")
     for v in value if isinstance(value, (list, tuple)) else [value]:
         if isinstance(v, float) and not math.isfinite(v):
             raise ConfigError(f"{where}: expected a finite number, got {v!r}")
@@ -241,12 +242,12 @@ def check_fields(schema, value: dict, source: str, section: str | None = None) -
 
 
 def check_options(options) -> None:
-    """Refuse a field of the dataclass instance ``options`` whose value is not of its type or lies outside
-    its :func:`field_range` metadata: the rule a config section is read by (:func:`check_fields`), for
-    options made in code.
+    """Refuse a field of the dataclass instance ``options`` that has :func:`field_range` metadata and whose
+    value is not of its type or lies outside that range: the rule a config section's fields are read by
+    (:func:`check_fields`), for options made in code. Fields without a range are not checked.
 
     Raises:
-        ConfigError: ``"<field>: expected …, got …"``.
+        ConfigError (an :class:`~torchskin.errors.InputError`): ``"<field>: expected …, got …"``.
 
     Example:
         >>> from dataclasses import dataclass, field

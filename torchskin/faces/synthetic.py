@@ -205,8 +205,8 @@ def synthetic_cohort(out_dir, options: CohortOptions | None = None, *, rows: Seq
     o = options or CohortOptions()
     if o.face not in FACES:
         raise ValueError(f"face: expected 'analytic' or 'yaleB02', got {o.face!r}")
-    if not 0 <= o.cosmetics_smoothing < 1:
-        raise ValueError(f"cosmetics_smoothing: expected a value in [0, 1), got {o.cosmetics_smoothing}")
+    if not 0 <= o.cosmetics_smoothing <= 1:
+        raise ValueError(f"cosmetics_smoothing: expected a value in [0, 1], got {o.cosmetics_smoothing}")
     age_effect = _age_effect(o.model, o.age_effect)
     target = Path(out_dir)
     if target.is_dir() and any(target.iterdir()) and not _is_synthetic(target):

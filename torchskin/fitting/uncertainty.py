@@ -18,22 +18,12 @@ def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10, *, exa
     and s² = SSE / (K − p). J is exact (forward-mode automatic differentiation,
     :meth:`~Objective.residuals_and_exact_jacobian`), or with ``exact=False`` taken by central
     differences (steps ε^(1/3) of each parameter's fit range, so float32 gives the errors of
-    float64 to ~ε^(2/3)); a model that forward-mode AD cannot follow (it detaches its parameters) gets
-    the central differences too, with a warning. A parameter that loads on a direction the data do not
+    float64 to ~ε^(2/3)); a model that forward-mode AD cannot follow (it detaches a parameter) gets the
+    central differences too, with a warning (:func:`_jacobian`). A parameter that loads on a direction the data do not
     constrain (eigenvalue below ``rcond`` of the largest) gets an infinite error.
     """
     names = obj.space.names
-    x = {n: values[:, j:j + 1] for j, n in enumerate(names)}
-    r = J = None
-    if exact:
-        try:
-            r, J = obj.residuals_and_exact_jacobian(x)
-        except NoTangentsError as exc:
-            warnings.warn(f"standard errors: {exc}; they are taken from central differences instead", RuntimeWarning,
-                          stacklevel=2)
-    if J is None:
-        steps = {n: jacobian_step(values.dtype, central=True) * float(w) for n, w in zip(names, obj.space.widths(values))}
-        r, J = obj.residuals_and_jacobian(x, steps, central=True)
+    r, J = _jacobian(obj, {n: values[:, j:j + 1] for j, n in enumerate(names)}, values, exact)
     r, J = r[:, 0], J[:, 0]
     J = J * ~obj.held.unsqueeze(1)                                # held parameters are not estimated
     P = len(names)
@@ -54,3 +44,39 @@ def standard_errors(obj: Objective, values: Tensor, rcond: float = 1e-10, *, exa
     se = torch.where(obj.held, torch.zeros_like(se), se)
     cond = (evals[:, -1] / evals[:, 0].clamp_min(1e-300)).to(J.dtype)
     return se, cond
+
+
+def _central(obj: Objective, x: dict[str, Tensor], values: Tensor) -> tuple[Tensor, Tensor]:
+    steps = {n: jacobian_step(values.dtype, central=True) * float(w) for n, w in zip(obj.space.names,
+                                                                                      obj.space.widths(values))}
+    return obj.residuals_and_jacobian(x, steps, central=True)
+
+
+def _jacobian(obj: Objective, x: dict[str, Tensor], values: Tensor, exact: bool) -> tuple[Tensor, Tensor]:
+    """Residuals ``(C, 1, K)`` and their Jacobian ``(C, 1, K, P)``: exact, unless ``exact`` is False or
+    forward-mode AD lost a free parameter's tangents (a model that detaches it, or computes outside
+    torch), which central differences then take, with a warning.
+
+    A lost tangent reads as a column of zeros; a column that is zero in forward mode but not under
+    central differences (above 1e-3 of the curve's largest derivative) is one.
+    """
+    if not exact:
+        return _central(obj, x, values)
+    try:
+        r, J = obj.residuals_and_exact_jacobian(x)
+    except NoTangentsError as exc:
+        lost = str(exc)
+    else:
+        zero = (J[:, 0] == 0).all(-2) & ~obj.held                                  # (C, P)
+        if not bool(zero.any()):
+            return r, J
+        rc, Jc = _central(obj, x, values)
+        size = Jc[:, 0].abs().amax(-2)                                             # (C, P)
+        gone = zero & (size > 1e-3 * size.amax(-1, keepdim=True))
+        if not bool(gone.any()):
+            return r, J
+        names = [n for n, g in zip(obj.space.names, gone.any(0).tolist()) if g]
+        lost = f"{type(obj.model).__name__}: forward-mode AD carried no tangent from {names} to the residuals"
+    warnings.warn(f"standard errors: {lost}; they are taken from central differences instead", RuntimeWarning,
+                  stacklevel=3)
+    return _central(obj, x, values)
