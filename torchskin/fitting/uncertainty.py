@@ -58,7 +58,8 @@ def _jacobian(obj: Objective, x: dict[str, Tensor], values: Tensor, exact: bool)
     torch), which central differences then take, with a warning.
 
     A lost tangent reads as a column of zeros; a column that is zero in forward mode but not under
-    central differences (above 1e-3 of the curve's largest derivative) is one.
+    central differences is one: its change over the parameter's range above 1e-6 of the curve's data
+    (|√w d|), well above their rounding.
     """
     if not exact:
         return _central(obj, x, values)
@@ -71,8 +72,8 @@ def _jacobian(obj: Objective, x: dict[str, Tensor], values: Tensor, exact: bool)
         if not bool(zero.any()):
             return r, J
         rc, Jc = _central(obj, x, values)
-        size = Jc[:, 0].abs().amax(-2)                                             # (C, P)
-        gone = zero & (size > 1e-3 * size.amax(-1, keepdim=True))
+        change = Jc[:, 0].abs().amax(-2) * obj.space.widths(values)                # (C, P)
+        gone = zero & (change > 1e-6 * torch.sqrt((obj.W * obj.D * obj.D).sum(-1, keepdim=True)))
         if not bool(gone.any()):
             return r, J
         names = [n for n, g in zip(obj.space.names, gone.any(0).tolist()) if g]
