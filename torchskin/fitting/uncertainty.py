@@ -55,7 +55,7 @@ def _central(obj: Objective, x: dict[str, Tensor], values: Tensor) -> tuple[Tens
 def _jacobian(obj: Objective, x: dict[str, Tensor], values: Tensor, exact: bool) -> tuple[Tensor, Tensor]:
     """Residuals ``(C, 1, K)`` and their Jacobian ``(C, 1, K, P)``: exact, unless ``exact`` is False or
     forward-mode AD lost a free parameter's tangents (a model that detaches it, or computes outside
-    torch), which central differences then take, with a warning.
+    torch), whose curves central differences then take, with a warning.
 
     A lost tangent reads as a column of zeros; a column that is zero in forward mode but not under
     central differences is one: its change over the parameter's range above 1e-6 of the curve's data
@@ -66,18 +66,25 @@ def _jacobian(obj: Objective, x: dict[str, Tensor], values: Tensor, exact: bool)
     try:
         r, J = obj.residuals_and_exact_jacobian(x)
     except NoTangentsError as exc:
-        lost = str(exc)
-    else:
-        zero = (J[:, 0] == 0).all(-2) & ~obj.held                                  # (C, P)
-        if not bool(zero.any()):
-            return r, J
-        rc, Jc = _central(obj, x, values)
-        change = Jc[:, 0].abs().amax(-2) * obj.space.widths(values)                # (C, P)
-        gone = zero & (change > 1e-6 * torch.sqrt((obj.W * obj.D * obj.D).sum(-1, keepdim=True)))
-        if not bool(gone.any()):
-            return r, J
-        names = [n for n, g in zip(obj.space.names, gone.any(0).tolist()) if g]
-        lost = f"{type(obj.model).__name__}: forward-mode AD carried no tangent from {names} to the residuals"
-    warnings.warn(f"standard errors: {lost}; they are taken from central differences instead", RuntimeWarning,
-                  stacklevel=3)
-    return _central(obj, x, values)
+        _warn_lost(str(exc))
+        return _central(obj, x, values)
+    zero = (J[:, 0] == 0).all(-2) & ~obj.held                                      # (C, P)
+    rows = zero.any(-1).nonzero().squeeze(-1)
+    if rows.numel() == 0:
+        return r, J
+    sub = obj.subset(rows)
+    _, Jc = _central(sub, {n: v[rows] for n, v in x.items()}, values[rows])
+    change = Jc[:, 0].abs().amax(-2) * sub.space.widths(values)                    # (R, P)
+    gone = zero[rows] & (change > 1e-6 * torch.sqrt((sub.W * sub.D * sub.D).sum(-1, keepdim=True)))
+    if not bool(gone.any()):
+        return r, J
+    names = [n for n, g in zip(obj.space.names, gone.any(0).tolist()) if g]
+    _warn_lost(f"{type(obj.model).__name__}: forward-mode AD carried no tangent from {names} to the residuals")
+    J = J.clone()
+    J[rows] = torch.where(gone.any(-1)[:, None, None, None], Jc, J[rows])
+    return r, J
+
+
+def _warn_lost(what: str) -> None:
+    warnings.warn(f"standard errors: {what}; they are taken from central differences instead", RuntimeWarning,
+                  stacklevel=4)

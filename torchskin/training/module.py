@@ -152,13 +152,10 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         hp = self.hparams
         return fit_options(hp.model, hp.normalization, hp.fit_method, hp.bounds, hp.fixed)
 
-    def fit_physics(self, tensors: dict[str, Tensor]):
-        """The model fitted to curves ``tensors`` (radiance, angles, weight ``(B, R, C, K)``), with
-        :meth:`fit_settings`; curves without data (:meth:`curves_with_data`) hold the model's defaults."""
-        return self.fit_result(tensors).model
-
     def fit_result(self, tensors: dict[str, Tensor]):
-        """The :class:`~torchskin.fitting.result.FitResult` of :meth:`fit_physics` (values, standard errors, RMS)."""
+        """The :class:`~torchskin.fitting.result.FitResult` of curves ``tensors`` (radiance, angles, weight
+        ``(B, R, C, K)``) fitted with :meth:`fit_settings`: values, standard errors, RMS; curves without
+        data (:meth:`curves_with_data`) hold the model's defaults."""
         return fit(self.hparams.model, measurements(tensors), **self.fit_settings())
 
     def curves_with_data(self, tensors: dict[str, Tensor]) -> Tensor:
@@ -314,9 +311,12 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
             return z
         return z, torch.where(mask, variance / self.feature_std ** 2, torch.full_like(variance, torch.inf))
 
-    def stored_variance(self, index: Tensor) -> Tensor:
+    def stored_variance(self, index: Tensor) -> Tensor | None:
         """``(B, R·C·F)``: the fit's error variance σ̂² of the features of subjects ``index``
-        (:func:`~torchskin.training.anchor.error_variance` of their anchor weights)."""
+        (:func:`~torchskin.training.anchor.error_variance` of their anchor weights); None for a head that
+        does not read it (all but the population head)."""
+        if not isinstance(self.head, PopulationHead):
+            return None
         return error_variance(self.anchor_weight[index], self.anchor_names(), self.features)
 
     def head_outputs(self, features: Tensor, has_curve: Tensor, variance: Tensor | None = None) -> Tensor:
@@ -422,8 +422,10 @@ class JointAgeModule(EpochHooks, pl.LightningModule):
         with torch.no_grad():
             result = self.fit_result(curves)
             has_curve = self.curves_with_data(curves)
-            weights = fit_anchor(result, self.anchor_names())[1].to(self.feature_mean)
-            variance = error_variance(weights, self.anchor_names(), self.features)
+            variance = None
+            if isinstance(self.head, PopulationHead):
+                weights = fit_anchor(result, self.anchor_names())[1].to(self.feature_mean)
+                variance = error_variance(weights, self.anchor_names(), self.features)
             logp, age = self.age_outputs(self.head_outputs(self.features_of(result.model.physical()), has_curve,
                                                            variance))
         return {"index": batch["index"], "group": logp.argmax(-1), "probabilities": logp.exp(), "age": age,
